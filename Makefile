@@ -1,0 +1,54 @@
+# petsheet: set-up, run, test, bench.  `make run` and `make test` work on a fresh
+# Debian 12 machine as root: they install the apt packages and the venv once.
+SHELL := /bin/bash
+VENV  := .venv
+PY    := $(VENV)/bin/python
+APT_PACKAGES := python3-petsc4py python3-mpi4py python3-h5py-mpi python3-meshio \
+                python3-matplotlib python3-scipy python3-pytest python3-hypothesis \
+                python3-venv python3-dev python3-setuptools python3-pip gcc
+PETSC_DIR ?= /usr/lib/petscdir/petsc3.18/x86_64-linux-gnu-real
+export PETSC_DIR
+export OMPI_ALLOW_RUN_AS_ROOT := 1
+export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM := 1
+# Keep BLAS single-threaded: the parallelism is MPI's.
+export OMP_NUM_THREADS := 1
+export OPENBLAS_NUM_THREADS := 1
+MPIRUN := mpirun --oversubscribe
+NP ?= 2
+
+.PHONY: setup run test test-serial test-mpi bench bench-full clean
+
+# Stamp files make set-up idempotent: each step runs once.
+.stamp-apt:
+	@if ! dpkg -s $(APT_PACKAGES) >/dev/null 2>&1; then \
+	  echo "== installing Debian packages"; \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive \
+	  apt-get install -y -qq --no-install-recommends $(APT_PACKAGES) >/dev/null; \
+	fi
+	@touch $@
+
+$(VENV)/.stamp: .stamp-apt pyproject.toml setup.py
+	@echo "== creating $(VENV)"
+	@test -x $(PY) || /usr/bin/python3 -m venv --system-site-packages $(VENV)
+	@# Debian's petsc4py is found only with PETSC_DIR set: set it for every venv python.
+	@echo "import os; os.environ.setdefault('PETSC_DIR', '$(PETSC_DIR)')" \
+	  > $$($(PY) -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')/00-petsheet-petsc.pth
+	@$(PY) -m pip install -q --no-build-isolation --no-deps -e .
+	@touch $@
+
+setup: $(VENV)/.stamp
+
+run: setup
+	$(MPIRUN) -n $(NP) $(VENV)/bin/petsheet
+
+test: setup
+	$(PY) -m pytest -q tests
+
+bench: setup
+	$(PY) benchmarks/run.py --quick
+
+bench-full: setup
+	$(PY) benchmarks/run.py --full
+
+clean:
+	rm -rf $(VENV) .stamp-apt build *.egg-info petsheet/*.so

@@ -1,0 +1,116 @@
+/* Compiled energy kernel of petsheet: strain and bending energies with their
+ * exact gradients, and the chart map, over a rank's local elements.
+ *
+ *   E_strain = k/2 sum_bonds (|x_b - x_a| - l_ab)^2
+ *   E_bend   = kappa/2 sum_hinges |n_a - n_b|^2,  n = (e1 x e2)/|e1 x e2|
+ *
+ * Gradients are ADDED into g (n_local x 3, row-major).  The numpy code in
+ * petsheet/energy.py is the reference these loops are tested against.
+ * Loaded with ctypes; the Python module stub only makes it importable. */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <stdint.h>
+
+typedef int32_t idx_t;
+
+double ps_strain(int64_t nb, const idx_t *bonds, const double *rest, double k,
+                 const double *x, double *g)
+{
+    double E = 0.0;
+    for (int64_t e = 0; e < nb; ++e) {
+        const idx_t a = bonds[2 * e], b = bonds[2 * e + 1];
+        const double dx = x[3 * b] - x[3 * a];
+        const double dy = x[3 * b + 1] - x[3 * a + 1];
+        const double dz = x[3 * b + 2] - x[3 * a + 2];
+        const double l = sqrt(dx * dx + dy * dy + dz * dz);
+        const double s = l - rest[e];
+        E += s * s;
+        const double f = k * s / l;
+        g[3 * b] += f * dx;     g[3 * b + 1] += f * dy;     g[3 * b + 2] += f * dz;
+        g[3 * a] -= f * dx;     g[3 * a + 1] -= f * dy;     g[3 * a + 2] -= f * dz;
+    }
+    return 0.5 * k * E;
+}
+
+/* Triangle normals n (nt x 3) and doubled areas; returns the number of
+ * degenerate (zero-area) triangles, whose normals are set to NaN. */
+static int64_t normals(int64_t nt, const idx_t *tri, const double *x, double *n, double *area2)
+{
+    int64_t bad = 0;
+    for (int64_t t = 0; t < nt; ++t) {
+        const double *p0 = x + 3 * tri[3 * t], *p1 = x + 3 * tri[3 * t + 1], *p2 = x + 3 * tri[3 * t + 2];
+        const double a0 = p1[0] - p0[0], a1 = p1[1] - p0[1], a2 = p1[2] - p0[2];
+        const double b0 = p2[0] - p0[0], b1 = p2[1] - p0[1], b2 = p2[2] - p0[2];
+        const double N0 = a1 * b2 - a2 * b1, N1 = a2 * b0 - a0 * b2, N2 = a0 * b1 - a1 * b0;
+        const double A = sqrt(N0 * N0 + N1 * N1 + N2 * N2);
+        bad += !(A > 0.0);
+        const double inv = 1.0 / A;
+        n[3 * t] = N0 * inv; n[3 * t + 1] = N1 * inv; n[3 * t + 2] = N2 * inv;
+        area2[t] = A;
+    }
+    return bad;
+}
+
+double ps_bend(int64_t nt, const idx_t *tri, int64_t nh, const idx_t *hinges, double kappa,
+               const double *x, double *n, double *area2, double *gn, double *g)
+{
+    normals(nt, tri, x, n, area2);
+    for (int64_t i = 0; i < 3 * nt; ++i) gn[i] = 0.0;
+    double E = 0.0;
+    for (int64_t h = 0; h < nh; ++h) {
+        const idx_t a = hinges[2 * h], b = hinges[2 * h + 1];
+        const double d0 = n[3 * a] - n[3 * b], d1 = n[3 * a + 1] - n[3 * b + 1], d2 = n[3 * a + 2] - n[3 * b + 2];
+        E += d0 * d0 + d1 * d1 + d2 * d2;
+        gn[3 * a] += kappa * d0; gn[3 * a + 1] += kappa * d1; gn[3 * a + 2] += kappa * d2;
+        gn[3 * b] -= kappa * d0; gn[3 * b + 1] -= kappa * d1; gn[3 * b + 2] -= kappa * d2;
+    }
+    for (int64_t t = 0; t < nt; ++t) {
+        const idx_t i0 = tri[3 * t], i1 = tri[3 * t + 1], i2 = tri[3 * t + 2];
+        const double *p0 = x + 3 * i0, *p1 = x + 3 * i1, *p2 = x + 3 * i2;
+        const double a0 = p1[0] - p0[0], a1 = p1[1] - p0[1], a2 = p1[2] - p0[2];
+        const double b0 = p2[0] - p0[0], b1 = p2[1] - p0[1], b2 = p2[2] - p0[2];
+        const double *nn = n + 3 * t, *gg = gn + 3 * t;
+        const double ng = nn[0] * gg[0] + nn[1] * gg[1] + nn[2] * gg[2];
+        const double inv = 1.0 / area2[t];
+        /* gradient with respect to N = e1 x e2, through n = N/|N| */
+        const double G0 = (gg[0] - nn[0] * ng) * inv, G1 = (gg[1] - nn[1] * ng) * inv, G2 = (gg[2] - nn[2] * ng) * inv;
+        /* g_e1 = e2 x G, g_e2 = G x e1 */
+        const double u0 = b1 * G2 - b2 * G1, u1 = b2 * G0 - b0 * G2, u2 = b0 * G1 - b1 * G0;
+        const double v0 = G1 * a2 - G2 * a1, v1 = G2 * a0 - G0 * a2, v2 = G0 * a1 - G1 * a0;
+        g[3 * i1] += u0; g[3 * i1 + 1] += u1; g[3 * i1 + 2] += u2;
+        g[3 * i2] += v0; g[3 * i2 + 1] += v1; g[3 * i2 + 2] += v2;
+        g[3 * i0] -= u0 + v0; g[3 * i0 + 1] -= u1 + v1; g[3 * i0 + 2] -= u2 + v2;
+    }
+    return 0.5 * kappa * E;
+}
+
+/* Chart of petsheet/chart.py: q = (u, v, h) -> x measured from the pole. */
+void ps_chart_map(int64_t n, double R, const double *q, double *x)
+{
+    for (int64_t i = 0; i < n; ++i) {
+        const double u = q[3 * i], v = q[3 * i + 1], h = q[3 * i + 2];
+        const double w = u * u + v * v, s = sqrt(w + R * R), f = (R + h) / s;
+        x[3 * i] = f * u;
+        x[3 * i + 1] = f * v;
+        x[3 * i + 2] = R * (h - w / (R + s)) / s;
+    }
+}
+
+void ps_chart_pullback(int64_t n, double R, const double *q, double *g)
+{
+    for (int64_t i = 0; i < n; ++i) {
+        const double u = q[3 * i], v = q[3 * i + 1], h = q[3 * i + 2];
+        const double s = sqrt(u * u + v * v + R * R), f = (R + h) / s;
+        double *gi = g + 3 * i;
+        const double ng = (u * gi[0] + v * gi[1] + R * gi[2]) / s;
+        gi[0] = f * (gi[0] - ng * u / s);
+        gi[1] = f * (gi[1] - ng * v / s);
+        gi[2] = ng;
+    }
+}
+
+static struct PyModuleDef moddef = {PyModuleDef_HEAD_INIT, "_ckernel",
+                                    "petsheet's compiled energy kernel (used through ctypes)", -1, NULL};
+
+PyMODINIT_FUNC PyInit__ckernel(void) { return PyModule_Create(&moddef); }

@@ -1,0 +1,122 @@
+r"""Solver coordinates: a chart in which the stamp is a box bound.
+
+Every vertex is described by :math:`q = (u, v, h)`: two gnomonic coordinates
+:math:`(u, v)` on the sphere of radius :math:`R` centred at the origin, and the
+radial offset :math:`h = |x| - R`.  With :math:`s = \sqrt{u^2 + v^2 + R^2}` and
+the unit direction :math:`\hat n = (u, v, R)/s`,
+
+.. math::  x = (R + h)\,\hat n - R\,\hat z,
+
+i.e. positions are measured from the pole :math:`R\hat z`, so that they stay of
+the size of the sheet and no digits are lost to :math:`R` (the :math:`z`
+component is evaluated as :math:`R\,[h - (u^2+v^2)/(R+s)]/s`).  The stamp
+:math:`R-\delta \le |x| \le R+\delta` is the box :math:`-\delta \le h \le \delta`
+and the Winkler deflection is :math:`h` itself, exact at any :math:`R`.
+
+The gradient pulls back through the Jacobian,
+
+.. math::  g_h = \hat n\cdot g,\qquad
+           g_{u} = \frac{R+h}{s}\,\big(g_x - (\hat n\cdot g)\,\hat n_x\big),\qquad
+           g_{v} = \frac{R+h}{s}\,\big(g_y - (\hat n\cdot g)\,\hat n_y\big).
+
+For a flat substrate (:math:`R = \infty`) the chart is the identity,
+:math:`x = (u, v, h)`.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+class Chart:
+    """Map between solver coordinates ``q = (u, v, h)`` and Cartesian positions.
+
+    Parameters
+    ----------
+    R : float
+        Sphere radius; ``inf`` for a flat substrate.
+    """
+
+    def __init__(self, R: float, compiled: bool | None = None):
+        self.R = float(R)
+        self.flat = math.isinf(self.R)
+        if compiled is None:
+            from . import kernel
+
+            compiled = kernel.available()
+        self._c = None
+        if compiled:
+            from . import kernel
+
+            self._c = kernel
+
+    def to_cartesian(self, q: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """Positions ``x`` (from the pole) of solver coordinates ``q``, shape (n, 3)."""
+        if out is None:
+            out = np.empty_like(q)
+        if self.flat:
+            out[...] = q
+            return out
+        R = self.R
+        if self._c is not None and q.flags.c_contiguous and out.flags.c_contiguous:
+            self._c.chart_map(R, q, out)
+            return out
+        u, v, h = q[:, 0], q[:, 1], q[:, 2]
+        w = u * u + v * v
+        s = np.sqrt(w + R * R)
+        rho_s = (R + h) / s
+        out[:, 0] = rho_s * u
+        out[:, 1] = rho_s * v
+        out[:, 2] = R * (h - w / (R + s)) / s
+        return out
+
+    def pullback(self, q: np.ndarray, g: np.ndarray) -> np.ndarray:
+        """Turn a Cartesian gradient ``g`` into the gradient in ``q``, in place."""
+        if self.flat:
+            return g
+        R = self.R
+        if self._c is not None and q.flags.c_contiguous and g.flags.c_contiguous:
+            self._c.chart_pullback(R, q, g)
+            return g
+        u, v, h = q[:, 0], q[:, 1], q[:, 2]
+        s = np.sqrt(u * u + v * v + R * R)
+        ng = (u * g[:, 0] + v * g[:, 1] + R * g[:, 2]) / s
+        f = (R + h) / s
+        gu = f * (g[:, 0] - ng * u / s)
+        gv = f * (g[:, 1] - ng * v / s)
+        g[:, 0] = gu
+        g[:, 1] = gv
+        g[:, 2] = ng
+        return g
+
+    def from_cartesian(self, x: np.ndarray) -> np.ndarray:
+        """Solver coordinates of positions ``x`` measured from the pole."""
+        if self.flat:
+            return np.array(x, dtype=float)
+        R = self.R
+        z = x[:, 2] + R
+        if np.any(z <= 0):
+            raise ValueError("positions beyond the equator cannot be charted")
+        r = np.sqrt(x[:, 0] ** 2 + x[:, 1] ** 2 + z * z)
+        return np.stack([R * x[:, 0] / z, R * x[:, 1] / z, r - R], axis=1)
+
+    def project_plane(self, X: np.ndarray) -> np.ndarray:
+        """Orthographic projection of the planar sheet ``X`` (n, 2) onto the sphere."""
+        q = np.zeros((len(X), 3))
+        if self.flat:
+            q[:, :2] = X
+            return q
+        R = self.R
+        Z = np.sqrt(R * R - (X * X).sum(axis=1))
+        q[:, 0] = R * X[:, 0] / Z
+        q[:, 1] = R * X[:, 1] / Z
+        return q
+
+    def absolute(self, x: np.ndarray) -> np.ndarray:
+        """Cartesian positions with the sphere's centre at the origin (for output)."""
+        if self.flat:
+            return x
+        y = np.array(x, dtype=float)
+        y[:, 2] += self.R
+        return y

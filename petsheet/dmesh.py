@@ -1,0 +1,140 @@
+r"""The distributed sheet: ownership, ghosts and the PETSc DM.
+
+Rank :math:`r` of :math:`p` owns the contiguous block of the global vertex order
+:math:`[\lfloor rN/p\rfloor, \lfloor (r+1)N/p\rfloor)`, so owned counts differ by
+at most one vertex and every output slab is contiguous.  Because the global
+order runs along lattice rows, each block is a band of rows and its ghosts are
+the one or two rows beside it.
+
+Each element is evaluated by exactly one rank, the owner of its lowest vertex:
+a bond :math:`(lo, hi)` by the owner of :math:`lo`, a hinge by the owner of the
+lower vertex of its shared edge.  The triangles of owned hinges (computed
+redundantly where two ranks need them) and all vertices of owned elements
+make the local set; the vertices not owned are the ghosts.
+
+The PETSc side is a ``DMShell`` whose global vector has block size 3 (the
+solver coordinates of each owned vertex) and whose local vector holds owned
+vertices followed by ghosts.  ``globalToLocal`` (INSERT) fills the ghosts;
+``localToGlobal`` (ADD) sums gradient contributions of ghosts into their owners.
+"""
+from __future__ import annotations
+
+import numpy as np
+from petsc4py import PETSc
+
+from .sheet import Sheet
+
+
+def ownership_ranges(n: int, size: int) -> np.ndarray:
+    """Start of every rank's block, with ``n`` appended (balanced to one vertex)."""
+    return (np.arange(size + 1, dtype=np.int64) * n) // size
+
+
+class DistributedSheet:
+    """The sheet split across the ranks of ``comm``, with ghosts and a DMShell.
+
+    Attributes
+    ----------
+    lo, hi : int
+        Owned block ``[lo, hi)`` of the global vertex order.
+    n_owned, n_local : int
+        Owned vertices; owned plus ghost vertices.
+    local_to_global : (n_local,) int array
+        Global index of each local vertex (owned first, then ghosts, sorted).
+    bonds, rest : local bond table and rest lengths (owned bonds only).
+    triangles : (T, 3) local vertex triples of the triangles owned hinges need.
+    hinges : (H, 2) indices into ``triangles`` of owned hinges.
+    dm : PETSc.DMShell
+    """
+
+    def __init__(self, sheet: Sheet, comm=None):
+        self.sheet = sheet
+        self.comm = comm if comm is not None else PETSc.COMM_WORLD
+        self.mpi = self.comm.tompi4py()
+        size, rank = self.mpi.size, self.mpi.rank
+        N = sheet.n_vertices
+        self.n_global = N
+        self.ranges = ownership_ranges(N, size)
+        lo, hi = int(self.ranges[rank]), int(self.ranges[rank + 1])
+        self.lo, self.hi, self.n_owned = lo, hi, hi - lo
+
+        own_b = (sheet.bonds[:, 0] >= lo) & (sheet.bonds[:, 0] < hi)
+        own_h = (sheet.hinge_edges[:, 0] >= lo) & (sheet.hinge_edges[:, 0] < hi)
+        gbonds = sheet.bonds[own_b]
+        ghinges = sheet.hinges[own_h]
+        tri_ids = np.unique(ghinges.ravel())
+        gtri = sheet.triangles[tri_ids]
+        needed = np.unique(np.concatenate([gbonds.ravel(), gtri.ravel()]))
+        ghosts = needed[(needed < lo) | (needed >= hi)]
+        self.ghosts = ghosts
+        self.local_to_global = np.concatenate([np.arange(lo, hi), ghosts]).astype(np.int64)
+        self.n_local = len(self.local_to_global)
+
+        def to_local(gidx):
+            # Owned vertices map by offset, ghosts by search in the sorted ghost list.
+            out = gidx - lo
+            g = (gidx < lo) | (gidx >= hi)
+            out[g] = self.n_owned + np.searchsorted(ghosts, gidx[g])
+            return out
+
+        idx = np.int32 if self.n_local < 2**31 else np.int64
+        self.bonds = to_local(gbonds).astype(idx)
+        self.rest = np.ascontiguousarray(sheet.rest[own_b])
+        self.triangles = to_local(gtri).astype(idx)
+        self.hinges = np.searchsorted(tri_ids, ghinges).astype(idx)
+        self.counts = {"bonds": len(self.bonds), "hinges": len(self.hinges),
+                       "triangles": len(self.triangles), "ghosts": len(ghosts)}
+        self._build_petsc()
+
+    def _build_petsc(self):
+        bs = 3
+        self.gvec = PETSc.Vec().createMPI((bs * self.n_owned, bs * self.n_global), bsize=bs, comm=self.comm)
+        self.lvec = PETSc.Vec().createSeq(bs * self.n_local, bsize=bs, comm=PETSc.COMM_SELF)
+        ltg = self.local_to_global.astype(PETSc.IntType)
+        is_g = PETSc.IS().createBlock(bs, ltg, comm=PETSc.COMM_SELF)
+        is_l = PETSc.IS().createStride(bs * self.n_local, 0, 1, comm=PETSc.COMM_SELF)
+        self.g2l = PETSc.Scatter().create(self.gvec, is_g, self.lvec, is_l)
+        self.l2g = PETSc.Scatter().create(self.lvec, is_l, self.gvec, is_g)
+        dm = PETSc.DMShell().create(comm=self.comm)
+        dm.setGlobalVector(self.gvec)
+        dm.setLocalVector(self.lvec)
+        dm.setGlobalToLocalVecScatter(self.g2l)
+        dm.setLocalToGlobalVecScatter(self.l2g)
+        self.dm = dm
+
+    # ---------------------------------------------------------------------------
+    def create_global(self) -> PETSc.Vec:
+        """A new global vector (block size 3, owned vertices)."""
+        return self.dm.createGlobalVec()
+
+    def create_local(self) -> PETSc.Vec:
+        """A new local vector (owned then ghost vertices)."""
+        return self.dm.createLocalVec()
+
+    def global_to_local(self, g: PETSc.Vec, l: PETSc.Vec):
+        """Copy owned values and fill ghosts (INSERT)."""
+        self.dm.globalToLocal(g, l, addv=PETSc.InsertMode.INSERT_VALUES)
+
+    def local_to_global_add(self, l: PETSc.Vec, g: PETSc.Vec):
+        """Sum local contributions, ghosts included, into their owners (ADD)."""
+        self.dm.localToGlobal(l, g, addv=PETSc.InsertMode.ADD_VALUES)
+
+    def from_global_array(self, full: np.ndarray) -> PETSc.Vec:
+        """A global vector holding the owned rows of a full (N, 3) array."""
+        v = self.create_global()
+        v.getArray()[:] = np.asarray(full[self.lo:self.hi], dtype=float).ravel()
+        return v
+
+    def gather(self, v: PETSc.Vec, root: int = 0):
+        """The whole (N, 3) array on ``root`` (None elsewhere); for tests and small sheets."""
+        parts = self.mpi.gather(v.getArray(readonly=True).reshape(-1, 3).copy(), root=root)
+        return np.concatenate(parts) if parts is not None else None
+
+    def allgather(self, v: PETSc.Vec) -> np.ndarray:
+        """The whole (N, 3) array on every rank; for tests and small sheets."""
+        return np.concatenate(self.mpi.allgather(v.getArray(readonly=True).reshape(-1, 3).copy()))
+
+    def balance(self) -> float:
+        """Max over mean of owned vertices per rank."""
+        counts = np.diff(self.ranges)
+        return float(counts.max() / counts.mean())

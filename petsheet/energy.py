@@ -1,0 +1,146 @@
+r"""Energy terms of the Seung--Nelson sheet, each with its exact gradient.
+
+Each term evaluates over the elements a rank owns (local indices, ghosts
+included) and *adds* its gradient into a local array; the ghost contributions
+are summed across ranks afterwards.
+
+* :class:`Strain` -- nearest-neighbour springs,
+  :math:`E_\mathrm{strain} = \frac{k}{2}\sum_{\langle ab\rangle}(|x_a - x_b| - \ell_{ab})^2`,
+  with rest length :math:`\ell_{ab} = a` on the lattice.
+* :class:`Bend` -- dihedral bending,
+  :math:`E_\mathrm{bend} = \frac{\kappa}{2}\sum_{\langle\alpha\beta\rangle}|n_\alpha - n_\beta|^2`
+  over pairs of edge-sharing triangles with unit normals :math:`n`.
+* :class:`Substrate` -- the spherical Winkler foundation,
+  :math:`E_\mathrm{sub} = \frac{K}{2}\sum_\alpha (|x_\alpha| - R)^2 = \frac{K}{2}\sum_\alpha h_\alpha^2`,
+  evaluated in the solver's chart coordinates, where the deflection
+  :math:`h = |x| - R` is a coordinate (no cancellation at large :math:`R`).
+
+The numpy code here is the reference; :mod:`petsheet.kernel` provides the
+compiled kernel that runs by default, and the tests hold the two to 1e-12.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def _scatter_add(g: np.ndarray, idx: np.ndarray, f: np.ndarray):
+    """``g[idx] += f`` for repeated indices, one bincount per component (fast)."""
+    n = len(g)
+    for c in range(3):
+        g[:, c] += np.bincount(idx, weights=f[:, c], minlength=n)
+
+
+class Term:
+    """One energy term: a value and its exact gradient on local elements.
+
+    ``space`` is ``"cartesian"`` for terms of the positions ``x`` (local,
+    ghosts included) and ``"chart"`` for terms of the solver coordinates
+    ``q`` of owned vertices.
+    """
+
+    name = "term"
+    space = "cartesian"
+
+    def energy_gradient(self, x: np.ndarray, g: np.ndarray) -> float:  # pragma: no cover
+        raise NotImplementedError
+
+    def vertex_energy(self, x: np.ndarray) -> np.ndarray:  # pragma: no cover
+        """Energy shares per local vertex; they sum to the term's local energy."""
+        raise NotImplementedError
+
+
+class Strain(Term):
+    """Stretching springs on bonds ``(b0, b1)`` with rest lengths ``rest``."""
+
+    name = "strain"
+
+    def __init__(self, k: float, bonds: np.ndarray, rest: np.ndarray):
+        self.k = float(k)
+        self.b0 = np.ascontiguousarray(bonds[:, 0])
+        self.b1 = np.ascontiguousarray(bonds[:, 1])
+        self.rest = np.ascontiguousarray(rest, dtype=float)
+
+    def _stretch(self, x):
+        d = x[self.b1] - x[self.b0]
+        length = np.sqrt(np.einsum("ij,ij->i", d, d))
+        return d, length, length - self.rest
+
+    def energy_gradient(self, x, g):
+        d, length, e = self._stretch(x)
+        f = (self.k * e / length)[:, None] * d  # force on b1 along the bond
+        _scatter_add(g, self.b1, f)
+        _scatter_add(g, self.b0, -f)
+        return 0.5 * self.k * float(e @ e)
+
+    def vertex_energy(self, x):
+        _, _, e = self._stretch(x)
+        eb = 0.25 * self.k * e * e  # half of each bond's energy to each end
+        n = len(x)
+        return np.bincount(self.b0, eb, n) + np.bincount(self.b1, eb, n)
+
+
+class Bend(Term):
+    """Dihedral bending over hinges ``(ta, tb)`` of local triangles ``tri``."""
+
+    name = "bend"
+
+    def __init__(self, kappa: float, triangles: np.ndarray, hinges: np.ndarray):
+        self.kappa = float(kappa)
+        self.tri = np.ascontiguousarray(triangles)
+        self.ha = np.ascontiguousarray(hinges[:, 0])
+        self.hb = np.ascontiguousarray(hinges[:, 1])
+
+    def _normals(self, x):
+        t = self.tri
+        e1 = x[t[:, 1]] - x[t[:, 0]]
+        e2 = x[t[:, 2]] - x[t[:, 0]]
+        N = np.cross(e1, e2)
+        area2 = np.sqrt(np.einsum("ij,ij->i", N, N))
+        return e1, e2, N / area2[:, None], area2
+
+    def energy_gradient(self, x, g):
+        e1, e2, n, area2 = self._normals(x)
+        dn = n[self.ha] - n[self.hb]
+        E = 0.5 * self.kappa * float(np.einsum("ij,ij->", dn, dn))
+        nt = len(n)
+        gn = np.empty_like(n)
+        for c in range(3):
+            w = self.kappa * dn[:, c]
+            gn[:, c] = np.bincount(self.ha, w, nt) - np.bincount(self.hb, w, nt)
+        # Through the normalisation n = N/|N| (projector onto the tangent plane) ...
+        gN = (gn - n * np.einsum("ij,ij->i", n, gn)[:, None]) / area2[:, None]
+        # ... and the cross product N = e1 x e2.
+        g1 = np.cross(e2, gN)
+        g2 = np.cross(gN, e1)
+        t = self.tri
+        _scatter_add(g, t[:, 1], g1)
+        _scatter_add(g, t[:, 2], g2)
+        _scatter_add(g, t[:, 0], -(g1 + g2))
+        return E
+
+    def vertex_energy(self, x):
+        _, _, n, _ = self._normals(x)
+        dn = n[self.ha] - n[self.hb]
+        eh = 0.5 * self.kappa * np.einsum("ij,ij->i", dn, dn)
+        nt = len(n)
+        et = (np.bincount(self.ha, eh, nt) + np.bincount(self.hb, eh, nt)) / 6.0
+        nv = len(x)  # half a hinge to each triangle, a third of that to each corner
+        return sum(np.bincount(self.tri[:, c], et, nv) for c in range(3))
+
+
+class Substrate(Term):
+    """Winkler springs ``K/2 h^2`` on the owned vertices (chart coordinates)."""
+
+    name = "substrate"
+    space = "chart"
+
+    def __init__(self, K: float):
+        self.K = float(K)
+
+    def energy_gradient(self, q, g):
+        h = q[:, 2]
+        g[:, 2] += self.K * h
+        return 0.5 * self.K * float(h @ h)
+
+    def vertex_energy(self, q):
+        return 0.5 * self.K * q[:, 2] ** 2

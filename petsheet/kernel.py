@@ -1,0 +1,93 @@
+r"""The compiled energy kernel: the same terms as :mod:`petsheet.energy`, in C.
+
+:math:`E_\mathrm{strain} = \frac{k}{2}\sum (|x_a-x_b|-\ell_{ab})^2` and
+:math:`E_\mathrm{bend} = \frac{\kappa}{2}\sum |n_\alpha-n_\beta|^2` with their
+exact gradients, plus the chart map of :mod:`petsheet.chart`, computed in
+``petsheet/_ckernel.c``.  pip compiles it when the package is installed; it is
+loaded with ctypes, so nothing is compiled at run time.  Work arrays are
+allocated once per term, so an evaluation allocates nothing large.
+"""
+from __future__ import annotations
+
+import ctypes
+import importlib.util
+
+import numpy as np
+
+from . import energy
+
+_lib = None
+
+
+def _load():
+    global _lib
+    if _lib is None:
+        spec = importlib.util.find_spec("petsheet._ckernel")
+        if spec is None or spec.origin is None:
+            _lib = False
+            return _lib
+        lib = ctypes.CDLL(spec.origin)
+        P, I, D = ctypes.c_void_p, ctypes.c_int64, ctypes.c_double
+        lib.ps_strain.argtypes = [I, P, P, D, P, P]
+        lib.ps_strain.restype = D
+        lib.ps_bend.argtypes = [I, P, I, P, D, P, P, P, P, P]
+        lib.ps_bend.restype = D
+        lib.ps_chart_map.argtypes = [I, D, P, P]
+        lib.ps_chart_map.restype = None
+        lib.ps_chart_pullback.argtypes = [I, D, P, P]
+        lib.ps_chart_pullback.restype = None
+        _lib = lib
+    return _lib
+
+
+def available() -> bool:
+    """True when the compiled kernel is built and loadable."""
+    return bool(_load())
+
+
+def _ptr(a: np.ndarray):
+    return a.ctypes.data
+
+
+def _check(x, g):
+    assert x.flags.c_contiguous and g.flags.c_contiguous and x.dtype == np.float64 and g.dtype == np.float64
+
+
+class Strain(energy.Strain):
+    """:class:`petsheet.energy.Strain` evaluated by the compiled kernel."""
+
+    def __init__(self, k, bonds, rest):
+        super().__init__(k, bonds, rest)
+        self.bonds = np.ascontiguousarray(bonds, dtype=np.int32)
+
+    def energy_gradient(self, x, g):
+        _check(x, g)
+        return _load().ps_strain(len(self.bonds), _ptr(self.bonds), _ptr(self.rest), self.k, _ptr(x), _ptr(g))
+
+
+class Bend(energy.Bend):
+    """:class:`petsheet.energy.Bend` evaluated by the compiled kernel."""
+
+    def __init__(self, kappa, triangles, hinges):
+        super().__init__(kappa, triangles, hinges)
+        self.tri32 = np.ascontiguousarray(triangles, dtype=np.int32)
+        self.hinges = np.ascontiguousarray(hinges, dtype=np.int32)
+        nt = len(self.tri32)
+        self._n = np.empty((nt, 3))
+        self._a = np.empty(nt)
+        self._gn = np.empty((nt, 3))
+
+    def energy_gradient(self, x, g):
+        _check(x, g)
+        return _load().ps_bend(len(self.tri32), _ptr(self.tri32), len(self.hinges), _ptr(self.hinges),
+                               self.kappa, _ptr(x), _ptr(self._n), _ptr(self._a), _ptr(self._gn), _ptr(g))
+
+
+def chart_map(R: float, q: np.ndarray, x: np.ndarray):
+    """``x = chart(q)`` for a finite ``R``, in C."""
+    _load().ps_chart_map(len(q), R, _ptr(q), _ptr(x))
+
+
+def chart_pullback(R: float, q: np.ndarray, g: np.ndarray):
+    """Pull the Cartesian gradient ``g`` back to solver coordinates, in place, in C."""
+    _load().ps_chart_pullback(len(q), R, _ptr(q), _ptr(g))

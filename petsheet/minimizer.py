@@ -1,0 +1,173 @@
+r"""The minimizer: a thin wrapper around TAO, and nothing else.
+
+Settings flow into the PETSc options database; whatever the command line
+already set wins (Firedrake's rule), so plain ``-tao_type``, ``-tao_gatol``,
+``-tao_monitor`` ... work as everywhere in PETSc.  The default is BQNLS with
+scalar initial-Hessian scaling and an LMVM history of 10 (see
+``docs/design.md``), bounded whenever the problem has bounds, with iteration
+and evaluation limits high enough that a real run is not cut off at PETSc's
+defaults (50 iterations for the BNK family).
+
+Besides TAO's norms, the paper's stopping rule is offered: stop when
+
+.. math::  \sum_\alpha |\nabla_\alpha E| < \tau\,k a,
+
+the sum over vertices of the Euclidean norm of each vertex's (projected)
+gradient, in solver coordinates.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from petsc4py import PETSc
+
+from .log import get_logger
+from .problem import Problem
+
+log = get_logger(__name__)
+
+_REASONS = {getattr(PETSc.TAO.Reason, n): n for n in dir(PETSc.TAO.Reason) if n.isupper()}
+QUASI_NEWTON = ("bqnls", "blmvm", "lmvm", "bqnktr", "bqnktl", "bqnkls")
+
+
+def reason_name(code: int) -> str:
+    """TAO's converged reason as text (``CONVERGED_GATOL`` ...)."""
+    return _REASONS.get(int(code), str(int(code)))
+
+
+def status_of(code: int) -> str:
+    """'converged', 'diverged' (NaN) or 'stopped' (limits, line-search failure)."""
+    if code > 0:
+        return "converged"
+    if code == PETSc.TAO.Reason.DIVERGED_NAN:
+        return "diverged"
+    return "stopped"
+
+
+@dataclass
+class Result:
+    """What a solve did: status, TAO's reason, counts and the history."""
+
+    status: str
+    reason: str
+    iterations: int
+    n_evals: int
+    wall: float
+    energy: float
+    gnorm: float
+    history: np.ndarray = field(repr=False)  # columns: iteration, energy, gnorm, time
+
+
+def set_default_options(settings, k: float = 1.0, a: float = 1.0) -> str:
+    """Put the scene's solver settings into the options database; return the TAO type.
+
+    Options already present (from the command line) are left alone.
+    """
+    opts = PETSc.Options()
+
+    def default(key, value):
+        if not opts.hasName(key):
+            opts.setValue(key, value)
+
+    default("tao_type", settings.type)
+    ttype = opts.getString("tao_type")
+    ka = k * a  # gradient tolerances are given in units of k a
+    default("tao_gatol", settings.gatol * ka)
+    default("tao_grtol", settings.grtol)
+    default("tao_gttol", settings.gttol)
+    default("tao_max_it", settings.max_it)
+    default("tao_max_funcs", settings.max_funcs)
+    if ttype in QUASI_NEWTON:
+        default(f"tao_{ttype}_mat_lmvm_num_vecs", settings.history)
+        default(f"tao_{ttype}_mat_lmvm_scale_type", settings.scale_type)
+    for key, value in settings.options.items():
+        key = key.lstrip("-")
+        default(key, str(value).lower() if isinstance(value, bool) else value)
+    return ttype
+
+
+class Minimizer:
+    """TAO on a :class:`~petsheet.problem.Problem`.
+
+    Parameters
+    ----------
+    problem : Problem
+    settings : SolverSettings
+    """
+
+    def __init__(self, problem: Problem, settings):
+        self.problem, self.settings = problem, settings
+        ds = problem.ds
+        s = problem.scene
+        self.ttype = set_default_options(settings, s.k, s.a)
+        self.paper_tol = settings.paper_gtol * s.k * s.a
+        tao = PETSc.TAO().create(comm=ds.comm)
+        tao.setType(self.ttype)
+        self.g = ds.create_global()
+        tao.setObjectiveGradient(self._objgrad, self.g)
+        b = problem.bounds()
+        if b is not None:
+            tao.setVariableBounds(b)
+        self.lb, self.ub = b if b is not None else (None, None)
+        tao.setMonitor(self._monitor)
+        tao.setFromOptions()
+        self.tao = tao
+        self.history = []
+        self._t0 = time.perf_counter()
+        self._next_log = 0.0
+
+    def _objgrad(self, tao, x, g):
+        return self.problem.evaluate(x, g)
+
+    def projected_gradient_sum(self, x: PETSc.Vec, g: PETSc.Vec) -> float:
+        """The paper's measure: sum over vertices of |grad| with active bounds removed."""
+        ga = g.getArray(readonly=True).reshape(-1, 3).copy()
+        if self.lb is not None:
+            xa = x.getArray(readonly=True).reshape(-1, 3)
+            lo = self.lb.getArray(readonly=True).reshape(-1, 3)
+            hi = self.ub.getArray(readonly=True).reshape(-1, 3)
+            ga[(xa <= lo) & (ga > 0)] = 0.0
+            ga[(xa >= hi) & (ga < 0)] = 0.0
+        local = float(np.sqrt((ga * ga).sum(axis=1)).sum())
+        return self.problem.ds.mpi.allreduce(local)
+
+    def _monitor(self, tao):
+        it = tao.getIterationNumber()
+        f, gnorm, _ = tao.getSolutionNorm()
+        t = time.perf_counter() - self._t0
+        self.history.append((it, f, gnorm, t))
+        st = self.settings
+        if it == 0 or it % st.monitor_every == 0 or t >= self._next_log:
+            self._next_log = t + st.monitor_seconds
+            log.info("it %7d  E = %.12e  |g| = %.3e  evals %7d  %8.1f s",
+                     it, f, gnorm, self.problem.n_evals, t)
+        if self.paper_tol > 0:
+            sg = self.projected_gradient_sum(tao.getSolution(), self.g)
+            if sg < self.paper_tol:
+                tao.setConvergedReason(PETSc.TAO.Reason.CONVERGED_USER)
+
+    def solve(self, x0: PETSc.Vec) -> Result:
+        """Minimise from ``x0`` (overwritten with the solution)."""
+        self._t0 = time.perf_counter()
+        self._next_log = 0.0
+        n0 = self.problem.n_evals
+        self.tao.setSolution(x0)
+        self.tao.solve()
+        wall = time.perf_counter() - self._t0
+        code = int(self.tao.getConvergedReason())
+        f, gnorm, _ = self.tao.getSolutionNorm()
+        reason = reason_name(code)
+        if code == PETSc.TAO.Reason.CONVERGED_USER and self.paper_tol > 0:
+            reason = "CONVERGED_PAPER_GTOL"
+        hist = np.array(self.history, dtype=float).reshape(-1, 4)
+        res = Result(status=status_of(code), reason=reason, iterations=int(self.tao.getIterationNumber()),
+                     n_evals=self.problem.n_evals - n0, wall=wall, energy=float(f),
+                     gnorm=float(gnorm), history=hist)
+        log.info("TAO %s stopped: %s after %d iterations, %d evaluations, %.2f s (E = %.12e, |g| = %.3e)",
+                 self.ttype, res.reason, res.iterations, res.n_evals, wall, res.energy, res.gnorm)
+        return res
+
+    def destroy(self):
+        self.tao.destroy()

@@ -1,0 +1,184 @@
+r"""The problem: the sum of the energy terms a scene names, plus its bounds.
+
+.. math::  E(q) = \sum_{\text{terms}} E_t(x(q)), \qquad
+           -\delta \le h_\alpha \le \delta \ \text{(stamp only)},
+
+where :math:`q` are the solver coordinates of :mod:`petsheet.chart`.  Only the
+named terms are built; a term whose modulus is zero is dropped (and logged).
+One evaluation scatters :math:`q` to the local vertices (ghosts included), maps
+it to positions, lets each Cartesian term add its gradient, sums ghost
+contributions into their owners (ADD), pulls the sum back through the chart and
+adds the chart-space terms.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from petsc4py import PETSc
+
+from . import energy
+from .chart import Chart
+from .dmesh import DistributedSheet
+from .log import get_logger
+from .scene import Scene
+
+log = get_logger(__name__)
+
+
+def make_terms(scene: Scene, ds: DistributedSheet, backend: str = "auto"):
+    """The energy terms the scene names, on the rank's local elements."""
+    from . import kernel
+
+    use_c = kernel.available() if backend == "auto" else backend == "c"
+    if use_c and not kernel.available():
+        raise RuntimeError("the compiled kernel is not built (pip install -e .)")
+    mod = kernel if use_c else energy
+    moduli = {"strain": scene.k, "bend": scene.kappa, "substrate": scene.K}
+    terms = []
+    for name in scene.terms:
+        if moduli[name] == 0.0:
+            log.info("term '%s' has a zero modulus: dropped", name)
+            continue
+        if name == "strain":
+            terms.append(mod.Strain(scene.k, ds.bonds, ds.rest))
+        elif name == "bend":
+            terms.append(mod.Bend(scene.kappa, ds.triangles, ds.hinges))
+        elif name == "substrate":
+            terms.append(energy.Substrate(scene.K))
+    return terms
+
+
+class Problem:
+    """Energy, gradient and bounds of a scene on a distributed sheet.
+
+    Parameters
+    ----------
+    scene : Scene
+    ds : DistributedSheet
+    backend : {"auto", "c", "numpy"}
+        Which implementation of the terms to use.
+    """
+
+    def __init__(self, scene: Scene, ds: DistributedSheet, backend: str = "auto"):
+        self.scene, self.ds = scene, ds
+        self.terms = make_terms(scene, ds, backend)
+        self.chart = Chart(scene.R, compiled=None if backend == "auto" else backend == "c")
+        self.cart_terms = [t for t in self.terms if t.space == "cartesian"]
+        self.chart_terms = [t for t in self.terms if t.space == "chart"]
+        self.bounded = scene.confinement == "stamp"
+        # Work arrays, allocated once: evaluations allocate no large temporaries here.
+        self._qloc = ds.create_local()
+        self._gloc = ds.create_local()
+        self._x = np.empty((ds.n_local, 3))
+        self.n_evals = 0
+        self.last_parts = {}
+
+    # ---------------------------------------------------------------------------
+    def evaluate(self, q: PETSc.Vec, g: PETSc.Vec) -> float:
+        """Total energy at ``q``; its gradient (solver coordinates) into ``g``."""
+        ds = self.ds
+        ds.global_to_local(q, self._qloc)
+        qloc = self._qloc.getArray(readonly=True).reshape(-1, 3)
+        x = self.chart.to_cartesian(qloc, out=self._x)
+        gl = self._gloc.getArray().reshape(-1, 3)
+        gl.fill(0.0)
+        parts = np.zeros(len(self.terms))
+        i = 0
+        for t in self.cart_terms:
+            parts[i] = t.energy_gradient(x, gl)
+            i += 1
+        g.zeroEntries()
+        ds.local_to_global_add(self._gloc, g)
+        garr = g.getArray().reshape(-1, 3)
+        qown = q.getArray(readonly=True).reshape(-1, 3)
+        self.chart.pullback(qown, garr)
+        for t in self.chart_terms:
+            parts[i] = t.energy_gradient(qown, garr)
+            i += 1
+        total = ds.mpi.allreduce(parts)
+        self.n_evals += 1
+        self.last_parts = {t.name: float(e) for t, e in zip(self.cart_terms + self.chart_terms, total)}
+        return float(total.sum())
+
+    def energy_parts(self, q: PETSc.Vec) -> dict:
+        """Global energy of each named term at ``q`` (zero for dropped terms)."""
+        g = q.duplicate()
+        self.evaluate(q, g)
+        parts = {name: 0.0 for name in ("strain", "bend", "substrate")}
+        parts.update(self.last_parts)
+        return parts
+
+    def vertex_energies(self, q: PETSc.Vec) -> dict:
+        """Per owned vertex energy shares of each term (ghost shares summed in)."""
+        ds = self.ds
+        ds.global_to_local(q, self._qloc)
+        qloc = self._qloc.getArray(readonly=True).reshape(-1, 3)
+        x = self.chart.to_cartesian(qloc, out=self._x)
+        out = {}
+        tmp = ds.create_global()
+        for name in ("strain", "bend", "substrate"):
+            term = next((t for t in self.terms if t.name == name), None)
+            if term is None:
+                out[name] = np.zeros(ds.n_owned)
+            elif term.space == "chart":
+                out[name] = term.vertex_energy(qloc[: ds.n_owned])
+            else:
+                gl = self._gloc.getArray().reshape(-1, 3)
+                gl.fill(0.0)
+                gl[:, 0] = term.vertex_energy(x)
+                tmp.zeroEntries()
+                ds.local_to_global_add(self._gloc, tmp)
+                out[name] = tmp.getArray(readonly=True).reshape(-1, 3)[:, 0].copy()
+        return out
+
+    # ---------------------------------------------------------------------------
+    def initial_state(self, restart_q: np.ndarray | None = None) -> PETSc.Vec:
+        """The planar sheet projected orthographically onto the sphere.
+
+        A seeded perturbation of amplitude ``scene.perturbation`` (uniform in
+        ``[-1, 1]`` per coordinate, drawn in global vertex order so that it does
+        not depend on the rank count) is added; ``restart_q`` replaces the
+        projection by the solver coordinates of an earlier run.
+        """
+        ds, s = self.ds, self.scene
+        X = ds.sheet.X[ds.lo:ds.hi]
+        q = self.chart.project_plane(X) if restart_q is None else np.array(restart_q[ds.lo:ds.hi])
+        if s.perturbation > 0:
+            q += s.perturbation * _global_uniform(s.seed, ds.lo, ds.hi)
+        if self.bounded:
+            q[:, 2] = np.clip(q[:, 2], -s.delta, s.delta)
+        v = ds.create_global()
+        v.getArray()[:] = q.ravel()
+        return v
+
+    def bounds(self):
+        """TAO variable bounds ``(lb, ub)``: ``-delta <= h <= delta``; None if unbounded."""
+        if not self.bounded:
+            return None
+        lb, ub = self.ds.create_global(), self.ds.create_global()
+        inf = PETSc.INFINITY
+        la, ua = lb.getArray().reshape(-1, 3), ub.getArray().reshape(-1, 3)
+        la[:, :2], ua[:, :2] = -inf, inf
+        la[:, 2], ua[:, 2] = -self.scene.delta, self.scene.delta
+        return lb, ub
+
+    def positions(self, q: PETSc.Vec) -> np.ndarray:
+        """Owned Cartesian positions, sphere centre at the origin (flat: plane z = 0)."""
+        return self.chart.absolute(self.chart.to_cartesian(q.getArray(readonly=True).reshape(-1, 3)))
+
+
+def _global_uniform(seed: int, lo: int, hi: int) -> np.ndarray:
+    """Rows ``lo:hi`` of a seeded (N, 3) uniform [-1, 1] field, without building all N.
+
+    Chunks of 4096 vertices each get their own stream, so any rank draws its
+    rows in O(hi - lo) and the field is the same for every rank count.
+    """
+    chunk = 4096
+    out = np.empty((hi - lo, 3))
+    for c in range(lo // chunk, (hi - 1) // chunk + 1 if hi > lo else lo // chunk):
+        rng = np.random.default_rng([seed, c])
+        block = rng.uniform(-1.0, 1.0, size=(chunk, 3))
+        a, b = max(lo, c * chunk), min(hi, (c + 1) * chunk)
+        out[a - lo:b - lo] = block[a - c * chunk:b - c * chunk]
+    return out

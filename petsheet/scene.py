@@ -1,0 +1,472 @@
+r"""Scene files: what a run models, validated into one typed :class:`Scene`.
+
+A scene is a TOML document.  It names the energy terms and the confinement, the
+sheet, the physical parameters and the solver settings.  Parameters come either
+as lattice constants or as the paper's dimensionless groups; each form is
+converted to the other:
+
+.. math::
+
+    Y = \frac{2k}{\sqrt 3},\quad B = \frac{\sqrt 3}{2}\kappa,\quad
+    K_\mathrm{sub} = \frac{2K}{\sqrt 3 a^2},\quad
+    \epsilon = \frac{B R^2}{Y W^4},\quad \chi = \frac{Y}{K_\mathrm{sub} R^2},
+
+with the bare energy :math:`U_\mathrm{bare} = \pi Y W^6 / (384 R^4)`, the ITFT
+wavelength :math:`\lambda = 2\pi (B/K_\mathrm{sub})^{1/4}`, the core radius
+:math:`L = 2^{4/3} (\epsilon/\chi)^{1/6} W` and the sheet thickness
+:math:`t = \sqrt{12(1-\nu^2) B / Y}` with the lattice's :math:`\nu = 1/3`.
+
+Every problem is a :class:`~petsheet.errors.PetsheetError` whose message names
+the key and the allowed range.
+"""
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import os
+from dataclasses import dataclass, field
+from typing import Any, Dict, List, Optional
+
+try:  # Python >= 3.11
+    import tomllib
+except ModuleNotFoundError:  # pragma: no cover
+    import tomli as tomllib
+
+from .errors import PetsheetError
+
+TERMS = ("strain", "bend", "substrate")
+CONFINEMENTS = ("none", "stamp")
+NU_LATTICE = 1.0 / 3.0
+
+# key -> (type, description of the allowed range); the schema of a scene document.
+_SCHEMA: Dict[str, Dict[str, Any]] = {
+    "": {
+        "name": (str, "a string"),
+        "terms": (list, f"a list drawn from {list(TERMS)}"),
+        "confinement": (str, f"one of {list(CONFINEMENTS)}"),
+        "sheet": (dict, "a table"),
+        "physics": (dict, "a table"),
+        "solver": (dict, "a table"),
+        "output": (dict, "a table"),
+    },
+    "sheet": {
+        "W": (float, "> 0, in units of a (the stencil radius)"),
+        "a": (float, "> 0 (the lattice spacing)"),
+        "mesh": (str, "a path to a triangulated sheet meshio reads"),
+        "perturbation": (float, ">= 0, in units of a"),
+        "seed": (int, ">= 0"),
+        "restart": (str, "a path to an earlier petsheet output file"),
+    },
+    "physics": {
+        "k": (float, "> 0 (spring constant)"),
+        "kappa": (float, ">= 0 (0 drops the bending term)"),
+        "epsilon": (float, "> 0 (bendability B R^2 / (Y W^4))"),
+        "K": (float, ">= 0 (0 drops the substrate term)"),
+        "chi": (float, "> 0 (confinement Y / (K_sub R^2))"),
+        "chi_inv": (float, "> 0 (1/chi)"),
+        "R": (float, "> W, or inf for a flat substrate"),
+        "W_over_R": (float, "in [0, 1); 0 means flat"),
+        "delta": (float, "> 0, in units of a (half the stamp gap)"),
+    },
+    "solver": {
+        "type": (str, "a TAO type such as bqnls, blmvm, lmvm, bncg"),
+        "gatol": (float, ">= 0, gradient 2-norm in units of k a"),
+        "grtol": (float, ">= 0"),
+        "gttol": (float, ">= 0"),
+        "paper_gtol": (float, ">= 0, sum over vertices of |dE/dx| in units of k a (0: off)"),
+        "max_it": (int, ">= 1"),
+        "max_funcs": (int, ">= 1"),
+        "history": (int, ">= 1, LMVM history size"),
+        "scale_type": (str, "one of none, scalar, diagonal"),
+        "monitor_every": (int, ">= 1 iterations"),
+        "monitor_seconds": (float, ">= 0 seconds"),
+        "options": (dict, "a table of raw PETSc options"),
+    },
+    "output": {
+        "path": (str, "an .h5 path"),
+        "xdmf": (bool, "true or false"),
+    },
+}
+
+
+@dataclass
+class SolverSettings:
+    """TAO settings; they go into the PETSc options database (command line wins)."""
+
+    type: str = "bqnls"
+    gatol: float = 1e-6
+    grtol: float = 0.0
+    gttol: float = 0.0
+    paper_gtol: float = 0.0
+    max_it: int = 1_000_000
+    max_funcs: int = 10_000_000
+    history: int = 10
+    scale_type: str = "scalar"
+    monitor_every: int = 500
+    monitor_seconds: float = 10.0
+    options: Dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class Scene:
+    """A validated scene: lattice parameters, derived groups and settings.
+
+    All lengths are in the same unit as ``a``; energies in units of ``k a^2``.
+    """
+
+    name: str = "scene"
+    terms: List[str] = field(default_factory=lambda: list(TERMS))
+    confinement: str = "none"
+    W: float = 40.0
+    a: float = 1.0
+    mesh: Optional[str] = None
+    perturbation: float = 0.0
+    seed: int = 0
+    restart: Optional[str] = None
+    k: float = 1.0
+    kappa: float = 0.0
+    K: float = 0.0
+    R: float = math.inf
+    delta: Optional[float] = None
+    solver: SolverSettings = field(default_factory=SolverSettings)
+    output: str = "petsheet.h5"
+    xdmf: bool = True
+    source: Dict[str, Any] = field(default_factory=dict, repr=False)
+
+    # --- derived moduli and groups -------------------------------------------------
+    @property
+    def flat(self) -> bool:
+        """True for a flat substrate (R = inf)."""
+        return math.isinf(self.R)
+
+    @property
+    def Y(self) -> float:
+        """Stretching modulus ``2k/sqrt(3)``."""
+        return 2.0 * self.k / math.sqrt(3.0)
+
+    @property
+    def B(self) -> float:
+        """Bending modulus ``sqrt(3) kappa / 2``."""
+        return math.sqrt(3.0) * self.kappa / 2.0
+
+    @property
+    def K_sub(self) -> float:
+        """Substrate stiffness per area ``2K/(sqrt(3) a^2)``."""
+        return 2.0 * self.K / (math.sqrt(3.0) * self.a**2)
+
+    @property
+    def epsilon(self) -> float:
+        """Bendability ``B R^2/(Y W^4)`` (inf when flat)."""
+        return self.B * self.R**2 / (self.Y * self.W**4) if not self.flat else math.inf
+
+    @property
+    def chi(self) -> float:
+        """Confinement ``Y/(K_sub R^2)`` (inf without a substrate, 0 when flat)."""
+        if self.K_sub == 0:
+            return math.inf
+        return self.Y / (self.K_sub * self.R**2)
+
+    @property
+    def U_bare(self) -> float:
+        """Bare energy ``pi Y W^6/(384 R^4)`` of the disk forced onto the sphere."""
+        return math.pi * self.Y * self.W**6 / (384.0 * self.R**4)
+
+    @property
+    def thickness(self) -> float:
+        """Sheet thickness ``sqrt(12 (1 - nu^2) B / Y)`` with nu = 1/3."""
+        return math.sqrt(12.0 * (1.0 - NU_LATTICE**2) * self.B / self.Y)
+
+    @property
+    def wavelength(self) -> float:
+        """Predicted wrinkle wavelength ``2 pi (B/K_sub)^(1/4)`` (nan without both)."""
+        if self.B <= 0 or self.K_sub <= 0:
+            return math.nan
+        return 2.0 * math.pi * (self.B / self.K_sub) ** 0.25
+
+    @property
+    def core_radius(self) -> float:
+        """Predicted unwrinkled core ``L = 2^(4/3) (epsilon/chi)^(1/6) W``."""
+        e, c = self.epsilon, self.chi
+        if not (0 < e < math.inf and 0 < c < math.inf):
+            return math.nan
+        return 2.0 ** (4.0 / 3.0) * (e / c) ** (1.0 / 6.0) * self.W
+
+    def groups(self) -> Dict[str, float]:
+        """Every parameter, lattice and dimensionless, as one flat mapping."""
+        d = {
+            "k": self.k, "kappa": self.kappa, "K": self.K, "R": self.R, "W": self.W,
+            "a": self.a, "Y": self.Y, "B": self.B, "K_sub": self.K_sub,
+            "epsilon": self.epsilon, "chi": self.chi,
+            "chi_inv": 1.0 / self.chi if self.chi not in (0.0, math.inf) else (math.inf if self.chi == 0 else 0.0),
+            "W_over_R": self.W / self.R, "U_bare": self.U_bare, "thickness": self.thickness,
+            "wavelength_itft": self.wavelength, "core_radius_itft": self.core_radius,
+        }
+        if self.delta is not None:
+            d["delta"] = self.delta
+            if not self.flat:
+                depth = self.W**2 / (2.0 * self.R)
+                d["chi_inv_stamp"] = (depth / self.delta) ** 2
+                d["epsilon_inv_stamp"] = (depth / self.thickness) ** 2 if self.thickness > 0 else math.inf
+        return d
+
+    def to_toml(self) -> str:
+        """The resolved scene as a TOML document (lattice form: it reloads exactly)."""
+        doc = {
+            "name": self.name, "terms": list(self.terms), "confinement": self.confinement,
+            "sheet": {k: v for k, v in (("W", self.W), ("a", self.a), ("mesh", self.mesh),
+                      ("perturbation", self.perturbation), ("seed", self.seed),
+                      ("restart", self.restart)) if v is not None},
+            "physics": {k: v for k, v in (("k", self.k), ("kappa", self.kappa), ("K", self.K),
+                        ("R", self.R), ("delta", self.delta)) if v is not None},
+            "solver": dataclasses.asdict(self.solver),
+            "output": {"path": self.output, "xdmf": self.xdmf},
+        }
+        return dumps_toml(doc)
+
+
+# --------------------------------------------------------------------------------------
+def _fail(msg: str):
+    raise PetsheetError(f"scene: {msg}")
+
+
+def _check_keys(table: dict, section: str):
+    allowed = _SCHEMA[section]
+    for key, value in table.items():
+        where = f"{section}.{key}" if section else key
+        if key not in allowed:
+            close = difflib.get_close_matches(key, list(allowed), n=1, cutoff=0.6)
+            if not close:  # a key placed in the wrong table is a common slip
+                for sec, keys in _SCHEMA.items():
+                    if sec and key in keys:
+                        close = [f"{sec}.{key}"]
+            hint = f" (did you mean '{close[0]}'?)" if close else f" (allowed: {', '.join(allowed)})"
+            _fail(f"unknown key '{where}'{hint}")
+        typ, desc = allowed[key]
+        ok = (isinstance(value, (int, float)) and not isinstance(value, bool)) if typ is float else (
+            isinstance(value, int) and not isinstance(value, bool)) if typ is int else isinstance(value, typ)
+        if not ok:
+            _fail(f"'{where}' = {value!r} has the wrong type: must be {desc}")
+        if typ is float and math.isnan(value):
+            _fail(f"'{where}' is nan: must be {desc}")
+
+
+def _positive(where: str, value, desc: str, allow_zero=False, allow_inf=False):
+    if value is None:
+        return
+    bad = value < 0 or (value == 0 and not allow_zero) or (math.isinf(value) and not allow_inf)
+    if bad:
+        _fail(f"'{where}' = {value!r} is out of range: must be {desc}")
+
+
+def parse_scene(text: str, overrides: Optional[List[str]] = None, origin: str = "scene") -> Scene:
+    """Parse and validate a scene document.
+
+    Parameters
+    ----------
+    text : str
+        The TOML document.
+    overrides : list of str, optional
+        ``section.key=value`` strings (``--set``); values are TOML literals or bare strings.
+    origin : str
+        Where the text came from, for messages.
+    """
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise PetsheetError(f"{origin}: malformed TOML: {exc}") from None
+    for item in overrides or []:
+        apply_override(doc, item)
+    return build_scene(doc)
+
+
+def apply_override(doc: dict, item: str):
+    """Apply one ``section.key=value`` override to a raw scene document."""
+    if "=" not in item:
+        raise PetsheetError(f"--set {item!r}: expected key=value")
+    key, _, raw = item.partition("=")
+    key = key.strip()
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    parts = key.split(".")
+    if not all(parts):
+        raise PetsheetError(f"--set {item!r}: bad key {key!r}")
+    table = doc
+    for p in parts[:-1]:
+        table = table.setdefault(p, {})
+        if not isinstance(table, dict):
+            raise PetsheetError(f"--set {item!r}: '{p}' is not a table")
+    table[parts[-1]] = value
+
+
+def build_scene(doc: dict) -> Scene:
+    """Validate a raw scene mapping into a :class:`Scene`."""
+    if not isinstance(doc, dict):
+        _fail("the document must be a table")
+    _check_keys(doc, "")
+    for sec in ("sheet", "physics", "solver", "output"):
+        _check_keys(doc.get(sec, {}), sec)
+    sheet, phys = doc.get("sheet", {}), doc.get("physics", {})
+    solver_doc, out = doc.get("solver", {}), doc.get("output", {})
+
+    s = Scene(source=doc)
+    s.name = doc.get("name", "scene")
+    terms = doc.get("terms", list(TERMS))
+    for t in terms:
+        if t not in TERMS:
+            close = difflib.get_close_matches(str(t), TERMS, n=1)
+            hint = f" (did you mean '{close[0]}'?)" if close else ""
+            _fail(f"'terms' has unknown term {t!r}{hint}: must be drawn from {list(TERMS)}")
+    if len(set(terms)) != len(terms):
+        _fail(f"'terms' = {terms!r} names a term twice")
+    s.terms = list(terms)
+    s.confinement = doc.get("confinement", "none")
+    if s.confinement not in CONFINEMENTS:
+        _fail(f"'confinement' = {s.confinement!r} is invalid: must be one of {list(CONFINEMENTS)}")
+
+    s.a = float(sheet.get("a", 1.0))
+    _positive("sheet.a", s.a, _SCHEMA["sheet"]["a"][1])
+    s.mesh = sheet.get("mesh") or None
+    s.W = float(sheet.get("W", 40.0 * s.a))
+    _positive("sheet.W", s.W, _SCHEMA["sheet"]["W"][1])
+    if s.mesh is None and s.a > s.W:
+        _fail(f"'sheet.a' = {s.a!r} is out of range: the lattice spacing must not exceed sheet.W = {s.W!r}")
+    s.perturbation = float(sheet.get("perturbation", 0.0))
+    _positive("sheet.perturbation", s.perturbation, ">= 0", allow_zero=True)
+    s.seed = int(sheet.get("seed", 0))
+    if s.seed < 0:
+        _fail(f"'sheet.seed' = {s.seed} is out of range: must be >= 0")
+    s.restart = sheet.get("restart") or None
+
+    # Parameters: each pair accepts one form, lattice or dimensionless.
+    for a_key, b_keys in (("R", ("W_over_R",)), ("kappa", ("epsilon",)), ("K", ("chi", "chi_inv"))):
+        given = [k for k in (a_key,) + b_keys if k in phys]
+        if len(given) > 1:
+            _fail(f"'physics' gives both {' and '.join(given)}: give one form only")
+    s.k = float(phys.get("k", 1.0))
+    _positive("physics.k", s.k, _SCHEMA["physics"]["k"][1])
+    if "R" in phys:
+        s.R = float(phys["R"])
+        if not (s.R > 0):
+            _fail(f"'physics.R' = {s.R!r} is out of range: must be {_SCHEMA['physics']['R'][1]}")
+    elif "W_over_R" in phys:
+        wr = float(phys["W_over_R"])
+        if not (0 <= wr < 1):
+            _fail(f"'physics.W_over_R' = {wr!r} is out of range: must be in [0, 1)")
+        s.R = s.W / wr if wr > 0 else math.inf
+    if s.R <= s.W:
+        _fail(f"'physics.R' = {s.R!r} is out of range: must be > W = {s.W!r} (W >= R is not a cap)")
+    Y = 2.0 * s.k / math.sqrt(3.0)
+    if "epsilon" in phys:
+        eps = float(phys["epsilon"])
+        _positive("physics.epsilon", eps, _SCHEMA["physics"]["epsilon"][1])
+        if s.flat:
+            _fail("'physics.epsilon' needs a finite R: give kappa for a flat substrate")
+        B = eps * Y * s.W**4 / s.R**2
+        s.kappa = 2.0 * B / math.sqrt(3.0)
+    else:
+        s.kappa = float(phys.get("kappa", 0.0))
+        _positive("physics.kappa", s.kappa, _SCHEMA["physics"]["kappa"][1], allow_zero=True)
+    if "chi" in phys or "chi_inv" in phys:
+        key = "chi" if "chi" in phys else "chi_inv"
+        val = float(phys[key])
+        _positive(f"physics.{key}", val, _SCHEMA["physics"][key][1])
+        if s.flat:
+            _fail(f"'physics.{key}' needs a finite R: give K for a flat substrate")
+        chi = val if key == "chi" else 1.0 / val
+        K_sub = Y / (chi * s.R**2)
+        s.K = math.sqrt(3.0) * s.a**2 * K_sub / 2.0
+    else:
+        s.K = float(phys.get("K", 0.0))
+        _positive("physics.K", s.K, _SCHEMA["physics"]["K"][1], allow_zero=True)
+    if "delta" in phys:
+        s.delta = float(phys["delta"])
+        _positive("physics.delta", s.delta, _SCHEMA["physics"]["delta"][1])
+    if s.confinement == "stamp" and s.delta is None:
+        _fail("'physics.delta' is required for confinement = 'stamp' (must be > 0)")
+    if s.confinement != "stamp" and s.delta is not None:
+        _fail("'physics.delta' is given but confinement is not 'stamp'")
+    if "substrate" in s.terms and s.confinement == "stamp":
+        pass  # a Winkler bed inside a stamp is allowed, if unusual
+
+    st = SolverSettings()
+    for key, value in solver_doc.items():
+        setattr(st, key, dict(value) if key == "options" else value)
+    for key in ("gatol", "grtol", "gttol", "paper_gtol", "monitor_seconds"):
+        _positive(f"solver.{key}", float(getattr(st, key)), _SCHEMA["solver"][key][1], allow_zero=True)
+    for key in ("max_it", "max_funcs", "history", "monitor_every"):
+        if getattr(st, key) < 1:
+            _fail(f"'solver.{key}' = {getattr(st, key)!r} is out of range: must be >= 1")
+    if st.scale_type not in ("none", "scalar", "diagonal"):
+        _fail(f"'solver.scale_type' = {st.scale_type!r} is invalid: must be one of none, scalar, diagonal")
+    for key, value in st.options.items():
+        if not isinstance(value, (str, int, float, bool)):
+            _fail(f"'solver.options.{key}' = {value!r} has the wrong type: must be a string, number or boolean")
+    s.solver = st
+    s.output = out.get("path", "petsheet.h5")
+    s.xdmf = bool(out.get("xdmf", True))
+    return s
+
+
+def load_scene(path: str, overrides: Optional[List[str]] = None) -> Scene:
+    """Read and validate a scene file."""
+    try:
+        with open(path, "rb") as fh:
+            raw = fh.read()
+    except OSError as exc:
+        raise PetsheetError(f"cannot read scene {path!r}: {exc.strerror}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise PetsheetError(f"{path}: not a UTF-8 text file") from None
+    scene = parse_scene(text, overrides, origin=path)
+    base = os.path.dirname(os.path.abspath(path))
+    for attr in ("mesh", "restart"):  # paths in a scene are relative to the scene file
+        p = getattr(scene, attr)
+        if p and not os.path.isabs(p) and not os.path.exists(p):
+            setattr(scene, attr, os.path.join(base, p))
+    return scene
+
+
+def default_scene_text() -> str:
+    """The embedded default scene (a small Winkler sheet that wrinkles)."""
+    from importlib import resources
+
+    return resources.files("petsheet").joinpath("data/default.toml").read_text()
+
+
+# --------------------------------------------------------------------------------------
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        if math.isnan(v):
+            return "nan"
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items()) + "}"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def _toml_key(k: str) -> str:
+    return k if k.replace("_", "").replace("-", "").isalnum() else _toml_value(k)
+
+
+def dumps_toml(doc: dict) -> str:
+    """Write a two-level mapping (scalars, then tables of scalars) as TOML."""
+    lines = [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in doc.items() if not isinstance(v, dict)]
+    for k, v in doc.items():
+        if isinstance(v, dict):
+            lines.append(f"\n[{_toml_key(k)}]")
+            lines += [f"{_toml_key(kk)} = {_toml_value(vv)}" for kk, vv in v.items() if vv is not None]
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,200 @@
+r"""The sheet: reference positions, bonds, triangles and hinges.
+
+The Seung--Nelson sheet is an equitriangular lattice of spacing :math:`a` cut by
+the disk :math:`|X| \le W`, with one vertex at the centre.  Vertex
+:math:`(i, j)` (axial indices) sits at
+
+.. math::  X = a\,(i + j/2), \qquad Y = a\,\tfrac{\sqrt 3}{2}\, j .
+
+Vertices are numbered row by row (``j`` then ``i``): this *global vertex order*
+is cache-friendly, is the order of every output file and does not depend on the
+number of ranks.  Triangles are all counter-clockwise in the reference plane.
+A bond is an edge; a hinge is a pair of triangles that share an edge, and the
+bending energy of the sheet sums over hinges.
+
+Any planar triangulation that meshio reads can replace the lattice; its rest
+lengths are then the reference edge lengths.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import PetsheetError
+
+
+@dataclass
+class Sheet:
+    """Topology and reference geometry of a sheet, in global vertex order.
+
+    Attributes
+    ----------
+    X : (N, 2) float array
+        Reference (planar) positions.
+    triangles : (T, 3) int array
+        Counter-clockwise vertex triples.
+    bonds : (M, 2) int array
+        Edges ``(lo, hi)`` with ``lo < hi``, sorted.
+    rest : (M,) float array
+        Rest length of every bond.
+    hinges : (H, 2) int array
+        Triangle pairs sharing an edge.
+    hinge_edges : (H, 2) int array
+        The shared edge ``(lo, hi)`` of every hinge.
+    W, a : float
+        Radius of the sheet and lattice spacing (mean rest length for meshes).
+    """
+
+    X: np.ndarray
+    triangles: np.ndarray
+    bonds: np.ndarray
+    rest: np.ndarray
+    hinges: np.ndarray
+    hinge_edges: np.ndarray
+    W: float
+    a: float
+
+    @property
+    def n_vertices(self) -> int:
+        return len(self.X)
+
+
+def lattice_vertices(W: float, a: float = 1.0):
+    """Axial indices and positions of the lattice vertices with ``|X| <= W``.
+
+    Returns ``(ij, X)`` in global (row-major) order.
+    """
+    h = a * math.sqrt(3.0) / 2.0
+    J = int(math.floor(W / h + 1e-9))
+    j = np.arange(-J, J + 1)
+    imax = int(math.ceil(W / a + J / 2.0)) + 1
+    i = np.arange(-imax, imax + 1)
+    jj, ii = np.meshgrid(j, i, indexing="ij")
+    x = a * (ii + 0.5 * jj)
+    y = h * jj
+    # A relative tolerance keeps vertices that lie on the circle up to rounding.
+    inside = x * x + y * y <= W * W * (1.0 + 1e-12)
+    ij = np.stack([ii[inside], jj[inside]], axis=1)
+    X = np.stack([x[inside], y[inside]], axis=1)
+    return ij, X
+
+
+def build_lattice(W: float, a: float = 1.0) -> Sheet:
+    """The equitriangular lattice cut by the disk of radius ``W`` (vectorised)."""
+    if not (W > 0 and a > 0):
+        raise PetsheetError(f"lattice: need W > 0 and a > 0, got W={W}, a={a}")
+    ij, X = lattice_vertices(W, a)
+    n = len(X)
+    i0, j0 = ij.min(axis=0)
+    ni, nj = ij.max(axis=0) - ij.min(axis=0) + 3
+    index = np.full((nj, ni), -1, dtype=np.int64)
+    index[ij[:, 1] - j0, ij[:, 0] - i0] = np.arange(n)
+
+    def at(di, dj):
+        return index[ij[:, 1] - j0 + dj, ij[:, 0] - i0 + di]
+
+    v = np.arange(n)
+    right, up, upright = at(1, 0), at(0, 1), at(1, 1)
+    # Up triangle (i,j),(i+1,j),(i,j+1); down triangle (i+1,j),(i+1,j+1),(i,j+1).
+    tri_up = np.stack([v, right, up], axis=1)
+    tri_dn = np.stack([right, upright, up], axis=1)
+    both = np.stack([tri_up, tri_dn], axis=1).reshape(-1, 3)
+    triangles = both[(both >= 0).all(axis=1)]
+    return from_triangles(X, triangles, W=W, a=a, uniform_rest=a)
+
+
+def from_triangles(X, triangles, W=None, a=None, uniform_rest=None) -> Sheet:
+    """Build bonds and hinges of any planar triangulation (vectorised).
+
+    Parameters
+    ----------
+    X : (N, 2) array
+        Reference positions.
+    triangles : (T, 3) int array
+        Vertex triples; they are reoriented counter-clockwise.
+    uniform_rest : float, optional
+        Rest length of every bond (the lattice); else the reference lengths.
+    """
+    X = np.ascontiguousarray(X, dtype=float)
+    tri = np.ascontiguousarray(triangles, dtype=np.int64)
+    n = len(X)
+    if tri.ndim != 2 or tri.shape[1] != 3 or len(tri) == 0:
+        raise PetsheetError("mesh: needs at least one triangle")
+    if tri.min() < 0 or tri.max() >= n:
+        raise PetsheetError("mesh: a triangle refers to a vertex that does not exist")
+    e1 = X[tri[:, 1]] - X[tri[:, 0]]
+    e2 = X[tri[:, 2]] - X[tri[:, 0]]
+    area2 = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    scale = np.maximum(np.einsum("ij,ij->i", e1, e1), np.einsum("ij,ij->i", e2, e2))
+    degenerate = np.abs(area2) <= 1e-10 * scale
+    if degenerate.any():
+        t = int(np.flatnonzero(degenerate)[0])
+        raise PetsheetError(f"mesh: triangle {t} (vertices {tri[t].tolist()}) has zero area")
+    flip = area2 < 0
+    tri[flip] = tri[flip][:, [0, 2, 1]]
+
+    # Every directed edge once; an interior edge appears in two triangles.
+    a_, b_ = tri[:, [0, 1, 2]].ravel(), tri[:, [1, 2, 0]].ravel()
+    lo, hi = np.minimum(a_, b_), np.maximum(a_, b_)
+    key = lo * n + hi
+    order = np.argsort(key, kind="stable")
+    key_s = key[order]
+    first = np.ones(len(key_s), dtype=bool)
+    first[1:] = key_s[1:] != key_s[:-1]
+    starts = np.flatnonzero(first)
+    counts = np.diff(np.append(starts, len(key_s)))
+    if counts.max() > 2:
+        raise PetsheetError("mesh: an edge is shared by more than two triangles (not a sheet)")
+    bonds = np.stack([lo[order][starts], hi[order][starts]], axis=1)
+    pair = starts[counts == 2]
+    ta, tb = order[pair] // 3, order[pair + 1] // 3
+    # Consistent orientation: the two triangles run the shared edge in opposite senses.
+    if np.any(a_[order[pair]] == a_[order[pair + 1]]):
+        raise PetsheetError("mesh: triangles are not consistently orientable")
+    hinges = np.stack([np.minimum(ta, tb), np.maximum(ta, tb)], axis=1)
+    hinge_edges = bonds[counts == 2]
+    used = np.zeros(n, dtype=bool)
+    used[tri.ravel()] = True
+    if not used.all():
+        raise PetsheetError(f"mesh: {int((~used).sum())} vertices belong to no triangle")
+    d = X[bonds[:, 1]] - X[bonds[:, 0]]
+    if uniform_rest is not None:
+        rest = np.full(len(bonds), float(uniform_rest))
+    else:
+        rest = np.sqrt(np.einsum("ij,ij->i", d, d))
+    if W is None:
+        W = float(np.sqrt(np.einsum("ij,ij->i", X, X)).max())
+    if a is None:
+        a = float(rest.mean())
+    return Sheet(X=X, triangles=tri, bonds=bonds, rest=rest, hinges=hinges,
+                 hinge_edges=hinge_edges, W=float(W), a=float(a))
+
+
+def read_mesh(path: str) -> Sheet:
+    """Read a planar triangulated sheet with meshio, centred on its centroid."""
+    import meshio
+
+    try:
+        mesh = meshio.read(path)
+    except Exception as exc:  # meshio raises many types; all mean "not readable"
+        raise PetsheetError(f"mesh {path!r}: cannot read: {exc}") from None
+    tris = [c.data for c in mesh.cells if c.type == "triangle"]
+    if not tris:
+        raise PetsheetError(f"mesh {path!r}: has no triangles")
+    pts = np.asarray(mesh.points, dtype=float)
+    if pts.shape[1] == 3:
+        z = pts[:, 2]
+        if np.ptp(z) > 1e-9 * max(1.0, np.ptp(pts[:, :2])):
+            raise PetsheetError(f"mesh {path!r}: the reference sheet must be planar (z = const)")
+        pts = pts[:, :2]
+    pts = pts - pts.mean(axis=0)
+    return from_triangles(pts, np.concatenate(tris))
+
+
+def check_orientation(sheet: Sheet) -> np.ndarray:
+    """Signed doubled areas of all triangles in the reference plane (all > 0)."""
+    X, t = sheet.X, sheet.triangles
+    e1, e2 = X[t[:, 1]] - X[t[:, 0]], X[t[:, 2]] - X[t[:, 0]]
+    return e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]

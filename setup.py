@@ -1,0 +1,12 @@
+"""Build the compiled energy kernel (a plain C shared object loaded by ctypes)."""
+from setuptools import Extension, setup
+
+setup(
+    ext_modules=[
+        Extension(
+            "petsheet._ckernel",
+            sources=["petsheet/_ckernel.c"],
+            extra_compile_args=["-O3", "-std=c99", "-fno-math-errno"],
+        )
+    ]
+)
