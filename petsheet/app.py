@@ -1,0 +1,104 @@
+"""Run a scene end to end: sheet -> distributed mesh -> problem -> TAO -> HDF5.
+
+This is the one place where the stages meet; each stage knows nothing of the
+ones after it.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+from .errors import PetsheetError
+from .log import get_logger
+
+log = get_logger(__name__)
+
+
+def build_sheet(scene):
+    """The scene's sheet: the lattice, or the meshio file it names."""
+    from .sheet import build_lattice, read_mesh
+
+    if scene.mesh:
+        sheet = read_mesh(scene.mesh)
+        if not math.isinf(scene.R) and sheet.W >= scene.R:
+            raise PetsheetError(f"mesh {scene.mesh!r}: radius {sheet.W:g} must be < R = {scene.R:g}")
+        return sheet
+    return build_lattice(scene.W, scene.a)
+
+
+def describe(scene) -> list:
+    """Lines reporting both parameter forms and the ITFT predictions."""
+    g = scene.groups()
+    lines = [
+        f"scene '{scene.name}': terms {', '.join(scene.terms)}; confinement {scene.confinement}",
+        f"lattice: k = {g['k']:.6g}, kappa = {g['kappa']:.6g}, K = {g['K']:.6g}, R = {g['R']:.6g}, "
+        f"W = {g['W']:.6g}, a = {g['a']:.6g}" + (f", delta = {g['delta']:.6g}" if "delta" in g else ""),
+        f"moduli: Y = {g['Y']:.6g}, B = {g['B']:.6g}, K_sub = {g['K_sub']:.6g}, t = {g['thickness']:.6g}",
+        f"groups: epsilon = {g['epsilon']:.6g}, chi = {g['chi']:.6g} (chi^-1 = {g['chi_inv']:.6g}), "
+        f"epsilon/chi = {g['epsilon'] / g['chi'] if 0 < g['chi'] < math.inf else math.nan:.6g}, "
+        f"W/R = {g['W_over_R']:.6g}, U_bare = {g['U_bare']:.6g}",
+    ]
+    if "chi_inv_stamp" in g:
+        lines.append(f"stamp: chi^-1 = ((W^2/2R)/delta)^2 = {g['chi_inv_stamp']:.6g}, "
+                     f"epsilon^-1 = ((W^2/2R)/t)^2 = {g['epsilon_inv_stamp']:.6g}")
+    lam, L = scene.wavelength, scene.core_radius
+    if not math.isnan(lam):
+        lines.append(f"ITFT: lambda = 2 pi (B/K_sub)^(1/4) = {lam:.4g} a (lambda/a = {lam / scene.a:.3g}), "
+                     f"L = 2^(4/3) (epsilon/chi)^(1/6) W = {L:.4g} (L/W = {L / scene.W:.3g})")
+    return lines
+
+
+def resolution_warning(scene):
+    """A warning when the lattice cannot resolve the predicted wavelength (lambda/a < 10)."""
+    lam = scene.wavelength
+    if not math.isnan(lam) and lam / scene.a < 10:
+        return (f"warning: the lattice cannot resolve the predicted wavelength: lambda/a = "
+                f"{lam / scene.a:.3g} < 10 (the paper asks for lambda/a >~ 10)")
+    return None
+
+
+def solve_scene(scene, comm=None, output=None, restart=None, backend="auto", write=True):
+    """Minimise a scene and write its result.
+
+    Returns ``(result, totals, problem, q)``.
+    """
+    from petsc4py import PETSc
+
+    from .dmesh import DistributedSheet
+    from .minimizer import Minimizer
+    from .output import check_writable, read_state, write_result
+    from .problem import Problem
+
+    comm = comm if comm is not None else PETSc.COMM_WORLD
+    mpi = comm.tompi4py()
+    output = output or scene.output
+    if write:
+        check_writable(output, mpi)
+    for line in describe(scene):
+        log.info("%s", line)
+    warn = resolution_warning(scene)
+    if warn:
+        log.warning("%s", warn)
+    t0 = time.perf_counter()
+    sheet = build_sheet(scene)
+    restart = restart or scene.restart
+    q_restart = read_state(restart, sheet.n_vertices, scene.R) if restart else None
+    ds = DistributedSheet(sheet, comm)
+    problem = Problem(scene, ds, backend=backend)
+    log.info("sheet: %d vertices, %d triangles, %d bonds, %d hinges on %d ranks (balance %.4f); "
+             "set-up %.2f s", sheet.n_vertices, len(sheet.triangles), len(sheet.bonds),
+             len(sheet.hinges), mpi.size, ds.balance(), time.perf_counter() - t0)
+    q = problem.initial_state(q_restart)
+    try:
+        minimizer = Minimizer(problem, scene.solver)
+    except PETSc.Error as exc:
+        raise PetsheetError(f"bad solver settings or PETSc options: {exc}") from None
+    result = minimizer.solve(q)
+    totals = None
+    if write:
+        totals = write_result(output, scene, problem, q, result, {"tao_type": minimizer.ttype},
+                              xdmf=scene.xdmf)
+        log.info("energies: " + ", ".join(f"{k} = {v:.10g}" for k, v in totals.items()))
+        log.info("wrote %s", output)
+    minimizer.destroy()
+    return result, totals, problem, q

@@ -1,0 +1,255 @@
+"""HDF5 output: one schema (``docs/hdf5.md``), written in parallel, atomically.
+
+Every rank writes the rows of the vertices it owns, a contiguous slab of the
+global vertex order, through h5py's ``mpio`` driver when h5py is built with MPI
+(Debian's python3-h5py-mpi under mpirun).  Without it, one rank writes directly
+and several ranks fall back to gathering on rank 0 (logged).  The file is
+written to a temporary name and renamed when complete, so a file on disk is
+always whole.  An XDMF sidecar lets ParaView open the mesh.
+"""
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+
+from . import __version__
+from .errors import PetsheetError
+from .log import get_logger
+
+log = get_logger(__name__)
+SCHEMA_VERSION = 1
+PARTS = ("strain", "bend", "substrate")
+
+
+def h5py_parallel() -> bool:
+    """True when h5py can write one file from many ranks (mpio driver)."""
+    import h5py
+
+    return bool(h5py.get_config().mpi)
+
+
+def check_writable(path: str, comm) -> None:
+    """Raise PetsheetError on every rank if ``path`` cannot be written (before solving)."""
+    err = None
+    if comm.rank == 0:
+        d = os.path.dirname(os.path.abspath(path)) or "."
+        if not os.path.isdir(d):
+            err = f"output {path!r}: directory {d!r} does not exist"
+        elif os.path.isdir(path):
+            err = f"output {path!r}: is a directory"
+        elif not os.access(d, os.W_OK) or (os.path.exists(path) and not os.access(path, os.W_OK)):
+            err = f"output {path!r}: not writable"
+    err = comm.bcast(err, root=0)
+    if err:
+        raise PetsheetError(err)
+
+
+class Writer:
+    """Write one petsheet result file collectively.
+
+    Parameters
+    ----------
+    path : str
+        Final file name; the data goes to ``path + '.tmp'`` until :meth:`close`.
+    comm : mpi4py communicator
+    """
+
+    def __init__(self, path: str, comm):
+        import h5py
+
+        self.path, self.comm = path, comm
+        self.tmp = comm.bcast(f"{path}.tmp{os.getpid()}" if comm.rank == 0 else None, root=0)
+        self.parallel = comm.size > 1 and h5py_parallel()
+        self.gather = comm.size > 1 and not self.parallel
+        if self.gather:
+            log.info("h5py has no MPI support here: gathering the output on rank 0")
+        if self.parallel:
+            self.f = h5py.File(self.tmp, "w", driver="mpio", comm=comm)
+        elif comm.rank == 0:
+            self.f = h5py.File(self.tmp, "w")
+        else:
+            self.f = None
+
+    # Collective helpers -------------------------------------------------------------
+    def attrs(self, where: str, values: dict):
+        """Set attributes (identical on all ranks) of a group."""
+        if self.f is None:
+            return
+        g = self.f.require_group(where) if where != "/" else self.f
+        for k, v in values.items():
+            g.attrs[k] = v
+
+    def slab(self, name: str, local: np.ndarray, start: int, total: int, attrs=None):
+        """A dataset of ``total`` rows; this rank's rows go to ``[start, start + len)``."""
+        local = np.ascontiguousarray(local)
+        if self.gather:
+            parts = self.comm.gather((start, local), root=0)
+            if self.comm.rank == 0:
+                full = np.empty((total,) + local.shape[1:], dtype=local.dtype)
+                for s0, p in parts:
+                    full[s0:s0 + len(p)] = p
+                self._write(name, full, attrs)
+            return
+        if self.f is None:
+            return
+        dset = self.f.create_dataset(name, shape=(total,) + local.shape[1:], dtype=local.dtype)
+        if len(local):
+            dset[start:start + len(local)] = local
+        for k, v in (attrs or {}).items():
+            dset.attrs[k] = v
+
+    def whole(self, name: str, data: np.ndarray, attrs=None):
+        """A dataset that every rank holds identically (rank 0 writes it)."""
+        data = np.asarray(data)
+        if self.f is None:
+            return
+        if self.parallel:
+            dset = self.f.create_dataset(name, shape=data.shape, dtype=data.dtype)
+            if self.comm.rank == 0 and data.size:
+                dset[...] = data
+            for k, v in (attrs or {}).items():
+                dset.attrs[k] = v
+        else:
+            self._write(name, data, attrs)
+
+    def _write(self, name, data, attrs):
+        dset = self.f.create_dataset(name, data=data)
+        for k, v in (attrs or {}).items():
+            dset.attrs[k] = v
+
+    def close(self):
+        """Close and atomically rename the file into place."""
+        if self.f is not None:
+            self.f.close()
+        self.comm.Barrier()
+        if self.comm.rank == 0:
+            os.replace(self.tmp, self.path)
+        self.comm.Barrier()
+
+
+def write_result(path, scene, problem, q, result, extra_attrs=None, xdmf=True):
+    """Write a complete result file for the state ``q`` (collective).
+
+    Parameters
+    ----------
+    path : str
+    scene : Scene
+    problem : Problem
+    q : PETSc.Vec
+        Solver coordinates of the owned vertices.
+    result : Result or None
+        What the minimizer reported (None: an unsolved state).
+    """
+    ds = problem.ds
+    comm = ds.mpi
+    sheet = ds.sheet
+    lo, hi, N = ds.lo, ds.hi, ds.n_global
+    parts = problem.energy_parts(q)
+    vparts = problem.vertex_energies(q)
+    qa = q.getArray(readonly=True).reshape(-1, 3)
+    x = problem.positions(q)
+    g = ds.create_global()
+    problem.evaluate(q, g)
+    reaction = np.zeros(hi - lo)
+    if problem.bounded:
+        # Reaction of the shells on the sheet (KKT multiplier of the bound on h):
+        # the radial energy gradient at an active bound, >0 from below, <0 from above.
+        gh = g.getArray(readonly=True).reshape(-1, 3)[:, 2]
+        tol = 1e-12 * max(1.0, scene.delta)
+        bottom = (qa[:, 2] <= -scene.delta + tol) & (gh > 0)
+        top = (qa[:, 2] >= scene.delta - tol) & (gh < 0)
+        reaction[bottom | top] = gh[bottom | top]
+        contact, contact_kind = reaction, "stamp_reaction"
+    else:
+        contact, contact_kind = vparts["substrate"], "winkler_energy"
+
+    w = Writer(path, comm)
+    status = result.status if result is not None else "initial"
+    root = {
+        "petsheet_version": __version__, "schema_version": SCHEMA_VERSION,
+        "scene": scene.to_toml(), "nprocs": comm.size, "status": status,
+        "reason": result.reason if result is not None else "",
+        "iterations": result.iterations if result is not None else 0,
+        "function_evaluations": result.n_evals if result is not None else 0,
+        "wall_time": comm.bcast(result.wall if result is not None else 0.0, root=0),
+        "tao_type": extra_attrs.pop("tao_type", "") if extra_attrs else "",
+        "created": comm.bcast(time.strftime("%Y-%m-%dT%H:%M:%S%z") if comm.rank == 0 else None, root=0),
+        "n_vertices": N, "confinement": scene.confinement, "terms": ",".join(t.name for t in problem.terms),
+    }
+    root.update(extra_attrs or {})
+    w.attrs("/", root)
+    w.attrs("parameters", {k: float(v) for k, v in scene.groups().items()})
+    w.slab("sheet/reference_positions", sheet.X[lo:hi], lo, N)
+    T = len(sheet.triangles)
+    t0, t1 = (T * comm.rank) // comm.size, (T * (comm.rank + 1)) // comm.size
+    w.slab("sheet/triangles", sheet.triangles[t0:t1].astype(np.int64), t0, T)
+    w.slab("state/q", qa, lo, N, {"columns": "u, v, h (gnomonic coordinates, radial offset)"})
+    w.slab("state/positions", x, lo, N, {"frame": "sphere centre at the origin" if not problem.chart.flat
+                                          else "substrate plane z = 0"})
+    w.slab("state/deflection", qa[:, 2].copy(), lo, N, {"definition": "|x| - R (flat: z)"})
+    w.slab("vertex/strain", vparts["strain"], lo, N)
+    w.slab("vertex/bend", vparts["bend"], lo, N)
+    w.slab("vertex/contact", contact, lo, N, {"kind": contact_kind})
+    w.slab("vertex/gradient", g.getArray(readonly=True).reshape(-1, 3).copy(), lo, N,
+           {"columns": "dE/du, dE/dv, dE/dh"})
+    totals = dict(parts)
+    totals["total"] = float(sum(parts.values()))
+    if problem.bounded:
+        totals["reaction_bottom"] = float(comm.allreduce(reaction[reaction > 0].sum()))
+        totals["reaction_top"] = float(comm.allreduce(reaction[reaction < 0].sum()))
+    w.attrs("energy", totals)
+    # Per-rank table: owned vertices and the energies of owned elements.
+    local = np.array([comm.rank, ds.n_owned, vparts["strain"].sum(), vparts["bend"].sum(),
+                      float(contact.sum())])
+    table = np.array(comm.allgather(local))
+    w.whole("ranks", table, {"columns": "rank, n_owned, strain, bend, contact"})
+    hist = result.history if result is not None else np.zeros((0, 4))
+    w.whole("history", hist, {"columns": "iteration, energy, gnorm, time"})
+    w.close()
+    if xdmf and comm.rank == 0:
+        write_xdmf(path, N, T)
+    return totals
+
+
+def write_xdmf(path: str, n_vertices: int, n_triangles: int):
+    """An XDMF sidecar (``path`` with .xdmf) so that ParaView opens the result."""
+    name = os.path.basename(path)
+    attrs = "".join(
+        f'<Attribute Name="{a}" Center="Node"><DataItem Dimensions="{n_vertices}" '
+        f'Format="HDF" NumberType="Float" Precision="8">{name}:/{d}</DataItem></Attribute>'
+        for a, d in (("deflection", "state/deflection"), ("strain", "vertex/strain"),
+                     ("bend", "vertex/bend"), ("contact", "vertex/contact")))
+    text = f"""<?xml version="1.0" ?>
+<Xdmf Version="3.0"><Domain><Grid Name="sheet" GridType="Uniform">
+<Topology TopologyType="Triangle" NumberOfElements="{n_triangles}">
+<DataItem Dimensions="{n_triangles} 3" Format="HDF" NumberType="Int" Precision="8">{name}:/sheet/triangles</DataItem>
+</Topology>
+<Geometry GeometryType="XYZ">
+<DataItem Dimensions="{n_vertices} 3" Format="HDF" NumberType="Float" Precision="8">{name}:/state/positions</DataItem>
+</Geometry>
+{attrs}
+</Grid></Domain></Xdmf>
+"""
+    with open(os.path.splitext(path)[0] + ".xdmf", "w") as fh:
+        fh.write(text)
+
+
+def read_state(path: str, n_vertices: int, R: float):
+    """Solver coordinates ``q`` (N, 3) stored in an earlier result (for restarts)."""
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            if "schema_version" not in f.attrs or "state/q" not in f:
+                raise PetsheetError(f"restart {path!r}: not a petsheet result file")
+            q = f["state/q"][...]
+            old_R = float(f["parameters"].attrs["R"])
+    except OSError as exc:
+        raise PetsheetError(f"restart {path!r}: cannot read HDF5: {exc}") from None
+    if q.shape != (n_vertices, 3):
+        raise PetsheetError(f"restart {path!r}: has {q.shape[0]} vertices, the scene has {n_vertices}")
+    if old_R != R:
+        raise PetsheetError(f"restart {path!r}: was solved at R = {old_R}, the scene has R = {R}")
+    return q
