@@ -1,0 +1,44 @@
+"""Shared fixtures: small scenes and solves, on one rank (MPI tests spawn mpirun)."""
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("PETSC_DIR", "/usr/lib/petscdir/petsc3.18/x86_64-linux-gnu-real")
+os.environ.setdefault("OMPI_ALLOW_RUN_AS_ROOT", "1")
+os.environ.setdefault("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def scene_from(text, **over):
+    from petsheet.scene import parse_scene
+
+    return parse_scene(text, [f"{k}={v}" for k, v in over.items()])
+
+
+def solve(text, tmp_path=None, backend="auto", write=False, name="out.h5"):
+    """Solve a scene on COMM_SELF; returns (result, problem, q, path)."""
+    from petsc4py import PETSc
+
+    from petsheet.app import solve_scene
+
+    s = scene_from(text)
+    path = str(tmp_path / name) if tmp_path is not None else None
+    res, totals, prob, q = solve_scene(s, comm=PETSc.COMM_SELF, output=path, backend=backend, write=write)
+    return res, prob, q, path
+
+
+def run_cli(*args, np_=None, timeout=300, cwd=None):
+    """Run the petsheet command line (under mpirun when np_ is given)."""
+    cmd = [sys.executable, "-m", "petsheet"] + list(args)
+    if np_:
+        cmd = ["mpirun", "--oversubscribe", "-n", str(np_)] + cmd
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=cwd or ROOT)
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(12345)

@@ -1,0 +1,157 @@
+"""Energy terms: finite-difference gradients in solver coordinates, exact states,
+and the compiled kernel against the numpy reference."""
+import math
+
+import numpy as np
+import pytest
+from petsc4py import PETSc
+
+from petsheet.dmesh import DistributedSheet
+from petsheet.problem import Problem
+from petsheet.scene import parse_scene
+from petsheet.sheet import build_lattice
+
+CURVED = """
+terms = {terms}
+confinement = "{conf}"
+[sheet]
+W = 7
+perturbation = 0.2
+seed = 3
+[physics]
+R = {R}
+kappa = 0.7
+K = 0.4
+{extra}
+"""
+
+
+def make(terms=("strain", "bend", "substrate"), conf="none", R=25.0, backend="auto", extra=""):
+    text = CURVED.format(terms=list(terms), conf=conf, R=R, extra=extra)
+    s = parse_scene(text)
+    ds = DistributedSheet(build_lattice(s.W), PETSc.COMM_SELF)
+    return s, ds, Problem(s, ds, backend=backend)
+
+
+def fd_check(P, q, rng, steps=(1e-5,)):
+    g = q.duplicate()
+    P.evaluate(q, g)
+    worst = 0.0
+    for _ in range(3):
+        d = q.duplicate()
+        d.getArray()[:] = rng.normal(size=d.getLocalSize())
+        dd = g.dot(d)
+        for h in steps:
+            qp, qm = q.copy(), q.copy()
+            qp.axpy(h, d)
+            qm.axpy(-h, d)
+            fd = (P.evaluate(qp, qp.duplicate()) - P.evaluate(qm, qm.duplicate())) / (2 * h)
+            worst = max(worst, abs(fd - dd) / max(abs(dd), 1e-300))
+    return worst, g
+
+
+@pytest.mark.parametrize("backend", ["numpy", "c"])
+@pytest.mark.parametrize("terms", [("strain",), ("bend",), ("substrate",), ("strain", "bend", "substrate")])
+@pytest.mark.parametrize("R", [25.0, math.inf])
+def test_gradient_finite_difference(terms, R, backend, rng):
+    s, ds, P = make(terms, R=R, backend=backend)
+    q = P.initial_state()
+    worst, g = fd_check(P, q, rng)
+    assert g.norm() > 0
+    assert worst < 1e-7
+
+
+def test_gradient_componentwise(rng):
+    # Individual coordinates u, v, h of a few vertices, including boundary ones.
+    s, ds, P = make()
+    q = P.initial_state()
+    g = q.duplicate()
+    P.evaluate(q, g)
+    ga = g.getArray().reshape(-1, 3)
+    for v in [0, 5, ds.n_owned // 2, ds.n_owned - 1]:
+        for c in range(3):
+            h = 1e-6
+            qp, qm = q.copy(), q.copy()
+            qp.getArray().reshape(-1, 3)[v, c] += h
+            qm.getArray().reshape(-1, 3)[v, c] -= h
+            fd = (P.evaluate(qp, qp.duplicate()) - P.evaluate(qm, qm.duplicate())) / (2 * h)
+            assert abs(fd - ga[v, c]) <= 1e-7 * max(1.0, abs(ga[v, c]))
+
+
+def test_stamp_coordinates_gradient(rng):
+    s, ds, P = make(("strain", "bend"), conf="stamp", extra="delta = 0.5")
+    q = P.initial_state()
+    worst, _ = fd_check(P, q, rng)
+    assert worst < 1e-7
+
+
+@pytest.mark.parametrize("R", [25.0, math.inf])
+def test_compiled_matches_reference(R, rng):
+    # The C kernel and the numpy reference agree to 1e-12 on random curved states.
+    _, ds, Pn = make(R=R, backend="numpy")
+    _, _, Pc = make(R=R, backend="c")
+    for _ in range(3):
+        q = Pn.initial_state()
+        q.getArray()[:] += rng.normal(scale=0.3, size=q.getLocalSize())
+        gn, gc = q.duplicate(), q.duplicate()
+        En, Ec = Pn.evaluate(q, gn), Pc.evaluate(q, gc)
+        assert abs(En - Ec) <= 1e-12 * abs(En)
+        assert (gn - gc).norm() <= 1e-12 * gn.norm()
+        for k in Pn.last_parts:
+            assert abs(Pn.last_parts[k] - Pc.last_parts[k]) <= 1e-12 * abs(Pn.last_parts[k])
+
+
+def test_exact_states():
+    # Flat, stress-free sheet: zero energy and zero gradient.
+    s, ds, P = make(R=math.inf, extra="")
+    q = P.chart.project_plane(ds.sheet.X)
+    v = ds.from_global_array(q)
+    g = v.duplicate()
+    assert P.evaluate(v, g) < 1e-25  # zero up to rounding of the reference positions
+    assert g.norm() < 1e-13
+    # Uniform isotropic stretch by (1 + e): every bond carries k/2 (e a)^2; no bending.
+    e = 0.01
+    v2 = ds.from_global_array(q * np.array([1 + e, 1 + e, 0]))
+    parts = P.energy_parts(v2)
+    nb = len(ds.sheet.bonds)
+    assert parts["strain"] == pytest.approx(0.5 * nb * e * e, rel=1e-10)
+    assert parts["bend"] == pytest.approx(0.0, abs=1e-20)
+    # Winkler: K/2 sum h^2 for a uniform lift h0 of a flat sheet.
+    q3 = q.copy()
+    q3[:, 2] = 0.3
+    parts = P.energy_parts(ds.from_global_array(q3))
+    assert parts["substrate"] == pytest.approx(0.5 * 0.4 * 0.09 * ds.n_owned, rel=1e-12)
+
+
+def test_winkler_precision_at_large_R():
+    # R = 1e6 a, deflection 1e-6 a: the Winkler energy to 1e-8 relative.
+    s, ds, P = make(("substrate",), R=1e6)
+    q = P.chart.project_plane(ds.sheet.X)
+    q[:, 2] = 1e-6
+    E = P.energy_parts(ds.from_global_array(q))["substrate"]
+    exact = 0.5 * 0.4 * 1e-12 * ds.n_owned
+    assert abs(E - exact) <= 1e-8 * exact
+
+
+def test_vertex_energies_sum_to_totals():
+    s, ds, P = make()
+    q = P.initial_state()
+    parts = P.energy_parts(q)
+    shares = P.vertex_energies(q)
+    for k in ("strain", "bend", "substrate"):
+        assert shares[k].sum() == pytest.approx(parts[k], rel=1e-12)
+
+
+def test_zero_modulus_drops_term(caplog):
+    s = parse_scene("[sheet]\nW = 4\n[physics]\nR = 30\nkappa = 0\nK = 0.1\n")
+    ds = DistributedSheet(build_lattice(s.W), PETSc.COMM_SELF)
+    P = Problem(s, ds)
+    assert [t.name for t in P.terms] == ["strain", "substrate"]
+
+
+def test_unnamed_terms_not_built():
+    s = parse_scene('terms = ["strain"]\n[sheet]\nW = 4\n[physics]\nR = 30\nkappa = 1\nK = 1\n')
+    ds = DistributedSheet(build_lattice(s.W), PETSc.COMM_SELF)
+    P = Problem(s, ds)
+    assert [t.name for t in P.terms] == ["strain"]
+    assert P.energy_parts(P.initial_state())["bend"] == 0.0

@@ -1,0 +1,93 @@
+"""The lattice: exact counts, orientation, one hinge per interior edge."""
+import math
+
+import numpy as np
+import pytest
+
+from petsheet.sheet import build_lattice, check_orientation, from_triangles, lattice_vertices
+from petsheet.errors import PetsheetError
+
+
+def brute_force_count(W):
+    n = 0
+    J = int(W / (math.sqrt(3) / 2)) + 1
+    for j in range(-J, J + 1):
+        for i in range(-int(2 * W) - 2, int(2 * W) + 3):
+            x, y = i + j / 2, j * math.sqrt(3) / 2
+            if x * x + y * y <= W * W * (1 + 1e-12):
+                n += 1
+    return n
+
+
+def test_paper_vertex_count():
+    # The paper's W = 300a sheet has 326,467 vertices.
+    ij, X = lattice_vertices(300.0)
+    assert len(X) == 326_467
+
+
+@pytest.mark.parametrize("W", [1.0, 2.5, 7.0, 13.3])
+def test_counts_match_brute_force(W):
+    assert build_lattice(W).n_vertices == brute_force_count(W)
+
+
+@pytest.mark.parametrize("W", [3.0, 10.0, 30.0])
+def test_topology(W):
+    s = build_lattice(W)
+    X = s.X
+    assert np.allclose(X[np.argmin(np.hypot(*X.T))], 0.0)  # one vertex at the centre
+    assert np.all(np.hypot(*X.T) <= W * (1 + 1e-12))
+    # Every triangle is counter-clockwise with the equilateral area.
+    area2 = check_orientation(s)
+    assert np.all(area2 > 0)
+    assert np.allclose(area2, math.sqrt(3) / 2)
+    # Bonds are unit lattice bonds, each once.
+    d = X[s.bonds[:, 1]] - X[s.bonds[:, 0]]
+    assert np.allclose(np.hypot(*d.T), 1.0)
+    assert len(np.unique(s.bonds, axis=0)) == len(s.bonds)
+    # Each interior edge (in two triangles) has exactly one hinge; boundary edges none.
+    edges = np.sort(np.concatenate([s.triangles[:, [0, 1]], s.triangles[:, [1, 2]],
+                                    s.triangles[:, [2, 0]]]), axis=1)
+    uniq, counts = np.unique(edges, axis=0, return_counts=True)
+    interior = uniq[counts == 2]
+    assert counts.max() == 2
+    he = np.sort(s.hinge_edges, axis=1)
+    assert len(he) == len(interior)
+    assert len(np.unique(he, axis=0)) == len(he)
+    assert np.array_equal(np.unique(he, axis=0), interior)
+    # The two triangles of a hinge share exactly the hinge edge.
+    for (ta, tb), e in zip(s.hinges[:50], s.hinge_edges[:50]):
+        assert set(s.triangles[ta]) & set(s.triangles[tb]) == set(e)
+    # Euler characteristic of a disk: V - E + F = 1.
+    assert s.n_vertices - len(s.bonds) + len(s.triangles) == 1
+
+
+def test_global_order_is_row_major():
+    ij, X = lattice_vertices(20.0)
+    key = ij[:, 1] * 10_000 + ij[:, 0]
+    assert np.all(np.diff(key) > 0)
+
+
+def test_mesh_reorients_and_rejects_degenerate():
+    X = np.array([[0, 0], [1, 0], [0, 1], [1, 1.0]])
+    s = from_triangles(X, [[0, 2, 1], [1, 2, 3]])  # first triangle clockwise
+    assert np.all(check_orientation(s) > 0)
+    assert len(s.hinges) == 1
+    assert np.allclose(sorted(s.rest), sorted([1, 1, 1, 1, math.sqrt(2)]))
+    Xd = np.array([[0, 0], [1, 0], [2, 0], [0, 1.0]])
+    with pytest.raises(PetsheetError, match="zero area"):
+        from_triangles(Xd, [[0, 1, 2], [0, 1, 3]])
+
+
+def test_meshio_import(tmp_path):
+    import meshio
+
+    lat = build_lattice(4.0)
+    X3 = np.column_stack([lat.X * 1.5, np.zeros(lat.n_vertices)])
+    path = str(tmp_path / "sheet.vtu")
+    meshio.write(path, meshio.Mesh(X3, [("triangle", lat.triangles)]))
+    from petsheet.sheet import read_mesh
+
+    s = read_mesh(path)
+    assert s.n_vertices == lat.n_vertices
+    assert np.allclose(s.rest, 1.5)  # rest lengths from the reference mesh
+    assert len(s.hinges) == len(lat.hinges)
