@@ -240,6 +240,8 @@ def _check_keys(table: dict, section: str):
                 for sec, keys in _SCHEMA.items():
                     if sec and key in keys:
                         close = [f"{sec}.{key}"]
+            if close and "." not in close[0] and section:
+                close = [f"{section}.{close[0]}"]
             hint = f" (did you mean '{close[0]}'?)" if close else f" (allowed: {', '.join(allowed)})"
             _fail(f"unknown key '{where}'{hint}")
         typ, desc = allowed[key]
@@ -298,7 +300,16 @@ def apply_override(doc: dict, item: str):
         table = table.setdefault(p, {})
         if not isinstance(table, dict):
             raise PetsheetError(f"--set {item!r}: '{p}' is not a table")
+    # Setting one form of a parameter pair replaces the other form.
+    for pair in _PAIRS:
+        if parts[-1] in pair:
+            for other in pair:
+                if other != parts[-1]:
+                    table.pop(other, None)
     table[parts[-1]] = value
+
+
+_PAIRS = (("R", "W_over_R"), ("kappa", "epsilon"), ("K", "chi", "chi_inv"))
 
 
 def build_scene(doc: dict) -> Scene:
@@ -341,8 +352,8 @@ def build_scene(doc: dict) -> Scene:
     s.restart = sheet.get("restart") or None
 
     # Parameters: each pair accepts one form, lattice or dimensionless.
-    for a_key, b_keys in (("R", ("W_over_R",)), ("kappa", ("epsilon",)), ("K", ("chi", "chi_inv"))):
-        given = [k for k in (a_key,) + b_keys if k in phys]
+    for pair in _PAIRS:
+        given = [k for k in pair if k in phys]
         if len(given) > 1:
             _fail(f"'physics' gives both {' and '.join(given)}: give one form only")
     s.k = float(phys.get("k", 1.0))
