@@ -31,12 +31,24 @@ def solve(text, tmp_path=None, backend="auto", write=False, name="out.h5"):
     return res, prob, q, path
 
 
+def clean_env():
+    """The environment without this process's MPI singleton variables (they break mpirun)."""
+    keep = ("OMPI_ALLOW_RUN_AS_ROOT", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM")
+    return {k: v for k, v in os.environ.items()
+            if k in keep or not k.startswith(("OMPI_", "PMIX_", "PRTE_", "OPAL_"))}
+
+
+def run_cmd(cmd, np_=None, timeout=300, cwd=None):
+    """Run a command, under ``mpirun -n np_`` when given; a hang fails by timeout."""
+    if np_:
+        cmd = ["mpirun", "--oversubscribe", "-n", str(np_)] + list(cmd)
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=cwd or ROOT,
+                          env=clean_env())
+
+
 def run_cli(*args, np_=None, timeout=300, cwd=None):
     """Run the petsheet command line (under mpirun when np_ is given)."""
-    cmd = [sys.executable, "-m", "petsheet"] + list(args)
-    if np_:
-        cmd = ["mpirun", "--oversubscribe", "-n", str(np_)] + cmd
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=cwd or ROOT)
+    return run_cmd([sys.executable, "-m", "petsheet"] + list(args), np_=np_, timeout=timeout, cwd=cwd)
 
 
 @pytest.fixture

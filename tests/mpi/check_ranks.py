@@ -1,0 +1,138 @@
+"""Checks that need ranks; run as ``mpirun -n P python tests/mpi/check_ranks.py OUTDIR``.
+
+* the energy and the gradient at a given state agree to 1e-12 relative between
+  P ranks and one rank (rank 0 recomputes on COMM_SELF), for every term;
+* ownership is balanced (max/mean <= 1.10 for a W = 100 disk);
+* a parallel solve written in parallel matches a one-rank solve entry by entry.
+
+Any failure on any rank aborts every rank (no hang).
+"""
+import os
+import sys
+import traceback
+
+import numpy as np
+from mpi4py import MPI
+
+SCENES = {
+    "winkler": "[sheet]\nW = 9\n[physics]\nR = 40\nkappa = 0.3\nK = 0.2\n",
+    "flat": "[sheet]\nW = 9\n[physics]\nR = inf\nkappa = 0.3\nK = 0.2\n",
+    "stamp": 'terms = ["strain", "bend"]\nconfinement = "stamp"\n[sheet]\nW = 9\n'
+             "[physics]\nR = 40\nkappa = 0.3\ndelta = 0.4\n",
+}
+
+
+def check_evaluation(comm):
+    from petsc4py import PETSc
+
+    from petsheet.dmesh import DistributedSheet
+    from petsheet.problem import Problem
+    from petsheet.scene import parse_scene
+    from petsheet.sheet import build_lattice
+
+    for name, text in SCENES.items():
+        for backend in ("numpy", "c"):
+            s = parse_scene(text)
+            sheet = build_lattice(s.W)
+            rng = np.random.default_rng(7)  # the same state on every rank, in global order
+            from petsheet.chart import Chart
+
+            qfull = Chart(s.R).project_plane(sheet.X) + rng.normal(scale=0.3, size=(sheet.n_vertices, 3))
+            if s.confinement == "stamp":
+                qfull[:, 2] = np.clip(qfull[:, 2], -s.delta, s.delta)
+            ds = DistributedSheet(sheet, PETSc.COMM_WORLD)
+            assert ds.n_owned > 0 and len(ds.ghosts) > 0 or comm.size == 1
+            P = Problem(s, ds, backend=backend)
+            q = ds.from_global_array(qfull)
+            g = q.duplicate()
+            E = P.evaluate(q, g)
+            parts = dict(P.last_parts)
+            gfull = ds.gather(g)
+            if comm.rank == 0:
+                ds1 = DistributedSheet(sheet, PETSc.COMM_SELF)
+                P1 = Problem(s, ds1, backend=backend)
+                q1 = ds1.from_global_array(qfull)
+                g1 = q1.duplicate()
+                E1 = P1.evaluate(q1, g1)
+                g1a = g1.getArray().reshape(-1, 3)
+                assert abs(E - E1) <= 1e-12 * abs(E1), (name, backend, E, E1)
+                for k, v in P1.last_parts.items():
+                    assert abs(parts[k] - v) <= 1e-12 * abs(v), (name, k, parts[k], v)
+                err = np.linalg.norm(gfull - g1a) / np.linalg.norm(g1a)
+                assert err <= 1e-12, (name, backend, err)
+                print(f"ok evaluation {name}/{backend} on {comm.size} ranks: dE/E = "
+                      f"{abs(E - E1) / abs(E1):.1e}, |dg|/|g| = {err:.1e}", flush=True)
+
+
+def check_balance(comm):
+    from petsc4py import PETSc
+
+    from petsheet.dmesh import DistributedSheet
+    from petsheet.sheet import build_lattice
+
+    ds = DistributedSheet(build_lattice(100.0), PETSc.COMM_WORLD)
+    counts = comm.allgather(ds.n_owned)
+    assert sum(counts) == 36295
+    ratio = max(counts) / (sum(counts) / len(counts))
+    assert ratio <= 1.10, counts
+    assert ds.balance() == ratio
+    if comm.rank == 0:
+        print(f"ok balance on {comm.size} ranks: owned {counts}, max/mean {ratio:.5f}", flush=True)
+
+
+def check_solve(comm, outdir):
+    import h5py
+    from petsc4py import PETSc
+
+    from petsheet.app import solve_scene
+    from petsheet.scene import parse_scene
+
+    text = ("[sheet]\nW = 12\nperturbation = 0.05\nseed = 2\n[physics]\nW_over_R = 0.1\n"
+            "chi_inv = 1000\nepsilon = 5e-5\n[solver]\ngatol = 1e-10\n")
+    s = parse_scene(text)
+    par = os.path.join(outdir, f"par{comm.size}.h5")
+    res, totals, _, _ = solve_scene(s, comm=PETSc.COMM_WORLD, output=par)
+    assert res.status == "converged", res.reason
+    comm.Barrier()
+    if comm.rank == 0:
+        ser = os.path.join(outdir, f"ser{comm.size}.h5")
+        res1, totals1, _, _ = solve_scene(s, comm=PETSc.COMM_SELF, output=ser)
+        with h5py.File(par) as fp, h5py.File(ser) as fs:
+            assert fp.attrs["nprocs"] == comm.size and fs.attrs["nprocs"] == 1
+            for name in ("sheet/reference_positions", "sheet/triangles"):
+                assert np.array_equal(fp[name][...], fs[name][...]), name
+            # Final state: the deflection |x| - R is invariant under the rotations
+            # that the Winkler energy leaves free, so it compares entry by entry.
+            hp, hs = fp["state/deflection"][...], fs["state/deflection"][...]
+            assert np.abs(hp - hs).max() <= 1e-6 * np.abs(hs).max(), np.abs(hp - hs).max()
+            ranks = fp["ranks"][...]
+            assert ranks.shape == (comm.size, 5) and ranks[:, 1].sum() == fp.attrs["n_vertices"]
+            assert abs(ranks[:, 2].sum() - fp["energy"].attrs["strain"]) <= 1e-12 * fp["energy"].attrs["strain"]
+        for k in ("strain", "bend", "substrate", "total"):
+            assert abs(totals[k] - totals1[k]) <= 1e-8 * abs(totals1["total"]), (k, totals[k], totals1[k])
+        print(f"ok solve on {comm.size} ranks: E = {totals['total']:.12e} vs {totals1['total']:.12e} "
+              f"(1 rank), iterations {res.iterations} vs {res1.iterations}", flush=True)
+
+
+def main():
+    import petsc4py
+
+    petsc4py.init(sys.argv[:1])
+    from petsheet.log import setup_logging
+
+    comm = MPI.COMM_WORLD
+    setup_logging(40, rank=comm.rank)
+    outdir = sys.argv[1] if len(sys.argv) > 1 else "."
+    check_evaluation(comm)
+    check_balance(comm)
+    check_solve(comm, outdir)
+    comm.Barrier()
+
+
+if __name__ == "__main__":
+    try:
+        main()
+    except BaseException:
+        traceback.print_exc()
+        sys.stderr.flush()
+        MPI.COMM_WORLD.Abort(1)
