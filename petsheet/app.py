@@ -84,10 +84,11 @@ def solve_scene(scene, comm=None, output=None, restart=None, backend="auto", wri
     restart = restart or scene.restart
     q_restart = read_state(restart, sheet.n_vertices, scene.R) if restart else None
     ds = DistributedSheet(sheet, comm)
-    problem = Problem(scene, ds, backend=backend)
     log.info("sheet: %d vertices, %d triangles, %d bonds, %d hinges on %d ranks (balance %.4f); "
              "set-up %.2f s", sheet.n_vertices, len(sheet.triangles), len(sheet.bonds),
              len(sheet.hinges), mpi.size, ds.balance(), time.perf_counter() - t0)
+    del sheet  # each rank keeps only its own part from here on
+    problem = Problem(scene, ds, backend=backend)
     q = problem.initial_state(q_restart)
     try:
         minimizer = Minimizer(problem, scene.solver)

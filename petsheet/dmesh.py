@@ -44,11 +44,14 @@ class DistributedSheet:
     bonds, rest : local bond table and rest lengths (owned bonds only).
     triangles : (T, 3) local vertex triples of the triangles owned hinges need.
     hinges : (H, 2) indices into ``triangles`` of owned hinges.
+    X_owned : reference positions of the owned vertices.
+    tri_range, tri_slab : this rank's even share of the global triangle list (for output).
     dm : PETSc.DMShell
+
+    The global sheet is not kept: after set-up a rank holds only its own part.
     """
 
     def __init__(self, sheet: Sheet, comm=None):
-        self.sheet = sheet
         self.comm = comm if comm is not None else PETSc.COMM_WORLD
         self.mpi = self.comm.tompi4py()
         size, rank = self.mpi.size, self.mpi.rank
@@ -84,6 +87,13 @@ class DistributedSheet:
         self.hinges = np.searchsorted(tri_ids, ghinges).astype(idx)
         self.counts = {"bonds": len(self.bonds), "hinges": len(self.hinges),
                        "triangles": len(self.triangles), "ghosts": len(ghosts)}
+        # Keep only this rank's slices of the global sheet: what output and restarts need.
+        self.X_owned = np.ascontiguousarray(sheet.X[lo:hi])
+        T = len(sheet.triangles)
+        self.n_triangles = T
+        self.tri_range = ((T * rank) // size, (T * (rank + 1)) // size)
+        self.tri_slab = np.ascontiguousarray(sheet.triangles[self.tri_range[0]:self.tri_range[1]])
+        self.W, self.a = sheet.W, sheet.a
         self._build_petsc()
 
     def _build_petsc(self):

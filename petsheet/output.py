@@ -144,7 +144,6 @@ def write_result(path, scene, problem, q, result, extra_attrs=None, xdmf=True):
     """
     ds = problem.ds
     comm = ds.mpi
-    sheet = ds.sheet
     lo, hi, N = ds.lo, ds.hi, ds.n_global
     parts = problem.energy_parts(q)
     vparts = problem.vertex_energies(q)
@@ -181,10 +180,9 @@ def write_result(path, scene, problem, q, result, extra_attrs=None, xdmf=True):
     root.update(extra_attrs or {})
     w.attrs("/", root)
     w.attrs("parameters", {k: float(v) for k, v in scene.groups().items()})
-    w.slab("sheet/reference_positions", sheet.X[lo:hi], lo, N)
-    T = len(sheet.triangles)
-    t0, t1 = (T * comm.rank) // comm.size, (T * (comm.rank + 1)) // comm.size
-    w.slab("sheet/triangles", sheet.triangles[t0:t1].astype(np.int64), t0, T)
+    w.slab("sheet/reference_positions", ds.X_owned, lo, N)
+    T = ds.n_triangles
+    w.slab("sheet/triangles", ds.tri_slab.astype(np.int64), ds.tri_range[0], T)
     w.slab("state/q", qa, lo, N, {"columns": "u, v, h (gnomonic coordinates, radial offset)"})
     w.slab("state/positions", x, lo, N, {"frame": "sphere centre at the origin" if not problem.chart.flat
                                           else "substrate plane z = 0"})

@@ -142,7 +142,7 @@ class Problem:
         projection by the solver coordinates of an earlier run.
         """
         ds, s = self.ds, self.scene
-        X = ds.sheet.X[ds.lo:ds.hi]
+        X = ds.X_owned
         q = self.chart.project_plane(X) if restart_q is None else np.array(restart_q[ds.lo:ds.hi])
         if s.perturbation > 0:
             q += s.perturbation * _global_uniform(s.seed, ds.lo, ds.hi)

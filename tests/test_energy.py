@@ -104,7 +104,7 @@ def test_compiled_matches_reference(R, rng):
 def test_exact_states():
     # Flat, stress-free sheet: zero energy and zero gradient.
     s, ds, P = make(R=math.inf, extra="")
-    q = P.chart.project_plane(ds.sheet.X)
+    q = P.chart.project_plane(ds.X_owned)
     v = ds.from_global_array(q)
     g = v.duplicate()
     assert P.evaluate(v, g) < 1e-25  # zero up to rounding of the reference positions
@@ -113,7 +113,7 @@ def test_exact_states():
     e = 0.01
     v2 = ds.from_global_array(q * np.array([1 + e, 1 + e, 0]))
     parts = P.energy_parts(v2)
-    nb = len(ds.sheet.bonds)
+    nb = len(ds.bonds)
     assert parts["strain"] == pytest.approx(0.5 * nb * e * e, rel=1e-10)
     assert parts["bend"] == pytest.approx(0.0, abs=1e-20)
     # Winkler: K/2 sum h^2 for a uniform lift h0 of a flat sheet.
@@ -126,7 +126,7 @@ def test_exact_states():
 def test_winkler_precision_at_large_R():
     # R = 1e6 a, deflection 1e-6 a: the Winkler energy to 1e-8 relative.
     s, ds, P = make(("substrate",), R=1e6)
-    q = P.chart.project_plane(ds.sheet.X)
+    q = P.chart.project_plane(ds.X_owned)
     q[:, 2] = 1e-6
     E = P.energy_parts(ds.from_global_array(q))["substrate"]
     exact = 0.5 * 0.4 * 1e-12 * ds.n_owned

@@ -43,7 +43,7 @@ def test_bare_state_energy(bare):
 
 def test_bare_state_is_axisymmetric():
     res, P, q, _ = solve(BARE.format(W=25))
-    X = P.ds.sheet.X
+    X = P.ds.X_owned
     h = q.getArray().reshape(-1, 3)[:, 2]
     r = np.hypot(*X.T)
     ring = (r > 20) & (r < 23)
