@@ -3,6 +3,7 @@
  *
  *   E_strain = k/2 sum_bonds (|x_b - x_a| - l_ab)^2
  *   E_bend   = kappa/2 sum_hinges |n_a - n_b|^2,  n = (e1 x e2)/|e1 x e2|
+ *   E_sub    = K/2 sum_vertices h^2
  *
  * Gradients are ADDED into g (n_local x 3, row-major).  The numpy code in
  * petsheet/energy.py is the reference these loops are tested against.
@@ -52,29 +53,36 @@ static int64_t normals(int64_t nt, const idx_t *tri, const double *x, double *n,
     return bad;
 }
 
-double ps_bend(int64_t nt, const idx_t *tri, int64_t nh, const idx_t *hinges, double kappa,
-               const double *x, double *n, double *area2, double *gn, double *g)
+/* Triangle-wise bending.  Each owned triangle t carries half of each of its hinges,
+ *   E_t = kappa/4 sum_{s in nbr(t)} |n_t - n_s|^2,  dE/dn_t = kappa sum_s (n_t - n_s),
+ * which is the whole of dE/dn_t: so its gradient is back-propagated at once, with no
+ * per-triangle gradient array (half the memory traffic of a hinge loop).  Normals of
+ * all local triangles (owned, then ghosts) are computed first.
+ * nbr: nt_owned x 3, -1 where the edge is on the boundary. */
+double ps_bend(int64_t nt, const idx_t *tri, int64_t nt_owned, const idx_t *nbr, double kappa,
+               const double *x, double *n, double *area2, double *g)
 {
     normals(nt, tri, x, n, area2);
-    for (int64_t i = 0; i < 3 * nt; ++i) gn[i] = 0.0;
     double E = 0.0;
-    for (int64_t h = 0; h < nh; ++h) {
-        const idx_t a = hinges[2 * h], b = hinges[2 * h + 1];
-        const double d0 = n[3 * a] - n[3 * b], d1 = n[3 * a + 1] - n[3 * b + 1], d2 = n[3 * a + 2] - n[3 * b + 2];
-        E += d0 * d0 + d1 * d1 + d2 * d2;
-        gn[3 * a] += kappa * d0; gn[3 * a + 1] += kappa * d1; gn[3 * a + 2] += kappa * d2;
-        gn[3 * b] -= kappa * d0; gn[3 * b + 1] -= kappa * d1; gn[3 * b + 2] -= kappa * d2;
-    }
-    for (int64_t t = 0; t < nt; ++t) {
+    for (int64_t t = 0; t < nt_owned; ++t) {
+        const double *nn = n + 3 * t;
+        double g0 = 0.0, g1 = 0.0, g2 = 0.0;
+        for (int k = 0; k < 3; ++k) {
+            const idx_t s = nbr[3 * t + k];
+            if (s < 0) continue;
+            const double d0 = nn[0] - n[3 * s], d1 = nn[1] - n[3 * s + 1], d2 = nn[2] - n[3 * s + 2];
+            E += d0 * d0 + d1 * d1 + d2 * d2;
+            g0 += d0; g1 += d1; g2 += d2;
+        }
+        g0 *= kappa; g1 *= kappa; g2 *= kappa;
         const idx_t i0 = tri[3 * t], i1 = tri[3 * t + 1], i2 = tri[3 * t + 2];
         const double *p0 = x + 3 * i0, *p1 = x + 3 * i1, *p2 = x + 3 * i2;
         const double a0 = p1[0] - p0[0], a1 = p1[1] - p0[1], a2 = p1[2] - p0[2];
         const double b0 = p2[0] - p0[0], b1 = p2[1] - p0[1], b2 = p2[2] - p0[2];
-        const double *nn = n + 3 * t, *gg = gn + 3 * t;
-        const double ng = nn[0] * gg[0] + nn[1] * gg[1] + nn[2] * gg[2];
+        const double ng = nn[0] * g0 + nn[1] * g1 + nn[2] * g2;
         const double inv = 1.0 / area2[t];
         /* gradient with respect to N = e1 x e2, through n = N/|N| */
-        const double G0 = (gg[0] - nn[0] * ng) * inv, G1 = (gg[1] - nn[1] * ng) * inv, G2 = (gg[2] - nn[2] * ng) * inv;
+        const double G0 = (g0 - nn[0] * ng) * inv, G1 = (g1 - nn[1] * ng) * inv, G2 = (g2 - nn[2] * ng) * inv;
         /* g_e1 = e2 x G, g_e2 = G x e1 */
         const double u0 = b1 * G2 - b2 * G1, u1 = b2 * G0 - b0 * G2, u2 = b0 * G1 - b1 * G0;
         const double v0 = G1 * a2 - G2 * a1, v1 = G2 * a0 - G0 * a2, v2 = G0 * a1 - G1 * a0;
@@ -82,7 +90,19 @@ double ps_bend(int64_t nt, const idx_t *tri, int64_t nh, const idx_t *hinges, do
         g[3 * i2] += v0; g[3 * i2 + 1] += v1; g[3 * i2 + 2] += v2;
         g[3 * i0] -= u0 + v0; g[3 * i0 + 1] -= u1 + v1; g[3 * i0 + 2] -= u2 + v2;
     }
-    return 0.5 * kappa * E;
+    return 0.25 * kappa * E;
+}
+
+/* Winkler substrate in chart coordinates: E = K/2 sum h^2, dE/dh = K h (owned vertices). */
+double ps_substrate(int64_t n, double K, const double *q, double *g)
+{
+    double E = 0.0;
+    for (int64_t i = 0; i < n; ++i) {
+        const double h = q[3 * i + 2];
+        E += h * h;
+        g[3 * i + 2] += K * h;
+    }
+    return 0.5 * K * E;
 }
 
 /* Chart of petsheet/chart.py: q = (u, v, h) -> x measured from the pole. */

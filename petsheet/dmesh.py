@@ -6,11 +6,12 @@ at most one vertex and every output slab is contiguous.  Because the global
 order runs along lattice rows, each block is a band of rows and its ghosts are
 the one or two rows beside it.
 
-Each element is evaluated by exactly one rank, the owner of its lowest vertex:
-a bond :math:`(lo, hi)` by the owner of :math:`lo`, a hinge by the owner of the
-lower vertex of its shared edge.  The triangles of owned hinges (computed
-redundantly where two ranks need them) and all vertices of owned elements
-make the local set; the vertices not owned are the ghosts.
+Each element is evaluated by exactly one rank: a bond :math:`(lo, hi)` by the
+owner of :math:`lo`, a triangle by the owner of its lowest vertex, a hinge by
+the owner of its lower-numbered triangle.  The owned triangles, their
+edge-neighbours (ghost triangles, whose normals are computed redundantly) and
+all vertices of these elements make the local set; the vertices not owned are
+the ghosts.
 
 The PETSc side is a ``DMShell`` whose global vector has block size 3 (the
 solver coordinates of each owned vertex) and whose local vector holds owned
@@ -42,8 +43,9 @@ class DistributedSheet:
     local_to_global : (n_local,) int array
         Global index of each local vertex (owned first, then ghosts, sorted).
     bonds, rest : local bond table and rest lengths (owned bonds only).
-    triangles : (T, 3) local vertex triples of the triangles owned hinges need.
+    triangles : (T, 3) local vertex triples: ``n_tri_owned`` owned triangles, then ghost ones.
     hinges : (H, 2) indices into ``triangles`` of owned hinges.
+    tri_neighbors : (n_tri_owned, 3) edge-neighbours of owned triangles, -1 at the boundary.
     X_owned : reference positions of the owned vertices.
     tri_range, tri_slab : this rank's even share of the global triangle list (for output).
     dm : PETSc.DMShell
@@ -62,11 +64,26 @@ class DistributedSheet:
         self.lo, self.hi, self.n_owned = lo, hi, hi - lo
 
         own_b = (sheet.bonds[:, 0] >= lo) & (sheet.bonds[:, 0] < hi)
-        own_h = (sheet.hinge_edges[:, 0] >= lo) & (sheet.hinge_edges[:, 0] < hi)
         gbonds = sheet.bonds[own_b]
-        ghinges = sheet.hinges[own_h]
-        tri_ids = np.unique(ghinges.ravel())
-        gtri = sheet.triangles[tri_ids]
+        # Triangles belong to the owner of their lowest vertex; the local triangles are
+        # the owned ones followed by their edge-neighbours owned elsewhere (ghosts).
+        own_t = np.zeros(len(sheet.triangles), dtype=bool)
+        tmin = sheet.triangles.min(axis=1)
+        own_t[(tmin >= lo) & (tmin < hi)] = True
+        tri_own = np.flatnonzero(own_t)
+        H = sheet.hinges
+        touch = own_t[H[:, 0]] | own_t[H[:, 1]]
+        tri_ghost = np.setdiff1d(np.unique(H[touch].ravel()), tri_own)
+        self.n_tri_owned = len(tri_own)
+
+        def tri_local(t):
+            o = own_t[t]
+            out = np.empty_like(t)
+            out[o] = np.searchsorted(tri_own, t[o])
+            out[~o] = len(tri_own) + np.searchsorted(tri_ghost, t[~o])
+            return out
+
+        gtri = sheet.triangles[np.concatenate([tri_own, tri_ghost])]
         needed = np.unique(np.concatenate([gbonds.ravel(), gtri.ravel()]))
         ghosts = needed[(needed < lo) | (needed >= hi)]
         self.ghosts = ghosts
@@ -84,7 +101,17 @@ class DistributedSheet:
         self.bonds = to_local(gbonds).astype(idx)
         self.rest = np.ascontiguousarray(sheet.rest[own_b])
         self.triangles = to_local(gtri).astype(idx)
-        self.hinges = np.searchsorted(tri_ids, ghinges).astype(idx)
+        # Hinges: each is evaluated by the owner of its lower triangle (hinge-wise reference).
+        self.hinges = tri_local(H[own_t[H[:, 0]]]).astype(idx)
+        # Edge-neighbours of each owned triangle (-1: boundary), for the triangle-wise kernel.
+        Ht = tri_local(H[touch])
+        pairs = np.concatenate([Ht, Ht[:, ::-1]])
+        pairs = pairs[pairs[:, 0] < self.n_tri_owned]
+        pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+        nbr = np.full((self.n_tri_owned, 3), -1, dtype=idx)
+        first = np.searchsorted(pairs[:, 0], pairs[:, 0])
+        nbr[pairs[:, 0], np.arange(len(pairs)) - first] = pairs[:, 1]
+        self.tri_neighbors = nbr
         self.counts = {"bonds": len(self.bonds), "hinges": len(self.hinges),
                        "triangles": len(self.triangles), "ghosts": len(ghosts)}
         # Keep only this rank's slices of the global sheet: what output and restarts need.

@@ -30,7 +30,9 @@ def _load():
         P, I, D = ctypes.c_void_p, ctypes.c_int64, ctypes.c_double
         lib.ps_strain.argtypes = [I, P, P, D, P, P]
         lib.ps_strain.restype = D
-        lib.ps_bend.argtypes = [I, P, I, P, D, P, P, P, P, P]
+        lib.ps_bend.argtypes = [I, P, I, P, D, P, P, P, P]
+        lib.ps_substrate.argtypes = [I, D, P, P]
+        lib.ps_substrate.restype = D
         lib.ps_bend.restype = D
         lib.ps_chart_map.argtypes = [I, D, P, P]
         lib.ps_chart_map.restype = None
@@ -66,21 +68,33 @@ class Strain(energy.Strain):
 
 
 class Bend(energy.Bend):
-    """:class:`petsheet.energy.Bend` evaluated by the compiled kernel."""
+    """:class:`petsheet.energy.Bend` evaluated triangle-wise by the compiled kernel.
 
-    def __init__(self, kappa, triangles, hinges):
+    Each owned triangle takes half of each of its hinges (``neighbors``: its
+    edge-neighbours, -1 at the boundary), so the sum over ranks is the hinge sum.
+    """
+
+    def __init__(self, kappa, triangles, hinges, neighbors):
         super().__init__(kappa, triangles, hinges)
         self.tri32 = np.ascontiguousarray(triangles, dtype=np.int32)
-        self.hinges = np.ascontiguousarray(hinges, dtype=np.int32)
+        self.nbr = np.ascontiguousarray(neighbors, dtype=np.int32)
         nt = len(self.tri32)
         self._n = np.empty((nt, 3))
         self._a = np.empty(nt)
-        self._gn = np.empty((nt, 3))
 
     def energy_gradient(self, x, g):
         _check(x, g)
-        return _load().ps_bend(len(self.tri32), _ptr(self.tri32), len(self.hinges), _ptr(self.hinges),
-                               self.kappa, _ptr(x), _ptr(self._n), _ptr(self._a), _ptr(self._gn), _ptr(g))
+        return _load().ps_bend(len(self.tri32), _ptr(self.tri32), len(self.nbr), _ptr(self.nbr),
+                               self.kappa, _ptr(x), _ptr(self._n), _ptr(self._a), _ptr(g))
+
+
+class Substrate(energy.Substrate):
+    """:class:`petsheet.energy.Substrate` evaluated by the compiled kernel."""
+
+    def energy_gradient(self, q, g):
+        if not (q.flags.c_contiguous and g.flags.c_contiguous):
+            return super().energy_gradient(q, g)
+        return _load().ps_substrate(len(q), self.K, _ptr(q), _ptr(g))
 
 
 def chart_map(R: float, q: np.ndarray, x: np.ndarray):

@@ -43,9 +43,10 @@ def make_terms(scene: Scene, ds: DistributedSheet, backend: str = "auto"):
         if name == "strain":
             terms.append(mod.Strain(scene.k, ds.bonds, ds.rest))
         elif name == "bend":
-            terms.append(mod.Bend(scene.kappa, ds.triangles, ds.hinges))
+            extra = (ds.tri_neighbors,) if use_c else ()
+            terms.append(mod.Bend(scene.kappa, ds.triangles, ds.hinges, *extra))
         elif name == "substrate":
-            terms.append(energy.Substrate(scene.K))
+            terms.append(mod.Substrate(scene.K))
     return terms
 
 
