@@ -34,9 +34,11 @@ double ps_strain(int64_t nb, const idx_t *bonds, const double *rest, double k,
     return 0.5 * k * E;
 }
 
-/* Triangle normals n (nt x 3) and doubled areas; returns the number of
- * degenerate (zero-area) triangles, whose normals are set to NaN. */
-static int64_t normals(int64_t nt, const idx_t *tri, const double *x, double *n, double *area2)
+/* Triangle normals n (nt x 3) and doubled areas.  Returns the number of triangles
+ * that are degenerate (zero area) or inverted: whose normal points into the sphere,
+ * N . (p0/R + z) <= 0 with positions p from the pole (inv_R = 0 when flat). */
+static int64_t normals(int64_t nt, const idx_t *tri, const double *x, double *n, double *area2,
+                       double inv_R)
 {
     int64_t bad = 0;
     for (int64_t t = 0; t < nt; ++t) {
@@ -45,7 +47,7 @@ static int64_t normals(int64_t nt, const idx_t *tri, const double *x, double *n,
         const double b0 = p2[0] - p0[0], b1 = p2[1] - p0[1], b2 = p2[2] - p0[2];
         const double N0 = a1 * b2 - a2 * b1, N1 = a2 * b0 - a0 * b2, N2 = a0 * b1 - a1 * b0;
         const double A = sqrt(N0 * N0 + N1 * N1 + N2 * N2);
-        bad += !(A > 0.0);
+        bad += !(A > 0.0) || !(N0 * p0[0] * inv_R + N1 * p0[1] * inv_R + N2 * (1.0 + p0[2] * inv_R) > 0.0);
         const double inv = 1.0 / A;
         n[3 * t] = N0 * inv; n[3 * t + 1] = N1 * inv; n[3 * t + 2] = N2 * inv;
         area2[t] = A;
@@ -60,9 +62,10 @@ static int64_t normals(int64_t nt, const idx_t *tri, const double *x, double *n,
  * all local triangles (owned, then ghosts) are computed first.
  * nbr: nt_owned x 3, -1 where the edge is on the boundary. */
 double ps_bend(int64_t nt, const idx_t *tri, int64_t nt_owned, const idx_t *nbr, double kappa,
-               const double *x, double *n, double *area2, double *g)
+               const double *x, double *n, double *area2, double *g, double inv_R, int64_t *bad)
 {
-    normals(nt, tri, x, n, area2);
+    *bad = normals(nt, tri, x, n, area2, inv_R);
+    if (*bad) return INFINITY; /* a domain error: the line search backs off */
     double E = 0.0;
     for (int64_t t = 0; t < nt_owned; ++t) {
         const double *nn = n + 3 * t;
@@ -91,6 +94,12 @@ double ps_bend(int64_t nt, const idx_t *tri, int64_t nt_owned, const idx_t *nbr,
         g[3 * i0] -= u0 + v0; g[3 * i0 + 1] -= u1 + v1; g[3 * i0 + 2] -= u2 + v2;
     }
     return 0.25 * kappa * E;
+}
+
+/* Degenerate or inverted triangles among tri (for scenes without bending). */
+int64_t ps_count_bad(int64_t nt, const idx_t *tri, const double *x, double *n, double *area2, double inv_R)
+{
+    return normals(nt, tri, x, n, area2, inv_R);
 }
 
 /* Winkler substrate in chart coordinates: E = K/2 sum h^2, dE/dh = K h (owned vertices). */

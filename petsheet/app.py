@@ -64,8 +64,10 @@ def solve_scene(scene, comm=None, output=None, restart=None, backend="auto", wri
     """
     from petsc4py import PETSc
 
+    import numpy as np
+
     from .dmesh import DistributedSheet
-    from .minimizer import Minimizer
+    from .minimizer import Minimizer, Result
     from .output import check_writable, read_state, write_result
     from .problem import Problem
 
@@ -90,10 +92,21 @@ def solve_scene(scene, comm=None, output=None, restart=None, backend="auto", wri
     del sheet  # each rank keeps only its own part from here on
     problem = Problem(scene, ds, backend=backend)
     q = problem.initial_state(q_restart)
+
+    def checkpoint(x, iteration):
+        partial = Result(status="running", reason="CHECKPOINT", iterations=iteration,
+                         n_evals=problem.n_evals, wall=time.perf_counter() - t_solve, energy=math.nan,
+                         gnorm=math.nan, history=np.array(minimizer.history).reshape(-1, 4))
+        write_result(output, scene, problem, x, partial, {"tao_type": minimizer.ttype}, xdmf=False)
+        log.info("checkpoint at iteration %d written to %s", iteration, output)
+
     try:
-        minimizer = Minimizer(problem, scene.solver)
+        minimizer = Minimizer(problem, scene.solver, checkpoint=checkpoint if write else None)
     except PETSc.Error as exc:
-        raise PetsheetError(f"bad solver settings or PETSc options: {exc}") from None
+        from .minimizer import petsc_message
+
+        raise PetsheetError(f"bad solver settings or PETSc options: {petsc_message(exc)}") from None
+    t_solve = time.perf_counter()
     result = minimizer.solve(q)
     totals = None
     if write:

@@ -168,4 +168,8 @@ def _dispatch(args, comm) -> int:
     from .app import solve_scene
 
     result, *_ = solve_scene(scene, output=args.output, restart=args.restart, backend=args.backend)
-    return 0 if result.status in ("converged", "stopped") else 3
+    return EXIT_STATUS.get(result.status, 0) if not result.reason.endswith("SIGINT") else 130
+
+
+# converged and stopped (a limit, a line-search halt) succeed; the rest do not.
+EXIT_STATUS = {"converged": 0, "stopped": 0, "diverged": 3, "interrupted": 143}

@@ -79,16 +79,37 @@ class Strain(Term):
         return np.bincount(self.b0, eb, n) + np.bincount(self.b1, eb, n)
 
 
+def count_bad(triangles: np.ndarray, x: np.ndarray, inv_R: float) -> int:
+    r"""Triangles that are degenerate (zero area) or inverted.
+
+    A triangle is inverted when its normal points into the sphere,
+    :math:`N\cdot(p_0/R + \hat z) \le 0` with positions measured from the pole
+    (``inv_R = 0`` when flat).  Such a trial state is outside the model's domain.
+    """
+    t = triangles
+    p0 = x[t[:, 0]]
+    N = np.cross(x[t[:, 1]] - p0, x[t[:, 2]] - p0)
+    up = N[:, 2] + inv_R * np.einsum("ij,ij->i", N, p0)
+    area2 = np.sqrt(np.einsum("ij,ij->i", N, N))
+    return int(np.count_nonzero(~((area2 > 0) & (up > 0))))
+
+
 class Bend(Term):
-    """Dihedral bending over hinges ``(ta, tb)`` of local triangles ``tri``."""
+    """Dihedral bending over hinges ``(ta, tb)`` of local triangles ``tri``.
+
+    A degenerate or inverted triangle makes the energy ``inf`` (a domain error,
+    from which TAO's line search backs off) and sets ``n_bad``.
+    """
 
     name = "bend"
 
-    def __init__(self, kappa: float, triangles: np.ndarray, hinges: np.ndarray):
+    def __init__(self, kappa: float, triangles: np.ndarray, hinges: np.ndarray, R: float = np.inf):
         self.kappa = float(kappa)
         self.tri = np.ascontiguousarray(triangles)
         self.ha = np.ascontiguousarray(hinges[:, 0])
         self.hb = np.ascontiguousarray(hinges[:, 1])
+        self.inv_R = 0.0 if np.isinf(R) else 1.0 / float(R)
+        self.n_bad = 0
 
     def _normals(self, x):
         t = self.tri
@@ -99,6 +120,9 @@ class Bend(Term):
         return e1, e2, N / area2[:, None], area2
 
     def energy_gradient(self, x, g):
+        self.n_bad = count_bad(self.tri, x, self.inv_R)
+        if self.n_bad:
+            return np.inf
         e1, e2, n, area2 = self._normals(x)
         dn = n[self.ha] - n[self.hb]
         E = 0.5 * self.kappa * float(np.einsum("ij,ij->", dn, dn))

@@ -30,7 +30,9 @@ def _load():
         P, I, D = ctypes.c_void_p, ctypes.c_int64, ctypes.c_double
         lib.ps_strain.argtypes = [I, P, P, D, P, P]
         lib.ps_strain.restype = D
-        lib.ps_bend.argtypes = [I, P, I, P, D, P, P, P, P]
+        lib.ps_bend.argtypes = [I, P, I, P, D, P, P, P, P, D, P]
+        lib.ps_count_bad.argtypes = [I, P, P, P, P, D]
+        lib.ps_count_bad.restype = I
         lib.ps_substrate.argtypes = [I, D, P, P]
         lib.ps_substrate.restype = D
         lib.ps_bend.restype = D
@@ -74,18 +76,29 @@ class Bend(energy.Bend):
     edge-neighbours, -1 at the boundary), so the sum over ranks is the hinge sum.
     """
 
-    def __init__(self, kappa, triangles, hinges, neighbors):
-        super().__init__(kappa, triangles, hinges)
+    def __init__(self, kappa, triangles, hinges, neighbors, R=float("inf")):
+        super().__init__(kappa, triangles, hinges, R)
         self.tri32 = np.ascontiguousarray(triangles, dtype=np.int32)
         self.nbr = np.ascontiguousarray(neighbors, dtype=np.int32)
         nt = len(self.tri32)
         self._n = np.empty((nt, 3))
         self._a = np.empty(nt)
+        self._bad = ctypes.c_int64(0)
 
     def energy_gradient(self, x, g):
         _check(x, g)
-        return _load().ps_bend(len(self.tri32), _ptr(self.tri32), len(self.nbr), _ptr(self.nbr),
-                               self.kappa, _ptr(x), _ptr(self._n), _ptr(self._a), _ptr(g))
+        E = _load().ps_bend(len(self.tri32), _ptr(self.tri32), len(self.nbr), _ptr(self.nbr),
+                            self.kappa, _ptr(x), _ptr(self._n), _ptr(self._a), _ptr(g),
+                            self.inv_R, ctypes.byref(self._bad))
+        self.n_bad = int(self._bad.value)
+        return E
+
+
+def count_bad(triangles, x, inv_R, work=None):
+    """Degenerate or inverted triangles (compiled); see :func:`petsheet.energy.count_bad`."""
+    tri = np.ascontiguousarray(triangles, dtype=np.int32)
+    n, a = (np.empty((len(tri), 3)), np.empty(len(tri))) if work is None else work
+    return int(_load().ps_count_bad(len(tri), _ptr(tri), _ptr(x), _ptr(n), _ptr(a), inv_R))
 
 
 class Substrate(energy.Substrate):

@@ -17,14 +17,27 @@ gradient, in solver coordinates.
 """
 from __future__ import annotations
 
+import math
+import signal
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 from petsc4py import PETSc
 
+from .errors import PetsheetError
 from .log import get_logger
 from .problem import Problem
+
+from mpi4py import MPI
+
+_MAX = MPI.MAX
+
+
+def petsc_message(exc: Exception) -> str:
+    """The last, most specific line of a PETSc error, as one line."""
+    lines = [ln.strip().lstrip("[0]").strip() for ln in str(exc).splitlines() if ln.strip()]
+    return lines[-1] if lines else str(exc)
 
 log = get_logger(__name__)
 
@@ -44,6 +57,10 @@ def status_of(code: int) -> str:
     if code == PETSc.TAO.Reason.DIVERGED_NAN:
         return "diverged"
     return "stopped"
+
+
+TAO_TYPES = sorted(getattr(PETSc.TAO.Type, n) for n in dir(PETSc.TAO.Type) if n.isupper())
+SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 @dataclass
@@ -97,11 +114,15 @@ class Minimizer:
     settings : SolverSettings
     """
 
-    def __init__(self, problem: Problem, settings):
+    def __init__(self, problem: Problem, settings, checkpoint=None):
         self.problem, self.settings = problem, settings
+        self.checkpoint = checkpoint  # callable(q, iteration) or None
         ds = problem.ds
         s = problem.scene
         self.ttype = set_default_options(settings, s.k, s.a)
+        if self.ttype not in TAO_TYPES:
+            raise PetsheetError(f"-tao_type / solver.type {self.ttype!r} is not a TAO type "
+                                f"(e.g. bqnls, blmvm, lmvm, bncg, bntr, nls)")
         self.paper_tol = settings.paper_gtol * s.k * s.a
         tao = PETSc.TAO().create(comm=ds.comm)
         tao.setType(self.ttype)
@@ -112,11 +133,18 @@ class Minimizer:
             tao.setVariableBounds(b)
         self.lb, self.ub = b if b is not None else (None, None)
         tao.setMonitor(self._monitor)
-        tao.setFromOptions()
+        try:
+            tao.setFromOptions()
+        except PETSc.Error as exc:
+            raise PetsheetError(f"bad PETSc option: {petsc_message(exc)}") from None
         self.tao = tao
         self.history = []
+        self.status_override = None
+        self._signal = 0
+        self._last_good = ds.create_global()
         self._t0 = time.perf_counter()
         self._next_log = 0.0
+        self._next_ckpt = math.inf
 
     def _objgrad(self, tao, x, g):
         return self.problem.evaluate(x, g)
@@ -137,32 +165,83 @@ class Minimizer:
         it = tao.getIterationNumber()
         f, gnorm, _ = tao.getSolutionNorm()
         t = time.perf_counter() - self._t0
-        self.history.append((it, f, gnorm, t))
+        x = tao.getSolution()
         st = self.settings
+        mpi = self.problem.ds.mpi
+        finite = math.isfinite(f) and math.isfinite(gnorm)
+        # One small reduction per iteration keeps every rank's decision identical.
+        want_ckpt = self.checkpoint is not None and (
+            (st.checkpoint_every and it > 0 and it % st.checkpoint_every == 0)
+            or (it > 0 and t >= self._next_ckpt))
+        flags = mpi.allreduce([self._signal, int(not finite), int(want_ckpt)], op=_MAX)
+        if flags[1]:
+            # A non-finite energy at an accepted point: keep the last finite state.
+            self._last_good.copy(x)
+            self.status_override = "diverged"
+            log.error("energy or gradient became non-finite at iteration %d (E = %g, |g| = %g): "
+                      "likely a degenerate (zero-area) triangle or a step that blew up; "
+                      "the last finite state is kept. Try a smaller perturbation or time step, "
+                      "or -tao_ls_type more-thuente", it, f, gnorm)
+            tao.setConvergedReason(PETSc.TAO.Reason.DIVERGED_USER)
+            return
+        x.copy(self._last_good)
+        self.history.append((it, f, gnorm, t))
         if it == 0 or it % st.monitor_every == 0 or t >= self._next_log:
             self._next_log = t + st.monitor_seconds
             log.info("it %7d  E = %.12e  |g| = %.3e  evals %7d  %8.1f s",
                      it, f, gnorm, self.problem.n_evals, t)
+        if flags[0]:
+            self.status_override = "interrupted"
+            name = signal.Signals(flags[0]).name
+            log.warning("%s received at iteration %d: writing a checkpoint and stopping", name, it)
+            tao.setConvergedReason(PETSc.TAO.Reason.DIVERGED_USER)
+            return
+        if flags[2]:
+            self._next_ckpt = t + 60.0 * st.checkpoint_minutes if st.checkpoint_minutes else math.inf
+            self.checkpoint(x, it)
         if self.paper_tol > 0:
-            sg = self.projected_gradient_sum(tao.getSolution(), self.g)
+            sg = self.projected_gradient_sum(x, self.g)
             if sg < self.paper_tol:
                 tao.setConvergedReason(PETSc.TAO.Reason.CONVERGED_USER)
 
+    def _on_signal(self, signum, frame):
+        self._signal = int(signum)
+
     def solve(self, x0: PETSc.Vec) -> Result:
-        """Minimise from ``x0`` (overwritten with the solution)."""
+        """Minimise from ``x0`` (overwritten with the solution).
+
+        SIGINT and SIGTERM stop the solve at the next iteration on every rank
+        (status ``interrupted``); a non-finite energy stops it with status
+        ``diverged`` and the last finite state in ``x0``.
+        """
         self._t0 = time.perf_counter()
         self._next_log = 0.0
+        cm = self.settings.checkpoint_minutes
+        self._next_ckpt = 60.0 * cm if cm else math.inf
         n0 = self.problem.n_evals
         self.tao.setSolution(x0)
-        self.tao.solve()
-        wall = time.perf_counter() - self._t0
+        previous = {s: signal.signal(s, self._on_signal) for s in SIGNALS}
+        try:
+            self.tao.solve()
+        finally:
+            for s, h in previous.items():
+                signal.signal(s, h)
+        wall = self.problem.ds.mpi.bcast(time.perf_counter() - self._t0, root=0)
         code = int(self.tao.getConvergedReason())
         f, gnorm, _ = self.tao.getSolutionNorm()
         reason = reason_name(code)
         if code == PETSc.TAO.Reason.CONVERGED_USER and self.paper_tol > 0:
             reason = "CONVERGED_PAPER_GTOL"
+        status = self.status_override or status_of(code)
+        if status == "interrupted":
+            reason = "INTERRUPTED_" + signal.Signals(self._signal or signal.SIGTERM).name
+        elif status == "diverged" and self.status_override:
+            reason = "DIVERGED_NONFINITE"
+            self._last_good.copy(x0)
+        if not math.isfinite(f):
+            f = self.problem.evaluate(x0, self.g)
         hist = np.array(self.history, dtype=float).reshape(-1, 4)
-        res = Result(status=status_of(code), reason=reason, iterations=int(self.tao.getIterationNumber()),
+        res = Result(status=status, reason=reason, iterations=int(self.tao.getIterationNumber()),
                      n_evals=self.problem.n_evals - n0, wall=wall, energy=float(f),
                      gnorm=float(gnorm), history=hist)
         log.info("TAO %s stopped: %s after %d iterations, %d evaluations, %.2f s (E = %.12e, |g| = %.3e)",

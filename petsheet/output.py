@@ -242,6 +242,9 @@ def read_state(path: str, n_vertices: int, R: float):
         with h5py.File(path, "r") as f:
             if "schema_version" not in f.attrs or "state/q" not in f:
                 raise PetsheetError(f"restart {path!r}: not a petsheet result file")
+            if int(f.attrs["schema_version"]) != SCHEMA_VERSION:
+                raise PetsheetError(f"restart {path!r}: schema version {int(f.attrs['schema_version'])}, "
+                                    f"this petsheet reads version {SCHEMA_VERSION}")
             q = f["state/q"][...]
             old_R = float(f["parameters"].attrs["R"])
     except OSError as exc:

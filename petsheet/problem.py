@@ -44,7 +44,7 @@ def make_terms(scene: Scene, ds: DistributedSheet, backend: str = "auto"):
             terms.append(mod.Strain(scene.k, ds.bonds, ds.rest))
         elif name == "bend":
             extra = (ds.tri_neighbors,) if use_c else ()
-            terms.append(mod.Bend(scene.kappa, ds.triangles, ds.hinges, *extra))
+            terms.append(mod.Bend(scene.kappa, ds.triangles, ds.hinges, *extra, R=scene.R))
         elif name == "substrate":
             terms.append(mod.Substrate(scene.K))
     return terms
@@ -73,7 +73,14 @@ class Problem:
         self._gloc = ds.create_local()
         self._x = np.empty((ds.n_local, 3))
         self.n_evals = 0
+        self.n_domain_errors = 0
         self.last_parts = {}
+        # Without a bending term the triangles are still checked for inversion.
+        self._bend = next((t for t in self.cart_terms if t.name == "bend"), None)
+        self._inv_R = 0.0 if math.isinf(scene.R) else 1.0 / scene.R
+        from . import kernel
+
+        self._count_bad = kernel.count_bad if (backend != "numpy" and kernel.available()) else energy.count_bad
 
     # ---------------------------------------------------------------------------
     def evaluate(self, q: PETSc.Vec, g: PETSc.Vec) -> float:
@@ -84,11 +91,14 @@ class Problem:
         x = self.chart.to_cartesian(qloc, out=self._x)
         gl = self._gloc.getArray().reshape(-1, 3)
         gl.fill(0.0)
-        parts = np.zeros(len(self.terms))
+        parts = np.zeros(len(self.terms) + 1)
         i = 0
         for t in self.cart_terms:
             parts[i] = t.energy_gradient(x, gl)
             i += 1
+        # Last slot: degenerate or inverted triangles on this rank (a domain error).
+        parts[-1] = self._bend.n_bad if self._bend is not None else self._count_bad(
+            self.ds.triangles, x, self._inv_R)
         g.zeroEntries()
         ds.local_to_global_add(self._gloc, g)
         garr = g.getArray().reshape(-1, 3)
@@ -100,7 +110,12 @@ class Problem:
         total = ds.mpi.allreduce(parts)
         self.n_evals += 1
         self.last_parts = {t.name: float(e) for t, e in zip(self.cart_terms + self.chart_terms, total)}
-        return float(total.sum())
+        if total[-1] > 0:
+            # Outside the domain: infinite energy, and a gradient that cannot poison anything.
+            self.n_domain_errors += 1
+            garr[...] = np.nan_to_num(garr, nan=0.0, posinf=0.0, neginf=0.0)
+            return math.inf
+        return float(total[:-1].sum())
 
     def energy_parts(self, q: PETSc.Vec) -> dict:
         """Global energy of each named term at ``q`` (zero for dropped terms)."""

@@ -86,6 +86,8 @@ _SCHEMA: Dict[str, Dict[str, Any]] = {
     "output": {
         "path": (str, "an .h5 path"),
         "xdmf": (bool, "true or false"),
+        "checkpoint_every": (int, ">= 0 iterations (0: off)"),
+        "checkpoint_minutes": (float, ">= 0 minutes (0: off)"),
     },
 }
 
@@ -106,6 +108,8 @@ class SolverSettings:
     monitor_every: int = 500
     monitor_seconds: float = 10.0
     options: Dict[str, Any] = field(default_factory=dict)
+    checkpoint_every: int = 0
+    checkpoint_minutes: float = 0.0
 
 
 @dataclass
@@ -219,8 +223,11 @@ class Scene:
                       ("restart", self.restart)) if v is not None},
             "physics": {k: v for k, v in (("k", self.k), ("kappa", self.kappa), ("K", self.K),
                         ("R", self.R), ("delta", self.delta)) if v is not None},
-            "solver": dataclasses.asdict(self.solver),
-            "output": {"path": self.output, "xdmf": self.xdmf},
+            "solver": {k: v for k, v in dataclasses.asdict(self.solver).items()
+                       if not k.startswith("checkpoint")},
+            "output": {"path": self.output, "xdmf": self.xdmf,
+                       "checkpoint_every": self.solver.checkpoint_every,
+                       "checkpoint_minutes": self.solver.checkpoint_minutes},
         }
         return dumps_toml(doc)
 
@@ -418,6 +425,11 @@ def build_scene(doc: dict) -> Scene:
     s.solver = st
     s.output = out.get("path", "petsheet.h5")
     s.xdmf = bool(out.get("xdmf", True))
+    st.checkpoint_every = int(out.get("checkpoint_every", 0))
+    st.checkpoint_minutes = float(out.get("checkpoint_minutes", 0.0))
+    if st.checkpoint_every < 0:
+        _fail(f"'output.checkpoint_every' = {st.checkpoint_every} is out of range: must be >= 0")
+    _positive("output.checkpoint_minutes", st.checkpoint_minutes, ">= 0", allow_zero=True)
     return s
 
 

@@ -92,9 +92,10 @@ def test_compiled_matches_reference(R, rng):
     _, _, Pc = make(R=R, backend="c")
     for _ in range(3):
         q = Pn.initial_state()
-        q.getArray()[:] += rng.normal(scale=0.3, size=q.getLocalSize())
+        q.getArray()[:] += rng.normal(scale=0.1, size=q.getLocalSize())
         gn, gc = q.duplicate(), q.duplicate()
         En, Ec = Pn.evaluate(q, gn), Pc.evaluate(q, gc)
+        assert math.isfinite(En) and Pn.n_domain_errors == 0
         assert abs(En - Ec) <= 1e-12 * abs(En)
         assert (gn - gc).norm() <= 1e-12 * gn.norm()
         for k in Pn.last_parts:
@@ -155,3 +156,22 @@ def test_unnamed_terms_not_built():
     P = Problem(s, ds)
     assert [t.name for t in P.terms] == ["strain"]
     assert P.energy_parts(P.initial_state())["bend"] == 0.0
+
+
+@pytest.mark.parametrize("backend", ["numpy", "c"])
+@pytest.mark.parametrize("terms", [("strain", "bend"), ("strain",)])
+def test_inverted_triangle_is_a_domain_error(backend, terms):
+    # A state with one triangle folded over is outside the domain: E = inf, finite gradient.
+    s, ds, P = make(terms, R=25.0, backend=backend)
+    q = P.chart.project_plane(ds.X_owned)
+    x = P.chart.to_cartesian(q)
+    t = ds.triangles[0]
+    x[t[2]] = x[t[0]] + (x[t[0]] - x[t[2]])  # reflect one corner through another
+    q_bad = P.chart.from_cartesian(x)
+    v = ds.from_global_array(q_bad)
+    g = v.duplicate()
+    assert P.evaluate(v, g) == math.inf
+    assert P.n_domain_errors == 1
+    assert np.all(np.isfinite(g.getArray()))
+    # The unfolded state is fine.
+    assert math.isfinite(P.evaluate(ds.from_global_array(q), g))

@@ -37,7 +37,7 @@ def check_evaluation(comm):
             rng = np.random.default_rng(7)  # the same state on every rank, in global order
             from petsheet.chart import Chart
 
-            qfull = Chart(s.R).project_plane(sheet.X) + rng.normal(scale=0.3, size=(sheet.n_vertices, 3))
+            qfull = Chart(s.R).project_plane(sheet.X) + rng.normal(scale=0.1, size=(sheet.n_vertices, 3))
             if s.confinement == "stamp":
                 qfull[:, 2] = np.clip(qfull[:, 2], -s.delta, s.delta)
             ds = DistributedSheet(sheet, PETSc.COMM_WORLD)
@@ -46,6 +46,7 @@ def check_evaluation(comm):
             q = ds.from_global_array(qfull)
             g = q.duplicate()
             E = P.evaluate(q, g)
+            assert np.isfinite(E) and P.n_domain_errors == 0
             parts = dict(P.last_parts)
             gfull = ds.gather(g)
             if comm.rank == 0:
