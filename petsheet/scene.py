@@ -105,7 +105,7 @@ class SolverSettings:
     max_funcs: int = 10_000_000
     history: int = 10
     scale_type: str = "scalar"
-    monitor_every: int = 500
+    monitor_every: int = 5000
     monitor_seconds: float = 10.0
     options: Dict[str, Any] = field(default_factory=dict)
     checkpoint_every: int = 0
