@@ -14,10 +14,14 @@ from .errors import PetsheetError
 
 USAGE = """petsheet [run] [SCENE.toml] [-o OUT.h5] [--set key=value ...] [--restart OUT.h5] [PETSc options]
        petsheet info SCENE.toml [--set key=value ...]
+       petsheet analyze OUT.h5 [--plots DIR] [--json]
+       petsheet sweep SCENE.toml --param kappa --values V1 V2 ... [--continuation] [-o DIR]
        petsheet export OUT.h5 [-o mesh.vtu]"""
+COMMANDS = ("run", "info", "analyze", "sweep", "export")
 
-_OWN_WITH_VALUE = {"-o", "--output", "--set", "--restart", "--backend"}
-_OWN_FLAGS = {"-h", "--help", "-q", "--quiet", "--version"}
+_OWN_WITH_VALUE = {"-o", "--output", "--set", "--restart", "--backend", "--plots", "--param"}
+_OWN_FLAGS = {"-h", "--help", "-q", "--quiet", "--version", "--json", "--continuation"}
+_OWN_LISTS = {"--values"}
 
 
 def split_petsc_args(argv):
@@ -26,7 +30,12 @@ def split_petsc_args(argv):
     i = 0
     while i < len(argv):
         a = argv[i]
-        if a in _OWN_WITH_VALUE or any(a.startswith(o + "=") for o in _OWN_WITH_VALUE if o.startswith("--")):
+        if a in _OWN_LISTS:
+            own.append(a)
+            while i + 1 < len(argv) and not _looks_like_option(argv[i + 1]):
+                own.append(argv[i + 1])
+                i += 1
+        elif a in _OWN_WITH_VALUE or any(a.startswith(o + "=") for o in _OWN_WITH_VALUE if o.startswith("--")):
             own.append(a)
             if "=" not in a and i + 1 < len(argv):
                 own.append(argv[i + 1])
@@ -61,6 +70,11 @@ def _parser():
     p.add_argument("--restart")
     p.add_argument("--backend", choices=["auto", "c", "numpy"], default="auto")
     p.add_argument("-q", "--quiet", action="store_true")
+    p.add_argument("--plots", metavar="DIR")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--param")
+    p.add_argument("--values", nargs="+", type=float, default=[])
+    p.add_argument("--continuation", action="store_true")
     p.add_argument("--version", action="store_true")
     return p
 
@@ -79,11 +93,11 @@ def parse_args(argv):
     p = _parser()
     p.__class__ = _Parser
     args = p.parse_args(own)
-    if args.command not in ("run", "info", "export"):
+    if args.command not in COMMANDS:
         if args.target is None and (args.command.endswith(".toml") or "." in args.command):
             args.command, args.target = "run", args.command
         else:
-            raise _ArgError(f"unknown command {args.command!r} (run, info, export)")
+            raise _ArgError(f"unknown command {args.command!r} ({', '.join(COMMANDS)})")
     return args, petsc
 
 
@@ -146,6 +160,16 @@ def _dispatch(args, comm) -> int:
             out = export(args.target, args.output)
             print(f"petsheet: wrote {out}")
         return 0
+    if args.command == "analyze":
+        return _analyze(args, comm)
+    if args.command == "sweep":
+        from .sweep import run_sweep
+
+        if not args.param:
+            raise PetsheetError("sweep needs --param NAME --values V1 V2 ...")
+        outdir = args.output or "sweep"
+        run_sweep(args.target, args.param, args.values, outdir, args.continuation, args.set)
+        return 0
     scene = _load(args)
     if args.command == "info":
         from .app import describe, resolution_warning
@@ -173,3 +197,25 @@ def _dispatch(args, comm) -> int:
 
 # converged and stopped (a limit, a line-search halt) succeed; the rest do not.
 EXIT_STATUS = {"converged": 0, "stopped": 0, "diverged": 3, "interrupted": 143}
+
+
+def _analyze(args, comm) -> int:
+    """``petsheet analyze``: rank 0 reads the file, analyses it and writes /analysis."""
+    from .analysis import analyze, load, table, to_json, write_analysis
+
+    if not args.target:
+        raise PetsheetError("analyze needs a result file: petsheet analyze OUT.h5")
+    if comm.rank != 0:
+        return 0
+    res = load(args.target)
+    out = analyze(res)
+    write_analysis(args.target, out)
+    if args.plots:
+        from .plots import analysis_plots
+
+        out["plots"] = analysis_plots(res, out, args.plots)
+    if args.json:
+        print(to_json(out))
+    else:
+        print(table(out))
+    return 0

@@ -1,0 +1,128 @@
+"""Figures in the style of the paper's Fig. 2, from analysis results (matplotlib, PNG)."""
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def top_view(res, out, path):
+    """Top view of the sheet coloured by the deflection from the sphere (Fig. 2A-C)."""
+    plt = _plt()
+    from .analysis import polar_coordinates
+
+    r, th, xr = polar_coordinates(res.x, out["R"])
+    W = out["W"]
+    fig, ax = plt.subplots(figsize=(5.6, 4.8), dpi=130)
+    lim = np.percentile(np.abs(res.dz - np.median(res.dz)), 99.5) or 1.0
+    tpc = ax.tripcolor(xr[:, 0] / W, xr[:, 1] / W, res.triangles, res.dz - np.median(res.dz),
+                       cmap="RdBu_r", vmin=-lim, vmax=lim, shading="gouraud")
+    cb = fig.colorbar(tpc, ax=ax)
+    cb.set_label(r"deflection $\Delta\zeta - \mathrm{median}$ [$a$]")
+    L = out.get("core_radius")
+    if L and math.isfinite(L):
+        ax.add_patch(plt.Circle((0, 0), L / W, fill=False, ls="--", lw=1, color="k", label=f"L = {L / W:.2f} W"))
+        ax.legend(loc="upper right", fontsize=8)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x / W")
+    ax.set_ylabel("y / W")
+    p = out["parameters"]
+    ax.set_title(rf"$\epsilon$ = {p['epsilon']:.3g}, $\chi^{{-1}}$ = {1 / p['chi']:.3g}, "
+                 rf"$\lambda_{{edge}}/W$ = {out['wavelength_edge'] / W:.3g}", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def stress_profiles(out, path):
+    """Radial and hoop stress against r with the ITFT and bare-state curves (Fig. 2D-F)."""
+    plt = _plt()
+    from .analysis import bare_stress, itft_stress
+
+    sp = out["stress_profile"]
+    r = np.array(sp["r"])
+    W = out["W"]
+    fig, ax = plt.subplots(figsize=(5.6, 4.0), dpi=130)
+    ax.plot(r / W, sp["sigma_rr"], "o", color="tab:blue", ms=4, label=r"$\sigma_{rr}$ simulation")
+    ax.plot(r / W, sp["sigma_tt"], "o", color="tab:red", ms=4, label=r"$\sigma_{\theta\theta}$ simulation")
+    rr = np.linspace(1e-3, 1, 400) * W
+    p = dict(out["parameters"], W=W)
+    if math.isfinite(out["R"]) and math.isfinite(p["chi"]):
+        srr, stt = itft_stress(rr, p)
+        ax.plot(rr / W, srr, "-", color="tab:blue", label=r"$\sigma_{rr}$ ITFT")
+        ax.plot(rr / W, stt, "-", color="tab:red", label=r"$\sigma_{\theta\theta}$ ITFT")
+    brr, btt = bare_stress(rr, W)
+    ax.plot(rr / W, brr, ":", color="tab:blue", lw=1, label=r"$\sigma_{rr}$ bare")
+    ax.plot(rr / W, btt, ":", color="tab:red", lw=1, label=r"$\sigma_{\theta\theta}$ bare")
+    ax.axhline(0, color="k", lw=0.5)
+    ax.set_xlabel("r / W")
+    ax.set_ylabel(r"stress / $Y(W/R)^2$")
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def analysis_plots(res, out, outdir):
+    """Both figures of one result into ``outdir``; returns their paths."""
+    os.makedirs(outdir, exist_ok=True)
+    stem = os.path.splitext(os.path.basename(res.path))[0]
+    return [top_view(res, out, os.path.join(outdir, f"{stem}_top.png")),
+            stress_profiles(out, os.path.join(outdir, f"{stem}_stress.png"))]
+
+
+def sweep_plots(rows, outdir, W):
+    """L/W and lambda/W against epsilon/chi with ITFT lines (Fig. 2G); energies (Fig. 2H)."""
+    plt = _plt()
+    os.makedirs(outdir, exist_ok=True)
+    ec = np.array([r["epsilon_over_chi"] for r in rows])
+    o = np.argsort(ec)
+    ec = ec[o]
+    get = lambda k: np.array([rows[i].get(k, math.nan) for i in o], dtype=float)  # noqa: E731
+    fig, ax = plt.subplots(1, 2, figsize=(9, 3.8), dpi=130)
+    grid = np.geomspace(ec.min() / 2, max(ec.max() * 2, 2 ** -8 * 1.2), 200)
+    ax[0].plot(ec, get("L_over_W"), "o", label="L/W simulation")
+    ax[0].plot(grid, np.minimum(2 ** (4 / 3) * grid ** (1 / 6), 1.0), "-", label=r"ITFT $2^{4/3}(\epsilon/\chi)^{1/6}$")
+    ax[0].axvline(2 ** -8, ls="--", color="gray", lw=1, label="threshold")
+    ax[0].set_xscale("log")
+    ax[0].set_xlabel(r"$\epsilon/\chi$")
+    ax[0].set_ylabel("L / W")
+    ax[0].legend(fontsize=7)
+    ax[1].plot(ec, get("lambda_over_W"), "s", label=r"$\lambda/W$ simulation")
+    ax[1].plot(ec, get("lambda_itft_over_W"), "-", label=r"ITFT $2\pi(B/K_{eff})^{1/4}/W$")
+    ax[1].set_xscale("log")
+    ax[1].set_xlabel(r"$\epsilon/\chi$")
+    ax[1].set_ylabel(r"$\lambda$ / W")
+    ax[1].legend(fontsize=7)
+    fig.tight_layout()
+    p1 = os.path.join(outdir, "sweep_L_lambda.png")
+    fig.savefig(p1)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(5.6, 4.0), dpi=130)
+    ax.plot(ec, get("U_bend_plus_sub_over_U_bare"), "o", color="tab:red", label=r"$(U_{bend}+U_{sub})/U_{bare}$")
+    ax.plot(ec, get("U_strain_over_U_bare"), "o", color="tab:blue", label=r"$U_{strain}/U_{bare}$")
+    ax.plot(grid, 64 * np.sqrt(grid), "-", color="tab:red", lw=1, label=r"ITFT $64\sqrt{\epsilon/\chi}$")
+    ax.plot(grid, 256 * grid * (-np.log(grid)), "-", color="tab:blue", lw=1,
+            label=r"ITFT $256(\epsilon/\chi)\,|\log(\epsilon/\chi)|$")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel(r"$\epsilon/\chi$")
+    ax.set_ylabel(r"energy / $U_{bare}$")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    p2 = os.path.join(outdir, "sweep_energies.png")
+    fig.savefig(p2)
+    plt.close(fig)
+    return [p1, p2]

@@ -1,0 +1,160 @@
+"""``petsheet sweep``: a series of solves along one scene parameter.
+
+Each point is one solve and one result file ``OUTDIR/NNN_<param>_<value>.h5``.
+With ``--continuation`` a point starts from the previous point's solution (the
+paper's protocol: gradually increasing the bendability).  After every point the
+summary table (``summary.csv`` and ``summary.h5``) is rewritten atomically, so an
+interrupted sweep keeps what it finished; running the same command again skips
+the points whose files are complete and resumes an interrupted one from its last
+checkpoint.
+"""
+from __future__ import annotations
+
+import csv
+import math
+import os
+
+import numpy as np
+
+from .errors import PetsheetError
+from .log import get_logger
+
+log = get_logger(__name__)
+
+COLUMNS = ["index", "value", "epsilon", "chi", "epsilon_over_chi", "status", "iterations",
+           "function_evaluations", "wall_time", "has_wrinkles", "L", "L_over_W", "L_error_over_W",
+           "L_method", "L_itft_over_W", "lambda_edge", "lambda_over_W", "lambda_itft_over_W", "m_edge",
+           "U_strain", "U_bend", "U_substrate", "U_total", "U_strain_over_U_bare",
+           "U_bend_plus_sub_over_U_bare", "U_total_over_U_bare", "strain_over_bend_plus_sub", "file"]
+DONE = ("converged", "stopped")
+
+
+def param_key(name: str) -> str:
+    """``kappa`` -> ``physics.kappa``; dotted names pass through."""
+    if "." in name:
+        return name
+    from .scene import _SCHEMA
+
+    for sec, keys in _SCHEMA.items():
+        if sec and name in keys:
+            return f"{sec}.{name}"
+    raise PetsheetError(f"sweep: unknown parameter {name!r}")
+
+
+def point_path(outdir, i, key, value):
+    return os.path.join(outdir, f"{i:03d}_{key.split('.')[-1]}_{value:.6g}.h5")
+
+
+def file_status(path):
+    """Status of a result file, or None when there is none (or it is unreadable)."""
+    import h5py
+
+    if not os.path.exists(path):
+        return None
+    try:
+        with h5py.File(path, "r") as f:
+            return str(f.attrs.get("status", ""))
+    except OSError:
+        return None
+
+
+def summary_row(path, i, value):
+    """One summary row from a result file (its analysis)."""
+    from .analysis import analyze, load
+
+    res = load(path)
+    out = analyze(res)
+    p, th, en = res.params, out["theory"], out["energies"]
+    W = p["W"]
+    return {
+        "index": i, "value": value, "epsilon": p["epsilon"], "chi": p["chi"],
+        "epsilon_over_chi": p["epsilon"] / p["chi"] if p["chi"] not in (0.0, math.inf) else math.nan,
+        "status": res.attrs.get("status"), "iterations": int(res.attrs.get("iterations", 0)),
+        "function_evaluations": int(res.attrs.get("function_evaluations", 0)),
+        "wall_time": float(res.attrs.get("wall_time", 0.0)), "has_wrinkles": out["has_wrinkles"],
+        "L": out["core_radius"], "L_over_W": out["core_radius"] / W,
+        "L_error_over_W": out["core_radius_error"] / W, "L_method": out["core_radius_method"],
+        "L_itft_over_W": th.get("core_radius", math.nan) / W,
+        "lambda_edge": out["wavelength_edge"], "lambda_over_W": out["wavelength_edge"] / W,
+        "lambda_itft_over_W": th.get("wavelength", math.nan) / W, "m_edge": out["m_edge"],
+        "U_strain": en["strain"], "U_bend": en["bend"], "U_substrate": en["substrate"], "U_total": en["total"],
+        "U_strain_over_U_bare": en["strain_over_U_bare"],
+        "U_bend_plus_sub_over_U_bare": en["bend_over_U_bare"] + en["substrate_over_U_bare"],
+        "U_total_over_U_bare": en["total_over_U_bare"],
+        "strain_over_bend_plus_sub": en["strain_over_bend_plus_sub"], "file": os.path.basename(path),
+    }
+
+
+def write_summary(rows, outdir, key):
+    """summary.csv and summary.h5, each written to a temporary name and renamed."""
+    import h5py
+
+    csv_path = os.path.join(outdir, "summary.csv")
+    tmp = csv_path + ".tmp"
+    with open(tmp, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=COLUMNS)
+        w.writeheader()
+        for r in rows:
+            w.writerow({c: r.get(c) for c in COLUMNS})
+    os.replace(tmp, csv_path)
+    h5_path = os.path.join(outdir, "summary.h5")
+    tmp = h5_path + ".tmp"
+    with h5py.File(tmp, "w") as f:
+        f.attrs["parameter"] = key
+        for c in COLUMNS:
+            vals = [r.get(c) for r in rows]
+            if all(isinstance(v, (int, float, bool, np.integer, np.floating)) for v in vals):
+                f.create_dataset(c, data=np.array(vals, dtype=float))
+            else:
+                f.create_dataset(c, data=np.array([str(v) for v in vals], dtype=h5py.string_dtype()))
+    os.replace(tmp, h5_path)
+    return csv_path, h5_path
+
+
+def run_sweep(scene_path, param, values, outdir, continuation=False, overrides=(), comm=None,
+              plots=True):
+    """Run (or resume) a sweep; returns the summary rows (on every rank)."""
+    from petsc4py import PETSc
+
+    from .app import solve_scene
+    from .scene import default_scene_text, load_scene, parse_scene
+
+    comm = comm if comm is not None else PETSc.COMM_WORLD
+    mpi = comm.tompi4py()
+    key = param_key(param)
+    if not values:
+        raise PetsheetError("sweep: give --values")
+    if mpi.rank == 0:
+        os.makedirs(outdir, exist_ok=True)
+    mpi.Barrier()
+    rows, previous = [], None
+    for i, v in enumerate(values):
+        ov = list(overrides) + [f"{key}={v!r}"]
+        scene = load_scene(scene_path, ov) if scene_path else parse_scene(default_scene_text(), ov)
+        path = point_path(outdir, i, key, v)
+        status = mpi.bcast(file_status(path) if mpi.rank == 0 else None, root=0)
+        if status in DONE:
+            log.info("sweep point %d (%s = %g): done already, kept", i, key, v)
+        else:
+            restart = path if status in ("interrupted", "running") else (
+                previous if continuation and previous else None)
+            if restart:
+                log.info("sweep point %d (%s = %g): starting from %s", i, key, v, restart)
+            log.info("sweep point %d of %d: %s = %g", i + 1, len(values), key, v)
+            res, *_ = solve_scene(scene, comm=comm, output=path, restart=restart)
+            if res.status == "interrupted":
+                raise KeyboardInterrupt
+        row = mpi.bcast(summary_row(path, i, v) if mpi.rank == 0 else None, root=0)
+        rows.append(row)
+        if mpi.rank == 0:
+            write_summary(rows, outdir, key)
+        previous = path
+    if plots and mpi.rank == 0:
+        from .plots import sweep_plots
+
+        W = scene.W
+        if any(math.isfinite(r["epsilon_over_chi"]) for r in rows):
+            for p in sweep_plots(rows, outdir, W):
+                log.info("wrote %s", p)
+    mpi.Barrier()
+    return rows
