@@ -117,7 +117,8 @@ def count_wrinkles(theta, dz, m_max=None, snr=6.0, min_amp=1e-3, r=None):
     if n < 16 or m_max < 6:  # too few points or modes to tell a peak from noise
         return 0, 0.0, 0
     if r is not None and np.ptp(r) > 0:
-        d = dz - np.polyval(np.polyfit(r - r.mean(), dz, 2), r - r.mean())
+        t = (r - r.mean()) / np.ptp(r)
+        d = dz - np.polyval(np.polyfit(t, dz, 2), t)
     else:
         d = dz - dz.mean()
     modes = np.arange(1, m_max + 1)

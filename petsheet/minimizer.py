@@ -178,13 +178,11 @@ class Minimizer:
             # A non-finite energy at an accepted point: keep the last finite state.
             self._last_good.copy(x)
             self.status_override = "diverged"
-            log.error("energy or gradient became non-finite at iteration %d (E = %g, |g| = %g): "
-                      "likely a degenerate (zero-area) triangle or a step that blew up; "
-                      "the last finite state is kept. Try a smaller perturbation or time step, "
-                      "or -tao_ls_type more-thuente", it, f, gnorm)
+            self._nonfinite_message(it)
             tao.setConvergedReason(PETSc.TAO.Reason.DIVERGED_USER)
             return
         x.copy(self._last_good)
+        self.problem.f_ref = f
         self.history.append((it, f, gnorm, t))
         if it == 0 or it % st.monitor_every == 0 or t >= self._next_log:
             self._next_log = t + st.monitor_seconds
@@ -203,6 +201,11 @@ class Minimizer:
             sg = self.projected_gradient_sum(x, self.g)
             if sg < self.paper_tol:
                 tao.setConvergedReason(PETSc.TAO.Reason.CONVERGED_USER)
+
+    def _nonfinite_message(self, it):
+        log.error("energy or gradient became non-finite at iteration %d: likely a degenerate "
+                  "(zero-area) triangle or a step that blew up (a line search that does not back "
+                  "off, such as -tao_ls_type unit); the last finite state is kept", it)
 
     def _on_signal(self, signum, frame):
         self._signal = int(signum)
@@ -223,6 +226,13 @@ class Minimizer:
         previous = {s: signal.signal(s, self._on_signal) for s in SIGNALS}
         try:
             self.tao.solve()
+        except PETSc.Error as exc:
+            # TAO refuses a non-finite energy at an accepted point (in TaoMonitor, on
+            # every rank alike, since the energy is global): that is a divergence.
+            if "Inf or NaN" not in str(exc):
+                raise
+            self.status_override = "diverged"
+            self._nonfinite_message(self.tao.getIterationNumber())
         finally:
             for s, h in previous.items():
                 signal.signal(s, h)

@@ -20,6 +20,7 @@ from petsc4py import PETSc
 from . import energy
 from .chart import Chart
 from .dmesh import DistributedSheet
+from .errors import PetsheetError
 from .log import get_logger
 from .scene import Scene
 
@@ -74,6 +75,7 @@ class Problem:
         self._x = np.empty((ds.n_local, 3))
         self.n_evals = 0
         self.n_domain_errors = 0
+        self.f_ref = None  # the last accepted energy (set by the minimizer's monitor)
         self.last_parts = {}
         # Without a bending term the triangles are still checked for inversion.
         self._bend = next((t for t in self.cart_terms if t.name == "bend"), None)
@@ -111,11 +113,28 @@ class Problem:
         self.n_evals += 1
         self.last_parts = {t.name: float(e) for t, e in zip(self.cart_terms + self.chart_terms, total)}
         if total[-1] > 0:
-            # Outside the domain: infinite energy, and a gradient that cannot poison anything.
-            self.n_domain_errors += 1
-            garr[...] = np.nan_to_num(garr, nan=0.0, posinf=0.0, neginf=0.0)
-            return math.inf
-        return float(total[:-1].sum())
+            return self._domain_error(garr)
+        E = float(total[:-1].sum())
+        if self.f_ref is None:
+            self.f_ref = E
+        return E
+
+    def _domain_error(self, garr):
+        """A trial state with degenerate or inverted triangles is outside the domain.
+
+        It gets a finite energy well above the last accepted one and a zero gradient:
+        the line search then backs off by interpolation.  (+inf would do the same in
+        a backtracking search, but PETSc's More-Thuente interpolates through it and
+        yields NaN steps.)  Nothing of this state enters the quasi-Newton history,
+        which is updated only at accepted points.
+        """
+        self.n_domain_errors += 1
+        garr[...] = 0.0
+        if self.f_ref is None:
+            raise PetsheetError("the initial state has degenerate or inverted triangles "
+                                "(reduce sheet.perturbation, or check the restart file)")
+        ref = self.f_ref if math.isfinite(self.f_ref) else 1.0
+        return float(101.0 * abs(ref) + 1e-300)
 
     def energy_parts(self, q: PETSc.Vec) -> dict:
         """Global energy of each named term at ``q`` (zero for dropped terms)."""

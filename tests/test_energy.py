@@ -161,7 +161,8 @@ def test_unnamed_terms_not_built():
 @pytest.mark.parametrize("backend", ["numpy", "c"])
 @pytest.mark.parametrize("terms", [("strain", "bend"), ("strain",)])
 def test_inverted_triangle_is_a_domain_error(backend, terms):
-    # A state with one triangle folded over is outside the domain: E = inf, finite gradient.
+    # A state with one triangle folded over is outside the domain: an energy far above
+    # the last accepted one (here the start, 0) and a zero gradient.
     s, ds, P = make(terms, R=25.0, backend=backend)
     q = P.chart.project_plane(ds.X_owned)
     x = P.chart.to_cartesian(q)
@@ -170,8 +171,9 @@ def test_inverted_triangle_is_a_domain_error(backend, terms):
     q_bad = P.chart.from_cartesian(x)
     v = ds.from_global_array(q_bad)
     g = v.duplicate()
-    assert P.evaluate(v, g) == math.inf
+    E_ok = P.evaluate(ds.from_global_array(q), g)
+    assert math.isfinite(E_ok) and P.n_domain_errors == 0
+    E_bad = P.evaluate(v, g)
     assert P.n_domain_errors == 1
-    assert np.all(np.isfinite(g.getArray()))
-    # The unfolded state is fine.
-    assert math.isfinite(P.evaluate(ds.from_global_array(q), g))
+    assert E_bad >= 10 * E_ok and math.isfinite(E_bad)
+    assert g.norm() == 0.0

@@ -1,0 +1,92 @@
+"""Sweeps under mpirun: continuation, summary equal to the point files, resume without recomputing."""
+import csv
+import os
+import signal
+import sys
+import time
+
+import h5py
+import numpy as np
+import pytest
+
+from conftest import ROOT, clean_env, run_cli
+
+SCENE = """
+[sheet]
+W = 14
+perturbation = 0.01
+[physics]
+W_over_R = 0.1
+chi_inv = 10
+epsilon = 1e-4
+[solver]
+gatol = 1e-5
+"""
+
+
+def read_summary(d):
+    with open(os.path.join(d, "summary.csv")) as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_sweep_runs_resumes_and_matches_files(tmp_path):
+    scene = tmp_path / "s.toml"
+    scene.write_text(SCENE)
+    out = tmp_path / "sw"
+    args = ["sweep", str(scene), "--param", "epsilon", "--values", "1e-4", "5e-5", "--continuation",
+            "-o", str(out)]
+    r = run_cli(*args, np_=2, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    rows = read_summary(out)
+    assert [float(x["value"]) for x in rows] == [1e-4, 5e-5]
+    files = [out / x["file"] for x in rows]
+    mtimes = [os.path.getmtime(f) for f in files]
+    # The summary matches the per-point files.
+    for row, f in zip(rows, files):
+        with h5py.File(f) as h:
+            assert h.attrs["nprocs"] == 2
+            assert float(row["U_total"]) == pytest.approx(h["energy"].attrs["total"], rel=1e-12)
+            assert int(row["iterations"]) == h.attrs["iterations"]
+            assert float(row["epsilon"]) == pytest.approx(h["parameters"].attrs["epsilon"], rel=1e-12)
+    with h5py.File(out / "summary.h5") as h:
+        assert np.allclose(h["U_total"][...], [float(x["U_total"]) for x in rows], rtol=1e-12)
+    # Extending the sweep keeps the finished points (not recomputed) and adds the new one.
+    r = run_cli(*args[:5], "1e-4", "5e-5", "3e-5", *args[7:], np_=2, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stderr.count("done already, kept") == 2
+    assert [os.path.getmtime(f) for f in files] == mtimes
+    assert len(read_summary(out)) == 3
+    assert os.path.exists(out / "sweep_L_lambda.png") and os.path.exists(out / "sweep_energies.png")
+
+
+def test_interrupted_sweep_resumes(tmp_path):
+    scene = tmp_path / "s.toml"
+    scene.write_text(SCENE.replace("W = 14", "W = 22").replace("gatol = 1e-5", "gatol = 1e-9")
+                     + "[output]\ncheckpoint_every = 100\n")
+    out = tmp_path / "sw"
+    cmd = ["mpirun", "--oversubscribe", "-n", "2", sys.executable, "-m", "petsheet", "sweep", str(scene),
+           "--param", "epsilon", "--values", "1e-4", "8e-5", "--continuation", "-o", str(out)]
+    import subprocess
+
+    p = subprocess.Popen(cmd, cwd=ROOT, env=clean_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    second = out / "001_epsilon_8e-05.h5"
+    t0 = time.time()
+    while not second.exists() and time.time() - t0 < 300:  # the first checkpoint of point 2
+        time.sleep(0.2)
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode != 0
+    first = out / "000_epsilon_0.0001.h5"
+    with h5py.File(first) as h:
+        assert h.attrs["status"] == "converged"
+    with h5py.File(second) as h:
+        assert h.attrs["status"] in ("interrupted", "running")
+    m0 = os.path.getmtime(first)
+    r = subprocess.run(
+        cmd, cwd=ROOT, env=clean_env(), capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "done already, kept" in r.stderr and "starting from" in r.stderr
+    assert os.path.getmtime(first) == m0
+    with h5py.File(second) as h:
+        assert h.attrs["status"] in ("converged", "stopped")
+    assert len(read_summary(out)) == 2
