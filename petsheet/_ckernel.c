@@ -34,7 +34,7 @@ double ps_strain(int64_t nb, const idx_t *bonds, const double *rest, double k,
     return 0.5 * k * E;
 }
 
-/* Triangle normals n (nt x 3) and doubled areas.  Returns the number of triangles
+/* Triangle normals n (nt x 3) and inverse doubled areas 1/|N|.  Returns the number of triangles
  * that are degenerate (zero area) or inverted: whose normal points into the sphere,
  * N . (p0/R + z) <= 0 with positions p from the pole (inv_R = 0 when flat). */
 static int64_t normals(int64_t nt, const idx_t *tri, const double *x, double *n, double *area2,
@@ -50,7 +50,7 @@ static int64_t normals(int64_t nt, const idx_t *tri, const double *x, double *n,
         bad += !(A > 0.0) || !(N0 * p0[0] * inv_R + N1 * p0[1] * inv_R + N2 * (1.0 + p0[2] * inv_R) > 0.0);
         const double inv = 1.0 / A;
         n[3 * t] = N0 * inv; n[3 * t + 1] = N1 * inv; n[3 * t + 2] = N2 * inv;
-        area2[t] = A;
+        area2[t] = inv; /* the inverse doubled area: pass 2 multiplies by it */
     }
     return bad;
 }
@@ -83,7 +83,7 @@ double ps_bend(int64_t nt, const idx_t *tri, int64_t nt_owned, const idx_t *nbr,
         const double a0 = p1[0] - p0[0], a1 = p1[1] - p0[1], a2 = p1[2] - p0[2];
         const double b0 = p2[0] - p0[0], b1 = p2[1] - p0[1], b2 = p2[2] - p0[2];
         const double ng = nn[0] * g0 + nn[1] * g1 + nn[2] * g2;
-        const double inv = 1.0 / area2[t];
+        const double inv = area2[t];
         /* gradient with respect to N = e1 x e2, through n = N/|N| */
         const double G0 = (g0 - nn[0] * ng) * inv, G1 = (g1 - nn[1] * ng) * inv, G2 = (g2 - nn[2] * ng) * inv;
         /* g_e1 = e2 x G, g_e2 = G x e1 */
@@ -114,10 +114,12 @@ double ps_substrate(int64_t n, double K, const double *q, double *g)
     return 0.5 * K * E;
 }
 
-/* Chart of petsheet/chart.py: q = (u, v, h) -> x measured from the pole. */
-void ps_chart_map(int64_t n, double R, const double *q, double *x)
+/* Chart of petsheet/chart.py: q = (u, v, h) -> x measured from the pole.
+ * g (may be NULL) is zeroed on the way: the gradient accumulator of the same vertices. */
+void ps_chart_map(int64_t n, double R, const double *q, double *x, double *g)
 {
     for (int64_t i = 0; i < n; ++i) {
+        if (g) { g[3 * i] = 0.0; g[3 * i + 1] = 0.0; g[3 * i + 2] = 0.0; }
         const double u = q[3 * i], v = q[3 * i + 1], h = q[3 * i + 2];
         const double w = u * u + v * v, s = sqrt(w + R * R), f = (R + h) / s;
         x[3 * i] = f * u;
@@ -126,8 +128,11 @@ void ps_chart_map(int64_t n, double R, const double *q, double *x)
     }
 }
 
-void ps_chart_pullback(int64_t n, double R, const double *q, double *g)
+/* Pull the Cartesian gradient back to q, in place; with K > 0 also add the Winkler
+ * term K/2 h^2 (returned), fused into the same pass over the owned vertices. */
+double ps_chart_pullback(int64_t n, double R, const double *q, double *g, double K)
 {
+    double E = 0.0;
     for (int64_t i = 0; i < n; ++i) {
         const double u = q[3 * i], v = q[3 * i + 1], h = q[3 * i + 2];
         const double s = sqrt(u * u + v * v + R * R), f = (R + h) / s;
@@ -135,8 +140,10 @@ void ps_chart_pullback(int64_t n, double R, const double *q, double *g)
         const double ng = (u * gi[0] + v * gi[1] + R * gi[2]) / s;
         gi[0] = f * (gi[0] - ng * u / s);
         gi[1] = f * (gi[1] - ng * v / s);
-        gi[2] = ng;
+        gi[2] = ng + K * h;
+        E += h * h;
     }
+    return 0.5 * K * E;
 }
 
 static struct PyModuleDef moddef = {PyModuleDef_HEAD_INIT, "_ckernel",

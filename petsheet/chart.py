@@ -51,17 +51,27 @@ class Chart:
 
             self._c = kernel
 
-    def to_cartesian(self, q: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """Positions ``x`` (from the pole) of solver coordinates ``q``, shape (n, 3)."""
+    def to_cartesian(self, q: np.ndarray, out: np.ndarray | None = None,
+                     zero: np.ndarray | None = None) -> np.ndarray:
+        """Positions ``x`` (from the pole) of solver coordinates ``q``, shape (n, 3).
+
+        ``zero``, an array of the same shape, is set to zero in the same pass (the
+        gradient accumulator: one sweep over memory less).
+        """
         if out is None:
             out = np.empty_like(q)
         if self.flat:
             out[...] = q
+            if zero is not None:
+                zero.fill(0.0)
             return out
         R = self.R
-        if self._c is not None and q.flags.c_contiguous and out.flags.c_contiguous:
-            self._c.chart_map(R, q, out)
+        if self._c is not None and q.flags.c_contiguous and out.flags.c_contiguous and (
+                zero is None or zero.flags.c_contiguous):
+            self._c.chart_map(R, q, out, zero)
             return out
+        if zero is not None:
+            zero.fill(0.0)
         u, v, h = q[:, 0], q[:, 1], q[:, 2]
         w = u * u + v * v
         s = np.sqrt(w + R * R)

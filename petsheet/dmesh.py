@@ -89,6 +89,7 @@ class DistributedSheet:
         self.ghosts = ghosts
         self.local_to_global = np.concatenate([np.arange(lo, hi), ghosts]).astype(np.int64)
         self.n_local = len(self.local_to_global)
+        self.local_is_global = len(ghosts) == 0  # then local index == owned index
 
         def to_local(gidx):
             # Owned vertices map by offset, ghosts by search in the sorted ghost list.

@@ -36,10 +36,10 @@ def _load():
         lib.ps_substrate.argtypes = [I, D, P, P]
         lib.ps_substrate.restype = D
         lib.ps_bend.restype = D
-        lib.ps_chart_map.argtypes = [I, D, P, P]
+        lib.ps_chart_map.argtypes = [I, D, P, P, P]
         lib.ps_chart_map.restype = None
-        lib.ps_chart_pullback.argtypes = [I, D, P, P]
-        lib.ps_chart_pullback.restype = None
+        lib.ps_chart_pullback.argtypes = [I, D, P, P, D]
+        lib.ps_chart_pullback.restype = D
         _lib = lib
     return _lib
 
@@ -110,11 +110,11 @@ class Substrate(energy.Substrate):
         return _load().ps_substrate(len(q), self.K, _ptr(q), _ptr(g))
 
 
-def chart_map(R: float, q: np.ndarray, x: np.ndarray):
-    """``x = chart(q)`` for a finite ``R``, in C."""
-    _load().ps_chart_map(len(q), R, _ptr(q), _ptr(x))
+def chart_map(R: float, q: np.ndarray, x: np.ndarray, zero: np.ndarray | None = None):
+    """``x = chart(q)`` for a finite ``R``, in C; zeroes ``zero`` (same shape) on the way."""
+    _load().ps_chart_map(len(q), R, _ptr(q), _ptr(x), None if zero is None else _ptr(zero))
 
 
-def chart_pullback(R: float, q: np.ndarray, g: np.ndarray):
-    """Pull the Cartesian gradient ``g`` back to solver coordinates, in place, in C."""
-    _load().ps_chart_pullback(len(q), R, _ptr(q), _ptr(g))
+def chart_pullback(R: float, q: np.ndarray, g: np.ndarray, K: float = 0.0) -> float:
+    """Pull ``g`` back to solver coordinates in place; with ``K`` add K/2 h^2 (returned)."""
+    return _load().ps_chart_pullback(len(q), R, _ptr(q), _ptr(g), K)

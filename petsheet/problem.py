@@ -88,11 +88,15 @@ class Problem:
     def evaluate(self, q: PETSc.Vec, g: PETSc.Vec) -> float:
         """Total energy at ``q``; its gradient (solver coordinates) into ``g``."""
         ds = self.ds
-        ds.global_to_local(q, self._qloc)
-        qloc = self._qloc.getArray(readonly=True).reshape(-1, 3)
-        x = self.chart.to_cartesian(qloc, out=self._x)
-        gl = self._gloc.getArray().reshape(-1, 3)
-        gl.fill(0.0)
+        if ds.local_is_global:
+            # No ghosts (one rank): the local vectors are the global ones, no scatters.
+            qloc = q.getArray(readonly=True).reshape(-1, 3)
+            gl = g.getArray().reshape(-1, 3)
+        else:
+            ds.global_to_local(q, self._qloc)
+            qloc = self._qloc.getArray(readonly=True).reshape(-1, 3)
+            gl = self._gloc.getArray().reshape(-1, 3)
+        x = self.chart.to_cartesian(qloc, out=self._x, zero=gl)
         parts = np.zeros(len(self.terms) + 1)
         i = 0
         for t in self.cart_terms:
@@ -101,8 +105,9 @@ class Problem:
         # Last slot: degenerate or inverted triangles on this rank (a domain error).
         parts[-1] = self._bend.n_bad if self._bend is not None else self._count_bad(
             self.ds.triangles, x, self._inv_R)
-        g.zeroEntries()
-        ds.local_to_global_add(self._gloc, g)
+        if not ds.local_is_global:
+            g.zeroEntries()
+            ds.local_to_global_add(self._gloc, g)
         garr = g.getArray().reshape(-1, 3)
         qown = q.getArray(readonly=True).reshape(-1, 3)
         self.chart.pullback(qown, garr)
