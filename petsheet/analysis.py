@@ -49,8 +49,8 @@ class Result:
     energy: dict
     params: dict
     attrs: dict
-    bonds: np.ndarray = field(default=None, repr=False)
-    rest: np.ndarray = field(default=None, repr=False)
+    active: np.ndarray = field(default=None, repr=False)
+    reaction: np.ndarray = field(default=None, repr=False)
 
 
 def load(path: str) -> Result:
@@ -75,6 +75,9 @@ def load(path: str) -> Result:
                        e_bend=f["vertex/bend"][...], energy=dict(f["energy"].attrs),
                        params={k: float(v) for k, v in f["parameters"].attrs.items()},
                        attrs={k: (v.item() if hasattr(v, "item") else v) for k, v in f.attrs.items()})
+            if "vertex/active" in f:
+                r.active = f["vertex/active"][...]
+                r.reaction = f["vertex/contact"][...]
         except KeyError as exc:
             raise PetsheetError(f"{path!r}: incomplete petsheet file (missing {exc})") from None
     return r
@@ -159,8 +162,14 @@ def wrinkle_profile(r, theta, dz, W, a=1.0, width=ANNULUS, min_amp=None):
         m, amp, zc = count_wrinkles(theta[sel], dz[sel], m_max=min(m_max, sel.sum() // 2), min_amp=min_amp,
                                     r=r[sel])
         lam = 2 * math.pi * rc / m if m else math.nan
-        rows.append((rc, m, lam, amp, zc, int(sel.sum())))
-    return np.array(rows, dtype=float).reshape(-1, 6)
+        half = 0.0
+        if sel.sum() > 3:
+            rs = r[sel]
+            t = (rs - rs.mean()) / max(np.ptp(rs), 1e-300)
+            d = dz[sel] - np.polyval(np.polyfit(t, dz[sel], 2), t)
+            half = 0.5 * float(np.percentile(d, 98) - np.percentile(d, 2))
+        rows.append((rc, m, lam, amp, zc, int(sel.sum()), half))
+    return np.array(rows, dtype=float).reshape(-1, 7)
 
 
 def radial_profile(r, values, W, nbins=50, weights=None):
@@ -383,7 +392,75 @@ def analyze(res: Result) -> dict:
     out["energies"] = en
     out["theory"] = theory(p)
     out["parameters"] = {k2: p[k2] for k2 in ("epsilon", "chi", "W_over_R", "Y", "B", "K_sub", "U_bare")}
+    out["wrinkle_profile"]["half_height"] = prof[:, 6].tolist()
+    if res.active is not None:
+        z = stamp_zones(r, res.active, prof, W)
+        th_s = theory_stamp(p)
+        # Axisymmetric pressure (sigma_rr + sigma_tt)/R of the membrane, per annulus.
+        press = (np.array(srr_p) + np.array(stt_p)) * scale / R if math.isfinite(R) else np.zeros(len(srr_p))
+        neg = np.flatnonzero(press < 0)
+        z["pressure"] = press.tolist()
+        z["pressure_sign_change"] = float(rc_s[neg[0]]) if len(neg) else math.nan
+        # Gap-limited wavelength pi delta/sqrt(Delta(r)), Delta = r^2/(6 R^2).
+        rr = prof[:, 0]
+        with np.errstate(divide="ignore"):
+            z["wavelength_gap_itft"] = (math.pi * p["delta"] * math.sqrt(6) * R / rr).tolist()
+        z["theory"] = th_s
+        out["stamp"] = z
+        e = res.energy
+        out["stamp"]["force_top"] = float(e.get("reaction_top", math.nan))
+        out["stamp"]["force_bottom"] = float(e.get("reaction_bottom", math.nan))
+        out["stamp"]["contact_fraction_top"] = float(e.get("contact_fraction_top", math.nan))
+        out["stamp"]["contact_fraction_bottom"] = float(e.get("contact_fraction_bottom", math.nan))
     return out
+
+
+def stamp_zones(r, active, profile, W, frac=0.01):
+    """Zones of a stamped sheet per annulus, and the radii L1 and L2.
+
+    An annulus is *gap-limited* when it touches both shells (at least ``frac`` of its
+    vertices on each), *curvature-limited* when it is wrinkled but touches only the
+    bottom shell, and *core* when it is not wrinkled.  L1 is the inner radius of the
+    outermost run of gap-limited annuli (W if there is none), L2 that of the outermost
+    run of wrinkled annuli (W if none).
+    """
+    edges = annuli(r, W)
+    zones, top, bot = [], [], []
+    for j, (lo, hi) in enumerate(zip(edges[:-1], edges[1:])):
+        sel = (r >= lo) & (r < hi)
+        n = max(int(sel.sum()), 1)
+        ft, fb = float((active[sel] == 1).sum()) / n, float((active[sel] == -1).sum()) / n
+        top.append(ft)
+        bot.append(fb)
+        wrinkled = profile[j, 1] > 0
+        zones.append("gap" if (ft >= frac and fb >= frac) else ("curvature" if wrinkled else "core"))
+
+    def inner_edge(ok):
+        j = len(ok)
+        while j > 0 and ok[j - 1]:
+            j -= 1
+        # Allow the free-edge annulus itself to differ.
+        if j == len(ok) and len(ok) > 1:
+            j2 = len(ok) - 1
+            while j2 > 0 and ok[j2 - 1]:
+                j2 -= 1
+            j = j2 if j2 < len(ok) - 1 else j
+        return float(edges[j])
+
+    L1 = inner_edge([z == "gap" for z in zones])
+    L2 = inner_edge([z in ("gap", "curvature") for z in zones])
+    return {"zones": zones, "top_fraction": top, "bottom_fraction": bot, "L1": L1, "L2": L2}
+
+
+def theory_stamp(p: dict) -> dict:
+    """The paper's stamping scalings (prefactors of order one, as stated there)."""
+    W, R, d, t = p["W"], p["R"], p["delta"], p["thickness"]
+    if not (math.isfinite(R) and t > 0):
+        return {}
+    return {"thickness": t, "delta_over_t": d / t,
+            "L2_scaling": W * (t / d) ** (2 / 3), "L1": math.sqrt(6) * d * math.sqrt(R / t),
+            "delta_bar": W ** 0.6 * R ** -0.3 * t ** 0.7, "delta_c": W * math.sqrt(t / R),
+            "wavelength_curvature": math.sqrt(R * t), "pressure_sign_change": W / math.sqrt(2)}
 
 
 def write_analysis(path: str, out: dict):
@@ -396,17 +473,24 @@ def write_analysis(path: str, out: dict):
         if "analysis" in f:
             del f["analysis"]
         g = f.create_group("analysis")
-        for key, v in out.items():
-            if isinstance(v, dict):
-                sub = g.create_group(key)
-                for k2, v2 in v.items():
-                    if isinstance(v2, list):
-                        sub.create_dataset(k2, data=np.asarray(v2, dtype=float))
-                    else:
-                        sub.attrs[k2] = v2
-            elif v is not None:
-                g.attrs[key] = v
+        _store(g, out)
     os.replace(tmp, path)
+
+
+def _store(g, d: dict):
+    """Mappings become groups, lists datasets, scalars attributes."""
+    import h5py
+
+    for key, v in d.items():
+        if isinstance(v, dict):
+            _store(g.create_group(key), v)
+        elif isinstance(v, list):
+            if v and isinstance(v[0], str):
+                g.create_dataset(key, data=np.array(v, dtype=h5py.string_dtype()))
+            else:
+                g.create_dataset(key, data=np.asarray(v, dtype=float))
+        elif v is not None:
+            g.attrs[key] = v
 
 
 def table(out: dict) -> str:
@@ -431,6 +515,15 @@ def table(out: dict) -> str:
              f"{f(th.get('U_bend_plus_sub_asymptotic', math.nan) / out['parameters']['U_bare']):>14}",
              f"{'U_total/U_bare':<28}{f(en['total_over_U_bare']):>14}",
              f"{'U_strain/(U_bend+U_sub)':<28}{f(en['strain_over_bend_plus_sub']):>14}"]
+    st = out.get("stamp")
+    if st:
+        ts = st["theory"]
+        lines += [f"{'stamp: L1/W':<28}{f(st['L1'] / W):>14}{f(ts.get('L1', math.nan) / W):>14}",
+                  f"{'stamp: L2/W':<28}{f(st['L2'] / W):>14}{f(ts.get('L2_scaling', math.nan) / W):>14}",
+                  f"{'stamp: force top':<28}{f(st['force_top']):>14}",
+                  f"{'stamp: contact top/bottom':<28}{f(st['contact_fraction_top']) + '/' + f(st['contact_fraction_bottom']):>14}",
+                  f"{'stamp: pressure sign r/W':<28}{f(st['pressure_sign_change'] / W):>14}{f(1 / math.sqrt(2)):>14}",
+                  f"{'stamp: delta/t':<28}{f(ts.get('delta_over_t', math.nan)):>14}"]
     return "\n".join(lines)
 
 

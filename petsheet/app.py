@@ -112,7 +112,7 @@ def solve_scene(scene, comm=None, output=None, restart=None, backend="auto", wri
     if write:
         totals = write_result(output, scene, problem, q, result, {"tao_type": minimizer.ttype},
                               xdmf=scene.xdmf)
-        log.info("energies: " + ", ".join(f"{k} = {v:.10g}" for k, v in totals.items()))
+        log.info("energies: " + ", ".join(f"{k} = {v:.10g}" for k, v in totals.items() if np.ndim(v) == 0))
         log.info("wrote %s", output)
     minimizer.destroy()
     return result, totals, problem, q

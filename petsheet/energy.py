@@ -10,6 +10,9 @@ are summed across ranks afterwards.
 * :class:`Bend` -- dihedral bending,
   :math:`E_\mathrm{bend} = \frac{\kappa}{2}\sum_{\langle\alpha\beta\rangle}|n_\alpha - n_\beta|^2`
   over pairs of edge-sharing triangles with unit normals :math:`n`.
+* :class:`PenaltyWall` -- one-sided stiff springs instead of exact stamp bounds (what
+  MD codes do), :math:`\frac{K_w}{2}\sum_\alpha [\max(0, h_\alpha - \delta)^2
+  + \max(0, -\delta - h_\alpha)^2]`, in chart coordinates.
 * :class:`Substrate` -- the spherical Winkler foundation,
   :math:`E_\mathrm{sub} = \frac{K}{2}\sum_\alpha (|x_\alpha| - R)^2 = \frac{K}{2}\sum_\alpha h_\alpha^2`,
   evaluated in the solver's chart coordinates, where the deflection
@@ -168,3 +171,24 @@ class Substrate(Term):
 
     def vertex_energy(self, q):
         return 0.5 * self.K * q[:, 2] ** 2
+
+
+class PenaltyWall(Term):
+    """Penalty walls at ``h = +-delta``: ``K_w/2 [max(0, h - delta)^2 + max(0, -delta - h)^2]``."""
+
+    name = "wall"
+    space = "chart"
+
+    def __init__(self, K_w: float, delta: float):
+        self.K_w, self.delta = float(K_w), float(delta)
+
+    def _pen(self, h):
+        return np.maximum(0.0, h - self.delta) - np.maximum(0.0, -self.delta - h)
+
+    def energy_gradient(self, q, g):
+        p = self._pen(q[:, 2])
+        g[:, 2] += self.K_w * p
+        return 0.5 * self.K_w * float(p @ p)
+
+    def vertex_energy(self, q):
+        return 0.5 * self.K_w * self._pen(q[:, 2]) ** 2

@@ -151,19 +151,12 @@ def write_result(path, scene, problem, q, result, extra_attrs=None, xdmf=True):
     x = problem.positions(q)
     g = ds.create_global()
     problem.evaluate(q, g)
-    reaction = np.zeros(hi - lo)
-    if problem.bounded:
-        # Reaction of the shells on the sheet (KKT multiplier of the bound on h):
-        # the radial energy gradient at an active bound, >0 from below, <0 from above.
-        gh = g.getArray(readonly=True).reshape(-1, 3)[:, 2]
-        tol = 1e-12 * max(1.0, scene.delta)
-        bottom = (qa[:, 2] <= -scene.delta + tol) & (gh > 0)
-        top = (qa[:, 2] >= scene.delta - tol) & (gh < 0)
-        reaction[bottom | top] = gh[bottom | top]
+    active, reaction, normal = problem.contact(q, g)
+    confined = scene.confinement in ("stamp", "penalty")
+    if confined:
         contact, contact_kind = reaction, "stamp_reaction"
     else:
         contact, contact_kind = vparts["substrate"], "winkler_energy"
-
     w = Writer(path, comm)
     status = result.status if result is not None else "initial"
     root = {
@@ -190,19 +183,33 @@ def write_result(path, scene, problem, q, result, extra_attrs=None, xdmf=True):
     w.slab("vertex/strain", vparts["strain"], lo, N)
     w.slab("vertex/bend", vparts["bend"], lo, N)
     w.slab("vertex/contact", contact, lo, N, {"kind": contact_kind})
+    if confined:
+        w.slab("vertex/active", active, lo, N, {"values": "-1 bottom shell, 0 free, +1 top shell"})
+        w.slab("vertex/reaction_bottom", np.where(reaction > 0, reaction, 0.0), lo, N)
+        w.slab("vertex/reaction_top", np.where(reaction < 0, -reaction, 0.0), lo, N)
+        w.slab("vertex/reaction_vector", reaction[:, None] * normal, lo, N,
+               {"definition": "force of the shells on the vertex: reaction times the radial unit vector"})
     w.slab("vertex/gradient", g.getArray(readonly=True).reshape(-1, 3).copy(), lo, N,
            {"columns": "dE/du, dE/dv, dE/dh"})
     totals = dict(parts)
     totals["total"] = float(sum(parts.values()))
-    if problem.bounded:
-        totals["reaction_bottom"] = float(comm.allreduce(reaction[reaction > 0].sum()))
-        totals["reaction_top"] = float(comm.allreduce(reaction[reaction < 0].sum()))
+    r_bot, r_top = reaction[reaction > 0].sum(), -reaction[reaction < 0].sum()
+    if confined:
+        # Normal reactions of each shell (magnitudes), their force vectors and contact fractions.
+        totals["reaction_bottom"] = float(comm.allreduce(r_bot))
+        totals["reaction_top"] = float(comm.allreduce(r_top))
+        fb = comm.allreduce((np.where(reaction > 0, reaction, 0.0)[:, None] * normal).sum(axis=0))
+        ft = comm.allreduce((np.where(reaction < 0, reaction, 0.0)[:, None] * normal).sum(axis=0))
+        totals["force_bottom"] = np.asarray(fb, dtype=float)
+        totals["force_top"] = np.asarray(ft, dtype=float)
+        totals["contact_fraction_bottom"] = comm.allreduce(int((active == -1).sum())) / N
+        totals["contact_fraction_top"] = comm.allreduce(int((active == 1).sum())) / N
     w.attrs("energy", totals)
     # Per-rank table: owned vertices and the energies of owned elements.
     local = np.array([comm.rank, ds.n_owned, vparts["strain"].sum(), vparts["bend"].sum(),
-                      float(contact.sum())])
+                      float(contact.sum()), r_bot, r_top])
     table = np.array(comm.allgather(local))
-    w.whole("ranks", table, {"columns": "rank, n_owned, strain, bend, contact"})
+    w.whole("ranks", table, {"columns": "rank, n_owned, strain, bend, contact, reaction_bottom, reaction_top"})
     hist = result.history if result is not None else np.zeros((0, 4))
     w.whole("history", hist, {"columns": "iteration, energy, gnorm, time"})
     w.close()

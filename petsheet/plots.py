@@ -126,3 +126,28 @@ def sweep_plots(rows, outdir, W):
     fig.savefig(p2)
     plt.close(fig)
     return [p1, p2]
+
+
+def stamp_sweep_plots(rows, outdir):
+    """U/U_bare and the stamping force against delta/t (Fig. 4A), both force estimates."""
+    plt = _plt()
+    os.makedirs(outdir, exist_ok=True)
+    rows = sorted((r for r in rows if "delta" in r), key=lambda r: r["delta"])
+    x = np.array([r["delta_over_t"] for r in rows])
+    fig, ax = plt.subplots(1, 2, figsize=(9, 3.8), dpi=130)
+    ax[0].plot(x, [r["U_elastic_over_U_bare"] for r in rows], "o-", label=r"$(U_{strain}+U_{bend})/U_{bare}$")
+    ax[0].plot(x, [r["U_strain_over_U_bare"] for r in rows], "s--", ms=4, label=r"$U_{strain}/U_{bare}$")
+    ax[0].set_xlabel(r"$\delta/t$")
+    ax[0].set_ylabel(r"energy / $U_{bare}$")
+    ax[0].legend(fontsize=7)
+    ax[1].plot(x, [r["force_top"] for r in rows], "o-", label="reaction of the top shell")
+    ax[1].plot(x, [r.get("force_virtual_work", math.nan) for r in rows], "x", ms=8,
+               label=r"virtual work $-\frac{1}{2}\,dU/d\delta$")
+    ax[1].set_xlabel(r"$\delta/t$")
+    ax[1].set_ylabel(r"stamping force F [$k a$]")
+    ax[1].legend(fontsize=7)
+    fig.tight_layout()
+    p = os.path.join(outdir, "stamp_U_F.png")
+    fig.savefig(p)
+    plt.close(fig)
+    return [p]

@@ -48,6 +48,8 @@ def make_terms(scene: Scene, ds: DistributedSheet, backend: str = "auto"):
             terms.append(mod.Bend(scene.kappa, ds.triangles, ds.hinges, *extra, R=scene.R))
         elif name == "substrate":
             terms.append(mod.Substrate(scene.K))
+    if scene.confinement == "penalty":
+        terms.append(energy.PenaltyWall(scene.K_w, scene.delta))
     return terms
 
 
@@ -145,7 +147,7 @@ class Problem:
         """Global energy of each named term at ``q`` (zero for dropped terms)."""
         g = q.duplicate()
         self.evaluate(q, g)
-        parts = {name: 0.0 for name in ("strain", "bend", "substrate")}
+        parts = {name: 0.0 for name in ("strain", "bend", "substrate", "wall")}
         parts.update(self.last_parts)
         return parts
 
@@ -157,7 +159,7 @@ class Problem:
         x = self.chart.to_cartesian(qloc, out=self._x)
         out = {}
         tmp = ds.create_global()
-        for name in ("strain", "bend", "substrate"):
+        for name in ("strain", "bend", "substrate", "wall"):
             term = next((t for t in self.terms if t.name == name), None)
             if term is None:
                 out[name] = np.zeros(ds.n_owned)
@@ -202,6 +204,38 @@ class Problem:
         la[:, :2], ua[:, :2] = -inf, inf
         la[:, 2], ua[:, 2] = -self.scene.delta, self.scene.delta
         return lb, ub
+
+    def contact(self, q: PETSc.Vec, g: PETSc.Vec):
+        """Shell contact of the owned vertices: ``(active, reaction, normal)``.
+
+        ``active`` is -1 on the bottom shell, +1 on the top shell, 0 off both.
+        ``reaction`` is the radial force of the shells on each vertex (> 0 from the
+        bottom shell, < 0 from the top).  For exact bounds it is the KKT multiplier,
+        the energy gradient ``dE/dh`` at an active bound (``g`` must be the gradient
+        at ``q``); for penalty walls it is the wall force ``-K_w`` times the
+        penetration.  ``normal`` is the radial unit vector (3-vectors).
+        """
+        qa = q.getArray(readonly=True).reshape(-1, 3)
+        h = qa[:, 2]
+        n = len(h)
+        active = np.zeros(n, dtype=np.int8)
+        reaction = np.zeros(n)
+        x = self.chart.to_cartesian(qa)
+        normal = np.tile([0.0, 0.0, 1.0], (n, 1)) if self.chart.flat else self.chart.absolute(x)
+        normal /= np.linalg.norm(normal, axis=1)[:, None]
+        s = self.scene
+        if s.confinement == "stamp":
+            gh = g.getArray(readonly=True).reshape(-1, 3)[:, 2]
+            tol = 1e-12 * max(1.0, s.delta)
+            bottom = (h <= -s.delta + tol) & (gh > 0)
+            top = (h >= s.delta - tol) & (gh < 0)
+            active[bottom], active[top] = -1, 1
+            reaction[bottom | top] = gh[bottom | top]
+        elif s.confinement == "penalty":
+            pen = np.maximum(0.0, h - s.delta) - np.maximum(0.0, -s.delta - h)
+            active[pen < 0], active[pen > 0] = -1, 1
+            reaction = -s.K_w * pen
+        return active, reaction, normal
 
     def positions(self, q: PETSc.Vec) -> np.ndarray:
         """Owned Cartesian positions, sphere centre at the origin (flat: plane z = 0)."""

@@ -36,7 +36,7 @@ except ModuleNotFoundError:  # pragma: no cover
 from .errors import PetsheetError
 
 TERMS = ("strain", "bend", "substrate")
-CONFINEMENTS = ("none", "stamp")
+CONFINEMENTS = ("none", "stamp", "penalty")
 NU_LATTICE = 1.0 / 3.0
 
 # key -> (type, description of the allowed range); the schema of a scene document.
@@ -68,6 +68,7 @@ _SCHEMA: Dict[str, Dict[str, Any]] = {
         "R": (float, "> W, or inf for a flat substrate"),
         "W_over_R": (float, "in [0, 1); 0 means flat"),
         "delta": (float, "> 0, in units of a (half the stamp gap)"),
+        "K_w": (float, "> 0 (penalty wall stiffness, for confinement = 'penalty')"),
     },
     "solver": {
         "type": (str, "a TAO type such as bqnls, blmvm, lmvm, bncg"),
@@ -133,6 +134,7 @@ class Scene:
     K: float = 0.0
     R: float = math.inf
     delta: Optional[float] = None
+    K_w: Optional[float] = None
     solver: SolverSettings = field(default_factory=SolverSettings)
     output: str = "petsheet.h5"
     xdmf: bool = True
@@ -206,6 +208,8 @@ class Scene:
             "W_over_R": self.W / self.R, "U_bare": self.U_bare, "thickness": self.thickness,
             "wavelength_itft": self.wavelength, "core_radius_itft": self.core_radius,
         }
+        if self.K_w is not None:
+            d["K_w"] = self.K_w
         if self.delta is not None:
             d["delta"] = self.delta
             if not self.flat:
@@ -222,7 +226,7 @@ class Scene:
                       ("perturbation", self.perturbation), ("seed", self.seed),
                       ("restart", self.restart)) if v is not None},
             "physics": {k: v for k, v in (("k", self.k), ("kappa", self.kappa), ("K", self.K),
-                        ("R", self.R), ("delta", self.delta)) if v is not None},
+                        ("R", self.R), ("delta", self.delta), ("K_w", self.K_w)) if v is not None},
             "solver": {k: v for k, v in dataclasses.asdict(self.solver).items()
                        if not k.startswith("checkpoint")},
             "output": {"path": self.output, "xdmf": self.xdmf,
@@ -402,10 +406,17 @@ def build_scene(doc: dict) -> Scene:
     if "delta" in phys:
         s.delta = float(phys["delta"])
         _positive("physics.delta", s.delta, _SCHEMA["physics"]["delta"][1])
-    if s.confinement == "stamp" and s.delta is None:
-        _fail("'physics.delta' is required for confinement = 'stamp' (must be > 0)")
-    if s.confinement != "stamp" and s.delta is not None:
-        _fail("'physics.delta' is given but confinement is not 'stamp'")
+    if "K_w" in phys:
+        s.K_w = float(phys["K_w"])
+        _positive("physics.K_w", s.K_w, _SCHEMA["physics"]["K_w"][1])
+    if s.confinement in ("stamp", "penalty") and s.delta is None:
+        _fail(f"'physics.delta' is required for confinement = '{s.confinement}' (must be > 0)")
+    if s.confinement == "none" and s.delta is not None:
+        _fail("'physics.delta' is given but confinement is 'none'")
+    if s.confinement == "penalty" and s.K_w is None:
+        _fail("'physics.K_w' is required for confinement = 'penalty' (must be > 0)")
+    if s.confinement != "penalty" and s.K_w is not None:
+        _fail("'physics.K_w' is given but confinement is not 'penalty'")
     if "substrate" in s.terms and s.confinement == "stamp":
         pass  # a Winkler bed inside a stamp is allowed, if unusual
 

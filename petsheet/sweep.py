@@ -25,7 +25,10 @@ COLUMNS = ["index", "value", "epsilon", "chi", "epsilon_over_chi", "status", "it
            "function_evaluations", "wall_time", "has_wrinkles", "L", "L_over_W", "L_error_over_W",
            "L_method", "L_itft_over_W", "lambda_edge", "lambda_over_W", "lambda_itft_over_W", "m_edge",
            "U_strain", "U_bend", "U_substrate", "U_total", "U_strain_over_U_bare",
-           "U_bend_plus_sub_over_U_bare", "U_total_over_U_bare", "strain_over_bend_plus_sub", "file"]
+           "U_bend_plus_sub_over_U_bare", "U_total_over_U_bare", "strain_over_bend_plus_sub", "delta",
+           "delta_over_t", "thickness", "U_elastic", "U_elastic_over_U_bare", "force_top", "force_bottom",
+           "force_virtual_work", "contact_fraction_top", "contact_fraction_bottom", "L1", "L2", "L1_theory",
+           "L2_scaling", "file"]
 DONE = ("converged", "stopped")
 
 
@@ -66,7 +69,7 @@ def summary_row(path, i, value):
     out = analyze(res)
     p, th, en = res.params, out["theory"], out["energies"]
     W = p["W"]
-    return {
+    row = {
         "index": i, "value": value, "epsilon": p["epsilon"], "chi": p["chi"],
         "epsilon_over_chi": p["epsilon"] / p["chi"] if p["chi"] not in (0.0, math.inf) else math.nan,
         "status": res.attrs.get("status"), "iterations": int(res.attrs.get("iterations", 0)),
@@ -83,12 +86,43 @@ def summary_row(path, i, value):
         "U_total_over_U_bare": en["total_over_U_bare"],
         "strain_over_bend_plus_sub": en["strain_over_bend_plus_sub"], "file": os.path.basename(path),
     }
+    st = out.get("stamp")
+    if st:
+        ts = st["theory"]
+        row.update(delta=p["delta"], delta_over_t=ts.get("delta_over_t", math.nan), thickness=p["thickness"],
+                   U_elastic=en["strain"] + en["bend"],
+                   U_elastic_over_U_bare=(en["strain"] + en["bend"]) / p["U_bare"],
+                   force_top=st["force_top"], force_bottom=st["force_bottom"],
+                   contact_fraction_top=st["contact_fraction_top"],
+                   contact_fraction_bottom=st["contact_fraction_bottom"], L1=st["L1"], L2=st["L2"],
+                   L1_theory=ts.get("L1", math.nan), L2_scaling=ts.get("L2_scaling", math.nan))
+    return row
+
+
+def virtual_work_force(rows):
+    """F(delta) = -1/2 dU/d(delta) by central differences along a sweep in delta.
+
+    The shells sit at R -+ delta: opening the gap by d(delta) moves each shell by
+    d(delta), so the work of the two shell forces F is -2 F d(delta) = dU; F is the
+    force on one shell, to compare with the reaction resultant of the top shell.
+    """
+    d = np.array([r.get("delta", math.nan) for r in rows], dtype=float)
+    U = np.array([r.get("U_elastic", math.nan) for r in rows], dtype=float)
+    F = np.full(len(rows), math.nan)
+    for i in range(1, len(rows) - 1):
+        if np.isfinite(d[i - 1:i + 2]).all() and d[i + 1] != d[i - 1]:
+            F[i] = -0.5 * (U[i + 1] - U[i - 1]) / (d[i + 1] - d[i - 1])
+    for r, f in zip(rows, F):
+        r["force_virtual_work"] = float(f)
+    return F
 
 
 def write_summary(rows, outdir, key):
     """summary.csv and summary.h5, each written to a temporary name and renamed."""
     import h5py
 
+    if any("delta" in r for r in rows):
+        virtual_work_force(rows)
     csv_path = os.path.join(outdir, "summary.csv")
     tmp = csv_path + ".tmp"
     with open(tmp, "w", newline="") as fh:
@@ -150,11 +184,15 @@ def run_sweep(scene_path, param, values, outdir, continuation=False, overrides=(
             write_summary(rows, outdir, key)
         previous = path
     if plots and mpi.rank == 0:
-        from .plots import sweep_plots
+        from .plots import stamp_sweep_plots, sweep_plots
 
         W = scene.W
+        figs = []
         if any(math.isfinite(r["epsilon_over_chi"]) for r in rows):
-            for p in sweep_plots(rows, outdir, W):
-                log.info("wrote %s", p)
+            figs += sweep_plots(rows, outdir, W)
+        if any("delta" in r for r in rows):
+            figs += stamp_sweep_plots(rows, outdir)
+        for p in figs:
+            log.info("wrote %s", p)
     mpi.Barrier()
     return rows

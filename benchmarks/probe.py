@@ -1,0 +1,118 @@
+"""MPI probes for the benchmarks; run under mpirun by benchmarks/run.py.
+
+    probe.py eval  W REPS          time one energy+gradient evaluation, split in parts
+    probe.py solve SCENE [--set k=v ...] [-o OUT] [-- PETSc options]   one solve, timed, with peak memory
+
+Prints one JSON line on rank 0.
+"""
+import json
+import resource
+import sys
+import time
+
+
+def eval_probe(W, reps):
+    from mpi4py import MPI
+    from petsc4py import PETSc
+
+    from petsheet.dmesh import DistributedSheet
+    from petsheet.problem import Problem
+    from petsheet.scene import parse_scene
+    from petsheet.sheet import build_lattice
+
+    comm = MPI.COMM_WORLD
+    s = parse_scene(f"[sheet]\nW = {W}\nperturbation = 0.1\n[physics]\nW_over_R = 0.1\n"
+                    "epsilon = 2e-6\nchi_inv = 78\n")
+    ds = DistributedSheet(build_lattice(s.W), PETSc.COMM_WORLD)
+    P = Problem(s, ds, backend="c")
+    q = P.initial_state()
+    g = q.duplicate()
+    P.evaluate(q, g)
+    parts = {"exchange": 0.0, "chart": 0.0, "terms": 0.0}
+    best = float("inf")
+    for _ in range(reps):
+        comm.Barrier()
+        t0 = time.perf_counter()
+        P.evaluate(q, g)
+        comm.Barrier()
+        best = min(best, time.perf_counter() - t0)
+    # The split: the same steps as Problem.evaluate, timed one by one.
+    x, gl = P._x, P._gloc.getArray().reshape(-1, 3)
+    for _ in range(reps):
+        t = time.perf_counter()
+        ds.global_to_local(q, P._qloc)
+        t1 = time.perf_counter()
+        qloc = P._qloc.getArray(readonly=True).reshape(-1, 3)
+        P.chart.to_cartesian(qloc, out=x, zero=gl)
+        t2 = time.perf_counter()
+        for term in P.cart_terms:
+            term.energy_gradient(x, gl)
+        t3 = time.perf_counter()
+        g.zeroEntries()
+        ds.local_to_global_add(P._gloc, g)
+        t4 = time.perf_counter()
+        garr = g.getArray().reshape(-1, 3)
+        qown = q.getArray(readonly=True).reshape(-1, 3)
+        P.chart.pullback(qown, garr)
+        for term in P.chart_terms:
+            term.energy_gradient(qown, garr)
+        t5 = time.perf_counter()
+        parts["exchange"] += (t1 - t) + (t4 - t3)
+        parts["chart"] += (t2 - t1) + (t5 - t4)
+        parts["terms"] += t3 - t2
+    parts = {k: comm.allreduce(v / reps, op=MPI.MAX) for k, v in parts.items()}
+    if comm.rank == 0:
+        print(json.dumps({"W": W, "n_vertices": ds.n_global, "nprocs": comm.size, "eval_s": best,
+                          "ns_per_vertex": best / ds.n_global * 1e9, "split_s": parts}))
+
+
+def solve_probe(argv):
+    import petsc4py
+
+    petsc = argv[argv.index("--") + 1:] if "--" in argv else []
+    argv = argv[:argv.index("--")] if "--" in argv else argv
+    petsc4py.init([sys.argv[0]] + petsc)
+    from mpi4py import MPI
+    from petsc4py import PETSc
+
+    from petsheet.app import solve_scene
+    from petsheet.log import setup_logging
+    from petsheet.scene import load_scene
+
+    comm = MPI.COMM_WORLD
+    setup_logging(30, rank=comm.rank)
+    sets = [argv[i + 1] for i, a in enumerate(argv) if a == "--set"]
+    scene = load_scene(argv[0], sets)
+    import petsheet.problem as pm
+
+    timer = {"objective": 0.0}
+    orig = pm.Problem.evaluate
+
+    def timed(self, q, g):
+        t = time.perf_counter()
+        try:
+            return orig(self, q, g)
+        finally:
+            timer["objective"] += time.perf_counter() - t
+
+    pm.Problem.evaluate = timed
+    out = next((argv[i + 1] for i, a in enumerate(argv) if a == "-o"), None)
+    t0 = time.perf_counter()
+    res, totals, prob, q = solve_scene(scene, comm=PETSc.COMM_WORLD, output=out, write=out is not None)
+    total = time.perf_counter() - t0
+    rss = comm.allgather(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
+    obj = comm.allreduce(timer["objective"], op=MPI.MAX)
+    parts = prob.energy_parts(q)
+    if comm.rank == 0:
+        print(json.dumps({"scene": argv[0], "sets": sets, "nprocs": comm.size, "status": res.status,
+                          "reason": res.reason, "iterations": res.iterations, "evals": res.n_evals,
+                          "solve_s": res.wall, "total_s": total, "objective_s": obj,
+                          "energy": res.energy, "gnorm": res.gnorm, "parts": parts,
+                          "n_vertices": prob.ds.n_global, "peak_rss_bytes": rss}))
+
+
+if __name__ == "__main__":
+    if sys.argv[1] == "eval":
+        eval_probe(float(sys.argv[2]), int(sys.argv[3]))
+    else:
+        solve_probe(sys.argv[2:])

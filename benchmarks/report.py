@@ -1,0 +1,158 @@
+"""Tables for docs/performance.md and docs/tradeoffs.md from benchmarks/results/*.json."""
+import json
+import math
+import os
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+
+
+def fmt(v, f="{:.3g}"):
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "—"
+    return f.format(v)
+
+
+def section_kernel(r):
+    lines = ["| W/a | vertices | numpy terms (ns/vertex) | C terms (ns/vertex) | numpy/C | C whole evaluation (ns/vertex) |",
+             "|---|---|---|---|---|---|"]
+    for k in r["kernel"]:
+        npt, ct = k.get("numpy_terms_ns"), k["c_terms_ns"]
+        lines.append(f"| {k['W']:g} | {k['n_vertices']:,} | {fmt(npt, '{:.0f}')} | {ct:.1f} | "
+                     f"{fmt(npt / ct if npt else None, '{:.0f}×')} | {k['c_eval_ns']:.1f} |")
+    return lines
+
+
+def section_scaling(r):
+    s = r["scaling"]
+    e1, e2 = s["eval"]
+    lines = [f"One evaluation at W = {e1['W']:g}a ({e1['n_vertices']:,} vertices), best of 20, ghost exchange included:",
+             "", "| ranks | time (ms) | ns/vertex | kernel (ms) | ghost exchange (ms) | chart (ms) | speed-up |",
+             "|---|---|---|---|---|---|---|"]
+    for e in (e1, e2):
+        sp = e["split_s"]
+        lines.append(f"| {e['nprocs']} | {e['eval_s'] * 1e3:.2f} | {e['ns_per_vertex']:.1f} | {sp['terms'] * 1e3:.2f} | "
+                     f"{sp['exchange'] * 1e3:.2f} | {sp['chart'] * 1e3:.2f} | {e1['eval_s'] / e['eval_s']:.2f}× |")
+    s1, s2 = s["solve"]
+    lines += ["", f"Whole solve ({s1['n_vertices']:,} vertices, `{os.path.basename(s1['scene'])}` {' '.join(s1['sets'])}):", "",
+              "| ranks | iterations | evaluations | solve (s) | per iteration (ms) | in the energy (ms/it) | TAO + Python (ms/it) | speed-up |",
+              "|---|---|---|---|---|---|---|---|"]
+    for d in (s1, s2):
+        it = max(d["iterations"], 1)
+        lines.append(f"| {d['nprocs']} | {d['iterations']} | {d['evals']} | {d['solve_s']:.1f} | {d['solve_s'] / it * 1e3:.2f} | "
+                     f"{d['objective_s'] / it * 1e3:.2f} | {(d['solve_s'] - d['objective_s']) / it * 1e3:.2f} | "
+                     f"{s1['solve_s'] / d['solve_s']:.2f}× |")
+    return lines
+
+
+def section_scipy(r):
+    rows = r["scipy"]
+    base = next((x for x in rows if x.get("backend") == "numpy"), None)
+    lines = ["| solver | evaluations | wall (s) | final energy | final gradient norm | speed-up over L-BFGS-B (numpy) |",
+             "|---|---|---|---|---|---|"]
+    for x in rows:
+        sp = base["wall_s"] / x["wall_s"] if base else None
+        lines.append(f"| {x['solver']} | {x['evals']} | {x['wall_s']:.2f} | {x['energy']:.10e} | {x['gnorm']:.2e} | "
+                     f"{fmt(sp, '{:.1f}×')} |")
+    return lines
+
+
+def write_reports(results_dir):
+    blocks = ["# Performance", "",
+              "Every number here was produced by `make bench` (quick) or `make bench-full`",
+              "(`benchmarks/run.py`); the raw results are in `benchmarks/results/*.json`.",
+              "Ratios are taken between runs of the same invocation, on the same machine.", ""]
+    for mode in ("quick", "full"):
+        p = os.path.join(results_dir, f"{mode}.json")
+        if not os.path.exists(p):
+            continue
+        with open(p) as fh:
+            r = json.load(fh)
+        m = r["machine"]
+        blocks += [f"## `{mode}` mode", "",
+                   f"Machine: {m['cpu']}, {m['cores']} cores; Python {m['python']}, PETSc {m['petsc']}; "
+                   f"{m['date']}; commit {m['commit']}; {r.get('elapsed_s', 0):.0f} s in all.", ""]
+        if "kernel" in r:
+            blocks += ["### Energy and gradient per vertex (one core)", ""] + section_kernel(r) + [""]
+            blocks += ["*terms*: strain + bending + substrate on the rank's arrays; *whole evaluation*: "
+                       "`Problem.evaluate`, with the chart map, its pull-back and the PETSc vectors.", ""]
+        if "memory" in r:
+            mem = r["memory"]
+            blocks += ["### Memory", "",
+                       f"Peak resident memory of a W = 300a solve on 2 ranks ({mem['n_vertices']:,} vertices, "
+                       f"{mem['iterations']} iterations): {sum(mem['peak_rss_bytes']) / 2**20:.0f} MiB summed over ranks, "
+                       f"**{mem['bytes_per_vertex'] / 1e3:.2f} kB per vertex** (Python, PETSc and MPI included).", ""]
+        if "scaling" in r:
+            blocks += ["### Parallel scaling", ""] + section_scaling(r) + [""]
+        if "scipy" in r:
+            blocks += ["### Against scipy's L-BFGS-B", "",
+                       "Same energy, same start, same stopping rule (gradient 2-norm below the tolerance), history 10."
+                       , ""] + section_scipy(r) + [""]
+    with open(os.path.join(ROOT, "docs", "performance.md"), "w") as fh:
+        fh.write("\n".join(blocks) + "\n")
+    write_tradeoffs(results_dir)
+
+
+def write_tradeoffs(results_dir):
+    for mode in ("full", "quick"):
+        p = os.path.join(results_dir, f"{mode}.json")
+        if os.path.exists(p):
+            with open(p) as fh:
+                r = json.load(fh)
+            if "tradeoffs" in r:
+                break
+    else:
+        return
+    t = r["tradeoffs"]
+    rows, plan = t["rows"], t["plan"]
+    m = r["machine"]
+    lines = ["# The speed–accuracy trade", "",
+             f"Measured by `benchmarks/run.py --{mode}` (`make bench{'-full' if mode == 'full' else ''}`) on {m['cpu']}, "
+             f"{m['date']}, commit {m['commit']}; every solve on 2 ranks.", "",
+             f"Physics fixed: W/R = 0.1, ε = {plan['eps']:g}, χ⁻¹ = {plan['chi_inv']:g}; base W = {plan['W_base']}a, "
+             f"gatol 1e-6, BQNLS, history 10, scalar scaling.  Errors are relative to the reference run "
+             f"(W = {plan['W_ref']}a, gatol 1e-9), in L/W, λ/W (edge) and U/U_bare.", "",
+             "| knob | value | iterations | evaluations | wall (s) | L/W | λ/W | U/U_bare | err L | err λ | err U |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for x in rows:
+        lines.append(f"| {x['knob']} | {x['value']} | {x['iterations']} | {x['evals']} | {x['solve_s']:.1f} | "
+                     f"{fmt(x['L_over_W'], '{:.4f}')} | {fmt(x['lambda_over_W'], '{:.4f}')} | {fmt(x['U_over_U_bare'], '{:.5f}')} | "
+                     f"{fmt(x.get('err_L_over_W'), '{:.1%}')} | {fmt(x.get('err_lambda_over_W'), '{:.1%}')} | "
+                     f"{fmt(x.get('err_U_over_U_bare'), '{:.2%}')} |")
+    lines += ["", "![Pareto plot](tradeoffs.png)", ""]
+    guide = os.path.join(ROOT, "docs", "tradeoffs_guidance.md")
+    if os.path.exists(guide):
+        with open(guide) as fh:
+            lines += [fh.read()]
+    with open(os.path.join(ROOT, "docs", "tradeoffs.md"), "w") as fh:
+        fh.write("\n".join(lines) + "\n")
+    pareto(rows, os.path.join(ROOT, "docs", "tradeoffs.png"))
+
+
+def pareto(rows, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4), dpi=120)
+    markers = {"resolution W/a": "o", "gatol": "s", "history": "^", "solver": "D", "reference": "*"}
+    for knob, mk in markers.items():
+        sel = [x for x in rows if x["knob"] == knob]
+        if not sel:
+            continue
+        for i, key in enumerate(("err_L_over_W", "err_U_over_U_bare")):
+            xs = [x["solve_s"] for x in sel]
+            ys = [max(x.get(key) or 0.0, 1e-5) if x.get(key) == x.get(key) else float("nan") for x in sel]
+            ax[i].plot(xs, ys, mk, label=knob, ms=7)
+            for x, y, s in zip(xs, ys, sel):
+                ax[i].annotate(str(s["value"]), (x, y), fontsize=6, xytext=(3, 3), textcoords="offset points")
+    for i, lab in enumerate(("relative error of L/W", "relative error of U/U_bare")):
+        ax[i].set_xscale("log")
+        ax[i].set_yscale("log")
+        ax[i].set_xlabel("wall time to solution, 2 ranks (s)")
+        ax[i].set_ylabel(lab + " (floor 1e-5)")
+        ax[i].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

@@ -1,0 +1,217 @@
+#!/usr/bin/env python3
+"""petsheet's benchmark suite (``make bench``; ``make bench-full`` for the W = 300 figures).
+
+Sections, each measured side by side in one run so that ratios are meaningful:
+
+1. kernel     energy+gradient per vertex: numpy reference vs compiled kernel, and how
+              the cost grows with the vertex count (W = 100, 200, 300[, 600]);
+2. memory     peak resident memory summed over ranks for a W = 300 solve;
+3. scaling    one evaluation on 1 and 2 ranks (W = 300, ghost exchange included) and a
+              whole solve on 1 and 2 ranks, with the split of time per iteration;
+4. scipy      scipy's L-BFGS-B on the numpy energy and on the compiled kernel against
+              petsheet (TAO BQNLS) on 1 and 2 ranks: same start, same stopping rule;
+5. tradeoffs  the speed-accuracy trade (resolution, tolerance, history, solver),
+              reduced in quick mode; full tables in docs/tradeoffs.md.
+
+Results go to benchmarks/results/<mode>.json and the tables to docs/performance.md
+and docs/tradeoffs.md, with the machine, the date and the commit.
+"""
+import argparse
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+PY = sys.executable
+RESULTS = os.path.join(HERE, "results")
+OUT = os.path.join(ROOT, "out", "bench")
+
+
+def env():
+    e = {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_COMM", "PMIX_", "OMPI_MCA_ess"))}
+    e.update(OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1", OMP_NUM_THREADS="1",
+             OPENBLAS_NUM_THREADS="1")
+    return e
+
+
+def run_json(cmd, np_=None, timeout=None):
+    if np_:
+        cmd = ["mpirun", "--oversubscribe", "-n", str(np_)] + cmd
+    t = time.time()
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env(), cwd=ROOT, timeout=timeout)
+    if r.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed:\n{r.stderr[-3000:]}")
+    line = [ln for ln in r.stdout.splitlines() if ln.startswith("{")][-1]
+    d = json.loads(line)
+    d["_elapsed"] = time.time() - t
+    return d
+
+
+def machine():
+    cpu = ""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            cpu = next(ln.split(":", 1)[1].strip() for ln in fh if ln.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                            cwd=ROOT).stdout.strip()
+    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True,
+                           text=True, cwd=ROOT).stdout.strip()
+    from petsc4py import PETSc
+
+    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
+            "petsc": ".".join(map(str, PETSc.Sys.getVersion())), "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+            "commit": commit + ("+dirty" if dirty else "")}
+
+
+# ----------------------------------------------------------------------------------------
+def bench_kernel(sizes, reps_c=20, reps_np=3):
+    """ns/vertex of the terms alone and of a whole evaluation, numpy and C, in-process."""
+    from petsc4py import PETSc
+
+    from petsheet.dmesh import DistributedSheet
+    from petsheet.problem import Problem
+    from petsheet.scene import parse_scene
+    from petsheet.sheet import build_lattice
+
+    rows = []
+    for W in sizes:
+        s = parse_scene(f"[sheet]\nW = {W}\nperturbation = 0.1\n[physics]\nW_over_R = 0.1\n"
+                        "epsilon = 2e-6\nchi_inv = 78\n")
+        ds = DistributedSheet(build_lattice(s.W), PETSc.COMM_SELF)
+        N = ds.n_global
+        row = {"W": W, "n_vertices": N}
+        for backend, reps in (("c", reps_c), ("numpy", reps_np)):
+            if backend == "numpy" and W > 300:
+                continue
+            P = Problem(s, ds, backend=backend)
+            q = P.initial_state()
+            g = q.duplicate()
+            qa = q.getArray().reshape(-1, 3)
+            x = P.chart.to_cartesian(qa.copy())
+            gl = np.zeros_like(x)
+
+            def terms():
+                for t in P.cart_terms:
+                    t.energy_gradient(x, gl)
+                for t in P.chart_terms:
+                    t.energy_gradient(qa, gl)
+
+            row[f"{backend}_terms_ns"] = best_of(terms, reps) / N * 1e9
+            row[f"{backend}_eval_ns"] = best_of(lambda: P.evaluate(q, g), reps) / N * 1e9
+        rows.append(row)
+        print(f"kernel W={W}: {row}", flush=True)
+    return rows
+
+
+def best_of(f, reps):
+    f()
+    best = float("inf")
+    for _ in range(reps):
+        t = time.perf_counter()
+        f()
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+import numpy as np  # noqa: E402  (after the docstring-heavy helpers; used by bench_kernel)
+
+
+def bench_scaling(W_eval, scene, solve_sets, reps=20):
+    out = {"eval": [], "solve": []}
+    for n in (1, 2):
+        d = run_json([PY, os.path.join(HERE, "probe.py"), "eval", str(W_eval), str(reps)], np_=n)
+        out["eval"].append(d)
+        print(f"scaling eval np={n}: {d['ns_per_vertex']:.1f} ns/vertex", flush=True)
+    for n in (1, 2):
+        args = [PY, os.path.join(HERE, "probe.py"), "solve", scene]
+        for s in solve_sets:
+            args += ["--set", s]
+        d = run_json(args, np_=n)
+        out["solve"].append(d)
+        print(f"scaling solve np={n}: {d['iterations']} it, {d['solve_s']:.1f} s", flush=True)
+    return out
+
+
+def bench_memory(scene, sets):
+    args = [PY, os.path.join(HERE, "probe.py"), "solve", scene]
+    for s in sets:
+        args += ["--set", s]
+    d = run_json(args, np_=2)
+    d["bytes_per_vertex"] = sum(d["peak_rss_bytes"]) / d["n_vertices"]
+    print(f"memory: {d['bytes_per_vertex'] / 1e3:.2f} kB/vertex summed over 2 ranks", flush=True)
+    return d
+
+
+def bench_scipy(scene, sets, gatol, with_numpy=True):
+    rows = []
+    common = [f"solver.gatol={gatol}"] + list(sets)
+    for n in (1, 2):
+        args = [PY, os.path.join(HERE, "probe.py"), "solve", scene]
+        for s in common:
+            args += ["--set", s]
+        d = run_json(args, np_=n)
+        rows.append({"solver": f"petsheet TAO bqnls, {n} rank{'s' if n > 1 else ''}", "evals": d["evals"],
+                     "wall_s": d["solve_s"], "energy": d["energy"], "gnorm": d["gnorm"], "status": d["status"],
+                     "iterations": d["iterations"]})
+        print(f"scipy-comparison petsheet np={n}: {rows[-1]}", flush=True)
+    for backend in (("c", "numpy") if with_numpy else ("c",)):
+        args = [PY, os.path.join(HERE, "scipy_baseline.py"), scene, str(gatol), backend]
+        for s in sets:
+            args += ["--set", s]
+        d = run_json(args)
+        rows.append(d)
+        print(f"scipy-comparison {d['solver']}: {d}", flush=True)
+    return rows
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--full", action="store_true")
+    ap.add_argument("--only", nargs="*", default=None)
+    a = ap.parse_args()
+    mode = "full" if a.full else "quick"
+    os.makedirs(RESULTS, exist_ok=True)
+    os.makedirs(OUT, exist_ok=True)
+    res = {"mode": mode, "machine": machine()}
+    path = os.path.join(RESULTS, f"{mode}.json")
+    if a.only is not None and os.path.exists(path):
+        with open(path) as fh:
+            res.update({k: v for k, v in json.load(fh).items() if k not in ("mode", "machine")})
+    want = (lambda k: a.only is None or k in a.only)
+    ref = os.path.join(ROOT, "runs", "winkler_w100.toml")
+    t0 = time.time()
+    if want("kernel"):
+        res["kernel"] = bench_kernel([100, 200, 300, 600] if mode == "full" else [100, 200, 300])
+    if want("memory"):
+        res["memory"] = bench_memory(os.path.join(ROOT, "runs", "winkler_paper.toml"),
+                                     ["solver.max_it=300" if mode == "full" else "solver.max_it=100"])
+    if want("scaling"):
+        sets = [] if mode == "full" else ["sheet.W=50", "physics.R=500"]
+        res["scaling"] = bench_scaling(300, ref, sets)
+    if want("scipy"):
+        sets = [] if mode == "full" else ["sheet.W=40", "physics.R=400"]
+        res["scipy"] = bench_scipy(ref, sets, 1e-6 if mode == "full" else 1e-5)
+    if want("tradeoffs"):
+        from tradeoffs import run_tradeoffs
+
+        res["tradeoffs"] = run_tradeoffs(mode, OUT)
+    res["elapsed_s"] = time.time() - t0
+    with open(path, "w") as fh:
+        json.dump(res, fh, indent=1)
+    from report import write_reports
+
+    write_reports(RESULTS)
+    print(f"wrote {path} ({res['elapsed_s']:.0f} s)")
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, HERE)
+    main()

@@ -1,0 +1,97 @@
+"""The speed-accuracy trade: the knobs a user turns, against a fine, tight reference.
+
+Each variant is one solve (2 ranks) of the same physics -- fixed epsilon, chi and
+W/R -- and its analysis; errors of L/W, lambda/W and the energies (in units of
+U_bare) are taken against the reference run (the finest lattice, the tightest
+tolerance).  Quick mode uses a smaller sheet than full mode.
+"""
+import json
+import math
+import os
+import subprocess
+import sys
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+
+BASE = """
+name = "tradeoff"
+[sheet]
+W = {W}
+perturbation = 0.01
+seed = 1
+[physics]
+W_over_R = 0.1
+epsilon = {eps}
+chi_inv = {chi_inv}
+[solver]
+gatol = 1e-6
+monitor_seconds = 1e9
+"""
+
+
+def plan(mode):
+    if mode == "full":
+        return dict(W_base=60, W_list=[30, 40, 60, 80], W_ref=80, eps=2e-5, chi_inv=20,
+                    tols=[1e-3, 1e-4, 1e-5, 1e-6, 1e-7], hist=[3, 5, 10, 20, 40],
+                    solvers=["bqnls", "blmvm", "lmvm", "bncg", "bqnls-diagonal"])
+    return dict(W_base=30, W_list=[20, 30, 40], W_ref=40, eps=5e-5, chi_inv=10,
+                tols=[1e-3, 1e-4, 1e-5, 1e-6], hist=[3, 10, 30],
+                solvers=["bqnls", "blmvm", "lmvm", "bncg", "bqnls-diagonal"])
+
+
+def solve(scene_path, out, sets, petsc=()):
+    from run import PY, run_json
+
+    args = [PY, os.path.join(HERE, "probe.py"), "solve", scene_path, "-o", out]
+    for s in sets:
+        args += ["--set", s]
+    if petsc:
+        args += ["--"] + list(petsc)
+    d = run_json(args, np_=2)
+    from petsheet.analysis import analyze, load
+
+    a = analyze(load(out))
+    e = a["energies"]
+    d.update(L_over_W=a["core_radius"] / a["W"], L_method=a["core_radius_method"],
+             lambda_over_W=a["wavelength_edge"] / a["W"], U_over_U_bare=e["total_over_U_bare"],
+             U_strain_over_U_bare=e["strain_over_U_bare"],
+             U_bs_over_U_bare=e["bend_over_U_bare"] + e["substrate_over_U_bare"])
+    return d
+
+
+def run_tradeoffs(mode, outdir):
+    p = plan(mode)
+    os.makedirs(outdir, exist_ok=True)
+    scene_path = os.path.join(outdir, "tradeoff.toml")
+    with open(scene_path, "w") as fh:
+        fh.write(BASE.format(W=p["W_base"], eps=p["eps"], chi_inv=p["chi_inv"]))
+    rows = []
+
+    def variant(knob, value, sets, petsc=()):
+        out = os.path.join(outdir, f"tradeoff_{knob}_{value}.h5")
+        d = solve(scene_path, out, sets, petsc)
+        d.update(knob=knob, value=value)
+        rows.append(d)
+        print(f"tradeoff {knob}={value}: {d['iterations']} it, {d['evals']} evals, {d['solve_s']:.1f} s, "
+              f"L/W {d['L_over_W']:.4f}, lambda/W {d['lambda_over_W']:.4f}, U/Ub {d['U_over_U_bare']:.5f}",
+              flush=True)
+        return d
+
+    ref = variant("reference", f"W{p['W_ref']}-gatol1e-9", [f"sheet.W={p['W_ref']}", "solver.gatol=1e-9"])
+    for W in p["W_list"]:
+        variant("resolution W/a", W, [f"sheet.W={W}"])
+    for t in p["tols"]:
+        variant("gatol", t, [f"solver.gatol={t}"])
+    for h in p["hist"]:
+        variant("history", h, [f"solver.history={h}"])
+    for s in p["solvers"]:
+        if s == "bqnls-diagonal":
+            variant("solver", s, ["solver.type=bqnls", "solver.scale_type=diagonal", "solver.max_funcs=200000"])
+        else:
+            variant("solver", s, [f"solver.type={s}"])
+    for r in rows:
+        for k in ("L_over_W", "lambda_over_W", "U_over_U_bare"):
+            rv, v = ref[k], r[k]
+            r[f"err_{k}"] = abs(v - rv) / abs(rv) if (math.isfinite(v) and math.isfinite(rv) and rv) else math.nan
+    return {"plan": p, "rows": rows}
