@@ -119,11 +119,7 @@ def count_wrinkles(theta, dz, m_max=None, snr=6.0, min_amp=1e-3, r=None):
     m_max = m_max or n // 2
     if n < 16 or m_max < 6:  # too few points or modes to tell a peak from noise
         return 0, 0.0, 0
-    if r is not None and np.ptp(r) > 0:
-        t = (r - r.mean()) / np.ptp(r)
-        d = dz - np.polyval(np.polyfit(t, dz, 2), t)
-    else:
-        d = dz - dz.mean()
+    d = detrend(r, dz) if r is not None else dz - dz.mean()
     modes = np.arange(1, m_max + 1)
     amp = np.abs(np.exp(-1j * np.outer(modes, theta)) @ d) * 2.0 / n
     # Modes 1-2 are tilt and ovality of the whole sheet, not wrinkles.
@@ -142,6 +138,15 @@ def count_wrinkles(theta, dz, m_max=None, snr=6.0, min_amp=1e-3, r=None):
     if peak < min_amp or peak < snr * max(noise, 1e-300):
         return 0, float(peak), zc
     return int(modes[k]), float(peak), zc
+
+
+def detrend(r, dz):
+    """``dz`` less its quadratic trend in ``r`` (fewer distinct radii: a lower degree)."""
+    deg = min(2, len(np.unique(np.round(r, 9))) - 1)
+    if deg < 1:
+        return dz - dz.mean()
+    t = (r - r.mean()) / np.ptp(r)
+    return dz - np.polyval(np.polyfit(t, dz, deg), t)
 
 
 def annuli(r, W, width=ANNULUS):
@@ -164,9 +169,7 @@ def wrinkle_profile(r, theta, dz, W, a=1.0, width=ANNULUS, min_amp=None):
         lam = 2 * math.pi * rc / m if m else math.nan
         half = 0.0
         if sel.sum() > 3:
-            rs = r[sel]
-            t = (rs - rs.mean()) / max(np.ptp(rs), 1e-300)
-            d = dz[sel] - np.polyval(np.polyfit(t, dz[sel], 2), t)
+            d = detrend(r[sel], dz[sel])
             half = 0.5 * float(np.percentile(d, 98) - np.percentile(d, 2))
         rows.append((rc, m, lam, amp, zc, int(sel.sum()), half))
     return np.array(rows, dtype=float).reshape(-1, 7)
