@@ -67,36 +67,43 @@ class DistributedSheet:
         gbonds = sheet.bonds[own_b]
         # Triangles belong to the owner of their lowest vertex; the local triangles are
         # the owned ones followed by their edge-neighbours owned elsewhere (ghosts).
-        own_t = np.zeros(len(sheet.triangles), dtype=bool)
+        # Masks over the global index ranges, not sorts: O(N) bytes of temporaries.
         tmin = sheet.triangles.min(axis=1)
-        own_t[(tmin >= lo) & (tmin < hi)] = True
+        own_t = (tmin >= lo) & (tmin < hi)
+        del tmin
         tri_own = np.flatnonzero(own_t)
         H = sheet.hinges
         touch = own_t[H[:, 0]] | own_t[H[:, 1]]
-        tri_ghost = np.setdiff1d(np.unique(H[touch].ravel()), tri_own)
+        Ht_global = H[touch]
+        mark = np.zeros(len(sheet.triangles), dtype=bool)
+        mark[Ht_global.ravel()] = True
+        tri_ghost = np.flatnonzero(mark & ~own_t)
+        del mark
         self.n_tri_owned = len(tri_own)
+        it = np.int32 if max(N, len(sheet.triangles)) < 2**31 else np.int64
+        tri_map = np.full(len(sheet.triangles), -1, dtype=it)
+        tri_map[tri_own] = np.arange(len(tri_own))
+        tri_map[tri_ghost] = len(tri_own) + np.arange(len(tri_ghost))
 
         def tri_local(t):
-            o = own_t[t]
-            out = np.empty_like(t)
-            out[o] = np.searchsorted(tri_own, t[o])
-            out[~o] = len(tri_own) + np.searchsorted(tri_ghost, t[~o])
-            return out
+            return tri_map[t]
 
         gtri = sheet.triangles[np.concatenate([tri_own, tri_ghost])]
-        needed = np.unique(np.concatenate([gbonds.ravel(), gtri.ravel()]))
-        ghosts = needed[(needed < lo) | (needed >= hi)]
+        vmark = np.zeros(N, dtype=bool)
+        vmark[gbonds.ravel()] = True
+        vmark[gtri.ravel()] = True
+        vmark[lo:hi] = False
+        ghosts = np.flatnonzero(vmark)
+        del vmark
         self.ghosts = ghosts
         self.local_to_global = np.concatenate([np.arange(lo, hi), ghosts]).astype(np.int64)
         self.n_local = len(self.local_to_global)
         self.local_is_global = len(ghosts) == 0  # then local index == owned index
+        vmap = np.full(N, -1, dtype=it)
+        vmap[self.local_to_global] = np.arange(self.n_local)
 
         def to_local(gidx):
-            # Owned vertices map by offset, ghosts by search in the sorted ghost list.
-            out = gidx - lo
-            g = (gidx < lo) | (gidx >= hi)
-            out[g] = self.n_owned + np.searchsorted(ghosts, gidx[g])
-            return out
+            return vmap[gidx]
 
         idx = np.int32 if self.n_local < 2**31 else np.int64
         self.bonds = to_local(gbonds).astype(idx)
@@ -105,13 +112,21 @@ class DistributedSheet:
         # Hinges: each is evaluated by the owner of its lower triangle (hinge-wise reference).
         self.hinges = tri_local(H[own_t[H[:, 0]]]).astype(idx)
         # Edge-neighbours of each owned triangle (-1: boundary), for the triangle-wise kernel.
-        Ht = tri_local(H[touch])
-        pairs = np.concatenate([Ht, Ht[:, ::-1]])
-        pairs = pairs[pairs[:, 0] < self.n_tri_owned]
-        pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+        Ht = tri_local(Ht_global)
+        del Ht_global
+        # Each owned triangle's neighbours fill its slots 0, 1, 2 in hinge order.
+        a = np.concatenate([Ht[:, 0], Ht[:, 1]])
+        b = np.concatenate([Ht[:, 1], Ht[:, 0]])
+        del Ht
+        sel = a < self.n_tri_owned
+        a, b = a[sel], b[sel]
+        order = np.argsort(a, kind="stable")
+        a, b = a[order], b[order]
+        del order, sel
+        first = np.searchsorted(a, a)
         nbr = np.full((self.n_tri_owned, 3), -1, dtype=idx)
-        first = np.searchsorted(pairs[:, 0], pairs[:, 0])
-        nbr[pairs[:, 0], np.arange(len(pairs)) - first] = pairs[:, 1]
+        nbr[a, np.arange(len(a)) - first] = b
+        del a, b, first
         self.tri_neighbors = nbr
         self.counts = {"bonds": len(self.bonds), "hinges": len(self.hinges),
                        "triangles": len(self.triangles), "ghosts": len(ghosts)}
@@ -120,7 +135,7 @@ class DistributedSheet:
         T = len(sheet.triangles)
         self.n_triangles = T
         self.tri_range = ((T * rank) // size, (T * (rank + 1)) // size)
-        self.tri_slab = np.ascontiguousarray(sheet.triangles[self.tri_range[0]:self.tri_range[1]])
+        self.tri_slab = np.array(sheet.triangles[self.tri_range[0]:self.tri_range[1]])
         self.W, self.a = sheet.W, sheet.a
         self._build_petsc()
 

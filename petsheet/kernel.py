@@ -61,12 +61,22 @@ class Strain(energy.Strain):
     """:class:`petsheet.energy.Strain` evaluated by the compiled kernel."""
 
     def __init__(self, k, bonds, rest):
-        super().__init__(k, bonds, rest)
+        # No call to the reference constructor: its column copies are not needed here.
+        self.k = float(k)
         self.bonds = np.ascontiguousarray(bonds, dtype=np.int32)
+        self.rest = np.ascontiguousarray(rest, dtype=float)
 
     def energy_gradient(self, x, g):
         _check(x, g)
         return _load().ps_strain(len(self.bonds), _ptr(self.bonds), _ptr(self.rest), self.k, _ptr(x), _ptr(g))
+
+    @property
+    def b0(self):  # views for the reference's vertex_energy
+        return self.bonds[:, 0]
+
+    @property
+    def b1(self):
+        return self.bonds[:, 1]
 
 
 class Bend(energy.Bend):

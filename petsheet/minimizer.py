@@ -97,7 +97,8 @@ def set_default_options(settings, k: float = 1.0, a: float = 1.0) -> str:
     default("tao_max_it", settings.max_it)
     default("tao_max_funcs", settings.max_funcs)
     if ttype in QUASI_NEWTON:
-        default(f"tao_{ttype}_mat_lmvm_num_vecs", settings.history)
+        # PETSc >= 3.10 names the history size "hist_size" (older: num_vecs).
+        default(f"tao_{ttype}_mat_lmvm_hist_size", settings.history)
         default(f"tao_{ttype}_mat_lmvm_scale_type", settings.scale_type)
     for key, value in settings.options.items():
         key = key.lstrip("-")

@@ -75,10 +75,10 @@ def stress_profiles(out, path):
     return path
 
 
-def analysis_plots(res, out, outdir):
+def analysis_plots(res, out, outdir, stem=None):
     """Both figures of one result into ``outdir``; returns their paths."""
     os.makedirs(outdir, exist_ok=True)
-    stem = os.path.splitext(os.path.basename(res.path))[0]
+    stem = stem or os.path.splitext(os.path.basename(res.path))[0]
     return [top_view(res, out, os.path.join(outdir, f"{stem}_top.png")),
             stress_profiles(out, os.path.join(outdir, f"{stem}_stress.png"))]
 

@@ -82,27 +82,76 @@ def lattice_vertices(W: float, a: float = 1.0):
 
 
 def build_lattice(W: float, a: float = 1.0) -> Sheet:
-    """The equitriangular lattice cut by the disk of radius ``W`` (vectorised)."""
+    """The equitriangular lattice cut by the disk of radius ``W`` (vectorised, O(N) memory).
+
+    Topology comes straight from the axial indices, without sorting edges:
+
+    * bonds of vertex ``(i, j)``: to ``(i+1, j)``, ``(i-1, j+1)`` and ``(i, j+1)``;
+    * triangles: up ``(i,j),(i+1,j),(i,j+1)`` and down ``(i+1,j),(i+1,j+1),(i,j+1)``,
+      both counter-clockwise, numbered up-then-down in vertex order;
+    * hinges: each up triangle with the down triangles across its three edges,
+      ``down(i, j-1)`` (edge to the right), ``down(i-1, j)`` (edge upward) and
+      ``down(i, j)`` (its hypotenuse).
+
+    :func:`from_triangles` builds the same tables for any mesh; a test holds the two equal.
+    """
     if not (W > 0 and a > 0):
         raise PetsheetError(f"lattice: need W > 0 and a > 0, got W={W}, a={a}")
     ij, X = lattice_vertices(W, a)
     n = len(X)
-    i0, j0 = ij.min(axis=0)
+    it = np.int32 if n < 2**31 // 3 else np.int64  # indices: half the memory of int64
+    i0, j0 = ij.min(axis=0) - 1
     ni, nj = ij.max(axis=0) - ij.min(axis=0) + 3
-    index = np.full((nj, ni), -1, dtype=np.int64)
-    index[ij[:, 1] - j0, ij[:, 0] - i0] = np.arange(n)
+    index = np.full((nj, ni), -1, dtype=it)
+    ii, jj = ij[:, 0] - i0, ij[:, 1] - j0
+    index[jj, ii] = np.arange(n, dtype=it)
+    del ij
 
     def at(di, dj):
-        return index[ij[:, 1] - j0 + dj, ij[:, 0] - i0 + di]
+        return index[jj + dj, ii + di]
 
-    v = np.arange(n)
-    right, up, upright = at(1, 0), at(0, 1), at(1, 1)
-    # Up triangle (i,j),(i+1,j),(i,j+1); down triangle (i+1,j),(i+1,j+1),(i,j+1).
-    tri_up = np.stack([v, right, up], axis=1)
-    tri_dn = np.stack([right, upright, up], axis=1)
-    both = np.stack([tri_up, tri_dn], axis=1).reshape(-1, 3)
-    triangles = both[(both >= 0).all(axis=1)]
-    return from_triangles(X, triangles, W=W, a=a, uniform_rest=a)
+    v = np.arange(n, dtype=it)
+    right, up, upleft, upright = at(1, 0), at(0, 1), at(-1, 1), at(1, 1)
+    below, left = at(0, -1), at(-1, 0)
+    del index, ii, jj
+    has_up = (right >= 0) & (up >= 0)
+    has_dn = has_up & (upright >= 0)
+
+    def shifted(mask, other):  # mask at another vertex (False where it does not exist)
+        return np.where(other >= 0, mask[np.maximum(other, 0)], False)
+
+    # Bonds are the edges of triangles, in (lo, hi) order, sorted: per vertex to the
+    # right (in up(v) or down(below)), up-left (in up(left) or down(left)) and up
+    # (in up(v) or down(left)).
+    b = np.stack([right, upleft, up], axis=1)
+    keep = np.stack([has_up | shifted(has_dn, below), shifted(has_up, left) | shifted(has_dn, left),
+                     has_up | shifted(has_dn, left)], axis=1) & (b >= 0)
+    bonds = np.empty((int(keep.sum()), 2), dtype=it)
+    bonds[:, 0] = np.broadcast_to(v[:, None], keep.shape)[keep]
+    bonds[:, 1] = b[keep]
+    del b, keep, upleft
+    exists = np.stack([has_up, has_dn], axis=1)
+    tid = np.full((n, 2), -1, dtype=it)
+    tid[exists] = np.arange(int(exists.sum()), dtype=it)
+    triangles = np.empty((int(exists.sum()), 3), dtype=it)
+    up_rows, dn_rows = tid[has_up, 0], tid[has_dn, 1]
+    triangles[up_rows] = np.stack([v[has_up], right[has_up], up[has_up]], axis=1)
+    triangles[dn_rows] = np.stack([right[has_dn], upright[has_dn], up[has_dn]], axis=1)
+    del exists, upright, up_rows, dn_rows
+    # Hinges in up-triangle order (no sort): each up triangle with the down triangles
+    # across its right edge (below), its upward edge (left) and its hypotenuse (itself).
+    t_up, t_dn = tid[:, 0], tid[:, 1]
+    other = np.stack([np.where(below >= 0, t_dn[np.maximum(below, 0)], -1),
+                      np.where(left >= 0, t_dn[np.maximum(left, 0)], -1), t_dn], axis=1)
+    ok = has_up[:, None] & (other >= 0)
+    ta = np.broadcast_to(t_up[:, None], ok.shape)[ok]
+    tb = other[ok]
+    hinges = np.stack([np.minimum(ta, tb), np.maximum(ta, tb)], axis=1)
+    e0 = np.broadcast_to(np.stack([v, v, right], axis=1), ok.shape)[ok]
+    e1 = np.broadcast_to(np.stack([right, up, up], axis=1), ok.shape)[ok]
+    hinge_edges = np.stack([e0, e1], axis=1)
+    return Sheet(X=X, triangles=triangles, bonds=bonds, rest=np.broadcast_to(float(a), (len(bonds),)),
+                 hinges=hinges, hinge_edges=hinge_edges, W=float(W), a=float(a))
 
 
 def from_triangles(X, triangles, W=None, a=None, uniform_rest=None) -> Sheet:

@@ -91,3 +91,14 @@ def test_meshio_import(tmp_path):
     assert s.n_vertices == lat.n_vertices
     assert np.allclose(s.rest, 1.5)  # rest lengths from the reference mesh
     assert len(s.hinges) == len(lat.hinges)
+
+
+@pytest.mark.parametrize("W", [2.0, 6.5, 17.0])
+def test_direct_lattice_topology_equals_generic(W):
+    # The lattice's index-based tables are exactly those of the generic mesh builder.
+    lat = build_lattice(W)
+    gen = from_triangles(lat.X, lat.triangles, W=W, a=1.0, uniform_rest=1.0)
+    assert np.array_equal(lat.triangles, gen.triangles)
+    assert np.array_equal(lat.bonds, gen.bonds)
+    key = lambda h, e: sorted(map(tuple, np.concatenate([h, e], axis=1)))  # noqa: E731
+    assert key(lat.hinges, lat.hinge_edges) == key(gen.hinges, gen.hinge_edges)

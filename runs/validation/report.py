@@ -1,0 +1,121 @@
+#!/usr/bin/env python3
+"""Tables and Fig. 2G/H-style plots for docs/validation.md from the validation sweeps.
+
+    .venv/bin/python runs/validation/report.py [OUTDIR]   (default out/validation)
+
+Reads OUTDIR/*/summary.csv (written by runs/validation/run.sh), prints Markdown tables
+and writes docs/validation_fig2g.png, docs/validation_fig2h.png and, for the deepest
+points, the top views and stress profiles.
+"""
+import csv
+import glob
+import math
+import os
+import sys
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(os.path.dirname(HERE))
+sys.path.insert(0, ROOT)
+
+
+def num(x):
+    try:
+        return float(x)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def load(outdir):
+    series = {}
+    for p in sorted(glob.glob(os.path.join(outdir, "*", "summary.csv"))):
+        with open(p) as fh:
+            series[os.path.basename(os.path.dirname(p))] = list(csv.DictReader(fh))
+    return series
+
+
+def table(series):
+    lines = ["| series | ε | χ⁻¹ | ε/χ | iterations | wall (s) | L/W | L/W ITFT | ΔL | method | λ/W | λ/W ITFT | Δλ | U_strain/U_bare | (U_bend+U_sub)/U_bare | U_strain/(U_bend+U_sub) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for name, rows in series.items():
+        for r in rows:
+            L, Lt, lam, lamt = num(r["L_over_W"]), num(r["L_itft_over_W"]), num(r["lambda_over_W"]), num(r["lambda_itft_over_W"])
+            dL = (L - Lt) / Lt if math.isfinite(L) else math.nan
+            dl = (lam - lamt) / lamt if math.isfinite(lam) else math.nan
+            f = lambda v, s="{:.3f}": "—" if not math.isfinite(v) else s.format(v)  # noqa: E731
+            lines.append(f"| {name} | {num(r['epsilon']):.3g} | {1 / num(r['chi']):.0f} | {num(r['epsilon_over_chi']):.3g} | "
+                         f"{r['iterations']} | {num(r['wall_time']):.0f} | {f(L)} | {f(Lt)} | {f(dL, '{:+.1%}')} | "
+                         f"{r['L_method']} | {f(lam, '{:.4f}')} | {f(lamt, '{:.4f}')} | {f(dl, '{:+.1%}')} | "
+                         f"{num(r['U_strain_over_U_bare']):.3f} | {num(r['U_bend_plus_sub_over_U_bare']):.3f} | "
+                         f"{num(r['strain_over_bend_plus_sub']):.3f} |")
+    return "\n".join(lines)
+
+
+def plots(series):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    marks = {"w100_chi78": ("o", "tab:blue"), "w100_chi156": ("s", "tab:green"), "w200_chi78": ("D", "tab:red")}
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4), dpi=130)
+    ec_all = [num(r["epsilon_over_chi"]) for rows in series.values() for r in rows]
+    g = np.geomspace(min(ec_all) / 2, max(ec_all) * 1.5, 200)
+    for name, rows in series.items():
+        mk, c = marks.get(name, ("x", "k"))
+        ec = [num(r["epsilon_over_chi"]) for r in rows]
+        ax[0].plot(ec, [num(r["L_over_W"]) for r in rows], mk, color=c, label=f"L/W {name}")
+        ax[1].plot(ec, [num(r["lambda_over_W"]) for r in rows], mk, color=c, label=f"λ/W {name}")
+        ax[1].plot(ec, [num(r["lambda_itft_over_W"]) for r in rows], "-", color=c, lw=1, label=f"ITFT {name}")
+    ax[0].plot(g, np.minimum(2 ** (4 / 3) * g ** (1 / 6), 1), "k-", lw=1, label=r"ITFT $2^{4/3}(\epsilon/\chi)^{1/6}$")
+    for a in ax:
+        a.axvline(2 ** -8, ls="--", color="gray", lw=1)
+        a.set_xscale("log")
+        a.set_xlabel(r"$\epsilon/\chi$")
+        a.legend(fontsize=6)
+    ax[0].set_ylabel("L / W")
+    ax[1].set_ylabel(r"$\lambda$ / W (edge annulus)")
+    fig.tight_layout()
+    fig.savefig(os.path.join(ROOT, "docs", "validation_fig2g.png"))
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(6, 4.2), dpi=130)
+    for name, rows in series.items():
+        mk, c = marks.get(name, ("x", "k"))
+        ec = [num(r["epsilon_over_chi"]) for r in rows]
+        ax.plot(ec, [num(r["U_bend_plus_sub_over_U_bare"]) for r in rows], mk, color="tab:red", mfc="none" if "156" in name else "tab:red", label=f"(U_bend+U_sub)/U_bare {name}")
+        ax.plot(ec, [num(r["U_strain_over_U_bare"]) for r in rows], mk, color="tab:blue", mfc="none" if "156" in name else "tab:blue", label=f"U_strain/U_bare {name}")
+    ax.plot(g, 64 * np.sqrt(g), "-", color="tab:red", lw=1, label=r"ITFT $64\sqrt{\epsilon/\chi}$")
+    ax.plot(g, 256 * g * -np.log(g), "-", color="tab:blue", lw=1, label=r"ITFT $256\,(\epsilon/\chi)|\ln(\epsilon/\chi)|$")
+    ax.axvline(2 ** -8, ls="--", color="gray", lw=1)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel(r"$\epsilon/\chi$")
+    ax.set_ylabel(r"energy / $U_{bare}$")
+    ax.legend(fontsize=6)
+    fig.tight_layout()
+    fig.savefig(os.path.join(ROOT, "docs", "validation_fig2h.png"))
+    plt.close(fig)
+
+
+def figures_of(outdir, series):
+    from petsheet.analysis import analyze, load
+    from petsheet.plots import analysis_plots
+
+    made = []
+    for name, rows in series.items():
+        wr = [r for r in rows if r["has_wrinkles"] == "True"]
+        if wr:
+            r = wr[-1]
+            res = load(os.path.join(outdir, name, r["file"]))
+            made += analysis_plots(res, analyze(res), os.path.join(ROOT, "docs", "validation"),
+                                   stem=f"{name}_eps{num(r['epsilon']):.3g}")
+    return made
+
+
+if __name__ == "__main__":
+    outdir = sys.argv[1] if len(sys.argv) > 1 else os.path.join(ROOT, "out", "validation")
+    s = load(outdir)
+    print(table(s))
+    plots(s)
+    for p in figures_of(outdir, s):
+        print("wrote", p)
