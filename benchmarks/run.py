@@ -186,23 +186,33 @@ def main():
         with open(path) as fh:
             res.update({k: v for k, v in json.load(fh).items() if k not in ("mode", "machine")})
     want = (lambda k: a.only is None or k in a.only)
+
+    def save():  # after every section: a crash later loses nothing
+        with open(path, "w") as fh:
+            json.dump(res, fh, indent=1)
+
     ref = os.path.join(ROOT, "runs", "winkler_w100.toml")
     t0 = time.time()
     if want("kernel"):
         res["kernel"] = bench_kernel([100, 200, 300, 600] if mode == "full" else [100, 200, 300])
+        save()
     if want("memory"):
         res["memory"] = bench_memory(os.path.join(ROOT, "runs", "winkler_paper.toml"),
                                      ["solver.max_it=300" if mode == "full" else "solver.max_it=100"])
+        save()
     if want("scaling"):
         sets = [] if mode == "full" else ["sheet.W=50", "physics.R=500"]
         res["scaling"] = bench_scaling(300, ref, sets)
+        save()
     if want("scipy"):
         sets = [] if mode == "full" else ["sheet.W=40", "physics.R=400"]
         res["scipy"] = bench_scipy(ref, sets, 1e-6 if mode == "full" else 1e-5)
+        save()
     if want("tradeoffs"):
         from tradeoffs import run_tradeoffs
 
         res["tradeoffs"] = run_tradeoffs(mode, OUT)
+        save()
     res["elapsed_s"] = time.time() - t0
     with open(path, "w") as fh:
         json.dump(res, fh, indent=1)

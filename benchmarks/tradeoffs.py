@@ -34,10 +34,10 @@ def plan(mode):
     if mode == "full":
         return dict(W_base=60, W_list=[30, 40, 60, 80], W_ref=80, eps=2e-5, chi_inv=20,
                     tols=[1e-3, 1e-4, 1e-5, 1e-6, 1e-7], hist=[3, 5, 10, 20, 40],
-                    solvers=["bqnls", "blmvm", "lmvm", "bncg", "bqnls-diagonal"])
+                    solvers=["bqnls", "blmvm", "lmvm", "bncg", "bqnls-scalar"])
     return dict(W_base=30, W_list=[20, 30, 40], W_ref=40, eps=5e-5, chi_inv=10,
                 tols=[1e-3, 1e-4, 1e-5, 1e-6], hist=[3, 10, 30],
-                solvers=["bqnls", "blmvm", "lmvm", "bncg", "bqnls-diagonal"])
+                solvers=["bqnls", "blmvm", "lmvm", "bncg", "bqnls-scalar"])
 
 
 def solve(scene_path, out, sets, petsc=()):
@@ -69,7 +69,8 @@ def run_tradeoffs(mode, outdir):
     rows = []
 
     def variant(knob, value, sets, petsc=()):
-        out = os.path.join(outdir, f"tradeoff_{knob}_{value}.h5")
+        tag = "".join(c if c.isalnum() or c in "-." else "_" for c in f"{knob}_{value}")
+        out = os.path.join(outdir, f"tradeoff_{tag}.h5")
         d = solve(scene_path, out, sets, petsc)
         d.update(knob=knob, value=value)
         rows.append(d)
@@ -86,8 +87,8 @@ def run_tradeoffs(mode, outdir):
     for h in p["hist"]:
         variant("history", h, [f"solver.history={h}"])
     for s in p["solvers"]:
-        if s == "bqnls-diagonal":
-            variant("solver", s, ["solver.type=bqnls", "solver.scale_type=diagonal", "solver.max_funcs=200000"])
+        if s == "bqnls-scalar":
+            variant("solver", s, ["solver.type=bqnls", "solver.scale_type=scalar", "solver.max_funcs=200000"])
         else:
             variant("solver", s, [f"solver.type={s}"])
     for r in rows:

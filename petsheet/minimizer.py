@@ -3,8 +3,8 @@ r"""The minimizer: a thin wrapper around TAO, and nothing else.
 Settings flow into the PETSc options database; whatever the command line
 already set wins (Firedrake's rule), so plain ``-tao_type``, ``-tao_gatol``,
 ``-tao_monitor`` ... work as everywhere in PETSc.  The default is BQNLS with
-scalar initial-Hessian scaling and an LMVM history of 10 (see
-``docs/design.md``), bounded whenever the problem has bounds, with iteration
+PETSc's diagonal initial-Hessian scaling and an LMVM history of 10 (measured in
+``docs/tradeoffs.md`` and ``docs/performance.md``), bounded whenever the problem has bounds, with iteration
 and evaluation limits high enough that a real run is not cut off at PETSc's
 defaults (50 iterations for the BNK family).
 

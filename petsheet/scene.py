@@ -105,7 +105,7 @@ class SolverSettings:
     max_it: int = 1_000_000
     max_funcs: int = 10_000_000
     history: int = 10
-    scale_type: str = "scalar"
+    scale_type: str = "diagonal"
     monitor_every: int = 5000
     monitor_seconds: float = 10.0
     options: Dict[str, Any] = field(default_factory=dict)
