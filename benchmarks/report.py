@@ -110,7 +110,7 @@ def write_tradeoffs(results_dir):
              f"Measured by `benchmarks/run.py --{mode}` (`make bench{'-full' if mode == 'full' else ''}`) on {m['cpu']}, "
              f"{m['date']}, commit {m['commit']}; every solve on 2 ranks.", "",
              f"Physics fixed: W/R = 0.1, ε = {plan['eps']:g}, χ⁻¹ = {plan['chi_inv']:g}; base W = {plan['W_base']}a, "
-             f"gatol 1e-6, BQNLS, history 10, diagonal scaling (the defaults).  Errors are relative to the reference run "
+             f"gatol 1e-6, BQNLS, history 10, `auto` scaling (diagonal at this tolerance; the defaults).  Errors are relative to the reference run "
              f"(W = {plan['W_ref']}a, gatol 1e-9), in L/W, λ/W (edge) and U/U_bare.", "",
              "| knob | value | iterations | evaluations | wall (s) | L/W | λ/W | U/U_bare | err L | err λ | err U |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]

@@ -34,10 +34,10 @@ def plan(mode):
     if mode == "full":
         return dict(W_base=60, W_list=[30, 40, 60, 80], W_ref=80, eps=2e-5, chi_inv=20,
                     tols=[1e-3, 1e-4, 1e-5, 1e-6, 1e-7], hist=[3, 5, 10, 20, 40],
-                    solvers=["bqnls", "blmvm", "lmvm", "bncg", "bqnls-scalar"])
+                    solvers=["bqnls", "blmvm", "lmvm", "bncg", "bqnls-scalar", "bqnls-diagonal"])
     return dict(W_base=30, W_list=[20, 30, 40], W_ref=40, eps=5e-5, chi_inv=10,
                 tols=[1e-3, 1e-4, 1e-5, 1e-6], hist=[3, 10, 30],
-                solvers=["bqnls", "blmvm", "lmvm", "bncg", "bqnls-scalar"])
+                solvers=["bqnls", "blmvm", "lmvm", "bncg", "bqnls-scalar", "bqnls-diagonal"])
 
 
 def solve(scene_path, out, sets, petsc=()):
@@ -87,8 +87,8 @@ def run_tradeoffs(mode, outdir):
     for h in p["hist"]:
         variant("history", h, [f"solver.history={h}"])
     for s in p["solvers"]:
-        if s == "bqnls-scalar":
-            variant("solver", s, ["solver.type=bqnls", "solver.scale_type=scalar", "solver.max_funcs=200000"])
+        if s.startswith("bqnls-"):
+            variant("solver", s, ["solver.type=bqnls", f"solver.scale_type={s[6:]}", "solver.max_funcs=200000"])
         else:
             variant("solver", s, [f"solver.type={s}"])
     for r in rows:

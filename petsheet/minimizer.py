@@ -3,8 +3,8 @@ r"""The minimizer: a thin wrapper around TAO, and nothing else.
 Settings flow into the PETSc options database; whatever the command line
 already set wins (Firedrake's rule), so plain ``-tao_type``, ``-tao_gatol``,
 ``-tao_monitor`` ... work as everywhere in PETSc.  The default is BQNLS with
-PETSc's diagonal initial-Hessian scaling and an LMVM history of 10 (measured in
-``docs/tradeoffs.md`` and ``docs/performance.md``), bounded whenever the problem has bounds, with iteration
+an LMVM history of 10 and the initial-Hessian scaling chosen by tolerance (diagonal
+down to gatol 5e-8, scalar below; measured, see :func:`lmvm_scale_type`), bounded whenever the problem has bounds, with iteration
 and evaluation limits high enough that a real run is not cut off at PETSc's
 defaults (50 iterations for the BNK family).
 
@@ -77,6 +77,20 @@ class Result:
     history: np.ndarray = field(repr=False)  # columns: iteration, energy, gnorm, time
 
 
+# Measured (docs/performance.md, 2026-12-12): PETSc's diagonal J0 scaling reaches
+# gatol 1e-6 in 3.5-4.5x fewer iterations than scalar scaling on wrinkling sheets, but
+# below ~1e-7 its line searches grow long (64,091 evaluations for 11,214 iterations
+# at 1e-8 on the default scene, against 18,760 with scalar): so "auto" picks by tolerance.
+AUTO_SCALAR_BELOW = 5e-8
+
+
+def lmvm_scale_type(settings) -> str:
+    """The LMVM initial-Hessian scaling: the scene's choice, or by tolerance for "auto"."""
+    if settings.scale_type != "auto":
+        return settings.scale_type
+    return "scalar" if 0 < settings.gatol < AUTO_SCALAR_BELOW else "diagonal"
+
+
 def set_default_options(settings, k: float = 1.0, a: float = 1.0) -> str:
     """Put the scene's solver settings into the options database; return the TAO type.
 
@@ -99,7 +113,7 @@ def set_default_options(settings, k: float = 1.0, a: float = 1.0) -> str:
     if ttype in QUASI_NEWTON:
         # PETSc >= 3.10 names the history size "hist_size" (older: num_vecs).
         default(f"tao_{ttype}_mat_lmvm_hist_size", settings.history)
-        default(f"tao_{ttype}_mat_lmvm_scale_type", settings.scale_type)
+        default(f"tao_{ttype}_mat_lmvm_scale_type", lmvm_scale_type(settings))
     for key, value in settings.options.items():
         key = key.lstrip("-")
         default(key, str(value).lower() if isinstance(value, bool) else value)

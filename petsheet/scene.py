@@ -79,7 +79,7 @@ _SCHEMA: Dict[str, Dict[str, Any]] = {
         "max_it": (int, ">= 1"),
         "max_funcs": (int, ">= 1"),
         "history": (int, ">= 1, LMVM history size"),
-        "scale_type": (str, "one of none, scalar, diagonal"),
+        "scale_type": (str, "one of auto, none, scalar, diagonal"),
         "monitor_every": (int, ">= 1 iterations"),
         "monitor_seconds": (float, ">= 0 seconds"),
         "options": (dict, "a table of raw PETSc options"),
@@ -105,7 +105,7 @@ class SolverSettings:
     max_it: int = 1_000_000
     max_funcs: int = 10_000_000
     history: int = 10
-    scale_type: str = "diagonal"
+    scale_type: str = "auto"
     monitor_every: int = 5000
     monitor_seconds: float = 10.0
     options: Dict[str, Any] = field(default_factory=dict)
@@ -428,8 +428,8 @@ def build_scene(doc: dict) -> Scene:
     for key in ("max_it", "max_funcs", "history", "monitor_every"):
         if getattr(st, key) < 1:
             _fail(f"'solver.{key}' = {getattr(st, key)!r} is out of range: must be >= 1")
-    if st.scale_type not in ("none", "scalar", "diagonal"):
-        _fail(f"'solver.scale_type' = {st.scale_type!r} is invalid: must be one of none, scalar, diagonal")
+    if st.scale_type not in ("auto", "none", "scalar", "diagonal"):
+        _fail(f"'solver.scale_type' = {st.scale_type!r} is invalid: must be one of auto, none, scalar, diagonal")
     for key, value in st.options.items():
         if not isinstance(value, (str, int, float, bool)):
             _fail(f"'solver.options.{key}' = {value!r} has the wrong type: must be a string, number or boolean")

@@ -115,3 +115,11 @@ def test_cli_unwritable_output_reported_before_solving(tmp_path):
     r = run_cli("run", "-o", str(tmp_path / "no" / "such" / "dir.h5"))
     assert r.returncode == 2 and "does not exist" in r.stderr
     assert "it       0" not in r.stderr  # no solving started
+
+
+def test_lmvm_scaling_by_tolerance():
+    from petsheet.minimizer import lmvm_scale_type
+
+    assert lmvm_scale_type(parse_scene("[solver]\ngatol = 1e-6\n").solver) == "diagonal"
+    assert lmvm_scale_type(parse_scene("[solver]\ngatol = 1e-9\n").solver) == "scalar"
+    assert lmvm_scale_type(parse_scene("[solver]\ngatol = 1e-9\nscale_type = 'diagonal'\n").solver) == "diagonal"
