@@ -91,16 +91,21 @@ def lmvm_scale_type(settings) -> str:
     return "scalar" if 0 < settings.gatol < AUTO_SCALAR_BELOW else "diagonal"
 
 
-def set_default_options(settings, k: float = 1.0, a: float = 1.0) -> str:
-    """Put the scene's solver settings into the options database; return the TAO type.
+def set_default_options(settings, k: float = 1.0, a: float = 1.0):
+    """Put the scene's solver settings into the options database.
 
-    Options already present (from the command line) are left alone.
+    Options already present (from the command line) are left alone.  Returns the
+    TAO type and the keys inserted here, which the caller removes once TAO has read
+    them, so that the next solve in the same process (a sweep, a test) starts from
+    the command line again and not from this scene's settings.
     """
     opts = PETSc.Options()
+    inserted = []
 
     def default(key, value):
         if not opts.hasName(key):
             opts.setValue(key, value)
+            inserted.append(key)
 
     default("tao_type", settings.type)
     ttype = opts.getString("tao_type")
@@ -117,7 +122,7 @@ def set_default_options(settings, k: float = 1.0, a: float = 1.0) -> str:
     for key, value in settings.options.items():
         key = key.lstrip("-")
         default(key, str(value).lower() if isinstance(value, bool) else value)
-    return ttype
+    return ttype, inserted
 
 
 class Minimizer:
@@ -134,8 +139,9 @@ class Minimizer:
         self.checkpoint = checkpoint  # callable(q, iteration) or None
         ds = problem.ds
         s = problem.scene
-        self.ttype = set_default_options(settings, s.k, s.a)
+        self.ttype, inserted = set_default_options(settings, s.k, s.a)
         if self.ttype not in TAO_TYPES:
+            self._forget(inserted)
             raise PetsheetError(f"-tao_type / solver.type {self.ttype!r} is not a TAO type "
                                 f"(e.g. bqnls, blmvm, lmvm, bncg, bntr, nls)")
         self.paper_tol = settings.paper_gtol * s.k * s.a
@@ -152,6 +158,8 @@ class Minimizer:
             tao.setFromOptions()
         except PETSc.Error as exc:
             raise PetsheetError(f"bad PETSc option: {petsc_message(exc)}") from None
+        finally:
+            self._forget(inserted)
         self.tao = tao
         self.history = []
         self.status_override = None
@@ -160,6 +168,12 @@ class Minimizer:
         self._t0 = time.perf_counter()
         self._next_log = 0.0
         self._next_ckpt = math.inf
+
+    @staticmethod
+    def _forget(keys):
+        opts = PETSc.Options()
+        for key in keys:
+            opts.delValue(key)
 
     def _objgrad(self, tao, x, g):
         return self.problem.evaluate(x, g)

@@ -12,6 +12,33 @@ os.environ.setdefault("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
+# The core's bare-state scene: a stiff sheet on a stiff substrate (format W).
+BARE = """
+[sheet]
+W = {W}
+[physics]
+W_over_R = 0.1
+chi_inv = 1000
+epsilon = 5e-5
+[solver]
+gatol = 1e-7
+"""
+
+# A small stamp that touches both shells (format R and delta).
+STAMP = """
+terms = ["strain", "bend"]
+confinement = "stamp"
+[sheet]
+W = 20.0
+perturbation = 0.01
+[physics]
+R = {R}
+kappa = 0.005
+delta = {delta}
+[solver]
+gatol = 1e-7
+"""
+
 
 def scene_from(text, **over):
     from petsheet.scene import parse_scene

@@ -6,7 +6,7 @@ import h5py
 import numpy as np
 import pytest
 
-from conftest import run_cli, solve
+from conftest import BARE, run_cli, solve
 from petsheet import analysis as A
 from petsheet.sheet import build_lattice
 
@@ -41,7 +41,7 @@ def test_smooth_cap_has_no_wrinkles(tmp_path):
     prof = A.wrinkle_profile(r, th, -r**2 / 600 + 1e-5 * np.cos(6 * th), 60.0)  # lattice-scale ripple only
     assert np.all(prof[:, 1] == 0)
     # And through the analysis of a solved bare state.
-    res, P, q, path = solve(BARE, tmp_path, write=True)
+    res, P, q, path = solve(BARE.format(W=25), tmp_path, write=True)
     out = A.analyze(A.load(path))
     assert out["has_wrinkles"] is False
     assert out["core_radius_method"] == "no wrinkles" and math.isnan(out["core_radius"])
@@ -62,22 +62,12 @@ def test_virial_stress_uniform_stretch():
     assert np.allclose(s[interior][:, 2, :], 0.0)
 
 
-BARE = """
-[sheet]
-W = {W}
-[physics]
-W_over_R = 0.1
-chi_inv = 1000
-epsilon = 5e-5
-[solver]
-gatol = 1e-7
-""".replace("{W}", "25")
 
 
 def test_virial_stress_bare_state(tmp_path):
     # sigma_rr, sigma_tt of the converged bare state follow Y(W^2 - r^2)/16R^2 and
     # Y(W^2 - 3r^2)/16R^2 within 10% of Y(W/R)^2/16 over r < 0.8 W (W = 50a).
-    res, P, q, path = solve(BARE.replace("W = 25", "W = 50"), tmp_path, write=True)
+    res, P, q, path = solve(BARE.format(W=50), tmp_path, write=True)
     out = A.analyze(A.load(path))
     sp = out["stress_profile"]
     r = np.array(sp["r"]) / 50.0

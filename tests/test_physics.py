@@ -5,18 +5,7 @@ import h5py
 import numpy as np
 import pytest
 
-from conftest import run_cli, solve
-
-BARE = """
-[sheet]
-W = {W}
-[physics]
-W_over_R = 0.1
-chi_inv = 1000
-epsilon = 5e-5
-[solver]
-gatol = 1e-7
-"""
+from conftest import BARE, STAMP, run_cli, solve
 
 
 @pytest.fixture(scope="module")
@@ -51,21 +40,10 @@ def test_bare_state_is_axisymmetric():
     assert np.ptp(h[ring]) < 0.02 * (25**2 / 250)
 
 
-STAMP = """
-terms = ["strain", "bend"]
-confinement = "stamp"
-[sheet]
-W = 20.0
-perturbation = 0.01
-[physics]
-R = {R}
-kappa = 0.005
-delta = 0.15
-"""
 
 
 def test_stamp_bounds_exact_and_both_shells_touched(tmp_path):
-    res, P, q, path = solve(STAMP.format(R=200.0), tmp_path, write=True)
+    res, P, q, path = solve(STAMP.format(R=200.0, delta=0.15), tmp_path, write=True)
     assert res.status == "converged"
     with h5py.File(path) as f:
         x = f["state/positions"][...]

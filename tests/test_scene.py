@@ -123,3 +123,16 @@ def test_lmvm_scaling_by_tolerance():
     assert lmvm_scale_type(parse_scene("[solver]\ngatol = 1e-6\n").solver) == "diagonal"
     assert lmvm_scale_type(parse_scene("[solver]\ngatol = 1e-9\n").solver) == "scalar"
     assert lmvm_scale_type(parse_scene("[solver]\ngatol = 1e-9\nscale_type = 'diagonal'\n").solver) == "diagonal"
+
+
+def test_scene_solver_settings_do_not_leak_between_solves():
+    # Two solves in one process: the second must use its own tolerance, not the first's.
+    from conftest import solve
+
+    text = "[sheet]\nW = 6\n[physics]\nR = 60\nkappa = 0.1\nK = 0.1\n[solver]\ngatol = {g}\n"
+    r1, *_ = solve(text.format(g=1e-3))
+    r2, *_ = solve(text.format(g=1e-9))
+    assert r1.gnorm <= 1e-3 and r2.gnorm <= 1e-9 < r1.gnorm
+    from petsc4py import PETSc
+
+    assert not PETSc.Options().hasName("tao_gatol")

@@ -6,22 +6,11 @@ import h5py
 import numpy as np
 import pytest
 
-from conftest import run_cli, solve
+from conftest import STAMP as STAMP_R, run_cli, solve
+
+STAMP = STAMP_R.replace("R = {R}", "R = 200.0")
 from petsheet import analysis as A
 
-STAMP = """
-terms = ["strain", "bend"]
-confinement = "stamp"
-[sheet]
-W = 20.0
-perturbation = 0.01
-[physics]
-R = 200.0
-kappa = 0.005
-delta = {delta}
-[solver]
-gatol = 1e-7
-"""
 
 
 def test_reactions_balance(tmp_path):
