@@ -1,7 +1,8 @@
-#!/usr/bin/env python3
+#!/usr/bin/env -S .venv/bin/python
 """The stamping study of docs/stamping.md: F(delta) and U(delta), zones, phase diagram, penalty walls.
 
     .venv/bin/python runs/stamping/study.py [OUTDIR] [--part sweep|phase|penalty ...]
+    (PETSHEET_NP=1 for one rank per solve)
 
 Every solve runs on 2 ranks through the petsheet command line; results (JSON) and
 figures (PNG) go to OUTDIR (default out/stamping) and the figures also to docs/.
@@ -42,7 +43,7 @@ def env():
     return e
 
 
-def petsheet(*args, np_=2):
+def petsheet(*args, np_=int(os.environ.get("PETSHEET_NP", "2"))):
     cmd = ["mpirun", "-n", str(np_)] + PS + list(args)
     t = time.time()
     r = subprocess.run(cmd, capture_output=True, text=True, env=env(), cwd=ROOT)
@@ -63,7 +64,7 @@ def part_sweep(out, W=40, R=200, kappa=0.00125):
     scene = os.path.join(out, "sweep.toml")
     with open(scene, "w") as fh:
         fh.write(BASE.format(W=W, R=R, kappa=kappa, delta=0.5, gatol=1e-7))
-    deltas = [1.6, 1.2, 0.9, 0.7, 0.55, 0.45, 0.38, 0.32, 0.27, 0.23, 0.2, 0.17, 0.15, 0.13]
+    deltas = [1.2, 0.8, 0.55, 0.4, 0.3, 0.25, 0.2, 0.17, 0.15]
     wall = petsheet("sweep", scene, "--param", "delta", "--values", *map(str, deltas), "--continuation",
                     "-o", os.path.join(out, "sweep"), "-q")
     with open(os.path.join(out, "sweep", "summary.csv")) as fh:
@@ -74,8 +75,8 @@ def part_sweep(out, W=40, R=200, kappa=0.00125):
 def part_phase(out, W=40, R=200):
     """A small grid over delta and t: which regime each run lands in (Fig. 4B)."""
     grid = []
-    for kappa in (0.02, 0.005, 0.00125, 0.0003):
-        for delta in (0.1, 0.2, 0.4, 0.8, 1.6):
+    for kappa in (0.02, 0.005, 0.00125):
+        for delta in (0.1, 0.25, 0.6, 1.5):
             name = f"phase_k{kappa}_d{delta}"
             scene = os.path.join(out, name + ".toml")
             with open(scene, "w") as fh:
@@ -87,14 +88,7 @@ def part_phase(out, W=40, R=200):
             st = a["stamp"]
             zones = st["zones"]
             top = st["contact_fraction_top"]
-            if top == 0:
-                regime = "no top contact"
-            elif "gap" in zones and "curvature" in zones:
-                regime = "3-zone"
-            elif "gap" in zones:
-                regime = "2-zone"
-            else:
-                regime = "near-bare"
+            regime = classify(a["has_wrinkles"], top, zones)
             t = st["theory"]["thickness"]
             grid.append({"kappa": kappa, "delta": delta, "t": t, "regime": regime, "L1": st["L1"], "L2": st["L2"],
                          "contact_top": top, "has_wrinkles": a["has_wrinkles"], "m_edge": a["m_edge"],
@@ -104,6 +98,19 @@ def part_phase(out, W=40, R=200):
     return {"W": W, "R": R, "grid": grid}
 
 
+def classify(has_wrinkles, top, zones):
+    """The regime of one stamped sheet, from its analysis."""
+    if not has_wrinkles:
+        return "near-bare"
+    if top == 0:
+        return "no top contact"
+    if "gap" in zones and "curvature" in zones:
+        return "3-zone"
+    if "gap" in zones:
+        return "2-zone"
+    return "curvature-limited"
+
+
 def plot_phase(grid, W, R, path):
     import matplotlib
 
@@ -111,7 +118,8 @@ def plot_phase(grid, W, R, path):
     import matplotlib.pyplot as plt
     import numpy as np
 
-    colors = {"no top contact": "tab:purple", "2-zone": "tab:orange", "3-zone": "gold", "near-bare": "tab:gray"}
+    colors = {"no top contact": "tab:purple", "2-zone": "tab:orange", "3-zone": "gold", "near-bare": "tab:gray",
+              "curvature-limited": "tab:cyan"}
     fig, ax = plt.subplots(figsize=(6, 4.5), dpi=130)
     for reg, c in colors.items():
         sel = [g for g in grid if g["regime"] == reg]
@@ -135,8 +143,8 @@ def plot_phase(grid, W, R, path):
 def part_penalty(out, W=40, R=200, kappa=0.00125, delta=0.3):
     """Exact bounds against penalty walls of growing stiffness."""
     rows = []
-    for mode, K_w in [("exact", None), ("penalty", 1e-3), ("penalty", 1e-2), ("penalty", 1e-1),
-                      ("penalty", 1.0), ("penalty", 10.0), ("penalty", 100.0)]:
+    for mode, K_w in [("exact", None), ("penalty", 1e-2), ("penalty", 1e-1), ("penalty", 1.0),
+                      ("penalty", 10.0), ("penalty", 100.0)]:
         name = f"pen_{mode}_{K_w}"
         scene = os.path.join(out, name + ".toml")
         text = BASE.format(W=W, R=R, kappa=kappa, delta=delta, gatol=1e-7)
