@@ -88,6 +88,10 @@ def write_reports(results_dir):
             blocks += ["### Against scipy's L-BFGS-B", "",
                        "Same energy, same start, same stopping rule (gradient 2-norm below the tolerance), history 10."
                        , ""] + section_scipy(r) + [""]
+    notes = os.path.join(ROOT, "docs", "performance_notes.md")
+    if os.path.exists(notes):
+        with open(notes) as fh:
+            blocks += [fh.read()]
     with open(os.path.join(ROOT, "docs", "performance.md"), "w") as fh:
         fh.write("\n".join(blocks) + "\n")
     write_tradeoffs(results_dir)
