@@ -180,14 +180,17 @@ class Problem:
 
         A seeded perturbation of amplitude ``scene.perturbation`` (uniform in
         ``[-1, 1]`` per coordinate, drawn in global vertex order so that it does
-        not depend on the rank count) is added; ``restart_q`` replaces the
-        projection by the solver coordinates of an earlier run.
+        not depend on the rank count) is added; ``restart_q``, the solver
+        coordinates of an earlier run, replaces both (a restart continues exactly).
         """
         ds, s = self.ds, self.scene
         X = ds.X_owned
-        q = self.chart.project_plane(X) if restart_q is None else np.array(restart_q[ds.lo:ds.hi])
-        if s.perturbation > 0:
-            q += s.perturbation * _global_uniform(s.seed, ds.lo, ds.hi)
+        if restart_q is not None:
+            q = np.array(restart_q[ds.lo:ds.hi])  # continue exactly: no new perturbation
+        else:
+            q = self.chart.project_plane(X)
+            if s.perturbation > 0:
+                q += s.perturbation * _global_uniform(s.seed, ds.lo, ds.hi)
         if self.bounded:
             q[:, 2] = np.clip(q[:, 2], -s.delta, s.delta)
         v = ds.create_global()

@@ -191,6 +191,9 @@ def test_checkpoint_restart_reaches_the_same_result(tmp_path):
     again = tmp_path / "again.h5"
     r = run_cli("run", str(scene), "--restart", str(cut), "-o", str(again))
     assert r.returncode == 0, r.stderr
+    with h5py.File(cut) as c, h5py.File(again) as b:
+        # The restart continues from the checkpointed state itself (no new perturbation).
+        assert b["history"][0, 1] == pytest.approx(c["energy"].attrs["total"], rel=1e-12)
     with h5py.File(full) as a, h5py.File(again) as b:
         Ea, Eb = a["energy"].attrs["total"], b["energy"].attrs["total"]
         assert Eb == pytest.approx(Ea, rel=1e-9)
