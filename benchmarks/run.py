@@ -18,12 +18,13 @@ and docs/tradeoffs.md, with the machine, the date and the commit.
 """
 import argparse
 import json
-import math
 import os
 import platform
 import subprocess
 import sys
 import time
+
+import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
@@ -118,9 +119,6 @@ def best_of(f, reps):
         f()
         best = min(best, time.perf_counter() - t)
     return best
-
-
-import numpy as np  # noqa: E402  (after the docstring-heavy helpers; used by bench_kernel)
 
 
 def bench_scaling(W_eval, scene, solve_sets, reps=20):

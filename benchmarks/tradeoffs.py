@@ -5,11 +5,8 @@ W/R -- and its analysis; errors of L/W, lambda/W and the energies (in units of
 U_bare) are taken against the reference run (the finest lattice, the tightest
 tolerance).  Quick mode uses a smaller sheet than full mode.
 """
-import json
 import math
 import os
-import subprocess
-import sys
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
