@@ -16,6 +16,16 @@ def _plt():
     return plt
 
 
+def _save(fig, path):
+    """Lay out, write and close a figure; return its path."""
+    fig.tight_layout()
+    fig.savefig(path)
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+    return path
+
+
 def top_view(res, out, path):
     """Top view of the sheet coloured by the deflection from the sphere (Fig. 2A-C)."""
     plt = _plt()
@@ -39,10 +49,7 @@ def top_view(res, out, path):
     p = out["parameters"]
     ax.set_title(rf"$\epsilon$ = {p['epsilon']:.3g}, $\chi^{{-1}}$ = {1 / p['chi']:.3g}, "
                  rf"$\lambda_{{edge}}/W$ = {out['wavelength_edge'] / W:.3g}", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def stress_profiles(out, path):
@@ -69,10 +76,7 @@ def stress_profiles(out, path):
     ax.set_xlabel("r / W")
     ax.set_ylabel(r"stress / $Y(W/R)^2$")
     ax.legend(fontsize=7, ncol=2)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def analysis_plots(res, out, outdir, stem=None):
@@ -106,10 +110,7 @@ def sweep_plots(rows, outdir, W):
     ax[1].set_xlabel(r"$\epsilon/\chi$")
     ax[1].set_ylabel(r"$\lambda$ / W")
     ax[1].legend(fontsize=7)
-    fig.tight_layout()
-    p1 = os.path.join(outdir, "sweep_L_lambda.png")
-    fig.savefig(p1)
-    plt.close(fig)
+    p1 = _save(fig, os.path.join(outdir, "sweep_L_lambda.png"))
     fig, ax = plt.subplots(figsize=(5.6, 4.0), dpi=130)
     ax.plot(ec, get("U_bend_plus_sub_over_U_bare"), "o", color="tab:red", label=r"$(U_{bend}+U_{sub})/U_{bare}$")
     ax.plot(ec, get("U_strain_over_U_bare"), "o", color="tab:blue", label=r"$U_{strain}/U_{bare}$")
@@ -121,10 +122,7 @@ def sweep_plots(rows, outdir, W):
     ax.set_xlabel(r"$\epsilon/\chi$")
     ax.set_ylabel(r"energy / $U_{bare}$")
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    p2 = os.path.join(outdir, "sweep_energies.png")
-    fig.savefig(p2)
-    plt.close(fig)
+    p2 = _save(fig, os.path.join(outdir, "sweep_energies.png"))
     return [p1, p2]
 
 
@@ -146,8 +144,4 @@ def stamp_sweep_plots(rows, outdir):
     ax[1].set_xlabel(r"$\delta/t$")
     ax[1].set_ylabel(r"stamping force F [$k a$]")
     ax[1].legend(fontsize=7)
-    fig.tight_layout()
-    p = os.path.join(outdir, "stamp_U_F.png")
-    fig.savefig(p)
-    plt.close(fig)
-    return [p]
+    return [_save(fig, os.path.join(outdir, "stamp_U_F.png"))]
