@@ -88,13 +88,18 @@ def write_reports(results_dir):
             blocks += ["### Against scipy's L-BFGS-B", "",
                        "Same energy, same start, same stopping rule (gradient 2-norm below the tolerance), history 10."
                        , ""] + section_scipy(r) + [""]
-    notes = os.path.join(ROOT, "docs", "performance_notes.md")
-    if os.path.exists(notes):
-        with open(notes) as fh:
-            blocks += [fh.read()]
-    with open(os.path.join(ROOT, "docs", "performance.md"), "w") as fh:
-        fh.write("\n".join(blocks) + "\n")
+    write_doc("performance.md", blocks, "performance_notes.md")
     write_tradeoffs(results_dir)
+
+
+def write_doc(name, lines, notes):
+    """docs/NAME from generated lines, followed by the hand-written docs/NOTES if present."""
+    path = os.path.join(ROOT, "docs", notes)
+    if os.path.exists(path):
+        with open(path) as fh:
+            lines = lines + [fh.read()]
+    with open(os.path.join(ROOT, "docs", name), "w") as fh:
+        fh.write("\n".join(lines) + "\n")
 
 
 def write_tradeoffs(results_dir):
@@ -124,12 +129,7 @@ def write_tradeoffs(results_dir):
                      f"{fmt(x.get('err_L_over_W'), '{:.1%}')} | {fmt(x.get('err_lambda_over_W'), '{:.1%}')} | "
                      f"{fmt(x.get('err_U_over_U_bare'), '{:.2%}')} |")
     lines += ["", "![Pareto plot](tradeoffs.png)", ""]
-    guide = os.path.join(ROOT, "docs", "tradeoffs_guidance.md")
-    if os.path.exists(guide):
-        with open(guide) as fh:
-            lines += [fh.read()]
-    with open(os.path.join(ROOT, "docs", "tradeoffs.md"), "w") as fh:
-        fh.write("\n".join(lines) + "\n")
+    write_doc("tradeoffs.md", lines, "tradeoffs_guidance.md")
     pareto(rows, os.path.join(ROOT, "docs", "tradeoffs.png"))
 
 

@@ -145,12 +145,11 @@ def write_result(path, scene, problem, q, result, extra_attrs=None, xdmf=True):
     ds = problem.ds
     comm = ds.mpi
     lo, hi, N = ds.lo, ds.hi, ds.n_global
-    parts = problem.energy_parts(q)
+    g = ds.create_global()
+    parts = problem.energy_parts(q, g)
     vparts = problem.vertex_energies(q)
     qa = q.getArray(readonly=True).reshape(-1, 3)
     x = problem.positions(q)
-    g = ds.create_global()
-    problem.evaluate(q, g)
     active, reaction, normal = problem.contact(q, g)
     confined = scene.confinement in ("stamp", "penalty")
     if confined:

@@ -143,10 +143,12 @@ class Problem:
         ref = self.f_ref if math.isfinite(self.f_ref) else 1.0
         return float(101.0 * abs(ref) + 1e-300)
 
-    def energy_parts(self, q: PETSc.Vec) -> dict:
-        """Global energy of each named term at ``q`` (zero for dropped terms)."""
-        g = q.duplicate()
-        self.evaluate(q, g)
+    def energy_parts(self, q: PETSc.Vec, g: PETSc.Vec | None = None) -> dict:
+        """Global energy of each named term at ``q`` (zero for dropped terms).
+
+        The gradient goes into ``g`` when given (one evaluation serves both).
+        """
+        self.evaluate(q, g if g is not None else q.duplicate())
         parts = {name: 0.0 for name in ("strain", "bend", "substrate", "wall")}
         parts.update(self.last_parts)
         return parts
