@@ -37,19 +37,20 @@ def eval_probe(W, reps):
         comm.Barrier()
         best = min(best, time.perf_counter() - t0)
     # The split: the same steps as Problem.evaluate, timed one by one.
-    x, gl = P._x, P._gloc.getArray().reshape(-1, 3)
+    x = P._x
     for _ in range(reps):
         t = time.perf_counter()
-        ds.global_to_local(q, P._qloc)
+        ds.update_ghosts(q)
         t1 = time.perf_counter()
-        qloc = P._qloc.getArray(readonly=True).reshape(-1, 3)
-        P.chart.to_cartesian(qloc, out=x, zero=gl)
-        t2 = time.perf_counter()
-        for term in P.cart_terms:
-            term.energy_gradient(x, gl)
+        with q.localForm() as ql, g.localForm() as gll:
+            qloc = ql.getArray(readonly=True).reshape(-1, 3)
+            gl = gll.getArray().reshape(-1, 3)
+            P.chart.to_cartesian(qloc, out=x, zero=gl)
+            t2 = time.perf_counter()
+            for term in P.cart_terms:
+                term.energy_gradient(x, gl)
         t3 = time.perf_counter()
-        g.zeroEntries()
-        ds.local_to_global_add(P._gloc, g)
+        ds.sum_ghosts(g)
         t4 = time.perf_counter()
         garr = g.getArray().reshape(-1, 3)
         qown = q.getArray(readonly=True).reshape(-1, 3)

@@ -13,10 +13,12 @@ edge-neighbours (ghost triangles, whose normals are computed redundantly) and
 all vertices of these elements make the local set; the vertices not owned are
 the ghosts.
 
-The PETSc side is a ``DMShell`` whose global vector has block size 3 (the
-solver coordinates of each owned vertex) and whose local vector holds owned
-vertices followed by ghosts.  ``globalToLocal`` (INSERT) fills the ghosts;
-``localToGlobal`` (ADD) sums gradient contributions of ghosts into their owners.
+The PETSc side is a ``DMShell`` whose global vector is ghosted (``VecCreateGhost``)
+with block size 3: the solver coordinates of each owned vertex, and slots for
+the ghosts.  Its local form holds owned vertices followed by ghosts in the same
+memory, so the exchange moves only ghost values: a forward INSERT fills the
+ghosts of ``q``; a reverse ADD sums the ghosts' gradient contributions into
+their owners.
 """
 from __future__ import annotations
 
@@ -141,36 +143,42 @@ class DistributedSheet:
 
     def _build_petsc(self):
         bs = 3
-        self.gvec = PETSc.Vec().createMPI((bs * self.n_owned, bs * self.n_global), bsize=bs, comm=self.comm)
-        self.lvec = PETSc.Vec().createSeq(bs * self.n_local, bsize=bs, comm=PETSc.COMM_SELF)
-        ltg = self.local_to_global.astype(PETSc.IntType)
-        is_g = PETSc.IS().createBlock(bs, ltg, comm=PETSc.COMM_SELF)
-        is_l = PETSc.IS().createStride(bs * self.n_local, 0, 1, comm=PETSc.COMM_SELF)
-        self.g2l = PETSc.Scatter().create(self.gvec, is_g, self.lvec, is_l)
-        self.l2g = PETSc.Scatter().create(self.lvec, is_l, self.gvec, is_g)
+        # A ghosted global vector: its local form is the owned block followed by the
+        # ghosts in the same memory, so an exchange moves only the ghost values.
+        self.gvec = PETSc.Vec().createGhost(self.ghosts.astype(PETSc.IntType),
+                                            (bs * self.n_owned, bs * self.n_global),
+                                            bsize=bs, comm=self.comm)
         dm = PETSc.DMShell().create(comm=self.comm)
-        dm.setGlobalVector(self.gvec)
-        dm.setLocalVector(self.lvec)
-        dm.setGlobalToLocalVecScatter(self.g2l)
-        dm.setLocalToGlobalVecScatter(self.l2g)
+        dm.setGlobalVector(self.gvec)  # DM vectors are duplicates: ghosted too
         self.dm = dm
 
     # ---------------------------------------------------------------------------
     def create_global(self) -> PETSc.Vec:
-        """A new global vector (block size 3, owned vertices)."""
+        """A new global vector (block size 3, owned vertices, ghost slots)."""
         return self.dm.createGlobalVec()
 
-    def create_local(self) -> PETSc.Vec:
-        """A new local vector (owned then ghost vertices)."""
-        return self.dm.createLocalVec()
+    @staticmethod
+    def is_ghosted(v: PETSc.Vec) -> bool:
+        """True when ``v`` has the ghost slots of this layout (TAO's duplicates do)."""
+        with v.localForm() as lf:
+            return bool(lf)
 
-    def global_to_local(self, g: PETSc.Vec, l: PETSc.Vec):
-        """Copy owned values and fill ghosts (INSERT)."""
-        self.dm.globalToLocal(g, l, addv=PETSc.InsertMode.INSERT_VALUES)
+    def ghosted(self, v: PETSc.Vec, work: PETSc.Vec) -> PETSc.Vec:
+        """``v`` itself when ghosted, else its owned values copied into ``work``."""
+        if self.is_ghosted(v):
+            return v
+        v.copy(work)
+        return work
 
-    def local_to_global_add(self, l: PETSc.Vec, g: PETSc.Vec):
-        """Sum local contributions, ghosts included, into their owners (ADD)."""
-        self.dm.localToGlobal(l, g, addv=PETSc.InsertMode.ADD_VALUES)
+    @staticmethod
+    def update_ghosts(v: PETSc.Vec):
+        """Fill the ghost slots of ``v`` from their owners (INSERT, forward)."""
+        v.ghostUpdate(PETSc.InsertMode.INSERT_VALUES, PETSc.ScatterMode.FORWARD)
+
+    @staticmethod
+    def sum_ghosts(v: PETSc.Vec):
+        """Add the ghost slots of ``v`` into their owners (ADD, reverse)."""
+        v.ghostUpdate(PETSc.InsertMode.ADD_VALUES, PETSc.ScatterMode.REVERSE)
 
     def from_global_array(self, full: np.ndarray) -> PETSc.Vec:
         """A global vector holding the owned rows of a full (N, 3) array."""

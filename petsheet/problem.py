@@ -5,10 +5,11 @@ r"""The problem: the sum of the energy terms a scene names, plus its bounds.
 
 where :math:`q` are the solver coordinates of :mod:`petsheet.chart`.  Only the
 named terms are built; a term whose modulus is zero is dropped (and logged).
-One evaluation scatters :math:`q` to the local vertices (ghosts included), maps
-it to positions, lets each Cartesian term add its gradient, sums ghost
-contributions into their owners (ADD), pulls the sum back through the chart and
-adds the chart-space terms.
+One evaluation fills the ghost slots of :math:`q` (a forward exchange of ghost
+values only), maps the local form (owned then ghost vertices) to positions,
+lets each Cartesian term add its gradient, sums the ghosts' contributions into
+their owners (reverse ADD), pulls the sum back through the chart and adds the
+chart-space terms.
 """
 from __future__ import annotations
 
@@ -72,9 +73,8 @@ class Problem:
         self.chart_terms = [t for t in self.terms if t.space == "chart"]
         self.bounded = scene.confinement == "stamp"
         # Work arrays, allocated once: evaluations allocate no large temporaries here.
-        self._qloc = ds.create_local()
-        self._gloc = ds.create_local()
         self._x = np.empty((ds.n_local, 3))
+        self._work = {}  # ghosted copies, only for vectors handed in without ghost slots
         self.n_evals = 0
         self.n_domain_errors = 0
         self.f_ref = None  # the last accepted energy (set by the minimizer's monitor)
@@ -87,29 +87,35 @@ class Problem:
         self._count_bad = kernel.count_bad if (backend != "numpy" and kernel.available()) else energy.count_bad
 
     # ---------------------------------------------------------------------------
+    def _ghosted(self, v: PETSc.Vec, name: str) -> PETSc.Vec:
+        """``v`` if it has ghost slots (TAO's vectors do), else a ghosted copy of it."""
+        if self.ds.is_ghosted(v):
+            return v
+        if name not in self._work:
+            self._work[name] = self.ds.create_global()
+        v.copy(self._work[name])
+        return self._work[name]
+
     def evaluate(self, q: PETSc.Vec, g: PETSc.Vec) -> float:
         """Total energy at ``q``; its gradient (solver coordinates) into ``g``."""
         ds = self.ds
-        if ds.local_is_global:
-            # No ghosts (one rank): the local vectors are the global ones, no scatters.
-            qloc = q.getArray(readonly=True).reshape(-1, 3)
-            gl = g.getArray().reshape(-1, 3)
-        else:
-            ds.global_to_local(q, self._qloc)
-            qloc = self._qloc.getArray(readonly=True).reshape(-1, 3)
-            gl = self._gloc.getArray().reshape(-1, 3)
-        x = self.chart.to_cartesian(qloc, out=self._x, zero=gl)
-        parts = np.zeros(len(self.terms) + 1)
-        i = 0
-        for t in self.cart_terms:
-            parts[i] = t.energy_gradient(x, gl)
-            i += 1
-        # Last slot: degenerate or inverted triangles on this rank (a domain error).
-        parts[-1] = self._bend.n_bad if self._bend is not None else self._count_bad(
-            self.ds.triangles, x, self._inv_R)
-        if not ds.local_is_global:
-            g.zeroEntries()
-            ds.local_to_global_add(self._gloc, g)
+        qv, gv = self._ghosted(q, "q"), self._ghosted(g, "g")
+        ds.update_ghosts(qv)
+        with qv.localForm() as ql, gv.localForm() as gll:
+            qloc = ql.getArray(readonly=True).reshape(-1, 3)
+            gl = gll.getArray().reshape(-1, 3)
+            x = self.chart.to_cartesian(qloc, out=self._x, zero=gl)
+            parts = np.zeros(len(self.terms) + 1)
+            i = 0
+            for t in self.cart_terms:
+                parts[i] = t.energy_gradient(x, gl)
+                i += 1
+            # Last slot: degenerate or inverted triangles on this rank (a domain error).
+            parts[-1] = self._bend.n_bad if self._bend is not None else self._count_bad(
+                self.ds.triangles, x, self._inv_R)
+        ds.sum_ghosts(gv)
+        if gv is not g:
+            gv.copy(g)
         garr = g.getArray().reshape(-1, 3)
         qown = q.getArray(readonly=True).reshape(-1, 3)
         self.chart.pullback(qown, garr)
@@ -156,24 +162,26 @@ class Problem:
     def vertex_energies(self, q: PETSc.Vec) -> dict:
         """Per owned vertex energy shares of each term (ghost shares summed in)."""
         ds = self.ds
-        ds.global_to_local(q, self._qloc)
-        qloc = self._qloc.getArray(readonly=True).reshape(-1, 3)
-        x = self.chart.to_cartesian(qloc, out=self._x)
-        out = {}
-        tmp = ds.create_global()
-        for name in ("strain", "bend", "substrate", "wall"):
-            term = next((t for t in self.terms if t.name == name), None)
-            if term is None:
-                out[name] = np.zeros(ds.n_owned)
-            elif term.space == "chart":
-                out[name] = term.vertex_energy(qloc[: ds.n_owned])
-            else:
-                gl = self._gloc.getArray().reshape(-1, 3)
-                gl.fill(0.0)
-                gl[:, 0] = term.vertex_energy(x)
-                tmp.zeroEntries()
-                ds.local_to_global_add(self._gloc, tmp)
-                out[name] = tmp.getArray(readonly=True).reshape(-1, 3)[:, 0].copy()
+        qv = self._ghosted(q, "q")
+        ds.update_ghosts(qv)
+        with qv.localForm() as ql:
+            qloc = ql.getArray(readonly=True).reshape(-1, 3)
+            x = self.chart.to_cartesian(qloc, out=self._x)
+            out = {}
+            tmp = ds.create_global()
+            for name in ("strain", "bend", "substrate", "wall"):
+                term = next((t for t in self.terms if t.name == name), None)
+                if term is None:
+                    out[name] = np.zeros(ds.n_owned)
+                elif term.space == "chart":
+                    out[name] = term.vertex_energy(qloc[: ds.n_owned])
+                else:
+                    with tmp.localForm() as tl:
+                        ta = tl.getArray().reshape(-1, 3)
+                        ta.fill(0.0)
+                        ta[:, 0] = term.vertex_energy(x)
+                    ds.sum_ghosts(tmp)
+                    out[name] = tmp.getArray(readonly=True).reshape(-1, 3)[:, 0].copy()
         return out
 
     # ---------------------------------------------------------------------------
