@@ -45,7 +45,7 @@ def eval_probe(W, reps):
         with q.localForm() as ql, g.localForm() as gll:
             qloc = ql.getArray(readonly=True).reshape(-1, 3)
             gl = gll.getArray().reshape(-1, 3)
-            P.chart.to_cartesian(qloc, out=x, zero=gl)
+            P.chart.to_cartesian(qloc, out=x, zero=gl, keep=True)
             t2 = time.perf_counter()
             for term in P.cart_terms:
                 term.energy_gradient(x, gl)
@@ -54,7 +54,7 @@ def eval_probe(W, reps):
         t4 = time.perf_counter()
         garr = g.getArray().reshape(-1, 3)
         qown = q.getArray(readonly=True).reshape(-1, 3)
-        P.chart.pullback(qown, garr)
+        P.chart.pullback(qown, garr, K=P._sub.K if P._sub is not None else 0.0, cached=True)
         for term in P.chart_terms:
             term.energy_gradient(qown, garr)
         t5 = time.perf_counter()

@@ -15,95 +15,126 @@
 
 typedef int32_t idx_t;
 
-double ps_strain(int64_t nb, const idx_t *bonds, const double *rest, double k,
-                 const double *x, double *g)
+/* One bond: adds its gradient into g, returns (l - l0)^2. */
+static inline double strain_one(int64_t e, const idx_t *restrict bonds, const double *restrict rest,
+                                double k, const double *restrict x, double *restrict g)
 {
-    double E = 0.0;
-    for (int64_t e = 0; e < nb; ++e) {
-        const idx_t a = bonds[2 * e], b = bonds[2 * e + 1];
-        const double dx = x[3 * b] - x[3 * a];
-        const double dy = x[3 * b + 1] - x[3 * a + 1];
-        const double dz = x[3 * b + 2] - x[3 * a + 2];
-        const double l = sqrt(dx * dx + dy * dy + dz * dz);
-        const double s = l - rest[e];
-        E += s * s;
-        const double f = k * s / l;
-        g[3 * b] += f * dx;     g[3 * b + 1] += f * dy;     g[3 * b + 2] += f * dz;
-        g[3 * a] -= f * dx;     g[3 * a + 1] -= f * dy;     g[3 * a + 2] -= f * dz;
+    const idx_t a = bonds[2 * e], b = bonds[2 * e + 1];
+    const double dx = x[3 * b] - x[3 * a];
+    const double dy = x[3 * b + 1] - x[3 * a + 1];
+    const double dz = x[3 * b + 2] - x[3 * a + 2];
+    const double l = sqrt(dx * dx + dy * dy + dz * dz);
+    const double s = l - rest[e];
+    const double f = k * s / l;
+    g[3 * b] += f * dx;     g[3 * b + 1] += f * dy;     g[3 * b + 2] += f * dz;
+    g[3 * a] -= f * dx;     g[3 * a + 1] -= f * dy;     g[3 * a + 2] -= f * dz;
+    return s * s;
+}
+
+/* Consecutive elements share vertices, so one sweep waits on its own read-modify-writes
+ * of g (and on one running sum).  Two interleaved sweeps, half the list apart, are two
+ * independent chains that the CPU overlaps. */
+double ps_strain(int64_t nb, const idx_t *restrict bonds, const double *restrict rest, double k,
+                 const double *restrict x, double *restrict g)
+{
+    const int64_t h = nb / 2;
+    double E0 = 0.0, E1 = 0.0;
+    for (int64_t e = 0; e < h; ++e) {
+        E0 += strain_one(e, bonds, rest, k, x, g);
+        E1 += strain_one(e + h, bonds, rest, k, x, g);
     }
-    return 0.5 * k * E;
+    if (nb & 1) E0 += strain_one(nb - 1, bonds, rest, k, x, g);
+    return 0.5 * k * (E0 + E1);
 }
 
 /* Triangle normals n (nt x 3) and inverse doubled areas 1/|N|.  Returns the number of triangles
  * that are degenerate (zero area) or inverted: whose normal points into the sphere,
  * N . (p0/R + z) <= 0 with positions p from the pole (inv_R = 0 when flat). */
-static int64_t normals(int64_t nt, const idx_t *tri, const double *x, double *n, double *area2,
-                       double inv_R)
+static inline int normal_one(int64_t t, const idx_t *restrict tri, const double *restrict x,
+                             double *restrict n, double *restrict area2, double inv_R)
+{
+    const double *p0 = x + 3 * tri[3 * t], *p1 = x + 3 * tri[3 * t + 1], *p2 = x + 3 * tri[3 * t + 2];
+    const double a0 = p1[0] - p0[0], a1 = p1[1] - p0[1], a2 = p1[2] - p0[2];
+    const double b0 = p2[0] - p0[0], b1 = p2[1] - p0[1], b2 = p2[2] - p0[2];
+    const double N0 = a1 * b2 - a2 * b1, N1 = a2 * b0 - a0 * b2, N2 = a0 * b1 - a1 * b0;
+    const double A = sqrt(N0 * N0 + N1 * N1 + N2 * N2);
+    const double inv = 1.0 / A;
+    n[3 * t] = N0 * inv; n[3 * t + 1] = N1 * inv; n[3 * t + 2] = N2 * inv;
+    area2[t] = inv; /* the inverse doubled area: the back-propagation multiplies by it */
+    return !(A > 0.0) || !(N0 * p0[0] * inv_R + N1 * p0[1] * inv_R + N2 * (1.0 + p0[2] * inv_R) > 0.0);
+}
+
+static int64_t normals(int64_t nt, const idx_t *restrict tri, const double *restrict x, double *restrict n,
+                       double *restrict area2, double inv_R)
 {
     int64_t bad = 0;
-    for (int64_t t = 0; t < nt; ++t) {
-        const double *p0 = x + 3 * tri[3 * t], *p1 = x + 3 * tri[3 * t + 1], *p2 = x + 3 * tri[3 * t + 2];
-        const double a0 = p1[0] - p0[0], a1 = p1[1] - p0[1], a2 = p1[2] - p0[2];
-        const double b0 = p2[0] - p0[0], b1 = p2[1] - p0[1], b2 = p2[2] - p0[2];
-        const double N0 = a1 * b2 - a2 * b1, N1 = a2 * b0 - a0 * b2, N2 = a0 * b1 - a1 * b0;
-        const double A = sqrt(N0 * N0 + N1 * N1 + N2 * N2);
-        bad += !(A > 0.0) || !(N0 * p0[0] * inv_R + N1 * p0[1] * inv_R + N2 * (1.0 + p0[2] * inv_R) > 0.0);
-        const double inv = 1.0 / A;
-        n[3 * t] = N0 * inv; n[3 * t + 1] = N1 * inv; n[3 * t + 2] = N2 * inv;
-        area2[t] = inv; /* the inverse doubled area: pass 2 multiplies by it */
-    }
+    for (int64_t t = 0; t < nt; ++t) bad += normal_one(t, tri, x, n, area2, inv_R);
     return bad;
+}
+
+/* One owned triangle t: back-propagates dE/dn_t into g, returns sum_s |n_t - n_s|^2. */
+static inline double bend_one(int64_t t, const idx_t *restrict tri, const idx_t *restrict nbr, double kappa,
+                              const double *restrict x, const double *restrict n,
+                              const double *restrict area2, double *restrict g)
+{
+    const double *nn = n + 3 * t;
+    double g0 = 0.0, g1 = 0.0, g2 = 0.0, E = 0.0;
+    for (int k = 0; k < 3; ++k) {
+        const idx_t s = nbr[3 * t + k];
+        if (s < 0) continue;
+        const double d0 = nn[0] - n[3 * s], d1 = nn[1] - n[3 * s + 1], d2 = nn[2] - n[3 * s + 2];
+        E += d0 * d0 + d1 * d1 + d2 * d2;
+        g0 += d0; g1 += d1; g2 += d2;
+    }
+    g0 *= kappa; g1 *= kappa; g2 *= kappa;
+    const idx_t i0 = tri[3 * t], i1 = tri[3 * t + 1], i2 = tri[3 * t + 2];
+    const double *p0 = x + 3 * i0, *p1 = x + 3 * i1, *p2 = x + 3 * i2;
+    const double a0 = p1[0] - p0[0], a1 = p1[1] - p0[1], a2 = p1[2] - p0[2];
+    const double b0 = p2[0] - p0[0], b1 = p2[1] - p0[1], b2 = p2[2] - p0[2];
+    const double ng = nn[0] * g0 + nn[1] * g1 + nn[2] * g2;
+    const double inv = area2[t];
+    /* gradient with respect to N = e1 x e2, through n = N/|N| */
+    const double G0 = (g0 - nn[0] * ng) * inv, G1 = (g1 - nn[1] * ng) * inv, G2 = (g2 - nn[2] * ng) * inv;
+    /* g_e1 = e2 x G, g_e2 = G x e1 */
+    const double u0 = b1 * G2 - b2 * G1, u1 = b2 * G0 - b0 * G2, u2 = b0 * G1 - b1 * G0;
+    const double v0 = G1 * a2 - G2 * a1, v1 = G2 * a0 - G0 * a2, v2 = G0 * a1 - G1 * a0;
+    g[3 * i1] += u0; g[3 * i1 + 1] += u1; g[3 * i1 + 2] += u2;
+    g[3 * i2] += v0; g[3 * i2 + 1] += v1; g[3 * i2 + 2] += v2;
+    g[3 * i0] -= u0 + v0; g[3 * i0 + 1] -= u1 + v1; g[3 * i0 + 2] -= u2 + v2;
+    return E;
 }
 
 /* Triangle-wise bending.  Each owned triangle t carries half of each of its hinges,
  *   E_t = kappa/4 sum_{s in nbr(t)} |n_t - n_s|^2,  dE/dn_t = kappa sum_s (n_t - n_s),
  * which is the whole of dE/dn_t: so its gradient is back-propagated at once, with no
  * per-triangle gradient array (half the memory traffic of a hinge loop).  Normals of
- * all local triangles (owned, then ghosts) are computed first.
+ * all local triangles (owned, then ghosts) are computed first; the owned triangles are
+ * then swept as two interleaved halves (see ps_strain).
  * nbr: nt_owned x 3, -1 where the edge is on the boundary. */
-double ps_bend(int64_t nt, const idx_t *tri, int64_t nt_owned, const idx_t *nbr, double kappa,
-               const double *x, double *n, double *area2, double *g, double inv_R, int64_t *bad)
+double ps_bend(int64_t nt, const idx_t *restrict tri, int64_t nt_owned, const idx_t *restrict nbr, double kappa,
+               const double *restrict x, double *restrict n, double *restrict area2, double *restrict g,
+               double inv_R, int64_t *bad)
 {
     *bad = normals(nt, tri, x, n, area2, inv_R);
     if (*bad) return INFINITY; /* a domain error: the line search backs off */
-    double E = 0.0;
-    for (int64_t t = 0; t < nt_owned; ++t) {
-        const double *nn = n + 3 * t;
-        double g0 = 0.0, g1 = 0.0, g2 = 0.0;
-        for (int k = 0; k < 3; ++k) {
-            const idx_t s = nbr[3 * t + k];
-            if (s < 0) continue;
-            const double d0 = nn[0] - n[3 * s], d1 = nn[1] - n[3 * s + 1], d2 = nn[2] - n[3 * s + 2];
-            E += d0 * d0 + d1 * d1 + d2 * d2;
-            g0 += d0; g1 += d1; g2 += d2;
-        }
-        g0 *= kappa; g1 *= kappa; g2 *= kappa;
-        const idx_t i0 = tri[3 * t], i1 = tri[3 * t + 1], i2 = tri[3 * t + 2];
-        const double *p0 = x + 3 * i0, *p1 = x + 3 * i1, *p2 = x + 3 * i2;
-        const double a0 = p1[0] - p0[0], a1 = p1[1] - p0[1], a2 = p1[2] - p0[2];
-        const double b0 = p2[0] - p0[0], b1 = p2[1] - p0[1], b2 = p2[2] - p0[2];
-        const double ng = nn[0] * g0 + nn[1] * g1 + nn[2] * g2;
-        const double inv = area2[t];
-        /* gradient with respect to N = e1 x e2, through n = N/|N| */
-        const double G0 = (g0 - nn[0] * ng) * inv, G1 = (g1 - nn[1] * ng) * inv, G2 = (g2 - nn[2] * ng) * inv;
-        /* g_e1 = e2 x G, g_e2 = G x e1 */
-        const double u0 = b1 * G2 - b2 * G1, u1 = b2 * G0 - b0 * G2, u2 = b0 * G1 - b1 * G0;
-        const double v0 = G1 * a2 - G2 * a1, v1 = G2 * a0 - G0 * a2, v2 = G0 * a1 - G1 * a0;
-        g[3 * i1] += u0; g[3 * i1 + 1] += u1; g[3 * i1 + 2] += u2;
-        g[3 * i2] += v0; g[3 * i2 + 1] += v1; g[3 * i2 + 2] += v2;
-        g[3 * i0] -= u0 + v0; g[3 * i0 + 1] -= u1 + v1; g[3 * i0 + 2] -= u2 + v2;
+    const int64_t h = nt_owned / 2;
+    double E0 = 0.0, E1 = 0.0;
+    for (int64_t t = 0; t < h; ++t) {
+        E0 += bend_one(t, tri, nbr, kappa, x, n, area2, g);
+        E1 += bend_one(t + h, tri, nbr, kappa, x, n, area2, g);
     }
-    return 0.25 * kappa * E;
+    if (nt_owned & 1) E0 += bend_one(nt_owned - 1, tri, nbr, kappa, x, n, area2, g);
+    return 0.25 * kappa * (E0 + E1);
 }
 
 /* Degenerate or inverted triangles among tri (for scenes without bending). */
-int64_t ps_count_bad(int64_t nt, const idx_t *tri, const double *x, double *n, double *area2, double inv_R)
+int64_t ps_count_bad(int64_t nt, const idx_t *restrict tri, const double *restrict x, double *restrict n, double *restrict area2, double inv_R)
 {
     return normals(nt, tri, x, n, area2, inv_R);
 }
 
 /* Winkler substrate in chart coordinates: E = K/2 sum h^2, dE/dh = K h (owned vertices). */
-double ps_substrate(int64_t n, double K, const double *q, double *g)
+double ps_substrate(int64_t n, double K, const double *restrict q, double *restrict g)
 {
     double E = 0.0;
     for (int64_t i = 0; i < n; ++i) {
@@ -115,31 +146,36 @@ double ps_substrate(int64_t n, double K, const double *q, double *g)
 }
 
 /* Chart of petsheet/chart.py: q = (u, v, h) -> x measured from the pole.
- * g (may be NULL) is zeroed on the way: the gradient accumulator of the same vertices. */
-void ps_chart_map(int64_t n, double R, const double *q, double *x, double *g)
+ * g (may be NULL) is zeroed on the way: the gradient accumulator of the same vertices.
+ * inv_s (may be NULL) keeps 1/s per vertex for the pullback of the same q.
+ * One division serves 1/s and 1/(R + s): both come from 1/(s (R + s)). */
+void ps_chart_map(int64_t n, double R, const double *restrict q, double *restrict x, double *restrict g, double *restrict inv_s)
 {
     for (int64_t i = 0; i < n; ++i) {
         if (g) { g[3 * i] = 0.0; g[3 * i + 1] = 0.0; g[3 * i + 2] = 0.0; }
         const double u = q[3 * i], v = q[3 * i + 1], h = q[3 * i + 2];
-        const double w = u * u + v * v, s = sqrt(w + R * R), f = (R + h) / s;
+        const double w = u * u + v * v, s = sqrt(w + R * R), d = 1.0 / (s * (R + s));
+        const double is = (R + s) * d, f = (R + h) * is;
         x[3 * i] = f * u;
         x[3 * i + 1] = f * v;
-        x[3 * i + 2] = R * (h - w / (R + s)) / s;
+        x[3 * i + 2] = R * (h * is - w * d);
+        if (inv_s) inv_s[i] = is;
     }
 }
 
 /* Pull the Cartesian gradient back to q, in place; with K > 0 also add the Winkler
- * term K/2 h^2 (returned), fused into the same pass over the owned vertices. */
-double ps_chart_pullback(int64_t n, double R, const double *q, double *g, double K)
+ * term K/2 h^2 (returned), fused into the same pass over the owned vertices.
+ * inv_s: 1/s from ps_chart_map at the same q, or NULL to compute it. */
+double ps_chart_pullback(int64_t n, double R, const double *restrict q, double *restrict g, double K, const double *restrict inv_s)
 {
     double E = 0.0;
     for (int64_t i = 0; i < n; ++i) {
         const double u = q[3 * i], v = q[3 * i + 1], h = q[3 * i + 2];
-        const double s = sqrt(u * u + v * v + R * R), f = (R + h) / s;
+        const double is = inv_s ? inv_s[i] : 1.0 / sqrt(u * u + v * v + R * R), f = (R + h) * is;
         double *gi = g + 3 * i;
-        const double ng = (u * gi[0] + v * gi[1] + R * gi[2]) / s;
-        gi[0] = f * (gi[0] - ng * u / s);
-        gi[1] = f * (gi[1] - ng * v / s);
+        const double ng = (u * gi[0] + v * gi[1] + R * gi[2]) * is, nis = ng * is;
+        gi[0] = f * (gi[0] - nis * u);
+        gi[1] = f * (gi[1] - nis * v);
         gi[2] = ng + K * h;
         E += h * h;
     }

@@ -46,18 +46,22 @@ class Chart:
 
             compiled = kernel.available()
         self._c = None
+        self._inv_s, self._kept = None, False
         if compiled:
             from . import kernel
 
             self._c = kernel
 
     def to_cartesian(self, q: np.ndarray, out: np.ndarray | None = None,
-                     zero: np.ndarray | None = None) -> np.ndarray:
+                     zero: np.ndarray | None = None, keep: bool = False) -> np.ndarray:
         """Positions ``x`` (from the pole) of solver coordinates ``q``, shape (n, 3).
 
         ``zero``, an array of the same shape, is set to zero in the same pass (the
-        gradient accumulator: one sweep over memory less).
+        gradient accumulator: one sweep over memory less).  ``keep`` keeps ``1/s``
+        per vertex for a following ``pullback(..., cached=True)`` at the same ``q``
+        (or its leading rows): the pullback then needs no square root or division.
         """
+        self._kept = False
         if out is None:
             out = np.empty_like(q)
         if self.flat:
@@ -68,7 +72,12 @@ class Chart:
         R = self.R
         if self._c is not None and q.flags.c_contiguous and out.flags.c_contiguous and (
                 zero is None or zero.flags.c_contiguous):
-            self._c.chart_map(R, q, out, zero)
+            inv_s = None
+            if keep:
+                if self._inv_s is None or len(self._inv_s) < len(q):
+                    self._inv_s = np.empty(len(q))
+                inv_s, self._kept = self._inv_s, True
+            self._c.chart_map(R, q, out, zero, inv_s)
             return out
         if zero is not None:
             zero.fill(0.0)
@@ -81,15 +90,27 @@ class Chart:
         out[:, 2] = R * (h - w / (R + s)) / s
         return out
 
-    def pullback(self, q: np.ndarray, g: np.ndarray) -> np.ndarray:
-        """Turn a Cartesian gradient ``g`` into the gradient in ``q``, in place."""
+    def pullback(self, q: np.ndarray, g: np.ndarray, K: float = 0.0, cached: bool = False) -> float:
+        """Turn a Cartesian gradient ``g`` into the gradient in ``q``, in place.
+
+        With ``K > 0`` the Winkler term ``K/2 sum h^2`` is added in the
+        same pass (its gradient into ``g``); its energy is returned (0 otherwise).
+        ``cached``: ``q`` is (the leading rows of) the last ``to_cartesian(..., keep=True)``.
+        """
+        c = self._c is not None and q.flags.c_contiguous and g.flags.c_contiguous
+        h = q[:, 2]
         if self.flat:
-            return g
+            if K == 0.0:
+                return 0.0
+            if c:
+                return self._c.substrate(K, q, g)
+            g[:, 2] += K * h
+            return 0.5 * K * float(h @ h)
         R = self.R
-        if self._c is not None and q.flags.c_contiguous and g.flags.c_contiguous:
-            self._c.chart_pullback(R, q, g)
-            return g
-        u, v, h = q[:, 0], q[:, 1], q[:, 2]
+        if c:
+            inv_s = self._inv_s[:len(q)] if cached and self._kept else None
+            return self._c.chart_pullback(R, q, g, K, inv_s)
+        u, v = q[:, 0], q[:, 1]
         s = np.sqrt(u * u + v * v + R * R)
         ng = (u * g[:, 0] + v * g[:, 1] + R * g[:, 2]) / s
         f = (R + h) / s
@@ -97,8 +118,8 @@ class Chart:
         gv = f * (g[:, 1] - ng * v / s)
         g[:, 0] = gu
         g[:, 1] = gv
-        g[:, 2] = ng
-        return g
+        g[:, 2] = ng + K * h
+        return 0.5 * K * float(h @ h)
 
     def from_cartesian(self, x: np.ndarray) -> np.ndarray:
         """Solver coordinates of positions ``x`` measured from the pole."""

@@ -36,9 +36,9 @@ def _load():
         lib.ps_substrate.argtypes = [I, D, P, P]
         lib.ps_substrate.restype = D
         lib.ps_bend.restype = D
-        lib.ps_chart_map.argtypes = [I, D, P, P, P]
+        lib.ps_chart_map.argtypes = [I, D, P, P, P, P]
         lib.ps_chart_map.restype = None
-        lib.ps_chart_pullback.argtypes = [I, D, P, P, D]
+        lib.ps_chart_pullback.argtypes = [I, D, P, P, D, P]
         lib.ps_chart_pullback.restype = D
         _lib = lib
     return _lib
@@ -87,8 +87,12 @@ class Bend(energy.Bend):
     """
 
     def __init__(self, kappa, triangles, hinges, neighbors, R=float("inf")):
-        super().__init__(kappa, triangles, hinges, R)
-        self.tri32 = np.ascontiguousarray(triangles, dtype=np.int32)
+        self.kappa = float(kappa)
+        self.tri = self.tri32 = np.ascontiguousarray(triangles, dtype=np.int32)
+        # Hinge columns as views (no copies): only vertex_energy, at output, reads them.
+        self.ha, self.hb = hinges[:, 0], hinges[:, 1]
+        self.inv_R = 0.0 if np.isinf(R) else 1.0 / float(R)
+        self.n_bad = 0
         self.nbr = np.ascontiguousarray(neighbors, dtype=np.int32)
         nt = len(self.tri32)
         self._n = np.empty((nt, 3))
@@ -117,14 +121,25 @@ class Substrate(energy.Substrate):
     def energy_gradient(self, q, g):
         if not (q.flags.c_contiguous and g.flags.c_contiguous):
             return super().energy_gradient(q, g)
-        return _load().ps_substrate(len(q), self.K, _ptr(q), _ptr(g))
+        return substrate(self.K, q, g)
 
 
-def chart_map(R: float, q: np.ndarray, x: np.ndarray, zero: np.ndarray | None = None):
-    """``x = chart(q)`` for a finite ``R``, in C; zeroes ``zero`` (same shape) on the way."""
-    _load().ps_chart_map(len(q), R, _ptr(q), _ptr(x), None if zero is None else _ptr(zero))
+def substrate(K: float, q: np.ndarray, g: np.ndarray) -> float:
+    """The Winkler term K/2 sum h^2 on owned vertices, its gradient added into ``g``."""
+    return _load().ps_substrate(len(q), K, _ptr(q), _ptr(g))
 
 
-def chart_pullback(R: float, q: np.ndarray, g: np.ndarray, K: float = 0.0) -> float:
-    """Pull ``g`` back to solver coordinates in place; with ``K`` add K/2 h^2 (returned)."""
-    return _load().ps_chart_pullback(len(q), R, _ptr(q), _ptr(g), K)
+def chart_map(R: float, q: np.ndarray, x: np.ndarray, zero: np.ndarray | None = None,
+              inv_s: np.ndarray | None = None):
+    """``x = chart(q)`` for a finite ``R``, in C; zeroes ``zero`` (same shape) on the way
+    and keeps ``1/s`` per vertex in ``inv_s`` (for :func:`chart_pullback`) when given."""
+    _load().ps_chart_map(len(q), R, _ptr(q), _ptr(x), None if zero is None else _ptr(zero),
+                         None if inv_s is None else _ptr(inv_s))
+
+
+def chart_pullback(R: float, q: np.ndarray, g: np.ndarray, K: float = 0.0,
+                   inv_s: np.ndarray | None = None) -> float:
+    """Pull ``g`` back to solver coordinates in place; with ``K`` add K/2 h^2 (returned).
+
+    ``inv_s``: the ``1/s`` that :func:`chart_map` kept at the same ``q`` (or None)."""
+    return _load().ps_chart_pullback(len(q), R, _ptr(q), _ptr(g), K, None if inv_s is None else _ptr(inv_s))

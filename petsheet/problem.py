@@ -70,7 +70,11 @@ class Problem:
         self.terms = make_terms(scene, ds, backend)
         self.chart = Chart(scene.R, compiled=None if backend == "auto" else backend == "c")
         self.cart_terms = [t for t in self.terms if t.space == "cartesian"]
-        self.chart_terms = [t for t in self.terms if t.space == "chart"]
+        # The Winkler term rides on the pullback's pass over the owned vertices.
+        self._sub = next((t for t in self.terms if t.name == "substrate"), None)
+        self.chart_terms = [t for t in self.terms if t.space == "chart" and t is not self._sub]
+        self.names = [t.name for t in self.cart_terms] + (["substrate"] if self._sub is not None else []) + [
+            t.name for t in self.chart_terms]
         self.bounded = scene.confinement == "stamp"
         # Work arrays, allocated once: evaluations allocate no large temporaries here.
         self._x = np.empty((ds.n_local, 3))
@@ -104,8 +108,8 @@ class Problem:
         with qv.localForm() as ql, gv.localForm() as gll:
             qloc = ql.getArray(readonly=True).reshape(-1, 3)
             gl = gll.getArray().reshape(-1, 3)
-            x = self.chart.to_cartesian(qloc, out=self._x, zero=gl)
-            parts = np.zeros(len(self.terms) + 1)
+            x = self.chart.to_cartesian(qloc, out=self._x, zero=gl, keep=True)
+            parts = np.zeros(len(self.names) + 1)
             i = 0
             for t in self.cart_terms:
                 parts[i] = t.energy_gradient(x, gl)
@@ -118,13 +122,16 @@ class Problem:
             gv.copy(g)
         garr = g.getArray().reshape(-1, 3)
         qown = q.getArray(readonly=True).reshape(-1, 3)
-        self.chart.pullback(qown, garr)
+        E_sub = self.chart.pullback(qown, garr, K=self._sub.K if self._sub is not None else 0.0, cached=True)
+        if self._sub is not None:
+            parts[i] = E_sub
+            i += 1
         for t in self.chart_terms:
             parts[i] = t.energy_gradient(qown, garr)
             i += 1
         total = ds.mpi.allreduce(parts)
         self.n_evals += 1
-        self.last_parts = {t.name: float(e) for t, e in zip(self.cart_terms + self.chart_terms, total)}
+        self.last_parts = {name: float(e) for name, e in zip(self.names, total)}
         if total[-1] > 0:
             return self._domain_error(garr)
         E = float(total[:-1].sum())

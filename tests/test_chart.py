@@ -35,3 +35,21 @@ def test_no_cancellation_at_large_R():
     x = c.to_cartesian(q)
     # z from the pole, to first order: h - (u^2 + v^2)/(2R) (plus O(1/R^2) terms).
     assert abs(x[0, 2] - (1e-6 - 25.0 / 2e6)) < 1e-15
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+@pytest.mark.parametrize("R", [40.0, math.inf])
+def test_cached_pullback_and_fused_substrate(R, compiled, rng):
+    # The pullback that reuses the map's 1/s, with the Winkler term fused in, equals the
+    # plain pullback followed by K h (K/2 sum h^2 returned).
+    c = Chart(R, compiled=compiled)
+    q = np.column_stack([rng.uniform(-15, 15, (60, 2)), rng.uniform(-1, 1, 60)])
+    g0 = rng.normal(size=q.shape)
+    c.to_cartesian(q, keep=True)
+    g1 = g0.copy()
+    E = c.pullback(q[:40], g1[:40], K=0.3, cached=True)
+    g2 = g0.copy()
+    assert Chart(R, compiled=compiled).pullback(q[:40], g2[:40]) == 0.0
+    g2[:40, 2] += 0.3 * q[:40, 2]
+    assert np.allclose(g1, g2, rtol=1e-13, atol=1e-15)
+    assert E == pytest.approx(0.15 * float(q[:40, 2] @ q[:40, 2]), rel=1e-13)

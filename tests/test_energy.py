@@ -177,3 +177,18 @@ def test_inverted_triangle_is_a_domain_error(backend, terms):
     assert P.n_domain_errors == 1
     assert E_bad >= 10 * E_ok and math.isfinite(E_bad)
     assert g.norm() == 0.0
+
+
+def test_vectors_without_ghost_slots():
+    # TAO hands the problem its own (ghosted) duplicates; a plain vector of the same
+    # layout gives the same energy and gradient through a ghosted copy.
+    s, ds, P = make()
+    q = P.initial_state()
+    g = q.duplicate()
+    E = P.evaluate(q, g)
+    qp = PETSc.Vec().createMPI(q.getSizes(), bsize=3, comm=q.getComm())
+    q.copy(qp)
+    gp = qp.duplicate()
+    assert not ds.is_ghosted(qp) and ds.is_ghosted(q)
+    assert P.evaluate(qp, gp) == E
+    assert np.array_equal(gp.getArray(), g.getArray())
