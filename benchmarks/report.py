@@ -77,11 +77,18 @@ def write_reports(results_dir):
             blocks += ["*terms*: strain + bending + substrate on the rank's arrays; *whole evaluation*: "
                        "`Problem.evaluate`, with the chart map, its pull-back and the PETSc vectors.", ""]
         if "memory" in r:
-            mem = r["memory"]
+            mem = r["memory"] if isinstance(r["memory"], list) else [dict(r["memory"], config="default")]
+            m0 = mem[0]
             blocks += ["### Memory", "",
-                       f"Peak resident memory of a W = 300a solve on 2 ranks ({mem['n_vertices']:,} vertices, "
-                       f"{mem['iterations']} iterations): {sum(mem['peak_rss_bytes']) / 2**20:.0f} MiB summed over ranks, "
-                       f"**{mem['bytes_per_vertex'] / 1e3:.2f} kB per vertex** (Python, PETSc and MPI included).", ""]
+                       f"Peak resident memory of a W = 300a solve on 2 ranks ({m0['n_vertices']:,} vertices, "
+                       f"{m0['iterations']} iterations each), summed over the ranks; Python, PETSc and MPI "
+                       "included (about 72 MiB per process before any data):", "",
+                       "| solver configuration | MiB (sum of 2 ranks) | kB per vertex | solve (s) | energy after these iterations |",
+                       "|---|---|---|---|---|"]
+            for d in mem:
+                blocks.append(f"| {d['config']} | {sum(d['peak_rss_bytes']) / 2**20:.0f} | "
+                              f"**{d['bytes_per_vertex'] / 1e3:.2f}** | {d['solve_s']:.1f} | {d['energy']:.6g} |")
+            blocks.append("")
         if "scaling" in r:
             blocks += ["### Parallel scaling", ""] + section_scaling(r) + [""]
         if "scipy" in r:

@@ -137,14 +137,29 @@ def bench_scaling(W_eval, scene, solve_sets, reps=20):
     return out
 
 
+# Solver configurations for the memory table: TAO's work vectors dominate at W = 300.
+MEMORY_CONFIGS = [
+    ("default: bqnls, history 10, auto (diagonal) scaling", []),
+    ("blmvm, history 10, diagonal scaling", ["solver.type=blmvm"]),
+    ("blmvm, history 5, scalar scaling", ["solver.type=blmvm", "solver.history=5", "solver.scale_type=scalar"]),
+    ("bncg", ["solver.type=bncg"]),
+]
+
+
 def bench_memory(scene, sets):
-    args = [PY, os.path.join(HERE, "probe.py"), "solve", scene]
-    for s in sets:
-        args += ["--set", s]
-    d = run_json(args, np_=2)
-    d["bytes_per_vertex"] = sum(d["peak_rss_bytes"]) / d["n_vertices"]
-    print(f"memory: {d['bytes_per_vertex'] / 1e3:.2f} kB/vertex summed over 2 ranks", flush=True)
-    return d
+    """Peak resident memory, summed over 2 ranks, of a W = 300 solve per solver configuration."""
+    rows = []
+    for label, extra in MEMORY_CONFIGS:
+        args = [PY, os.path.join(HERE, "probe.py"), "solve", scene]
+        for s in list(sets) + extra:
+            args += ["--set", s]
+        d = run_json(args, np_=2)
+        d["config"] = label
+        d["bytes_per_vertex"] = sum(d["peak_rss_bytes"]) / d["n_vertices"]
+        rows.append(d)
+        print(f"memory [{label}]: {d['bytes_per_vertex'] / 1e3:.2f} kB/vertex summed over 2 ranks, "
+              f"{d['solve_s']:.1f} s for {d['iterations']} iterations", flush=True)
+    return rows
 
 
 def bench_scipy(scene, sets, gatol, with_numpy=True):

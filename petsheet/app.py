@@ -90,6 +90,7 @@ def solve_scene(scene, comm=None, output=None, restart=None, backend="auto", wri
              "set-up %.2f s", sheet.n_vertices, len(sheet.triangles), len(sheet.bonds),
              len(sheet.hinges), mpi.size, ds.balance(), time.perf_counter() - t0)
     del sheet  # each rank keeps only its own part from here on
+    _release_heap()
     problem = Problem(scene, ds, backend=backend)
     q = problem.initial_state(q_restart)
 
@@ -108,11 +109,27 @@ def solve_scene(scene, comm=None, output=None, restart=None, backend="auto", wri
         raise PetsheetError(f"bad solver settings or PETSc options: {petsc_message(exc)}") from None
     t_solve = time.perf_counter()
     result = minimizer.solve(q)
+    minimizer.destroy()  # TAO's work vectors go before the output buffers come
     totals = None
     if write:
         totals = write_result(output, scene, problem, q, result, {"tao_type": minimizer.ttype},
                               xdmf=scene.xdmf)
         log.info("energies: " + ", ".join(f"{k} = {v:.10g}" for k, v in totals.items() if np.ndim(v) == 0))
         log.info("wrote %s", output)
-    minimizer.destroy()
     return result, totals, problem, q
+
+
+def _release_heap():
+    """Hand the freed set-up temporaries (the global sheet) back to the system.
+
+    glibc keeps freed heap memory for reuse; trimming it lowers the resident
+    memory that TAO's vectors come on top of.  Elsewhere this does nothing.
+    """
+    import ctypes
+    import gc
+
+    gc.collect()
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
