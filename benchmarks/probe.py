@@ -67,6 +67,15 @@ def eval_probe(W, reps):
                           "ns_per_vertex": best / ds.n_global * 1e9, "split_s": parts}))
 
 
+def _rss() -> int:
+    """Resident memory of this process now (bytes), from /proc (0 where there is none)."""
+    try:
+        with open("/proc/self/status") as fh:
+            return next(int(ln.split()[1]) * 1024 for ln in fh if ln.startswith("VmRSS:"))
+    except (OSError, StopIteration):
+        return 0
+
+
 def solve_probe(argv):
     import petsc4py
 
@@ -97,19 +106,32 @@ def solve_probe(argv):
             timer["objective"] += time.perf_counter() - t
 
     pm.Problem.evaluate = timed
+    import petsheet.minimizer as mm
+
+    rss_at = {}
+    orig_solve = mm.Minimizer.solve
+
+    def solve_noting_rss(self, x0):  # resident memory once the sheet and problem are set up
+        rss_at["before_solve"] = _rss()
+        return orig_solve(self, x0)
+
+    mm.Minimizer.solve = solve_noting_rss
     out = next((argv[i + 1] for i, a in enumerate(argv) if a == "-o"), None)
     t0 = time.perf_counter()
     res, totals, prob, q = solve_scene(scene, comm=PETSc.COMM_WORLD, output=out, write=out is not None)
     total = time.perf_counter() - t0
     rss = comm.allgather(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
     obj = comm.allreduce(timer["objective"], op=MPI.MAX)
+    before = comm.allgather(rss_at.get("before_solve", 0))
+    owned = comm.allgather(prob.ds.n_owned)
     parts = prob.energy_parts(q)
     if comm.rank == 0:
         print(json.dumps({"scene": argv[0], "sets": sets, "nprocs": comm.size, "status": res.status,
                           "reason": res.reason, "iterations": res.iterations, "evals": res.n_evals,
                           "solve_s": res.wall, "total_s": total, "objective_s": obj,
                           "energy": res.energy, "gnorm": res.gnorm, "parts": parts,
-                          "n_vertices": prob.ds.n_global, "peak_rss_bytes": rss}))
+                          "n_vertices": prob.ds.n_global, "peak_rss_bytes": rss,
+                          "rss_before_solve_bytes": before, "n_owned": owned}))
 
 
 if __name__ == "__main__":

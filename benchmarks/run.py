@@ -72,8 +72,12 @@ def machine():
 
 
 # ----------------------------------------------------------------------------------------
-def bench_kernel(sizes, reps_c=20, reps_np=3):
-    """ns/vertex of the terms alone and of a whole evaluation, numpy and C, in-process."""
+def bench_kernel(sizes, reps_c=10, reps_np=2, rounds=3):
+    """ns/vertex of the terms alone and of a whole evaluation, numpy and C, in-process.
+
+    The sizes are timed in ``rounds`` alternating rounds and the best of each kept, so
+    that a slow spell of the (shared) machine does not land on one size only.
+    """
     from petsc4py import PETSc
 
     from petsheet.dmesh import DistributedSheet
@@ -81,13 +85,11 @@ def bench_kernel(sizes, reps_c=20, reps_np=3):
     from petsheet.scene import parse_scene
     from petsheet.sheet import build_lattice
 
-    rows = []
+    cases = []
     for W in sizes:
         s = parse_scene(f"[sheet]\nW = {W}\nperturbation = 0.1\n[physics]\nW_over_R = 0.1\n"
                         "epsilon = 2e-6\nchi_inv = 78\n")
         ds = DistributedSheet(build_lattice(s.W), PETSc.COMM_SELF)
-        N = ds.n_global
-        row = {"W": W, "n_vertices": N}
         for backend, reps in (("c", reps_c), ("numpy", reps_np)):
             if backend == "numpy" and W > 300:
                 continue
@@ -98,14 +100,25 @@ def bench_kernel(sizes, reps_c=20, reps_np=3):
             x = P.chart.to_cartesian(qa.copy())
             gl = np.zeros_like(x)
 
-            def terms():
+            def terms(P=P, x=x, gl=gl, qa=qa):  # strain, bending and the Winkler term
                 for t in P.cart_terms:
                     t.energy_gradient(x, gl)
-                for t in P.chart_terms:
-                    t.energy_gradient(qa, gl)
+                for t in P.terms:
+                    if t.space == "chart":
+                        t.energy_gradient(qa, gl)
 
-            row[f"{backend}_terms_ns"] = best_of(terms, reps) / N * 1e9
-            row[f"{backend}_eval_ns"] = best_of(lambda: P.evaluate(q, g), reps) / N * 1e9
+            cases.append((W, ds.n_global, backend, reps, terms, lambda P=P, q=q, g=g: P.evaluate(q, g)))
+    best = {}
+    for _ in range(rounds):
+        for W, N, backend, reps, terms, whole in cases:
+            for key, f in ((f"{backend}_terms_ns", terms), (f"{backend}_eval_ns", whole)):
+                t = best_of(f, reps) / N * 1e9
+                best[(W, key)] = min(best.get((W, key), float("inf")), t)
+    rows = []
+    for W in sizes:
+        N = next(c[1] for c in cases if c[0] == W)
+        row = {"W": W, "n_vertices": N}
+        row.update({key: v for (w, key), v in best.items() if w == W})
         rows.append(row)
         print(f"kernel W={W}: {row}", flush=True)
     return rows
@@ -121,12 +134,19 @@ def best_of(f, reps):
     return best
 
 
-def bench_scaling(W_eval, scene, solve_sets, reps=20):
+def bench_scaling(W_eval, scene, solve_sets, reps=20, rounds=3):
+    """One evaluation on 1 and 2 ranks, alternated ``rounds`` times (best of each kept:
+    the VM's cores are shared, so one slow round must not decide a ratio), then a whole
+    solve on 1 and 2 ranks."""
     out = {"eval": [], "solve": []}
-    for n in (1, 2):
-        d = run_json([PY, os.path.join(HERE, "probe.py"), "eval", str(W_eval), str(reps)], np_=n)
-        out["eval"].append(d)
-        print(f"scaling eval np={n}: {d['ns_per_vertex']:.1f} ns/vertex", flush=True)
+    best = {}
+    for _ in range(rounds):
+        for n in (1, 2):
+            d = run_json([PY, os.path.join(HERE, "probe.py"), "eval", str(W_eval), str(reps)], np_=n)
+            print(f"scaling eval np={n}: {d['ns_per_vertex']:.1f} ns/vertex", flush=True)
+            if n not in best or d["eval_s"] < best[n]["eval_s"]:
+                best[n] = d
+    out["eval"] = [best[1], best[2]]
     for n in (1, 2):
         args = [PY, os.path.join(HERE, "probe.py"), "solve", scene]
         for s in solve_sets:
