@@ -116,19 +116,31 @@ def solve_probe(argv):
         return orig_solve(self, x0)
 
     mm.Minimizer.solve = solve_noting_rss
+    timer["monitor"] = 0.0
+    orig_monitor = mm.Minimizer._monitor
+
+    def timed_monitor(self, tao):  # petsheet's Python per iteration (log, checks, signals)
+        t = time.perf_counter()
+        try:
+            return orig_monitor(self, tao)
+        finally:
+            timer["monitor"] += time.perf_counter() - t
+
+    mm.Minimizer._monitor = timed_monitor
     out = next((argv[i + 1] for i, a in enumerate(argv) if a == "-o"), None)
     t0 = time.perf_counter()
     res, totals, prob, q = solve_scene(scene, comm=PETSc.COMM_WORLD, output=out, write=out is not None)
     total = time.perf_counter() - t0
     rss = comm.allgather(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
     obj = comm.allreduce(timer["objective"], op=MPI.MAX)
+    mon = comm.allreduce(timer["monitor"], op=MPI.MAX)
     before = comm.allgather(rss_at.get("before_solve", 0))
     owned = comm.allgather(prob.ds.n_owned)
     parts = prob.energy_parts(q)
     if comm.rank == 0:
         print(json.dumps({"scene": argv[0], "sets": sets, "nprocs": comm.size, "status": res.status,
                           "reason": res.reason, "iterations": res.iterations, "evals": res.n_evals,
-                          "solve_s": res.wall, "total_s": total, "objective_s": obj,
+                          "solve_s": res.wall, "total_s": total, "objective_s": obj, "monitor_s": mon,
                           "energy": res.energy, "gnorm": res.gnorm, "parts": parts,
                           "n_vertices": prob.ds.n_global, "peak_rss_bytes": rss,
                           "rss_before_solve_bytes": before, "n_owned": owned}))

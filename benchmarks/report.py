@@ -26,7 +26,9 @@ def section_kernel(r):
 def section_scaling(r):
     s = r["scaling"]
     e1, e2 = s["eval"]
-    lines = [f"One evaluation at W = {e1['W']:g}a ({e1['n_vertices']:,} vertices), best of 20, ghost exchange included:",
+    lines = [f"One evaluation at W = {e1['W']:g}a ({e1['n_vertices']:,} vertices), ghost exchange included: the time is "
+             "the best of 20 (in the best of three alternated 1-/2-rank rounds); the split is the mean of the steps "
+             "timed one by one on the slowest rank (the exchange includes waiting for the other rank):",
              "", "| ranks | time (ms) | ns/vertex | kernel (ms) | ghost exchange (ms) | chart (ms) | speed-up |",
              "|---|---|---|---|---|---|---|"]
     for e in (e1, e2):
@@ -35,13 +37,16 @@ def section_scaling(r):
                      f"{sp['exchange'] * 1e3:.2f} | {sp['chart'] * 1e3:.2f} | {e1['eval_s'] / e['eval_s']:.2f}× |")
     s1, s2 = s["solve"]
     lines += ["", f"Whole solve ({s1['n_vertices']:,} vertices, `{os.path.basename(s1['scene'])}` {' '.join(s1['sets'])}):", "",
-              "| ranks | iterations | evaluations | solve (s) | per iteration (ms) | in the energy (ms/it) | TAO + Python (ms/it) | speed-up |",
-              "|---|---|---|---|---|---|---|---|"]
+              "| ranks | iterations | evaluations | solve (s) | per iteration (ms) | in the energy (ms/it) | "
+              "petsheet's monitor (ms/it) | TAO internals (ms/it) | speed-up |",
+              "|---|---|---|---|---|---|---|---|---|"]
     for d in (s1, s2):
         it = max(d["iterations"], 1)
+        mon = d.get("monitor_s")
+        tao = d["solve_s"] - d["objective_s"] - (mon or 0.0)
         lines.append(f"| {d['nprocs']} | {d['iterations']} | {d['evals']} | {d['solve_s']:.1f} | {d['solve_s'] / it * 1e3:.2f} | "
-                     f"{d['objective_s'] / it * 1e3:.2f} | {(d['solve_s'] - d['objective_s']) / it * 1e3:.2f} | "
-                     f"{s1['solve_s'] / d['solve_s']:.2f}× |")
+                     f"{d['objective_s'] / it * 1e3:.2f} | {fmt(mon / it * 1e3 if mon is not None else None, '{:.2f}')} | "
+                     f"{tao / it * 1e3:.2f} | {s1['solve_s'] / d['solve_s']:.2f}× |")
     return lines
 
 
@@ -83,10 +88,12 @@ def write_reports(results_dir):
                        f"Peak resident memory of a W = 300a solve on 2 ranks ({m0['n_vertices']:,} vertices, "
                        f"{m0['iterations']} iterations each), summed over the ranks; Python, PETSc and MPI "
                        "included (about 72 MiB per process before any data):", "",
-                       "| solver configuration | MiB (sum of 2 ranks) | kB per vertex | solve (s) | energy after these iterations |",
-                       "|---|---|---|---|---|"]
+                       "| solver configuration | MiB when the solve starts | peak MiB (sum of 2 ranks) | peak kB per vertex | "
+                       "solve (s) | energy after these iterations |",
+                       "|---|---|---|---|---|---|"]
             for d in mem:
-                blocks.append(f"| {d['config']} | {sum(d['peak_rss_bytes']) / 2**20:.0f} | "
+                start = sum(d.get("rss_before_solve_bytes", [])) / 2**20
+                blocks.append(f"| {d['config']} | {fmt(start or None, '{:.0f}')} | {sum(d['peak_rss_bytes']) / 2**20:.0f} | "
                               f"**{d['bytes_per_vertex'] / 1e3:.2f}** | {d['solve_s']:.1f} | {d['energy']:.6g} |")
             blocks.append("")
         if "scaling" in r:
