@@ -90,6 +90,7 @@ def solve_probe(argv):
     from petsheet.scene import load_scene
 
     comm = MPI.COMM_WORLD
+    rss_imported = _rss()  # the process with Python, numpy, MPI and PETSc, before any data
     setup_logging(30, rank=comm.rank)
     sets = [argv[i + 1] for i, a in enumerate(argv) if a == "--set"]
     scene = load_scene(argv[0], sets)
@@ -135,6 +136,7 @@ def solve_probe(argv):
     obj = comm.allreduce(timer["objective"], op=MPI.MAX)
     mon = comm.allreduce(timer["monitor"], op=MPI.MAX)
     before = comm.allgather(rss_at.get("before_solve", 0))
+    imported = comm.allgather(rss_imported)
     owned = comm.allgather(prob.ds.n_owned)
     parts = prob.energy_parts(q)
     if comm.rank == 0:
@@ -143,7 +145,8 @@ def solve_probe(argv):
                           "solve_s": res.wall, "total_s": total, "objective_s": obj, "monitor_s": mon,
                           "energy": res.energy, "gnorm": res.gnorm, "parts": parts,
                           "n_vertices": prob.ds.n_global, "peak_rss_bytes": rss,
-                          "rss_before_solve_bytes": before, "n_owned": owned}))
+                          "rss_before_solve_bytes": before, "rss_after_import_bytes": imported,
+                          "n_owned": owned}))
 
 
 if __name__ == "__main__":

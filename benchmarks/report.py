@@ -87,7 +87,8 @@ def write_reports(results_dir):
             blocks += ["### Memory", "",
                        f"Peak resident memory of a W = 300a solve on 2 ranks ({m0['n_vertices']:,} vertices, "
                        f"{m0['iterations']} iterations each), summed over the ranks; Python, PETSc and MPI "
-                       "included (about 72 MiB per process before any data):", "",
+                       + (f"included ({max(m0['rss_after_import_bytes']) / 2**20:.0f} MiB per process before any data):"
+                          if m0.get("rss_after_import_bytes") else "included:"), "",
                        "| solver configuration | MiB when the solve starts | peak MiB (sum of 2 ranks) | peak kB per vertex | "
                        "solve (s) | energy after these iterations |",
                        "|---|---|---|---|---|---|"]
