@@ -76,7 +76,11 @@ def write_reports(results_dir):
         m = r["machine"]
         blocks += [f"## `{mode}` mode", "",
                    f"Machine: {m['cpu']}, {m['cores']} cores; Python {m['python']}, PETSc {m['petsc']}; "
-                   f"{m['date']}; commit {m['commit']}; {r.get('elapsed_s', 0):.0f} s in all.", ""]
+                   f"last run {m['date']}, commit {m['commit']}.", ""]
+        meas = r.get("measured", {})
+        if meas:
+            blocks += ["Sections measured: " + "; ".join(
+                f"{k} {v['date']} at {v['commit']}" for k, v in meas.items()) + ".", ""]
         if "kernel" in r:
             blocks += ["### Energy and gradient per vertex (one core)", ""] + section_kernel(r) + [""]
             blocks += ["*terms*: strain + bending + substrate on the rank's arrays; *whole evaluation*: "

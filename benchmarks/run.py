@@ -218,9 +218,15 @@ def main():
     if a.only is not None and os.path.exists(path):
         with open(path) as fh:
             res.update({k: v for k, v in json.load(fh).items() if k not in ("mode", "machine")})
+    res.setdefault("measured", {})
     want = (lambda k: a.only is None or k in a.only)
 
+    stamp = {k: res["machine"][k] for k in ("date", "commit")}
+
     def save():  # after every section: a crash later loses nothing
+        for k in ("kernel", "memory", "scaling", "scipy", "tradeoffs"):
+            if k in res and want(k):
+                res.setdefault("measured", {})[k] = stamp  # when and at which commit each section ran
         with open(path, "w") as fh:
             json.dump(res, fh, indent=1)
 
