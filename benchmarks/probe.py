@@ -94,20 +94,25 @@ def solve_probe(argv):
     setup_logging(30, rank=comm.rank)
     sets = [argv[i + 1] for i, a in enumerate(argv) if a == "--set"]
     scene = load_scene(argv[0], sets)
+    import petsheet.minimizer as mm
     import petsheet.problem as pm
 
-    timer = {"objective": 0.0}
-    orig = pm.Problem.evaluate
+    timer = {"objective": 0.0, "monitor": 0.0}
 
-    def timed(self, q, g):
-        t = time.perf_counter()
-        try:
-            return orig(self, q, g)
-        finally:
-            timer["objective"] += time.perf_counter() - t
+    def time_calls(cls, name, key):
+        orig_method = getattr(cls, name)
 
-    pm.Problem.evaluate = timed
-    import petsheet.minimizer as mm
+        def timed(self, *args):
+            t = time.perf_counter()
+            try:
+                return orig_method(self, *args)
+            finally:
+                timer[key] += time.perf_counter() - t
+
+        setattr(cls, name, timed)
+
+    time_calls(pm.Problem, "evaluate", "objective")
+    time_calls(mm.Minimizer, "_monitor", "monitor")  # petsheet's Python per iteration
 
     rss_at = {}
     orig_solve = mm.Minimizer.solve
@@ -117,17 +122,6 @@ def solve_probe(argv):
         return orig_solve(self, x0)
 
     mm.Minimizer.solve = solve_noting_rss
-    timer["monitor"] = 0.0
-    orig_monitor = mm.Minimizer._monitor
-
-    def timed_monitor(self, tao):  # petsheet's Python per iteration (log, checks, signals)
-        t = time.perf_counter()
-        try:
-            return orig_monitor(self, tao)
-        finally:
-            timer["monitor"] += time.perf_counter() - t
-
-    mm.Minimizer._monitor = timed_monitor
     out = next((argv[i + 1] for i, a in enumerate(argv) if a == "-o"), None)
     t0 = time.perf_counter()
     res, totals, prob, q = solve_scene(scene, comm=PETSc.COMM_WORLD, output=out, write=out is not None)

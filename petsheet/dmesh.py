@@ -100,7 +100,6 @@ class DistributedSheet:
         self.ghosts = ghosts
         self.local_to_global = np.concatenate([np.arange(lo, hi), ghosts]).astype(np.int64)
         self.n_local = len(self.local_to_global)
-        self.local_is_global = len(ghosts) == 0  # then local index == owned index
         vmap = np.full(N, -1, dtype=it)
         vmap[self.local_to_global] = np.arange(self.n_local)
 
@@ -162,13 +161,6 @@ class DistributedSheet:
         """True when ``v`` has the ghost slots of this layout (TAO's duplicates do)."""
         with v.localForm() as lf:
             return bool(lf)
-
-    def ghosted(self, v: PETSc.Vec, work: PETSc.Vec) -> PETSc.Vec:
-        """``v`` itself when ghosted, else its owned values copied into ``work``."""
-        if self.is_ghosted(v):
-            return v
-        v.copy(work)
-        return work
 
     @staticmethod
     def update_ghosts(v: PETSc.Vec):

@@ -59,8 +59,8 @@ class Strain(Term):
 
     def __init__(self, k: float, bonds: np.ndarray, rest: np.ndarray):
         self.k = float(k)
-        self.b0 = np.ascontiguousarray(bonds[:, 0])
-        self.b1 = np.ascontiguousarray(bonds[:, 1])
+        self.bonds = np.asarray(bonds)
+        self.b0, self.b1 = self.bonds[:, 0], self.bonds[:, 1]  # views: no copies of the table
         self.rest = np.ascontiguousarray(rest, dtype=float)
 
     def _stretch(self, x):
@@ -109,8 +109,7 @@ class Bend(Term):
     def __init__(self, kappa: float, triangles: np.ndarray, hinges: np.ndarray, R: float = np.inf):
         self.kappa = float(kappa)
         self.tri = np.ascontiguousarray(triangles)
-        self.ha = np.ascontiguousarray(hinges[:, 0])
-        self.hb = np.ascontiguousarray(hinges[:, 1])
+        self.ha, self.hb = hinges[:, 0], hinges[:, 1]  # views: no copies of the table
         self.inv_R = 0.0 if np.isinf(R) else 1.0 / float(R)
         self.n_bad = 0
 

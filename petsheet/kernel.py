@@ -61,22 +61,11 @@ class Strain(energy.Strain):
     """:class:`petsheet.energy.Strain` evaluated by the compiled kernel."""
 
     def __init__(self, k, bonds, rest):
-        # No call to the reference constructor: its column copies are not needed here.
-        self.k = float(k)
-        self.bonds = np.ascontiguousarray(bonds, dtype=np.int32)
-        self.rest = np.ascontiguousarray(rest, dtype=float)
+        super().__init__(k, np.ascontiguousarray(bonds, dtype=np.int32), rest)
 
     def energy_gradient(self, x, g):
         _check(x, g)
         return _load().ps_strain(len(self.bonds), _ptr(self.bonds), _ptr(self.rest), self.k, _ptr(x), _ptr(g))
-
-    @property
-    def b0(self):  # views for the reference's vertex_energy
-        return self.bonds[:, 0]
-
-    @property
-    def b1(self):
-        return self.bonds[:, 1]
 
 
 class Bend(energy.Bend):
@@ -87,12 +76,8 @@ class Bend(energy.Bend):
     """
 
     def __init__(self, kappa, triangles, hinges, neighbors, R=float("inf")):
-        self.kappa = float(kappa)
-        self.tri = self.tri32 = np.ascontiguousarray(triangles, dtype=np.int32)
-        # Hinge columns as views (no copies): only vertex_energy, at output, reads them.
-        self.ha, self.hb = hinges[:, 0], hinges[:, 1]
-        self.inv_R = 0.0 if np.isinf(R) else 1.0 / float(R)
-        self.n_bad = 0
+        super().__init__(kappa, np.ascontiguousarray(triangles, dtype=np.int32), hinges, R)
+        self.tri32 = self.tri
         self.nbr = np.ascontiguousarray(neighbors, dtype=np.int32)
         nt = len(self.tri32)
         self._n = np.empty((nt, 3))
