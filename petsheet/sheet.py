@@ -84,16 +84,27 @@ def lattice_vertices(W: float, a: float = 1.0):
 def build_lattice(W: float, a: float = 1.0) -> Sheet:
     """The equitriangular lattice cut by the disk of radius ``W`` (vectorised, O(N) memory).
 
-    Topology comes straight from the axial indices, without sorting edges:
+    The sheet is the disk of the lattice: every vertex with ``|X| <= W``, every lattice
+    triangle whose three vertices are in the disk, the edges of those triangles as
+    bonds, and every pair of edge-sharing triangles as a hinge.  (For ``W >= a`` every
+    nearest-neighbour pair in the disk is an edge of some triangle of the disk: the
+    third vertex on one side of a bond of midpoint ``m`` is no farther from the centre
+    than the bond's far end once ``|m| >= a/2``.)
 
-    * bonds of vertex ``(i, j)``: to ``(i+1, j)``, ``(i-1, j+1)`` and ``(i, j+1)``;
-    * triangles: up ``(i,j),(i+1,j),(i,j+1)`` and down ``(i+1,j),(i+1,j+1),(i,j+1)``,
-      both counter-clockwise, numbered up-then-down in vertex order;
+    Topology comes straight from the axial indices, without sorting edges.  Each
+    triangle is anchored at its lowest-left vertex ``v = (i, j)``, which it contains:
+
+    * up ``(i,j),(i+1,j),(i,j+1)`` and down ``(i,j),(i,j+1),(i-1,j+1)``, both
+      counter-clockwise, numbered up-then-down in vertex order; a triangle exists
+      exactly when its three vertices do;
+    * bonds of vertex ``v``: to ``(i+1, j)`` (in up(v) or down(i+1, j-1)), to
+      ``(i-1, j+1)`` (in down(v) or up(i-1, j)) and to ``(i, j+1)`` (in up(v) or down(v));
     * hinges: each up triangle with the down triangles across its three edges,
-      ``down(i, j-1)`` (edge to the right), ``down(i-1, j)`` (edge upward) and
-      ``down(i, j)`` (its hypotenuse).
+      ``down(i+1, j-1)`` (its bottom edge), ``down(i, j)`` (its left edge) and
+      ``down(i+1, j)`` (its hypotenuse).
 
-    :func:`from_triangles` builds the same tables for any mesh; a test holds the two equal.
+    :func:`from_triangles` builds the same tables for any mesh; a test holds the two
+    equal, and another holds all four sets equal to a brute-force construction.
     """
     if not (W > 0 and a > 0):
         raise PetsheetError(f"lattice: need W > 0 and a > 0, got W={W}, a={a}")
@@ -111,38 +122,40 @@ def build_lattice(W: float, a: float = 1.0) -> Sheet:
         return index[jj + dj, ii + di]
 
     v = np.arange(n, dtype=it)
-    right, up, upleft, upright = at(1, 0), at(0, 1), at(-1, 1), at(1, 1)
-    below, left = at(0, -1), at(-1, 0)
+    right, up, upleft = at(1, 0), at(0, 1), at(-1, 1)
+    downright, left = at(1, -1), at(-1, 0)
     del index, ii, jj
     has_up = (right >= 0) & (up >= 0)
-    has_dn = has_up & (upright >= 0)
+    has_dn = (up >= 0) & (upleft >= 0)
 
     def shifted(mask, other):  # mask at another vertex (False where it does not exist)
         return np.where(other >= 0, mask[np.maximum(other, 0)], False)
 
     # Bonds are the edges of triangles, in (lo, hi) order, sorted: per vertex to the
-    # right (in up(v) or down(below)), up-left (in up(left) or down(left)) and up
-    # (in up(v) or down(left)).
+    # right, up-left and up (row-major order makes each such pair (lo, hi)).
     b = np.stack([right, upleft, up], axis=1)
-    keep = np.stack([has_up | shifted(has_dn, below), shifted(has_up, left) | shifted(has_dn, left),
-                     has_up | shifted(has_dn, left)], axis=1) & (b >= 0)
+    keep = np.stack([has_up | shifted(has_dn, downright), has_dn | shifted(has_up, left),
+                     has_up | has_dn], axis=1)
     bonds = np.empty((int(keep.sum()), 2), dtype=it)
     bonds[:, 0] = np.broadcast_to(v[:, None], keep.shape)[keep]
     bonds[:, 1] = b[keep]
-    del b, keep, upleft
+    del b, keep
     exists = np.stack([has_up, has_dn], axis=1)
     tid = np.full((n, 2), -1, dtype=it)
     tid[exists] = np.arange(int(exists.sum()), dtype=it)
     triangles = np.empty((int(exists.sum()), 3), dtype=it)
     up_rows, dn_rows = tid[has_up, 0], tid[has_dn, 1]
     triangles[up_rows] = np.stack([v[has_up], right[has_up], up[has_up]], axis=1)
-    triangles[dn_rows] = np.stack([right[has_dn], upright[has_dn], up[has_dn]], axis=1)
-    del exists, upright, up_rows, dn_rows
+    triangles[dn_rows] = np.stack([v[has_dn], up[has_dn], upleft[has_dn]], axis=1)
+    del exists, upleft, up_rows, dn_rows
     # Hinges in up-triangle order (no sort): each up triangle with the down triangles
-    # across its right edge (below), its upward edge (left) and its hypotenuse (itself).
+    # across its bottom edge, its left edge and its hypotenuse.
     t_up, t_dn = tid[:, 0], tid[:, 1]
-    other = np.stack([np.where(below >= 0, t_dn[np.maximum(below, 0)], -1),
-                      np.where(left >= 0, t_dn[np.maximum(left, 0)], -1), t_dn], axis=1)
+
+    def dn_at(other):
+        return np.where(other >= 0, t_dn[np.maximum(other, 0)], -1)
+
+    other = np.stack([dn_at(downright), t_dn, dn_at(right)], axis=1)
     ok = has_up[:, None] & (other >= 0)
     ta = np.broadcast_to(t_up[:, None], ok.shape)[ok]
     tb = other[ok]
