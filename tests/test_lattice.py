@@ -6,28 +6,13 @@ import pytest
 
 from petsheet.sheet import build_lattice, check_orientation, from_triangles, lattice_vertices
 from petsheet.errors import PetsheetError
-
-
-def brute_force_count(W):
-    n = 0
-    J = int(W / (math.sqrt(3) / 2)) + 1
-    for j in range(-J, J + 1):
-        for i in range(-int(2 * W) - 2, int(2 * W) + 3):
-            x, y = i + j / 2, j * math.sqrt(3) / 2
-            if x * x + y * y <= W * W * (1 + 1e-12):
-                n += 1
-    return n
+from lattice_reference import brute_force_lattice
 
 
 def test_paper_vertex_count():
     # The paper's W = 300a sheet has 326,467 vertices.
     ij, X = lattice_vertices(300.0)
     assert len(X) == 326_467
-
-
-@pytest.mark.parametrize("W", [1.0, 2.5, 7.0, 13.3])
-def test_counts_match_brute_force(W):
-    assert build_lattice(W).n_vertices == brute_force_count(W)
 
 
 @pytest.mark.parametrize("W", [3.0, 10.0, 30.0])
@@ -102,3 +87,56 @@ def test_direct_lattice_topology_equals_generic(W):
     assert np.array_equal(lat.bonds, gen.bonds)
     key = lambda h, e: sorted(map(tuple, np.concatenate([h, e], axis=1)))  # noqa: E731
     assert key(lat.hinges, lat.hinge_edges) == key(gen.hinges, gen.hinge_edges)
+
+
+# --- The sheet is the disk of the lattice: every set against a brute-force construction.
+def as_sets(sheet):
+    tri = {tuple(sorted(t)) for t in sheet.triangles.tolist()}
+    hinge = {frozenset(map(tuple, (sorted(sheet.triangles[a]), sorted(sheet.triangles[b]))))
+             for a, b in sheet.hinges.tolist()}
+    return {tuple(v) for v in np.round(sheet.X, 9).tolist()}, {tuple(b) for b in sheet.bonds.tolist()}, tri, hinge
+
+
+@pytest.mark.parametrize("W", [1.0, 2.5, 4.0, 7.3, 10.0, 12.6, 17.85])
+def test_sheet_is_the_disk_of_the_lattice(W):
+    ref = brute_force_lattice(W)
+    got = as_sets(build_lattice(W))
+    want = as_sets(ref)
+    for name, g, w in zip(("vertices", "bonds", "triangles", "hinges"), got, want):
+        assert g == w, f"{name}: {len(g)} against {len(w)} (brute force)"
+    assert build_lattice(W).n_vertices == len(ref.vertices)
+    assert len(build_lattice(W).hinge_edges) == len(ref.hinge_edges)
+
+
+def triangle_set(X, triangles, op):
+    """Triangles as sets of (rounded) transformed vertex positions."""
+    Y = np.round(X @ op.T, 6) + 0.0  # + 0.0 folds -0.0
+    return {frozenset(map(tuple, Y[t])) for t in triangles}
+
+
+@pytest.mark.parametrize("W", [6.0, 11.4, 20.0])
+def test_triangles_have_the_lattice_symmetry(W):
+    s = build_lattice(W)
+    c, sn = math.cos(math.pi / 3), math.sin(math.pi / 3)
+    ident = triangle_set(s.X, s.triangles, np.eye(2))
+    assert triangle_set(s.X, s.triangles, np.array([[c, -sn], [sn, c]])) == ident  # 60 degree rotation
+    assert triangle_set(s.X, s.triangles, np.array([[-1.0, 0.0], [0.0, 1.0]])) == ident  # mirror x -> -x
+    assert triangle_set(s.X, s.triangles, np.array([[1.0, 0.0], [0.0, -1.0]])) == ident  # mirror y -> -y
+
+
+@pytest.mark.parametrize("W", [3.0, 9.2, 15.0])
+def test_from_triangles_on_brute_force_equals_lattice(W):
+    ref = brute_force_lattice(W)
+    gen = from_triangles(ref.vertices, ref.triangles, W=W, a=1.0, uniform_rest=1.0)
+    assert as_sets(gen) == as_sets(build_lattice(W))
+    assert np.array_equal(gen.bonds, build_lattice(W).bonds)
+
+
+def test_counts_at_the_papers_size():
+    # W = 60a and 300a: the counts of the disk of the lattice (the brute force agrees at
+    # every W it can reach; these follow from V - E + F = 1 and 3F = 2E_int + E_boundary).
+    for W, counts in ((60.0, (13_057, 38_754, 25_698, 38_340)), (300.0, (326_467, 977_322, 650_856, 975_246))):
+        s = build_lattice(W)
+        assert (s.n_vertices, len(s.bonds), len(s.triangles), len(s.hinges)) == counts
+        assert s.n_vertices - len(s.bonds) + len(s.triangles) == 1
+        assert 3 * len(s.triangles) == 2 * len(s.hinges) + (len(s.bonds) - len(s.hinges))
