@@ -16,7 +16,7 @@ export OPENBLAS_NUM_THREADS := 1
 MPIRUN := mpirun --oversubscribe
 NP ?= 2
 
-.PHONY: setup run test test-serial test-mpi bench bench-full clean
+.PHONY: setup run test test-serial test-mpi bench bench-full mutate clean
 
 # Stamp files make set-up idempotent: each step runs once.
 .stamp-apt:
@@ -49,6 +49,10 @@ bench: setup
 
 bench-full: setup
 	$(PY) benchmarks/run.py --full
+
+# Each deliberate fault of tools/mutate.py must make the suite fail (not part of `make test`).
+mutate: setup
+	$(PY) tools/mutate.py --markdown docs/mutation.md
 
 clean:
 	rm -rf $(VENV) .stamp-apt build *.egg-info petsheet/*.so

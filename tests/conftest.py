@@ -81,3 +81,30 @@ def run_cli(*args, np_=None, timeout=300, cwd=None):
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+def wait_for(path, proc, timeout=300):
+    """Wait until ``path`` exists while ``proc`` runs: an event, not a delay.
+
+    Fails if the process ends first (it can no longer be interrupted mid-run) or after
+    ``timeout`` seconds (a hang guard, far above the expected wait).
+    """
+    import time
+
+    t0 = time.monotonic()
+    while not os.path.exists(path):
+        if proc.poll() is not None:
+            pytest.fail(f"the process ended (status {proc.returncode}) before {path} appeared")
+        if time.monotonic() - t0 > timeout:
+            proc.kill()
+            pytest.fail(f"{path} did not appear within {timeout} s")
+        time.sleep(0.05)
+
+
+def file_identity(path):
+    """What changes when a file is rewritten: inode (atomic replace), mtime in ns, content hash."""
+    import hashlib
+
+    st = os.stat(path)
+    with open(path, "rb") as fh:
+        return st.st_ino, st.st_mtime_ns, hashlib.sha256(fh.read()).hexdigest()

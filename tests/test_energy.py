@@ -144,10 +144,18 @@ def test_vertex_energies_sum_to_totals():
 
 
 def test_zero_modulus_drops_term(caplog):
+    import logging
+
     s = parse_scene("[sheet]\nW = 4\n[physics]\nR = 30\nkappa = 0\nK = 0.1\n")
     ds = DistributedSheet(build_lattice(s.W), PETSc.COMM_SELF)
-    P = Problem(s, ds)
+    root = logging.getLogger("petsheet")
+    root.addHandler(caplog.handler)  # petsheet's logger does not propagate to the root
+    try:
+        P = Problem(s, ds)
+    finally:
+        root.removeHandler(caplog.handler)
     assert [t.name for t in P.terms] == ["strain", "substrate"]
+    assert any("'bend' has a zero modulus: dropped" in r.getMessage() for r in caplog.records)
 
 
 def test_unnamed_terms_not_built():

@@ -23,8 +23,8 @@ def test_rank_equivalence(nprocs, tmp_path):
 def test_balance_of_ownership(nprocs):
     n = build_lattice(100.0).n_vertices
     counts = np.diff(ownership_ranges(n, nprocs))
-    assert counts.sum() == n and counts.max() / counts.mean() <= 1.10
-    assert counts.max() - counts.min() <= 1
+    assert counts.sum() == n
+    assert counts.max() - counts.min() <= 1  # block rows, exact to one vertex
 
 
 def test_failure_on_one_rank_ends_all(tmp_path):

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from conftest import BARE, STAMP, run_cli, solve
+from petsheet.sheet import build_lattice
 
 
 @pytest.fixture(scope="module")
@@ -13,33 +14,70 @@ def bare():
     out = {}
     for W in (25, 50):
         res, P, q, _ = solve(BARE.format(W=W))
-        assert res.status == "converged"
-        out[W] = P.energy_parts(q)["strain"] / P.scene.U_bare
+        assert res.status == "converged", res.reason
+        out[W] = (P, q)
     return out
+
+
+def bare_ratio(P, q):
+    """U_strain / U_bare, with U_bare taken from the scene's dimensionless inputs and the
+    Winkler compliance: on a foundation of finite stiffness the membrane's stresses are
+    those of the rigid sphere divided by 1 + chi (the Airy function obeys
+    (1/Y + 1/(K_sub R^2)) del^4 phi = -1/R^2), so the energy carries (1 + chi)^-2."""
+    W, WR, chi = P.scene.W, 0.1, 1e-3  # BARE: W_over_R = 0.1, chi_inv = 1000
+    Y = 2 * P.scene.k / math.sqrt(3)
+    U_bare = math.pi * Y * W**6 / (384 * (W / WR) ** 4) / (1 + chi) ** 2
+    return P.energy_parts(q)["strain"] / U_bare
 
 
 def test_bare_state_energy(bare):
     # A stiff sheet on a stiff substrate stays axisymmetric, with the bare strain energy
-    # pi Y W^6/(384 R^4) up to a lattice-edge deficit that shrinks like a/W.
-    # Measured: 0.901 (W = 25a), 0.948 (W = 50a), 0.976 (W = 100a, docs/validation).
-    d25, d50 = 1 - bare[25], 1 - bare[50]
-    assert 0 < d50 < d25
-    assert d50 < 0.055
-    assert d25 / d50 == pytest.approx(2.0, rel=0.15)  # deficit ~ a/W
-    # Richardson extrapolation in a/W recovers the continuum value.
-    assert 2 * bare[50] - bare[25] == pytest.approx(1.0, abs=0.01)
+    # pi Y W^6/(384 R^4) up to a deficit from the lattice's free edge.  U ~ W^6, so an
+    # effective edge alpha a inside W gives a deficit d = 1 - ratio = 6 alpha a/W + O(a/W)^2.
+    # The edge lies between the circle |X| = W, beyond which no vertex lies, and the
+    # boundary polygon of the triangles, whose mean depth alpha_max a follows from the
+    # triangulated area: 0 < alpha < alpha_max (~ 0.5).  Richardson extrapolation in a/W
+    # removes the first order; the remainder is of the order of its square, at most
+    # (6 alpha_max a/W)^2 at W = 25a.
+    alpha_max = {}
+    for W, (P, q) in bare.items():
+        T = len(build_lattice(W).triangles)
+        alpha_max[W] = (1 - math.sqrt(T * math.sqrt(3) / 4 / (math.pi * W**2))) * W
+        alpha = (1 - bare_ratio(P, q)) * W / 6
+        assert 0 < alpha < alpha_max[W]
+    r25, r50 = (bare_ratio(*bare[W]) for W in (25, 50))
+    assert 2 * r50 - r25 == pytest.approx(1.0, abs=(6 * alpha_max[25] / 25) ** 2)
 
 
-def test_bare_state_is_axisymmetric():
-    res, P, q, _ = solve(BARE.format(W=25))
+def test_bare_stress_profiles(bare):
+    # Interior stresses of the solved bare state: sigma_rr = Y (W^2 - r^2)/(16 R^2) and
+    # sigma_tt = Y (W^2 - 3 r^2)/(16 R^2), over 1 + chi.  The free edge's softening
+    # (deficit d, above) shifts them by O(d) of the scale Y W^2/(16 R^2).
+    from petsheet import analysis as A
+
+    P, q = bare[50]
+    W, R = 50.0, 500.0
+    x = P.positions(q)
+    X = P.ds.X_owned
+    sigma = A.virial_stress(x, X, build_lattice(W).triangles, P.scene.k)
+    srr, stt = A.project_stress(sigma, x, R)
+    r = np.hypot(*X.T)
+    inner = r < 0.7 * W
+    Y = 2 * P.scene.k / math.sqrt(3)
+    scale = Y * W**2 / (16 * R**2) / (1 + 1e-3)
+    d = 1 - bare_ratio(P, q)
+    assert np.abs(srr[inner] / scale - (1 - (r[inner] / W) ** 2)).max() < 2 * d
+    assert np.abs(stt[inner] / scale - (1 - 3 * (r[inner] / W) ** 2)).max() < 2 * d
+
+
+def test_bare_state_is_axisymmetric(bare):
+    P, q = bare[25]
     X = P.ds.X_owned
     h = q.getArray().reshape(-1, 3)[:, 2]
     r = np.hypot(*X.T)
     ring = (r > 20) & (r < 23)
     # Deflection varies with r only: within a ring it is constant to a small fraction of W^2/R.
     assert np.ptp(h[ring]) < 0.02 * (25**2 / 250)
-
-
 
 
 def test_stamp_bounds_exact_and_both_shells_touched(tmp_path):
@@ -98,9 +136,14 @@ def test_default_scene_wrinkles(tmp_path):
         X = f["sheet/reference_positions"][...]
         h = f["state/deflection"][...]
     # Near the edge the deflection oscillates around the azimuth with many wrinkles ...
+    # ITFT: lambda = 2 pi (B/K_sub)^(1/4), so m = 2 pi W/lambda = (epsilon chi)^(-1/4) =
+    # 17.8 for the default scene (epsilon = 1e-4, chi = 0.1).  The wrinkles are radial
+    # (m is the same at every radius of the wrinkled zone); allow one mode, and the
+    # (1 + chi)^(1/4) = 2.4 % by which K_sub + Y/R^2 in place of K_sub would move it.
     modes, amp = azimuthal_spectrum(X, h, 0.85, 0.95)
     m_peak = modes[amp.argmax()]
-    assert m_peak >= 8
+    m_itft = (1e-4 * 0.1) ** -0.25
+    assert abs(m_peak - m_itft) <= 1 + 0.025 * m_itft
     assert amp.max() > 10 * np.median(amp)
     # ... and the core is smooth (unwrinkled) in comparison.
     _, amp_core = azimuthal_spectrum(X, h, 0.2, 0.3)

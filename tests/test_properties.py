@@ -1,6 +1,8 @@
 """Property-based: random scene documents either validate or fail with one line, exit 2."""
 import math
 
+import pytest
+
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -41,7 +43,14 @@ def test_random_scenes_validate_or_fail_in_one_line(doc):
     assert s.W > 0 and s.a > 0 and s.k > 0 and s.kappa >= 0 and s.K >= 0
     assert s.R > s.W
     assert (s.delta is not None) == (s.confinement == "stamp")
-    assert not math.isnan(s.Y)
+    # ... and the paper's definitions of its moduli and groups hold.
+    assert s.Y == pytest.approx(2 * s.k / math.sqrt(3), rel=1e-12)
+    assert s.B == pytest.approx(math.sqrt(3) * s.kappa / 2, rel=1e-12)
+    assert s.K_sub == pytest.approx(2 * s.K / (math.sqrt(3) * s.a**2), rel=1e-12)
+    if math.isfinite(s.R) and s.kappa > 0:
+        assert s.epsilon == pytest.approx(s.B * s.R**2 / (s.Y * s.W**4), rel=1e-9)
+    if math.isfinite(s.R) and s.K > 0:
+        assert s.chi == pytest.approx(s.Y / (s.K_sub * s.R**2), rel=1e-9)
 
 
 @settings(max_examples=200, deadline=None)

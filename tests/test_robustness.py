@@ -9,13 +9,12 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
 import h5py
 import numpy as np
 import pytest
 
-from conftest import ROOT, clean_env, run_cli, run_cmd, solve
+from conftest import ROOT, clean_env, run_cli, run_cmd, solve, wait_for
 
 
 def start_energy(P):
@@ -62,9 +61,12 @@ STAMP = ('terms = ["strain", "bend"]\nconfinement = "stamp"\n[sheet]\nW = 25\npe
 
 
 def test_nearly_pinched_gap_is_the_bare_state():
-    # delta = 0.01a forces the sheet onto the sphere: its strain energy approaches the
-    # bare value of the same lattice (the Winkler bare state of the core's test), and
-    # closer as the gap closes.  Measured: 0.91 (delta = 0.01a), 0.99 (0.001a).
+    # delta -> 0 forces the sheet onto the sphere: its strain energy approaches the bare
+    # value of the same lattice on a rigid sphere, U_rigid = (1 + chi)^2 U_Winkler (the
+    # Winkler bare state of the core's test at chi = 1e-3).  The relief the gap allows is
+    # first order in delta (the Gaussian curvature changes by del^2 zeta / R with
+    # |zeta| <= delta), so the deficit D = 1 - U/U_rigid falls tenfold from delta = 0.01a to
+    # 0.001a, up to a second-order correction of relative size ~ D(0.01a).
     bare, Pb, qb, _ = solve("[sheet]\nW = 25\n[physics]\nW_over_R = 0.1\nchi_inv = 1000\nepsilon = 5e-5\n"
                             "[solver]\ngatol = 1e-7\n")
     Ub = Pb.energy_parts(qb)["strain"]
@@ -73,9 +75,10 @@ def test_nearly_pinched_gap_is_the_bare_state():
         res, P, q, _ = solve(STAMP.format(delta=delta))
         qa = sane(res, P, q)
         assert np.abs(qa[:, 2]).max() <= delta
-        ratios.append(P.energy_parts(q)["strain"] / Ub)
-    assert 0.88 < ratios[0] < ratios[1] <= 1.0 + 1e-6
-    assert ratios[1] > 0.985
+        ratios.append(P.energy_parts(q)["strain"] / (Ub * (1 + 1e-3) ** 2))
+    D = [1 - r for r in ratios]
+    assert 0 < D[1] < D[0]
+    assert D[1] / D[0] == pytest.approx(0.1, rel=2 * D[0])
 
 
 def test_wide_gap_is_a_free_sheet(tmp_path):
@@ -206,10 +209,7 @@ def test_signal_under_mpirun_writes_interrupted_checkpoint(tmp_path, sig):
     cmd = ["mpirun", "--oversubscribe", "-n", "2", sys.executable, "-m", "petsheet", "-o", str(out),
            "--set", "solver.gatol=1e-12", "--set", "output.checkpoint_every=100"]
     p = subprocess.Popen(cmd, cwd=ROOT, env=clean_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    t0 = time.time()
-    while not out.exists() and time.time() - t0 < 120:
-        time.sleep(0.1)
-    time.sleep(0.5)
+    wait_for(out, p)  # the first checkpoint (iteration 100) has been written: the solve is running
     p.send_signal(sig)
     _, err = p.communicate(timeout=60)
     assert p.returncode != 0
@@ -253,8 +253,8 @@ def test_divergence_keeps_last_finite_state(tmp_path):
     (["-tao_gatol", "abc"], "PETSc option"),
     (["-tao_ls_type", "nosuch"], "PETSc option"),
 ])
-def test_bad_petsc_options_exit_2(opts, needle):
-    r = run_cli("--set", "sheet.W=5", *opts, "-o", "/tmp/petsheet-bad-opt.h5")
+def test_bad_petsc_options_exit_2(opts, needle, tmp_path):
+    r = run_cli("--set", "sheet.W=5", *opts, "-o", str(tmp_path / "bad-opt.h5"))
     assert r.returncode == 2, r.stderr
     assert needle in r.stderr and "Traceback" not in r.stderr
     assert len([ln for ln in r.stderr.splitlines() if ln.startswith("petsheet: error")]) == 1

@@ -65,9 +65,11 @@ def test_pinched_gap_reaction_changes_sign_near_W_over_sqrt2(tmp_path):
     last_up = rc[np.flatnonzero(mean_react > 0)[-1]]
     first_down = rc[np.flatnonzero(mean_react < 0)[0]]
     assert last_up < first_down
-    assert abs(0.5 * (last_up + first_down) / W - 1 / math.sqrt(2)) < 0.1
+    # The bare membrane's sigma_rr + sigma_tt = Y (2 W^2 - 4 r^2)/(16 R^2) vanishes at
+    # r = W/sqrt2; the profile resolves it to one bin (a/W).
+    assert abs(0.5 * (last_up + first_down) / W - 1 / math.sqrt(2)) < 1 / W
     out = A.analyze(res_)
-    assert abs(out["stamp"]["pressure_sign_change"] / W - 1 / math.sqrt(2)) < 0.1
+    assert abs(out["stamp"]["pressure_sign_change"] / W - 1 / math.sqrt(2)) < 1 / W
 
 
 def test_zone_finder_synthetic():
@@ -109,6 +111,10 @@ def test_penalty_walls_approach_exact_bounds():
         h = q.getArray().reshape(-1, 3)[:, 2]
         pens.append(max(h.max() - 0.2, -0.2 - h.min(), 0.0))
         errs.append(abs(parts["strain"] + parts["bend"] - Ue) / Ue)
-    assert all(a > b for a, b in zip(pens, pens[1:]))  # penetration falls with K_w
-    assert errs[-1] < errs[0] and errs[-1] < 0.01
-    assert pens[-1] < 0.01 * pens[0] * 10  # ~ 1/K_w
+    # A wall of stiffness K_w balances the contact force f with a penetration f/K_w, and
+    # the energy differs from the exact bounds' by the work of that force: both ~ 1/K_w,
+    # here each tenfold step of K_w divides them by 10.
+    for a, b in zip(pens, pens[1:]):
+        assert a / b == pytest.approx(10, rel=0.05)
+    for a, b in zip(errs, errs[1:]):
+        assert a / b == pytest.approx(10, rel=0.05)

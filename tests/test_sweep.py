@@ -3,13 +3,12 @@ import csv
 import os
 import signal
 import sys
-import time
 
 import h5py
 import numpy as np
 import pytest
 
-from conftest import ROOT, clean_env, run_cli
+from conftest import ROOT, clean_env, file_identity, run_cli, wait_for
 
 SCENE = """
 [sheet]
@@ -40,7 +39,7 @@ def test_sweep_runs_resumes_and_matches_files(tmp_path):
     rows = read_summary(out)
     assert [float(x["value"]) for x in rows] == [1e-4, 5e-5]
     files = [out / x["file"] for x in rows]
-    mtimes = [os.path.getmtime(f) for f in files]
+    before = [file_identity(f) for f in files]
     # The summary matches the per-point files.
     for row, f in zip(rows, files):
         with h5py.File(f) as h:
@@ -54,7 +53,7 @@ def test_sweep_runs_resumes_and_matches_files(tmp_path):
     r = run_cli(*args[:5], "1e-4", "5e-5", "3e-5", *args[7:], np_=2, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
     assert r.stderr.count("done already, kept") == 2
-    assert [os.path.getmtime(f) for f in files] == mtimes
+    assert [file_identity(f) for f in files] == before
     assert len(read_summary(out)) == 3
     assert os.path.exists(out / "sweep_L_lambda.png") and os.path.exists(out / "sweep_energies.png")
 
@@ -70,9 +69,7 @@ def test_interrupted_sweep_resumes(tmp_path):
 
     p = subprocess.Popen(cmd, cwd=ROOT, env=clean_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     second = out / "001_epsilon_8e-05.h5"
-    t0 = time.time()
-    while not second.exists() and time.time() - t0 < 300:  # the first checkpoint of point 2
-        time.sleep(0.2)
+    wait_for(second, p)  # the first checkpoint of point 2: the sweep is inside its second solve
     p.send_signal(signal.SIGTERM)
     _, err = p.communicate(timeout=120)
     assert p.returncode != 0
@@ -81,12 +78,12 @@ def test_interrupted_sweep_resumes(tmp_path):
         assert h.attrs["status"] == "converged"
     with h5py.File(second) as h:
         assert h.attrs["status"] in ("interrupted", "running")
-    m0 = os.path.getmtime(first)
+    m0 = file_identity(first)
     r = subprocess.run(
         cmd, cwd=ROOT, env=clean_env(), capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "done already, kept" in r.stderr and "starting from" in r.stderr
-    assert os.path.getmtime(first) == m0
+    assert file_identity(first) == m0
     with h5py.File(second) as h:
         assert h.attrs["status"] in ("converged", "stopped")
     assert len(read_summary(out)) == 2

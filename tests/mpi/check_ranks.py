@@ -2,7 +2,7 @@
 
 * the energy and the gradient at a given state agree to 1e-12 relative between
   P ranks and one rank (rank 0 recomputes on COMM_SELF), for every term;
-* ownership is balanced (max/mean <= 1.10 for a W = 100 disk);
+* ownership is balanced to one vertex (W = 100 disk);
 * a parallel solve written in parallel matches a one-rank solve entry by entry.
 
 Any failure on any rank aborts every rank (no hang).
@@ -75,7 +75,7 @@ def check_balance(comm):
     counts = comm.allgather(ds.n_owned)
     assert sum(counts) == 36295
     ratio = max(counts) / (sum(counts) / len(counts))
-    assert ratio <= 1.10, counts
+    assert max(counts) - min(counts) <= 1, counts  # exact to one vertex
     assert ds.balance() == ratio
     if comm.rank == 0:
         print(f"ok balance on {comm.size} ranks: owned {counts}, max/mean {ratio:.5f}", flush=True)

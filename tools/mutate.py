@@ -1,0 +1,125 @@
+#!/usr/bin/env python3
+"""Mutation check: each deliberate fault must make at least one test fail.
+
+Each fault is a textual edit of one spot of the package, applied to a scratch copy
+of the repository (``git ls-files``); the compiled kernel is rebuilt there when the
+fault is in C.  The suite then runs on the copy, fast files first, stopping at the
+first failure (``pytest -x``).  A fault whose edit no longer matches exactly one
+spot is an error: the table must describe the code as it is.
+
+Usage: ``python tools/mutate.py [--only NAME ...] [--markdown FILE]`` (``make mutate``).
+Exit status 1 when a fault survives.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+# (name, file, old, new): `old` must occur exactly once in `file`.
+FAULTS = [
+    ("kappa x 2", "petsheet/problem.py", "mod.Bend(scene.kappa,", "mod.Bend(2 * scene.kappa,"),
+    ("K x 2", "petsheet/problem.py", "mod.Substrate(scene.K)", "mod.Substrate(2 * scene.K)"),
+    ("k x 2", "petsheet/problem.py", "mod.Strain(scene.k,", "mod.Strain(2 * scene.k,"),
+    ("one boundary triangle dropped", "petsheet/sheet.py",
+     "    has_dn = (up >= 0) & (upleft >= 0)\n",
+     "    has_dn = (up >= 0) & (upleft >= 0)\n    has_dn[np.flatnonzero(has_dn)[-1]] = False\n"),
+    ("stamp bounds swapped", "petsheet/problem.py",
+     "la[:, 2], ua[:, 2] = -self.scene.delta, self.scene.delta",
+     "la[:, 2], ua[:, 2] = self.scene.delta, -self.scene.delta"),
+    ("chart Jacobian transposed (C pull-back computes J g, not J^T g)", "petsheet/_ckernel.c",
+     "        gi[0] = f * (gi[0] - nis * u);\n        gi[1] = f * (gi[1] - nis * v);\n        gi[2] = ng + K * h;\n",
+     "        const double gu = gi[0], gv = gi[1], gh = gi[2], w = f * (u * gu + v * gv) * is * is;\n"
+     "        gi[0] = f * gu - w * u + u * is * gh;\n        gi[1] = f * gv - w * v + v * is * gh;\n"
+     "        gi[2] = -w * R + R * is * gh + K * h;\n"),
+    ("TAO capped at 2 iterations", "petsheet/minimizer.py",
+     'default("tao_max_it", settings.max_it)', 'opts.setValue("tao_max_it", 2)'),
+    ("one bond owned by two ranks", "petsheet/dmesh.py",
+     "        gbonds = sheet.bonds[own_b]\n",
+     "        own_b[0] = True\n        gbonds = sheet.bonds[own_b]\n"),
+    ("Winkler sign of h flipped (C pull-back)", "petsheet/_ckernel.c",
+     "        gi[2] = ng + K * h;\n", "        gi[2] = ng - K * h;\n"),
+]
+
+# Fast, physics-heavy files first: a surviving fault costs the whole suite.
+ORDER = ["test_exact_states.py", "test_lattice.py", "test_energy.py", "test_chart.py", "test_physics.py",
+         "test_mpi.py", "test_stamping.py", "test_analysis.py", "test_robustness.py", "test_scene.py",
+         "test_properties.py", "test_sweep.py"]
+
+
+def scratch_copy(dest):
+    files = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.split()
+    for f in files:
+        os.makedirs(os.path.join(dest, os.path.dirname(f)), exist_ok=True)
+        shutil.copy2(os.path.join(ROOT, f), os.path.join(dest, f))
+
+
+def apply(dest, path, old, new):
+    p = os.path.join(dest, path)
+    text = open(p).read()
+    n = text.count(old)
+    if n != 1:
+        raise SystemExit(f"mutate: fault spot in {path} occurs {n} times (expected once): {old!r}")
+    open(p, "w").write(text.replace(old, new))
+
+
+def build(dest):
+    subprocess.run([sys.executable, "setup.py", "-q", "build_ext", "--inplace"], cwd=dest, check=True,
+                   capture_output=True)
+
+
+def run_suite(dest):
+    tests = [os.path.join("tests", t) for t in ORDER]
+    rest = sorted(f for f in os.listdir(os.path.join(dest, "tests"))
+                  if f.startswith("test_") and f.endswith(".py") and f not in ORDER)
+    tests += [os.path.join("tests", t) for t in rest]
+    env = dict(os.environ, PYTHONPATH=dest)
+    t0 = time.time()
+    r = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests],
+                       cwd=dest, env=env, capture_output=True, text=True)
+    failed = [ln.split(" ")[1] for ln in r.stdout.splitlines() if ln.startswith(("FAILED ", "ERROR "))]
+    return r.returncode, failed, time.time() - t0
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--only", nargs="*", help="run only faults whose name contains one of these")
+    ap.add_argument("--markdown", help="write the result table (markdown) here")
+    args = ap.parse_args(argv)
+    faults = [f for f in FAULTS if not args.only or any(o in f[0] for o in args.only)]
+    # The control: unmutated, the same run must pass, or no failure below means anything.
+    with tempfile.TemporaryDirectory(prefix="petsheet-control-") as dest:
+        scratch_copy(dest)
+        build(dest)
+        rc, failed, dt = run_suite(dest)
+    print(f"{'control (no fault)':66s} {'passed' if rc == 0 else 'FAILED':8s} ({dt:.0f} s)", flush=True)
+    if rc != 0:
+        raise SystemExit(f"mutate: the unmutated suite fails ({failed}): fix it first")
+    rows, survived = [("control (no fault)", "-", "passed", "(none)", f"{dt:.0f}")], 0
+    for name, path, old, new in faults:
+        with tempfile.TemporaryDirectory(prefix="petsheet-mutant-") as dest:
+            scratch_copy(dest)
+            apply(dest, path, old, new)
+            build(dest)
+            rc, failed, dt = run_suite(dest)
+        caught = rc != 0 and failed
+        survived += not caught
+        first = failed[0] if failed else "(none)"
+        rows.append((name, path, "caught" if caught else "SURVIVED", first, f"{dt:.0f}"))
+        print(f"{name:66s} {rows[-1][2]:8s} {first}  ({dt:.0f} s)", flush=True)
+    table = ["| fault | file | result | first failing test | s |", "|---|---|---|---|---|"]
+    table += [f"| {n} | `{p}` | {r} | `{t}` | {s} |" for n, p, r, t, s in rows]
+    if args.markdown:
+        open(args.markdown, "w").write("\n".join(table) + "\n")
+    print("\n".join(table))
+    return 1 if survived else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
