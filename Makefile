@@ -52,7 +52,7 @@ bench-full: setup
 
 # Each deliberate fault of tools/mutate.py must make the suite fail (not part of `make test`).
 mutate: setup
-	$(PY) tools/mutate.py --markdown docs/mutation.md
+	$(PY) tools/mutate.py --doc docs/robustness.md
 
 clean:
 	rm -rf $(VENV) .stamp-apt build *.egg-info petsheet/*.so

@@ -7,7 +7,8 @@ fault is in C.  The suite then runs on the copy, fast files first, stopping at t
 first failure (``pytest -x``).  A fault whose edit no longer matches exactly one
 spot is an error: the table must describe the code as it is.
 
-Usage: ``python tools/mutate.py [--only NAME ...] [--markdown FILE]`` (``make mutate``).
+Usage: ``python tools/mutate.py [--only NAME ...] [--doc FILE]`` (``make mutate``); ``--doc``
+replaces the table between the ``mutation:begin``/``mutation:end`` markers of FILE.
 Exit status 1 when a fault survives.
 """
 from __future__ import annotations
@@ -90,7 +91,7 @@ def run_suite(dest):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", nargs="*", help="run only faults whose name contains one of these")
-    ap.add_argument("--markdown", help="write the result table (markdown) here")
+    ap.add_argument("--doc", help="put the result table between the markers of this markdown file")
     args = ap.parse_args(argv)
     faults = [f for f in FAULTS if not args.only or any(o in f[0] for o in args.only)]
     # The control: unmutated, the same run must pass, or no failure below means anything.
@@ -115,8 +116,14 @@ def main(argv=None):
         print(f"{name:66s} {rows[-1][2]:8s} {first}  ({dt:.0f} s)", flush=True)
     table = ["| fault | file | result | first failing test | s |", "|---|---|---|---|---|"]
     table += [f"| {n} | `{p}` | {r} | `{t}` | {s} |" for n, p, r, t, s in rows]
-    if args.markdown:
-        open(args.markdown, "w").write("\n".join(table) + "\n")
+    if args.doc:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
+                                text=True).stdout.strip()
+        stamp = f"Run {time.strftime('%Y-%m-%d')} at commit {commit} (`make mutate`, {os.uname().nodename})."
+        begin, end = "<!-- mutation:begin -->", "<!-- mutation:end -->"
+        doc = open(args.doc).read()
+        i, j = doc.index(begin) + len(begin), doc.index(end)
+        open(args.doc, "w").write(doc[:i] + "\n" + stamp + "\n\n" + "\n".join(table) + "\n" + doc[j:])
     print("\n".join(table))
     return 1 if survived else 0
 
