@@ -42,6 +42,7 @@ def test_smooth_cap_has_no_wrinkles(tmp_path):
     assert np.all(prof[:, 1] == 0)
     # And through the analysis of a solved bare state.
     res, P, q, path = solve(BARE.format(W=25), tmp_path, write=True)
+    assert res.status == "converged", res.reason  # a solved bare state, not the flat start
     out = A.analyze(A.load(path))
     assert out["has_wrinkles"] is False
     assert out["core_radius_method"] == "no wrinkles" and math.isnan(out["core_radius"])

@@ -46,6 +46,7 @@ def test_high_bendability_stable_and_warns():
     assert "cannot resolve" in resolution_warning(parse_scene(text))
     res, P, q, _ = solve(text)
     sane(res, P, q)
+    assert res.status == "converged", res.reason  # stable: it converges, not merely stops
 
 
 def test_stiff_substrate_conforms():
