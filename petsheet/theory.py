@@ -1,0 +1,142 @@
+r"""The theory petsheet compares against: the bare state, ITFT and the stamping scalings.
+
+Every formula of the paper that a measurement is held against lives here, once.
+Moduli (the paper's definitions, from the lattice constants :math:`k, \kappa, K, a`):
+
+.. math::  Y = 2k/\sqrt3, \quad B = \sqrt3\,\kappa/2, \quad K_\mathrm{sub} = 2K/(\sqrt3 a^2),
+           \quad \epsilon = \frac{B R^2}{Y W^4}, \quad \chi = \frac{Y}{K_\mathrm{sub} R^2}.
+
+**Bare state** (the disk forced onto the sphere, unwrinkled):
+:math:`\sigma_{rr} = Y(W^2 - r^2)/(16R^2)`, :math:`\sigma_{\theta\theta} = Y(W^2 - 3r^2)/(16R^2)`
+and :math:`U_\mathrm{bare} = \pi Y W^6/(384 R^4)` (for any Poisson ratio: the cross term
+integrates to zero over the disk).
+
+**ITFT** (main text Eqs. 11--14, Appendix).  The wavelength is the paper's Eq. 14,
+:math:`\lambda = 2\pi (B/K_\mathrm{eff})^{1/4}` with :math:`K_\mathrm{eff} = K_\mathrm{sub} + Y/R^2`:
+the *curvature-induced stiffness* :math:`K_\mathrm{curv} = Y/R^2` renormalises the
+substrate (Appendix, step 5), and Fig. 2G compares the simulations with this form.
+Its leading order, Eq. 12, :math:`2\pi(B/K_\mathrm{sub})^{1/4} = 2\pi W(\epsilon\chi)^{1/4}`,
+differs by the factor :math:`(1+\chi)^{1/4}` and is kept as ``wavelength_leading``.
+The core radius is :math:`L = 2^{4/3}(\epsilon/\chi)^{1/6} W` (Appendix Eq. Lfin), so the
+sheet wrinkles for :math:`\epsilon/\chi < 2^{-8}` (where :math:`L < W`).  Energies, in
+units of :math:`\pi Y W^6/R^4`, with :math:`e = \epsilon/\chi`:
+
+* :math:`U_\mathrm{bend} + U_\mathrm{sub} = \tfrac16\sqrt e\,[1 - (L/W)^3]` (leading term
+  and the core's excluded area, Appendix Eqs. limit-energy and UReg);
+* :math:`U_\mathrm{strain} = \tfrac23 e\,[-\ln e + 1 - 8\ln 2] + \tfrac1{12}\sqrt{\epsilon\chi}`
+  (Appendix Eq. Ustrain-2, both terms);
+* its leading asymptote :math:`\tfrac23 e\,(-\ln e)` is kept as ``U_strain_leading``.
+
+**Stamping** (main text): :math:`\bar\delta = W^{3/5} R^{-3/10} t^{7/10}`,
+:math:`\delta_c = W\sqrt{t/R}`, the curvature-limited wavelength :math:`\sqrt{Rt}`,
+:math:`L_1 = \sqrt6\,\delta\sqrt{R/t}`, :math:`L_2 \sim W (t/\delta)^{2/3}` and the
+bare pressure's sign change at :math:`W/\sqrt2`; prefactors of order one as stated
+there.  The gap-limited wavelength is :math:`\pi\delta/\sqrt{\Delta(r)}` with
+:math:`\Delta = r^2/(6R^2)`.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+#: The wrinkling threshold in epsilon/chi: ITFT's core radius equals W.
+WRINKLING_THRESHOLD = 2.0**-8
+
+
+def moduli(k: float, kappa: float, K: float, a: float = 1.0) -> dict:
+    """The continuum moduli ``Y``, ``B`` and ``K_sub`` of the lattice constants."""
+    return {"Y": 2.0 * k / math.sqrt(3.0), "B": math.sqrt(3.0) * kappa / 2.0,
+            "K_sub": 2.0 * K / (math.sqrt(3.0) * a**2)}
+
+
+def U_bare(Y: float, W: float, R: float) -> float:
+    """Bare energy ``pi Y W^6 / (384 R^4)`` of the disk forced onto the sphere."""
+    return math.pi * Y * W**6 / (384.0 * R**4)
+
+
+def bare_stress(r, W):
+    """Bare-state stresses in units of ``Y W^2/R^2``: ``(W^2 - r^2)/16`` and ``(W^2 - 3 r^2)/16``, over ``W^2``."""
+    r = np.asarray(r, dtype=float)
+    return (W**2 - r**2) / (16 * W**2), (W**2 - 3 * r**2) / (16 * W**2)
+
+
+def K_eff(K_sub: float, Y: float, R: float) -> float:
+    """Effective stiffness ``K_sub + Y/R^2`` (substrate plus curvature-induced)."""
+    return K_sub + (Y / R**2 if math.isfinite(R) else 0.0)
+
+
+def wavelength(B: float, K_sub: float, Y: float, R: float) -> float:
+    """ITFT wavelength ``2 pi (B/K_eff)^(1/4)`` (the paper's Eq. 14); nan without B or K_sub."""
+    if not (B > 0 and K_sub > 0):
+        return math.nan
+    return 2.0 * math.pi * (B / K_eff(K_sub, Y, R)) ** 0.25
+
+
+def wavelength_leading(B: float, K_sub: float) -> float:
+    """Leading-order wavelength ``2 pi (B/K_sub)^(1/4) = 2 pi W (epsilon chi)^(1/4)`` (Eq. 12)."""
+    if not (B > 0 and K_sub > 0):
+        return math.nan
+    return 2.0 * math.pi * (B / K_sub) ** 0.25
+
+
+def core_radius(epsilon: float, chi: float, W: float) -> float:
+    """ITFT core radius ``2^(4/3) (epsilon/chi)^(1/6) W``; nan outside 0 < epsilon, chi < inf."""
+    if not (0 < epsilon < math.inf and 0 < chi < math.inf):
+        return math.nan
+    return 2.0 ** (4.0 / 3.0) * (epsilon / chi) ** (1.0 / 6.0) * W
+
+
+def stress(r, W, epsilon, chi):
+    """ITFT radial and hoop stresses (units of ``Y W^2/R^2``) in the core and the wrinkled zone."""
+    r = np.asarray(r, dtype=float)
+    e = epsilon / chi
+    L = core_radius(epsilon, chi, W)
+    core = r < L
+    srr = np.where(core, 3 * e ** (1 / 3) / 16 ** (1 / 3) - r**2 / (16 * W**2) - 2 * e**0.5,
+                   2 * e**0.5 * (W / np.maximum(r, 1e-300) - 1))
+    stt = np.where(core, 3 * e ** (1 / 3) / 16 ** (1 / 3) - 3 * r**2 / (16 * W**2) - 2 * e**0.5,
+                   -2 * e**0.5)
+    return srr, stt
+
+
+def energies(epsilon: float, chi: float, Y: float, W: float, R: float) -> dict:
+    """ITFT energies (absolute), each with its expression in the module docstring."""
+    e = epsilon / chi
+    scale = math.pi * Y * W**6 / R**4
+    L = min(core_radius(epsilon, chi, W), W)
+    return {
+        "U_bend_plus_sub": scale * math.sqrt(e) / 6.0 * (1.0 - (L / W) ** 3),
+        "U_bend_plus_sub_leading": scale * math.sqrt(e) / 6.0,
+        "U_strain": scale * (2.0 / 3.0 * e * (-math.log(e) + 1.0 - 8.0 * math.log(2.0))
+                             + math.sqrt(epsilon * chi) / 12.0),
+        "U_strain_leading": scale * 2.0 / 3.0 * e * (-math.log(e)),
+    }
+
+
+def winkler(Y, B, K_sub, R, W) -> dict:
+    """Every Winkler prediction for one parameter set (empty without B, K_sub or curvature)."""
+    if not (B > 0 and K_sub > 0 and math.isfinite(R)):
+        return {}
+    epsilon, chi = B * R**2 / (Y * W**4), Y / (K_sub * R**2)
+    out = {"wavelength": wavelength(B, K_sub, Y, R), "wavelength_leading": wavelength_leading(B, K_sub),
+           "core_radius": core_radius(epsilon, chi, W), "epsilon_over_chi": epsilon / chi,
+           "wrinkling_threshold_eps_over_chi": WRINKLING_THRESHOLD, "U_bare": U_bare(Y, W, R)}
+    out.update(energies(epsilon, chi, Y, W, R))
+    return out
+
+
+def stamp(W: float, R: float, delta: float, t: float) -> dict:
+    """The paper's stamping scalings (prefactors of order one, as stated there)."""
+    if not (math.isfinite(R) and t > 0):
+        return {}
+    return {"thickness": t, "delta_over_t": delta / t,
+            "L2_scaling": W * (t / delta) ** (2 / 3), "L1": math.sqrt(6) * delta * math.sqrt(R / t),
+            "delta_bar": W ** 0.6 * R ** -0.3 * t ** 0.7, "delta_c": W * math.sqrt(t / R),
+            "wavelength_curvature": math.sqrt(R * t), "pressure_sign_change": W / math.sqrt(2)}
+
+
+def wavelength_gap(r, delta: float, R: float):
+    """Gap-limited wavelength ``pi delta / sqrt(Delta(r))`` with ``Delta = r^2/(6 R^2)``."""
+    r = np.asarray(r, dtype=float)
+    return math.pi * delta / np.sqrt(np.maximum(r, 1e-300) ** 2 / (6 * R**2))
