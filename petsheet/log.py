@@ -1,26 +1,29 @@
-"""Logging on rank 0 only.
+"""Logging: rank 0 speaks.
 
-Every rank computes, only rank 0 speaks: other ranks get a logger that drops
-everything below ERROR, so a failure on any rank is still reported.
+Importing petsheet configures nothing and does not touch MPI: modules take their
+logger with :func:`get_logger`, and the library's root logger ``petsheet`` only has a
+``NullHandler`` (the library convention), so a program that embeds petsheet decides
+where its messages go.  The command line calls :func:`setup_logging`, which sends
+them to stderr on rank 0 and drops everything below ERROR on the other ranks, so a
+failure on any rank is still reported.
 """
 import logging
 import sys
 
-_CONFIGURED = False
+logging.getLogger("petsheet").addHandler(logging.NullHandler())
 
 
 def get_logger(name="petsheet"):
-    """Return the petsheet logger (configured on first use)."""
-    global _CONFIGURED
-    logger = logging.getLogger(name if name.startswith("petsheet") else "petsheet." + name)
-    if not _CONFIGURED:
-        setup_logging()
-    return logger
+    """The logger ``petsheet.<name>`` (no configuration, no MPI)."""
+    return logging.getLogger(name if name.startswith("petsheet") else "petsheet." + name)
 
 
 def setup_logging(level=logging.INFO, rank=None):
-    """Send petsheet's log to stderr on rank 0; quieten other ranks."""
-    global _CONFIGURED
+    """Send petsheet's log to stderr on rank 0; quieten the other ranks.
+
+    ``rank`` defaults to the rank in ``MPI.COMM_WORLD`` (MPI is initialised here, at
+    the program's request, not at import).
+    """
     if rank is None:
         from mpi4py import MPI
 
@@ -32,4 +35,3 @@ def setup_logging(level=logging.INFO, rank=None):
     root.addHandler(handler)
     root.setLevel(level if rank == 0 else logging.ERROR)
     root.propagate = False
-    _CONFIGURED = True

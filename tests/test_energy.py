@@ -149,9 +149,10 @@ def test_zero_modulus_drops_term(caplog):
     s = parse_scene("[sheet]\nW = 4\n[physics]\nR = 30\nkappa = 0\nK = 0.1\n")
     ds = DistributedSheet(build_lattice(s.W), PETSc.COMM_SELF)
     root = logging.getLogger("petsheet")
-    root.addHandler(caplog.handler)  # petsheet's logger does not propagate to the root
+    root.addHandler(caplog.handler)  # the CLI's set-up stops propagation to the root
     try:
-        P = Problem(s, ds)
+        with caplog.at_level(logging.INFO, logger="petsheet"):
+            P = Problem(s, ds)
     finally:
         root.removeHandler(caplog.handler)
     assert [t.name for t in P.terms] == ["strain", "substrate"]
@@ -200,3 +201,17 @@ def test_vectors_without_ghost_slots():
     assert not ds.is_ghosted(qp) and ds.is_ghosted(q)
     assert P.evaluate(qp, gp) == E
     assert np.array_equal(gp.getArray(), g.getArray())
+
+
+def test_import_configures_nothing():
+    # Importing petsheet touches neither MPI nor the logging configuration.
+    import subprocess
+    import sys
+
+    code = ("import sys, logging, petsheet.log, petsheet.scene, petsheet.sheet\n"
+            "assert 'mpi4py.MPI' not in sys.modules, 'MPI initialised at import'\n"
+            "import petsheet.app, petsheet.minimizer, petsheet.sweep\n"
+            "h = logging.getLogger('petsheet').handlers\n"
+            "assert [type(x).__name__ for x in h] == ['NullHandler'], h\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
