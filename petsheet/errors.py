@@ -7,3 +7,32 @@ the command line reports it as one line and exits with status 2.
 
 class PetsheetError(Exception):
     """Bad input: reported as a single line, exit status 2."""
+
+
+def root_call(comm, fn, *args, **kwargs):
+    """Run ``fn(*args, **kwargs)`` on rank 0 only and hand its value to every rank.
+
+    A :class:`PetsheetError` raised on rank 0 is raised on every rank, so that no
+    rank waits in a collective for one that has already left.  (Any other
+    exception propagates on rank 0, where the command line aborts all ranks.)
+
+    Parameters
+    ----------
+    comm : mpi4py communicator
+    fn : callable
+
+    Returns
+    -------
+    The value ``fn`` returned on rank 0, on every rank.
+    """
+    value, err = None, None
+    if comm.rank == 0:
+        try:
+            value = fn(*args, **kwargs)
+        except PetsheetError as exc:
+            err = str(exc)
+    if comm.size > 1:
+        value, err = comm.bcast((value, err), root=0)
+    if err is not None:
+        raise PetsheetError(err)
+    return value
