@@ -234,25 +234,71 @@ def from_triangles(X, triangles, W=None, a=None, uniform_rest=None) -> Sheet:
                  hinge_edges=hinge_edges, W=float(W), a=float(a))
 
 
-def read_mesh(path: str) -> Sheet:
-    """Read a planar triangulated sheet with meshio, centred on its centroid."""
+def _read_points(path: str):
+    """Points (centred on their centroid, planar) and triangles of a meshio file."""
+    import contextlib
+    import io
+
     import meshio
 
+    said = io.StringIO()  # meshio prints its reasons and may exit: keep them for one line
     try:
-        mesh = meshio.read(path)
-    except Exception as exc:  # meshio raises many types; all mean "not readable"
-        raise PetsheetError(f"mesh {path!r}: cannot read: {exc}") from None
+        with contextlib.redirect_stdout(said), contextlib.redirect_stderr(said):
+            mesh = meshio.read(path)
+    except (Exception, SystemExit) as exc:  # many types (and an exit): all mean "not readable"
+        lines = [ln.strip() for ln in said.getvalue().splitlines() if ln.strip()]
+        reason = str(exc) if not isinstance(exc, SystemExit) or not lines else lines[-1]
+        reason = reason.removeprefix("Error:").strip()
+        raise PetsheetError(f"mesh {path!r}: cannot read: {reason}") from None
     tris = [c.data for c in mesh.cells if c.type == "triangle"]
     if not tris:
         raise PetsheetError(f"mesh {path!r}: has no triangles")
     pts = np.asarray(mesh.points, dtype=float)
+    if pts.ndim != 2 or len(pts) == 0:
+        raise PetsheetError(f"mesh {path!r}: has no points")
     if pts.shape[1] == 3:
         z = pts[:, 2]
         if np.ptp(z) > 1e-9 * max(1.0, np.ptp(pts[:, :2])):
             raise PetsheetError(f"mesh {path!r}: the reference sheet must be planar (z = const)")
         pts = pts[:, :2]
-    pts = pts - pts.mean(axis=0)
-    return from_triangles(pts, np.concatenate(tris))
+    return pts - pts.mean(axis=0), np.concatenate(tris)
+
+
+def mesh_extent(path: str):
+    """``(radius, n_vertices)`` of the sheet a mesh file holds: the radius the scene's W takes."""
+    pts, _ = _read_points(path)
+    return float(np.sqrt(np.einsum("ij,ij->i", pts, pts)).max()), len(pts)
+
+
+def read_mesh(path: str) -> Sheet:
+    """Read a planar triangulated sheet with meshio, centred on its centroid."""
+    return from_triangles(*_read_points(path))
+
+
+def count_lattice_vertices(W: float, a: float = 1.0) -> int:
+    """The number of vertices :func:`lattice_vertices` gives, counted row by row in O(W/a).
+
+    Each row's range of ``i`` comes from the circle, then its ends are settled with
+    the very comparison :func:`lattice_vertices` makes (rounding on the circle).
+    """
+    h = a * math.sqrt(3.0) / 2.0
+    J = int(math.floor(W / h + 1e-9))
+    j = np.arange(-J, J + 1, dtype=np.int64)
+    r2 = W * W * (1.0 + 1e-12)
+
+    def inside(i):
+        x, y = a * (i + 0.5 * j), h * j
+        return x * x + y * y <= r2
+
+    xm = np.sqrt(np.maximum(r2 - (h * j) ** 2, 0.0)) / a
+    lo = np.ceil(-xm - 0.5 * j).astype(np.int64)
+    hi = np.floor(xm - 0.5 * j).astype(np.int64)
+    for _ in range(2):  # a rounding step at each end, in either direction
+        lo = np.where(inside(lo - 1), lo - 1, lo)
+        lo = np.where(~inside(lo) & (lo <= hi), lo + 1, lo)
+        hi = np.where(inside(hi + 1), hi + 1, hi)
+        hi = np.where(~inside(hi) & (hi >= lo), hi - 1, hi)
+    return int(np.maximum(hi - lo + 1, 0).sum())
 
 
 def check_orientation(sheet: Sheet) -> np.ndarray:
