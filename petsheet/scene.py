@@ -51,7 +51,7 @@ _SCHEMA: Dict[str, Dict[str, Any]] = {
         "output": (dict, "a table"),
     },
     "sheet": {
-        "W": (float, "> 0, in units of a (the stencil radius)"),
+        "W": (float, "> 0, in units of a (the stencil radius; a mesh's is its own radius)"),
         "a": (float, "> 0 (the lattice spacing)"),
         "mesh": (str, "a path to a triangulated sheet meshio reads"),
         "perturbation": (float, ">= 0, in units of a"),
@@ -139,6 +139,8 @@ class Scene:
     output: str = "petsheet.h5"
     xdmf: bool = True
     source: Dict[str, Any] = field(default_factory=dict, repr=False)
+    file: Optional[str] = None  # the scene file it was read from (an input no output may overwrite)
+    mesh_vertices: Optional[int] = None  # the mesh's vertex count (mesh scenes)
 
     # --- derived moduli and groups -------------------------------------------------
     @property
@@ -222,7 +224,8 @@ class Scene:
         """The resolved scene as a TOML document (lattice form: it reloads exactly)."""
         doc = {
             "name": self.name, "terms": list(self.terms), "confinement": self.confinement,
-            "sheet": {k: v for k, v in (("W", self.W), ("a", self.a), ("mesh", self.mesh),
+            # A mesh's W is its radius, not a setting: it reloads from the mesh.
+            "sheet": {k: v for k, v in (("W", None if self.mesh else self.W), ("a", self.a), ("mesh", self.mesh),
                       ("perturbation", self.perturbation), ("seed", self.seed),
                       ("restart", self.restart)) if v is not None},
             "physics": {k: v for k, v in (("k", self.k), ("kappa", self.kappa), ("K", self.K),
@@ -272,7 +275,8 @@ def _positive(where: str, value, desc: str, allow_zero=False, allow_inf=False):
         _fail(f"'{where}' = {value!r} is out of range: must be {desc}")
 
 
-def parse_scene(text: str, overrides: Optional[List[str]] = None, origin: str = "scene") -> Scene:
+def parse_scene(text: str, overrides: Optional[List[str]] = None, origin: str = "scene",
+                base: Optional[str] = None) -> Scene:
     """Parse and validate a scene document.
 
     Parameters
@@ -283,6 +287,9 @@ def parse_scene(text: str, overrides: Optional[List[str]] = None, origin: str = 
         ``section.key=value`` strings (``--set``); values are TOML literals or bare strings.
     origin : str
         Where the text came from, for messages.
+    base : str, optional
+        The directory relative paths in the scene (mesh, restart) refer to, when
+        they do not exist relative to the working directory.
     """
     try:
         doc = tomllib.loads(text)
@@ -290,7 +297,7 @@ def parse_scene(text: str, overrides: Optional[List[str]] = None, origin: str = 
         raise PetsheetError(f"{origin}: malformed TOML: {exc}") from None
     for item in overrides or []:
         apply_override(doc, item)
-    return build_scene(doc)
+    return build_scene(doc, base)
 
 
 def apply_override(doc: dict, item: str):
@@ -323,8 +330,15 @@ def apply_override(doc: dict, item: str):
 _PAIRS = (("R", "W_over_R"), ("kappa", "epsilon"), ("K", "chi", "chi_inv"))
 
 
-def build_scene(doc: dict) -> Scene:
-    """Validate a raw scene mapping into a :class:`Scene`."""
+def _resolve(path: Optional[str], base: Optional[str]) -> Optional[str]:
+    """A scene's path: as given if it exists (or there is no base), else relative to ``base``."""
+    if path and base and not os.path.isabs(path) and not os.path.exists(path):
+        return os.path.join(base, path)
+    return path
+
+
+def build_scene(doc: dict, base: Optional[str] = None) -> Scene:
+    """Validate a raw scene mapping into a :class:`Scene` (``base``: see :func:`parse_scene`)."""
     if not isinstance(doc, dict):
         _fail("the document must be a table")
     _check_keys(doc, "")
@@ -350,8 +364,15 @@ def build_scene(doc: dict) -> Scene:
 
     s.a = float(sheet.get("a", 1.0))
     _positive("sheet.a", s.a, _SCHEMA["sheet"]["a"][1])
-    s.mesh = sheet.get("mesh") or None
-    s.W = float(sheet.get("W", 40.0 * s.a))
+    s.mesh = _resolve(sheet.get("mesh") or None, base)
+    if s.mesh is not None:
+        if "W" in sheet:
+            _fail("'sheet.W' is given with 'sheet.mesh': a mesh sheet's W is the mesh's own radius")
+        from .sheet import mesh_extent
+
+        s.W, s.mesh_vertices = mesh_extent(s.mesh)
+    else:
+        s.W = float(sheet.get("W", 40.0 * s.a))
     _positive("sheet.W", s.W, _SCHEMA["sheet"]["W"][1])
     if s.mesh is None and s.a > s.W:
         _fail(f"'sheet.a' = {s.a!r} is out of range: the lattice spacing must not exceed sheet.W = {s.W!r}")
@@ -360,7 +381,7 @@ def build_scene(doc: dict) -> Scene:
     s.seed = int(sheet.get("seed", 0))
     if s.seed < 0:
         _fail(f"'sheet.seed' = {s.seed} is out of range: must be >= 0")
-    s.restart = sheet.get("restart") or None
+    s.restart = _resolve(sheet.get("restart") or None, base)
 
     # Parameters: each pair accepts one form, lattice or dimensionless.
     for pair in _PAIRS:
@@ -411,6 +432,9 @@ def build_scene(doc: dict) -> Scene:
         _positive("physics.K_w", s.K_w, _SCHEMA["physics"]["K_w"][1])
     if s.confinement in ("stamp", "penalty") and s.delta is None:
         _fail(f"'physics.delta' is required for confinement = '{s.confinement}' (must be > 0)")
+    if s.delta is not None and not s.flat and s.delta >= s.R:
+        _fail(f"'physics.delta' = {s.delta!r} is out of range: must be < R = {s.R!r} "
+              "(the inner shell's radius R - delta must be positive)")
     if s.confinement == "none" and s.delta is not None:
         _fail("'physics.delta' is given but confinement is 'none'")
     if s.confinement == "penalty" and s.K_w is None:
@@ -455,12 +479,9 @@ def load_scene(path: str, overrides: Optional[List[str]] = None) -> Scene:
         text = raw.decode("utf-8")
     except UnicodeDecodeError:
         raise PetsheetError(f"{path}: not a UTF-8 text file") from None
-    scene = parse_scene(text, overrides, origin=path)
-    base = os.path.dirname(os.path.abspath(path))
-    for attr in ("mesh", "restart"):  # paths in a scene are relative to the scene file
-        p = getattr(scene, attr)
-        if p and not os.path.isabs(p) and not os.path.exists(p):
-            setattr(scene, attr, os.path.join(base, p))
+    # Paths in a scene are relative to the scene file.
+    scene = parse_scene(text, overrides, origin=path, base=os.path.dirname(os.path.abspath(path)))
+    scene.file = path
     return scene
 
 
