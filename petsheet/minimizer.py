@@ -60,7 +60,74 @@ def status_of(code: int) -> str:
 
 
 TAO_TYPES = sorted(getattr(PETSc.TAO.Type, n) for n in dir(PETSc.TAO.Type) if n.isupper())
-SIGNALS = (signal.SIGINT, signal.SIGTERM)
+SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+# TAO types that cannot minimise a sheet's energy as petsheet poses it (PETSc 3.18),
+# with the reason the refusal gives; every other type runs.  Measured on the
+# default scene: each of these crashes, aborts or returns a meaningless state.
+_HESSIAN = "needs a Hessian, which petsheet does not provide yet"
+REFUSED = {t: _HESSIAN for t in ("nls", "ntr", "ntl", "tron", "bnls", "bntr", "bntl", "gpcg", "bqpip")}
+REFUSED.update({t: "solves least-squares problems (residuals and their Jacobian), not an energy minimisation"
+                for t in ("brgn", "pounders")})
+REFUSED.update({t: "solves constrained problems (constraint functions), which a sheet does not have"
+                for t in ("ipm", "pdipm", "almm", "lcl")})
+REFUSED.update({t: "solves complementarity problems (a constraint function), not an energy minimisation"
+                for t in ("ssils", "ssfls", "asils", "asfls")})
+REFUSED.update({
+    "admm": "splits the objective into two user functions, which a sheet energy is not",
+    "shell": "runs a user-supplied solve routine, which petsheet does not have",
+    "python": "runs a Python TAO context (-tao_python_type), which petsheet does not have",
+    "bmrm": "is a bundle method for regularised risk; on a sheet energy it stops at once, unsolved",
+    "owlqn": "is for L1-regularised problems; on a sheet energy its iterates climb without bound",
+})
+# Types that take variable bounds; an unbounded type has a bounded twin or is refused
+# for a stamp (TAO would silently ignore the bounds).
+TAKES_BOUNDS = ("blmvm", "bqnls", "bncg", "bqnkls", "bqnktl", "bqnktr", "bnls", "bntr", "bntl", "tron",
+                "gpcg", "bqpip")
+BOUNDED_TWIN = {"lmvm": "blmvm", "cg": "bncg", "nls": "bnls", "ntr": "bntr", "ntl": "bntl"}
+WORKING = [t for t in TAO_TYPES if t not in REFUSED]
+
+
+def chosen_tao_type(settings) -> str:
+    """The TAO type asked for: ``-tao_type`` from the command line, else the scene's."""
+    return PETSc.Options().getString("tao_type", settings.type)
+
+
+def resolve_tao_type(settings, bounded: bool):
+    """The TAO type to run, and a note when it differs from the one asked for.
+
+    Parameters
+    ----------
+    settings : SolverSettings
+    bounded : bool
+        Whether the problem has variable bounds (a stamp).
+
+    Returns
+    -------
+    (str, str or None)
+        The type, and the note to log when an unbounded type was mapped to its
+        bounded twin.
+
+    Raises
+    ------
+    PetsheetError
+        For a name that is not a TAO type, a type that cannot minimise a sheet
+        energy, or an unbounded type without a bounded twin on a bounded problem.
+    """
+    asked = chosen_tao_type(settings)
+    usable = ", ".join(WORKING)
+    if asked not in TAO_TYPES:
+        raise PetsheetError(f"-tao_type / solver.type {asked!r} is not a TAO type (petsheet runs: {usable})")
+    if asked in REFUSED:
+        raise PetsheetError(f"-tao_type / solver.type {asked!r} {REFUSED[asked]} (petsheet runs: {usable})")
+    if not bounded or asked in TAKES_BOUNDS:
+        return asked, None
+    twin = BOUNDED_TWIN.get(asked)
+    if twin is None:
+        ok = ", ".join(t for t in WORKING if t in TAKES_BOUNDS)
+        raise PetsheetError(f"-tao_type / solver.type {asked!r} cannot take the stamp's bounds "
+                            f"(|h| <= delta): use one that does ({ok})")
+    return twin, f"TAO type '{asked}' ignores variable bounds: the stamp is solved with its bounded twin '{twin}'"
 
 
 @dataclass
@@ -91,24 +158,29 @@ def lmvm_scale_type(settings) -> str:
     return "scalar" if 0 < settings.gatol < AUTO_SCALAR_BELOW else "diagonal"
 
 
-def set_default_options(settings, k: float = 1.0, a: float = 1.0):
+def set_default_options(settings, k: float = 1.0, a: float = 1.0, ttype: str | None = None):
     """Put the scene's solver settings into the options database.
 
-    Options already present (from the command line) are left alone.  Returns the
-    TAO type and the keys inserted here, which the caller removes once TAO has read
-    them, so that the next solve in the same process (a sweep, a test) starts from
-    the command line again and not from this scene's settings.
+    Options already present (from the command line) are left alone, except
+    ``tao_type`` when ``ttype`` (the type :func:`resolve_tao_type` chose) differs.
+    Returns the TAO type and what was changed here (key -> previous value, None
+    when there was none), which the caller restores once TAO has read them
+    (:meth:`Minimizer._forget`), so that the next solve in the same process (a
+    sweep, a test) starts from the command line again, not from this scene.
     """
     opts = PETSc.Options()
-    inserted = []
+    inserted = {}
 
     def default(key, value):
         if not opts.hasName(key):
             opts.setValue(key, value)
-            inserted.append(key)
+            inserted[key] = None
 
-    default("tao_type", settings.type)
-    ttype = opts.getString("tao_type")
+    ttype = ttype or chosen_tao_type(settings)
+    previous = opts.getString("tao_type") if opts.hasName("tao_type") else None
+    if previous != ttype:
+        inserted["tao_type"] = previous
+        opts.setValue("tao_type", ttype)
     ka = k * a  # gradient tolerances are given in units of k a
     default("tao_gatol", settings.gatol * ka)
     default("tao_grtol", settings.grtol)
@@ -139,11 +211,10 @@ class Minimizer:
         self.checkpoint = checkpoint  # callable(q, iteration) or None
         ds = problem.ds
         s = problem.scene
-        self.ttype, inserted = set_default_options(settings, s.k, s.a)
-        if self.ttype not in TAO_TYPES:
-            self._forget(inserted)
-            raise PetsheetError(f"-tao_type / solver.type {self.ttype!r} is not a TAO type "
-                                f"(e.g. bqnls, blmvm, lmvm, bncg, bntr, nls)")
+        ttype, note = resolve_tao_type(settings, problem.bounded)
+        if note:
+            log.warning("%s", note)
+        self.ttype, inserted = set_default_options(settings, s.k, s.a, ttype)
         self.paper_tol = settings.paper_gtol * s.k * s.a
         tao = PETSc.TAO().create(comm=ds.comm)
         tao.setType(self.ttype)
@@ -170,10 +241,14 @@ class Minimizer:
         self._next_ckpt = math.inf
 
     @staticmethod
-    def _forget(keys):
+    def _forget(changed):
+        """Restore the options database entries ``set_default_options`` changed."""
         opts = PETSc.Options()
-        for key in keys:
-            opts.delValue(key)
+        for key, previous in changed.items():
+            if previous is None:
+                opts.delValue(key)
+            else:
+                opts.setValue(key, previous)
 
     def _objgrad(self, tao, x, g):
         return self.problem.evaluate(x, g)
@@ -213,7 +288,8 @@ class Minimizer:
         x.copy(self._last_good)
         self.problem.f_ref = f
         self.history.append((it, f, gnorm, t))
-        if it == 0 or it % st.monitor_every == 0 or t >= self._next_log:
+        # The first call, not iteration 0: some types call the monitor again before iterating.
+        if len(self.history) == 1 or (it > 0 and it % st.monitor_every == 0) or t >= self._next_log:
             self._next_log = t + st.monitor_seconds
             log.info("it %7d  E = %.12e  |g| = %.3e  evals %7d  %8.1f s",
                      it, f, gnorm, self.problem.n_evals, t)
@@ -242,7 +318,7 @@ class Minimizer:
     def solve(self, x0: PETSc.Vec) -> Result:
         """Minimise from ``x0`` (overwritten with the solution).
 
-        SIGINT and SIGTERM stop the solve at the next iteration on every rank
+        SIGINT, SIGTERM and SIGHUP stop the solve at the next iteration on every rank
         (status ``interrupted``); a non-finite energy stops it with status
         ``diverged`` and the last finite state in ``x0``.
         """
