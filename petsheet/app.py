@@ -57,8 +57,92 @@ def resolution_warning(scene):
     return None
 
 
-def solve_scene(scene, comm=None, output=None, restart=None, backend="auto", write=True):
+def vertex_count(scene) -> int:
+    """The scene's vertex count, without building the sheet."""
+    from .sheet import count_lattice_vertices
+
+    return scene.mesh_vertices if scene.mesh else count_lattice_vertices(scene.W, scene.a)
+
+
+# Peak resident memory per vertex, measured (docs/performance.md, W = 300a on 2 ranks,
+# 2026-12-12) less the 72 MiB each process holds before any data: blmvm 1612 B at
+# history 10 and 992 B at history 5 (so 124 B per history pair), bqnls 145 B more,
+# bncg 1015 B.  The set-up builds the whole sheet on every rank: 520 B per vertex
+# per rank (measured, W = 300a).
+PROCESS_BYTES = 72 * 2**20
+SETUP_BYTES = 520
+_LMVM_BASE, _LMVM_PER_HISTORY, _BQNLS_EXTRA, _CG_BYTES = 372, 124, 145, 1015
+
+
+def solver_bytes_per_vertex(ttype: str, history: int, n_vertices: int) -> float:
+    """Estimated peak bytes per vertex of a solve with the TAO type ``ttype``.
+
+    Nelder-Mead keeps a simplex of 3N + 1 points of 3N coordinates: quadratic in N.
+    """
+    from .minimizer import QUASI_NEWTON
+
+    if ttype in QUASI_NEWTON:
+        extra = 0 if ttype in ("lmvm", "blmvm") else _BQNLS_EXTRA
+        return _LMVM_BASE + _LMVM_PER_HISTORY * history + extra
+    if ttype == "nm":
+        return _CG_BYTES + 8.0 * (3 * n_vertices + 1) * 3
+    return _CG_BYTES
+
+
+def memory_estimate(scene, ttype: str, nprocs: int) -> float:
+    """Estimated peak bytes (summed over ``nprocs`` ranks) of solving ``scene`` with ``ttype``."""
+    n = vertex_count(scene)
+    per_vertex = max(solver_bytes_per_vertex(ttype, scene.solver.history, n), nprocs * SETUP_BYTES)
+    return nprocs * PROCESS_BYTES + n * per_vertex
+
+
+def available_memory():
+    """Bytes of memory available to new allocations (Linux ``MemAvailable``), or None if unknown."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def memory_line(scene, ttype: str, nprocs: int) -> str:
+    """One line: the estimated memory of the run and what the machine has available."""
+    need, have = memory_estimate(scene, ttype, nprocs), available_memory()
+    avail = f"{have / 2**30:.3g} GiB available" if have is not None else "available memory unknown"
+    return f"memory: about {need / 2**30:.3g} GiB for {ttype} on {nprocs} rank(s) ({avail})"
+
+
+def check_memory(scene, ttype: str, nprocs: int, force: bool = False):
+    """Refuse (PetsheetError) a run whose estimated memory exceeds the available memory.
+
+    Parameters
+    ----------
+    scene : Scene
+    ttype : str
+        The TAO type that will run.
+    nprocs : int
+    force : bool
+        Run anyway (``--force``), with a warning.
+    """
+    need, have = memory_estimate(scene, ttype, nprocs), available_memory()
+    if have is None or need <= have:
+        return
+    msg = (f"the run needs about {need / 2**30:.3g} GiB ({vertex_count(scene)} vertices, {ttype}, "
+           f"{nprocs} rank(s)) but {have / 2**30:.3g} GiB are available")
+    if not force:
+        raise PetsheetError(msg + " (a smaller sheet, another solver, or --force to try anyway)")
+    log.warning("%s: --force given, trying anyway", msg)
+
+
+def solve_scene(scene, comm=None, output=None, restart=None, backend="auto", write=True, force=False):
     """Minimise a scene and write its result.
+
+    Everything that can be checked is checked before the sheet is built: the TAO
+    type, the output path (a file is created there) and the memory the run needs
+    (refused above the available memory unless ``force``).
 
     Returns ``(result, totals, problem, q)``.
     """
@@ -67,15 +151,18 @@ def solve_scene(scene, comm=None, output=None, restart=None, backend="auto", wri
     import numpy as np
 
     from .dmesh import DistributedSheet
-    from .minimizer import Minimizer, Result
+    from .errors import root_call
+    from .minimizer import Minimizer, Result, resolve_tao_type
     from .output import check_writable, read_state, write_result
     from .problem import Problem
 
     comm = comm if comm is not None else PETSc.COMM_WORLD
     mpi = comm.tompi4py()
-    output = output or scene.output
+    output = scene.output if output is None else output
+    ttype, _ = resolve_tao_type(scene.solver, scene.confinement == "stamp")
     if write:
-        check_writable(output, mpi)
+        check_writable(output, mpi, protect=(scene.file, scene.mesh), xdmf=scene.xdmf)
+    root_call(mpi, check_memory, scene, ttype, mpi.size, force)
     for line in describe(scene):
         log.info("%s", line)
     warn = resolution_warning(scene)
@@ -84,7 +171,7 @@ def solve_scene(scene, comm=None, output=None, restart=None, backend="auto", wri
     t0 = time.perf_counter()
     sheet = build_sheet(scene)
     restart = restart or scene.restart
-    q_restart = read_state(restart, sheet.n_vertices, scene.R) if restart else None
+    q_restart = read_state(restart, sheet.X, scene.R, scene.a) if restart else None
     ds = DistributedSheet(sheet, comm)
     log.info("sheet: %d vertices, %d triangles, %d bonds, %d hinges on %d ranks (balance %.4f); "
              "set-up %.2f s", sheet.n_vertices, len(sheet.triangles), len(sheet.bonds),

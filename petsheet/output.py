@@ -9,13 +9,14 @@ always whole.  An XDMF sidecar lets ParaView open the mesh.
 """
 from __future__ import annotations
 
+import math
 import os
 import time
 
 import numpy as np
 
 from . import __version__
-from .errors import PetsheetError
+from .errors import PetsheetError, root_call
 from .log import get_logger
 
 log = get_logger(__name__)
@@ -30,20 +31,81 @@ def h5py_parallel() -> bool:
     return bool(h5py.get_config().mpi)
 
 
-def check_writable(path: str, comm) -> None:
-    """Raise PetsheetError on every rank if ``path`` cannot be written (before solving)."""
-    err = None
-    if comm.rank == 0:
-        d = os.path.dirname(os.path.abspath(path)) or "."
-        if not os.path.isdir(d):
-            err = f"output {path!r}: directory {d!r} does not exist"
-        elif os.path.isdir(path):
-            err = f"output {path!r}: is a directory"
-        elif not os.access(d, os.W_OK) or (os.path.exists(path) and not os.access(path, os.W_OK)):
-            err = f"output {path!r}: not writable"
-    err = comm.bcast(err, root=0)
-    if err:
-        raise PetsheetError(err)
+def temp_name(path: str) -> str:
+    """The temporary name a result is written to before it is renamed into place."""
+    return f"{path}.tmp{os.getpid()}"
+
+
+def sidecar_name(path: str) -> str:
+    """The XDMF sidecar of a result file: ``path`` with the extension ``.xdmf``."""
+    return os.path.splitext(path)[0] + ".xdmf"
+
+
+def target_problem(path: str, protect=(), what: str = "output"):
+    """Why ``path`` cannot be written as a new file, or None if it can.
+
+    The check is the real one: a file is created (and removed) in the target's
+    directory under the name the writer's temporary file will have, so a path
+    that passes here does not fail when the finished file is written.
+
+    Parameters
+    ----------
+    path : str
+    protect : sequence of str
+        Input files that the target must not be (it would overwrite them).
+    what : str
+        How the messages name the target.
+    """
+    if not path or path.endswith(("/", os.sep)) or os.path.basename(path) in (".", ".."):
+        return f"{what} {path!r}: not a file name"
+    if os.path.isdir(path):
+        return f"{what} {path!r}: is a directory"
+    d = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(d):
+        return f"{what} {path!r}: directory {d!r} does not exist"
+    if os.path.exists(path):
+        for p in protect:
+            if p and os.path.exists(p) and os.path.samefile(p, path):
+                return f"{what} {path!r}: is the input {p!r}, which it would overwrite"
+        if not os.access(path, os.W_OK):
+            return f"{what} {path!r}: not writable"
+    probe = temp_name(path)
+    try:
+        os.close(os.open(probe, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644))
+        os.remove(probe)
+    except OSError as exc:
+        return f"{what} {path!r}: cannot create a file in {d!r}: {exc.strerror}"
+    return None
+
+
+def check_writable(path: str, comm, protect=(), xdmf: bool = False) -> None:
+    """Raise PetsheetError on every rank if ``path`` (or its sidecar) cannot be written.
+
+    Called before solving, so that no solve is lost to its output path.
+
+    Parameters
+    ----------
+    path : str
+        The result file.
+    comm : mpi4py communicator
+    protect : sequence of str
+        Input files (the scene, the mesh) that the output must not overwrite.
+    xdmf : bool
+        Whether the XDMF sidecar will be written too.
+    """
+    def problem():
+        err = target_problem(path, protect)
+        if err is None and xdmf:
+            side = sidecar_name(path)
+            if os.path.abspath(side) == os.path.abspath(path):
+                err = (f"output {path!r}: the result is HDF5 and {side!r} is the name of its XDMF "
+                       f"sidecar: name the result .h5 (or set output.xdmf = false)")
+            else:
+                err = target_problem(side, protect, what="output sidecar")
+        if err:
+            raise PetsheetError(err)
+
+    root_call(comm, problem)
 
 
 class Writer:
@@ -60,7 +122,7 @@ class Writer:
         import h5py
 
         self.path, self.comm = path, comm
-        self.tmp = comm.bcast(f"{path}.tmp{os.getpid()}" if comm.rank == 0 else None, root=0)
+        self.tmp = comm.bcast(temp_name(path) if comm.rank == 0 else None, root=0)
         self.parallel = comm.size > 1 and h5py_parallel()
         self.gather = comm.size > 1 and not self.parallel
         if self.gather:
@@ -120,13 +182,22 @@ class Writer:
             dset.attrs[k] = v
 
     def close(self):
-        """Close and atomically rename the file into place."""
+        """Close and atomically rename the file into place.
+
+        If the rename fails, the complete temporary file stays and the error names it.
+        """
         if self.f is not None:
             self.f.close()
         self.comm.Barrier()
-        if self.comm.rank == 0:
-            os.replace(self.tmp, self.path)
-        self.comm.Barrier()
+
+        def rename():
+            try:
+                os.replace(self.tmp, self.path)
+            except OSError as exc:
+                raise PetsheetError(f"output {self.path!r}: cannot move the finished file into place "
+                                    f"({exc.strerror}); the result is kept in {self.tmp!r}") from None
+
+        root_call(self.comm, rename)
 
 
 def write_result(path, scene, problem, q, result, extra_attrs=None, xdmf=True):
@@ -213,13 +284,28 @@ def write_result(path, scene, problem, q, result, extra_attrs=None, xdmf=True):
     w.whole("history", hist, {"columns": "iteration, energy, gnorm, time"})
     w.close()
     if xdmf and comm.rank == 0:
-        write_xdmf(path, N, T)
+        try:
+            write_xdmf(path, N, T)
+        except OSError as exc:  # the result itself is complete: say so, do not fail
+            log.warning("could not write the XDMF sidecar %r (%s); the result %r is complete",
+                        sidecar_name(path), exc.strerror, path)
     return totals
 
 
-def write_xdmf(path: str, n_vertices: int, n_triangles: int):
-    """An XDMF sidecar (``path`` with .xdmf) so that ParaView opens the result."""
-    name = os.path.basename(path)
+def write_xdmf(path: str, n_vertices: int, n_triangles: int, xdmf_path: str | None = None):
+    """An XDMF file that opens the result ``path`` in ParaView; the heavy data stay in ``path``.
+
+    Parameters
+    ----------
+    path : str
+        The result file it refers to.
+    n_vertices, n_triangles : int
+    xdmf_path : str, optional
+        Where to write it; by default the sidecar beside ``path``.  It refers to
+        ``path`` relative to its own directory.
+    """
+    xdmf_path = xdmf_path or sidecar_name(path)
+    name = os.path.relpath(os.path.abspath(path), os.path.dirname(os.path.abspath(xdmf_path)))
     attrs = "".join(
         f'<Attribute Name="{a}" Center="Node"><DataItem Dimensions="{n_vertices}" '
         f'Format="HDF" NumberType="Float" Precision="8">{name}:/{d}</DataItem></Attribute>'
@@ -236,27 +322,77 @@ def write_xdmf(path: str, n_vertices: int, n_triangles: int):
 {attrs}
 </Grid></Domain></Xdmf>
 """
-    with open(os.path.splitext(path)[0] + ".xdmf", "w") as fh:
+    with open(xdmf_path, "w") as fh:
         fh.write(text)
+    return xdmf_path
 
 
-def read_state(path: str, n_vertices: int, R: float):
-    """Solver coordinates ``q`` (N, 3) stored in an earlier result (for restarts)."""
+def check_schema(f, path: str, what: str = "") -> None:
+    """Raise PetsheetError unless the open HDF5 file ``f`` is a petsheet result of this schema.
+
+    Parameters
+    ----------
+    f : h5py.File
+    path : str
+        Its name, for the message.
+    what : str
+        A prefix for the message (``"restart "``).
+    """
+    v = f.attrs.get("schema_version")
+    if v is None:
+        raise PetsheetError(f"{what}{path!r}: not a petsheet result file")
+    v = v.item() if hasattr(v, "item") else v
+    if isinstance(v, bytes):
+        v = v.decode(errors="replace")
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+        raise PetsheetError(f"{what}{path!r}: schema version {v!r} is not an integer: "
+                            "not a petsheet result file")
+    if int(v) != SCHEMA_VERSION:
+        raise PetsheetError(f"{what}{path!r}: schema version {int(v)}, "
+                            f"this petsheet reads version {SCHEMA_VERSION}")
+
+
+def read_state(path: str, X: np.ndarray, R: float, a: float):
+    """Solver coordinates ``q`` (N, 3) stored in an earlier result (for restarts).
+
+    The file must hold the scene's sheet: the same vertex count, the same
+    reference positions (which fixes the lattice spacing too) and the same R.
+
+    Parameters
+    ----------
+    path : str
+    X : (N, 2) array
+        The scene's reference positions, in global vertex order.
+    R, a : float
+        The scene's sphere radius and lattice spacing.
+    """
     import h5py
 
+    where = f"restart {path!r}"
     try:
         with h5py.File(path, "r") as f:
-            if "schema_version" not in f.attrs or "state/q" not in f:
-                raise PetsheetError(f"restart {path!r}: not a petsheet result file")
-            if int(f.attrs["schema_version"]) != SCHEMA_VERSION:
-                raise PetsheetError(f"restart {path!r}: schema version {int(f.attrs['schema_version'])}, "
-                                    f"this petsheet reads version {SCHEMA_VERSION}")
+            check_schema(f, path, "restart ")
+            missing = [d for d in ("state/q", "sheet/reference_positions", "parameters") if d not in f]
+            if missing:
+                raise PetsheetError(f"{where}: incomplete petsheet file (missing /{missing[0]})")
             q = f["state/q"][...]
-            old_R = float(f["parameters"].attrs["R"])
+            X_old = f["sheet/reference_positions"][...]
+            p = f["parameters"].attrs
+            old_R, old_a = (float(p[k]) if k in p else math.nan for k in ("R", "a"))
     except OSError as exc:
-        raise PetsheetError(f"restart {path!r}: cannot read HDF5: {exc}") from None
-    if q.shape != (n_vertices, 3):
-        raise PetsheetError(f"restart {path!r}: has {q.shape[0]} vertices, the scene has {n_vertices}")
+        raise PetsheetError(f"{where}: cannot read HDF5: {exc}") from None
+    n = len(X)
+    if q.ndim != 2 or q.shape[0] != n:
+        raise PetsheetError(f"{where}: has {q.shape[0] if q.ndim else 0} vertices, the scene has {n}")
+    if q.shape != (n, 3):
+        raise PetsheetError(f"{where}: state/q has shape {q.shape}, expected ({n}, 3) (u, v, h per vertex)")
     if old_R != R:
-        raise PetsheetError(f"restart {path!r}: was solved at R = {old_R}, the scene has R = {R}")
+        raise PetsheetError(f"{where}: was solved at R = {old_R}, the scene has R = {R}")
+    if old_a != a:
+        raise PetsheetError(f"{where}: was solved with lattice spacing a = {old_a}, the scene has a = {a}")
+    scale = max(1.0, float(np.abs(X).max())) if n else 1.0
+    if X_old.shape != X.shape or not np.allclose(X_old, X, rtol=0.0, atol=1e-9 * scale):
+        raise PetsheetError(f"{where}: its reference sheet differs from the scene's (another mesh or lattice)")
+    if not np.all(np.isfinite(q)):
+        raise PetsheetError(f"{where}: state/q holds NaN or Inf")
     return q
