@@ -57,18 +57,14 @@ def load(path: str) -> Result:
     """Read a petsheet result; a clear error for anything else."""
     import h5py
 
-    from .output import SCHEMA_VERSION
+    from .output import check_schema
 
     try:
         f = h5py.File(path, "r")
     except (OSError, ValueError) as exc:
         raise PetsheetError(f"{path!r}: cannot read HDF5 ({exc})") from None
     with f:
-        if "schema_version" not in f.attrs:
-            raise PetsheetError(f"{path!r}: not a petsheet result file")
-        if int(f.attrs["schema_version"]) != SCHEMA_VERSION:
-            raise PetsheetError(f"{path!r}: schema version {int(f.attrs['schema_version'])}, "
-                                f"this petsheet reads version {SCHEMA_VERSION}")
+        check_schema(f, path)
         try:
             r = Result(path=path, X=f["sheet/reference_positions"][...], x=f["state/positions"][...],
                        dz=f["state/deflection"][...], triangles=f["sheet/triangles"][...],
@@ -467,17 +463,44 @@ def theory_stamp(p: dict) -> dict:
 
 
 def write_analysis(path: str, out: dict):
-    """Store the results in ``/analysis`` of the file (copy, modify, rename: atomic)."""
+    """Store the results in ``/analysis`` of the file (copy, modify, rename: atomic).
+
+    Raises OSError when the copy cannot be written or renamed; no copy is left then.
+    """
     import h5py
 
     tmp = path + ".analysis.tmp"
-    shutil.copyfile(path, tmp)
-    with h5py.File(tmp, "a") as f:
-        if "analysis" in f:
-            del f["analysis"]
-        g = f.create_group("analysis")
-        _store(g, out)
-    os.replace(tmp, path)
+    try:
+        shutil.copyfile(path, tmp)
+        shutil.copymode(path, tmp)
+        with h5py.File(tmp, "a") as f:
+            if "analysis" in f:
+                del f["analysis"]
+            g = f.create_group("analysis")
+            _store(g, out)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def store_analysis(path: str, out: dict):
+    """Store ``/analysis`` in ``path`` unless the file is read-only.
+
+    A file without write permission is left alone even where it could be replaced
+    (by its owner in a writable directory, or by root): it was made read-only.
+
+    Returns
+    -------
+    None when stored, else why not (one phrase).
+    """
+    if not os.stat(path).st_mode & 0o222:
+        return "the file is read-only"
+    try:
+        write_analysis(path, out)
+    except OSError as exc:
+        return exc.strerror or str(exc)
+    return None
 
 
 def _store(g, d: dict):
@@ -496,8 +519,13 @@ def _store(g, d: dict):
             g.attrs[key] = v
 
 
+def _ratio(a: float, b: float) -> float:
+    """``a / b``, nan when ``b`` is zero (a flat sheet has no U_bare)."""
+    return a / b if b else math.nan
+
+
 def table(out: dict) -> str:
-    """A short human-readable summary."""
+    """A short human-readable summary, headed by the file's status."""
     th = out["theory"]
     en = out["energies"]
 
@@ -505,17 +533,22 @@ def table(out: dict) -> str:
         return "—" if v is None or (isinstance(v, float) and not math.isfinite(v)) else fmt.format(v)
 
     W = out["W"]
+    U_bare = out["parameters"]["U_bare"]
+    status = str(out.get("status"))
     lines = [f"{'quantity':<28}{'measured':>14}{'ITFT':>14}",
-             f"{'wrinkled':<28}{str(out['has_wrinkles']):>14}",
+             f"{'status':<28}{status:>14}"]
+    if status != "converged":
+        lines.append(f"  (a {status} state, not a converged one: its measurements are provisional)")
+    lines += [f"{'wrinkled':<28}{str(out['has_wrinkles']):>14}",
              f"{'m at edge':<28}{out['m_edge']:>14d}",
              f"{'lambda/W (edge)':<28}{f(out['wavelength_edge'] / W):>14}{f(th.get('wavelength', math.nan) / W):>14}",
              f"{'L/W (' + out['core_radius_method'] + ')':<28}{f(out['core_radius'] / W):>14}"
              f"{f(th.get('core_radius', math.nan) / W):>14}",
              f"{'  error bar (FWHM)/W':<28}{f(out['core_radius_error'] / W):>14}",
              f"{'U_strain/U_bare':<28}{f(en['strain_over_U_bare']):>14}"
-             f"{f(th.get('U_strain_asymptotic', math.nan) / out['parameters']['U_bare']):>14}",
+             f"{f(_ratio(th.get('U_strain_asymptotic', math.nan), U_bare)):>14}",
              f"{'(U_bend+U_sub)/U_bare':<28}{f(en['bend_over_U_bare'] + en['substrate_over_U_bare']):>14}"
-             f"{f(th.get('U_bend_plus_sub_asymptotic', math.nan) / out['parameters']['U_bare']):>14}",
+             f"{f(_ratio(th.get('U_bend_plus_sub_asymptotic', math.nan), U_bare)):>14}",
              f"{'U_total/U_bare':<28}{f(en['total_over_U_bare']):>14}",
              f"{'U_strain/(U_bend+U_sub)':<28}{f(en['strain_over_bend_plus_sub']):>14}"]
     st = out.get("stamp")
