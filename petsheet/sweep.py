@@ -16,7 +16,7 @@ import os
 
 import numpy as np
 
-from .errors import PetsheetError
+from .errors import PetsheetError, root_call
 from .log import get_logger
 
 log = get_logger(__name__)
@@ -48,17 +48,75 @@ def point_path(outdir, i, key, value):
     return os.path.join(outdir, f"{i:03d}_{key.split('.')[-1]}_{value:.6g}.h5")
 
 
-def file_status(path):
-    """Status of a result file, or None when there is none (or it is unreadable)."""
+# Scene keys that do not change what a point solves (where it is written, how often it reports).
+_IRRELEVANT = {("sheet", "restart"), ("solver", "monitor_every"), ("solver", "monitor_seconds"),
+               ("output", "path"), ("output", "xdmf"), ("output", "checkpoint_every"),
+               ("output", "checkpoint_minutes")}
+
+
+def scene_difference(recorded: str, scene) -> str | None:
+    """The first setting in which the scene a point file recorded differs from ``scene``, or None.
+
+    Parameters
+    ----------
+    recorded : str
+        The ``scene`` attribute of the point file (TOML).
+    scene : Scene
+    """
+    from .scene import tomllib
+
+    def flat(doc):
+        out = {}
+        for k, v in doc.items():
+            for kk, vv in (v.items() if isinstance(v, dict) else [(None, v)]):
+                if (k, kk) not in _IRRELEVANT:
+                    out[f"{k}.{kk}" if kk else k] = vv
+        return out
+
+    try:
+        old = flat(tomllib.loads(recorded))
+    except (tomllib.TOMLDecodeError, TypeError):
+        return "its recorded scene is unreadable"
+    new = flat(tomllib.loads(scene.to_toml()))
+    for key in sorted(set(old) | set(new)):
+        if old.get(key) != new.get(key):
+            return f"{key} = {old.get(key)!r} in the file, {new.get(key)!r} now"
+    return None
+
+
+def point_status(path, scene):
+    """The status of a sweep point's file, None when there is none.
+
+    Raises PetsheetError for a file that cannot be resumed or kept: unreadable, not a
+    petsheet result, solved for another scene, or finished but incomplete.  Such a
+    file is never overwritten: the message says what to do.
+    """
     import h5py
+
+    from .analysis import load
+    from .output import check_schema
 
     if not os.path.exists(path):
         return None
+    fix = "remove it to solve the point again, or sweep into another directory (-o)"
     try:
         with h5py.File(path, "r") as f:
-            return str(f.attrs.get("status", ""))
-    except OSError:
-        return None
+            check_schema(f, path, "sweep point ")
+            status = str(f.attrs.get("status", ""))
+            recorded = f.attrs.get("scene", "")
+    except OSError as exc:
+        raise PetsheetError(f"sweep point {path!r}: cannot read HDF5 ({exc}): {fix}") from None
+    except PetsheetError as exc:
+        raise PetsheetError(f"{exc}: {fix}") from None
+    diff = scene_difference(recorded.decode() if isinstance(recorded, bytes) else str(recorded), scene)
+    if diff:
+        raise PetsheetError(f"sweep point {path!r} was solved for another scene ({diff}): {fix}")
+    if status in DONE:
+        try:
+            load(path)  # a finished point must hold everything its summary row reads
+        except PetsheetError as exc:
+            raise PetsheetError(f"sweep point {exc}: {fix}") from None
+    return status
 
 
 def summary_row(path, i, value):
@@ -146,8 +204,13 @@ def write_summary(rows, outdir, key):
 
 
 def run_sweep(scene_path, param, values, outdir, continuation=False, overrides=(), comm=None,
-              plots=True):
-    """Run (or resume) a sweep; returns the summary rows (on every rank)."""
+              plots=True, force=False):
+    """Run (or resume) a sweep; returns the summary rows (on every rank).
+
+    Every point file already there is checked before anything is solved (see
+    :func:`point_status`); the work of rank 0 alone (checks, summaries, plots)
+    reports its errors on every rank, so no rank waits for one that has left.
+    """
     from petsc4py import PETSc
 
     from .app import solve_scene
@@ -158,15 +221,15 @@ def run_sweep(scene_path, param, values, outdir, continuation=False, overrides=(
     key = param_key(param)
     if not values:
         raise PetsheetError("sweep: give --values")
-    if mpi.rank == 0:
-        os.makedirs(outdir, exist_ok=True)
-    mpi.Barrier()
-    rows, previous = [], None
+    root_call(mpi, _make_outdir, outdir)
+    scenes, paths = [], []
     for i, v in enumerate(values):
         ov = list(overrides) + [f"{key}={v!r}"]
-        scene = load_scene(scene_path, ov) if scene_path else parse_scene(default_scene_text(), ov)
-        path = point_path(outdir, i, key, v)
-        status = mpi.bcast(file_status(path) if mpi.rank == 0 else None, root=0)
+        scenes.append(load_scene(scene_path, ov) if scene_path else parse_scene(default_scene_text(), ov))
+        paths.append(point_path(outdir, i, key, v))
+    statuses = root_call(mpi, lambda: [point_status(p, sc) for p, sc in zip(paths, scenes)])
+    rows, previous = [], None
+    for i, (v, scene, path, status) in enumerate(zip(values, scenes, paths, statuses)):
         if status in DONE:
             log.info("sweep point %d (%s = %g): done already, kept", i, key, v)
         else:
@@ -175,24 +238,32 @@ def run_sweep(scene_path, param, values, outdir, continuation=False, overrides=(
             if restart:
                 log.info("sweep point %d (%s = %g): starting from %s", i, key, v, restart)
             log.info("sweep point %d of %d: %s = %g", i + 1, len(values), key, v)
-            res, *_ = solve_scene(scene, comm=comm, output=path, restart=restart)
+            res, *_ = solve_scene(scene, comm=comm, output=path, restart=restart, force=force)
             if res.status == "interrupted":
                 raise KeyboardInterrupt
-        row = mpi.bcast(summary_row(path, i, v) if mpi.rank == 0 else None, root=0)
-        rows.append(row)
-        if mpi.rank == 0:
-            write_summary(rows, outdir, key)
+        rows.append(root_call(mpi, summary_row, path, i, v))
+        root_call(mpi, write_summary, rows, outdir, key)
         previous = path
-    if plots and mpi.rank == 0:
-        from .plots import stamp_sweep_plots, sweep_plots
-
-        W = scene.W
-        figs = []
-        if any(math.isfinite(r["epsilon_over_chi"]) for r in rows):
-            figs += sweep_plots(rows, outdir, W)
-        if any("delta" in r for r in rows):
-            figs += stamp_sweep_plots(rows, outdir)
-        for p in figs:
-            log.info("wrote %s", p)
-    mpi.Barrier()
+    if plots:
+        root_call(mpi, _plots, rows, outdir, scenes[-1].W)
     return rows
+
+
+def _make_outdir(outdir):
+    try:
+        os.makedirs(outdir, exist_ok=True)
+    except OSError as exc:
+        raise PetsheetError(f"sweep: cannot create the directory {outdir!r}: {exc.strerror}") from None
+
+
+def _plots(rows, outdir, W):
+    """The sweep's figures (rank 0)."""
+    from .plots import stamp_sweep_plots, sweep_plots
+
+    figs = []
+    if any(math.isfinite(r["epsilon_over_chi"]) for r in rows):
+        figs += sweep_plots(rows, outdir, W)
+    if any("delta" in r for r in rows):
+        figs += stamp_sweep_plots(rows, outdir)
+    for p in figs:
+        log.info("wrote %s", p)
