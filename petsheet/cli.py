@@ -8,11 +8,12 @@ on stderr and exit status 2; an unexpected failure on any rank aborts all ranks.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
-from .errors import PetsheetError
+from .errors import PetsheetError, root_call
 
-USAGE = """petsheet [run] [SCENE.toml] [-o OUT.h5] [--set key=value ...] [--restart OUT.h5] [PETSc options]
+USAGE = """petsheet [run] [SCENE.toml] [-o OUT.h5] [--set key=value ...] [--restart OUT.h5] [--force] [PETSc options]
        petsheet info SCENE.toml [--set key=value ...]
        petsheet analyze OUT.h5 [--plots DIR] [--json]
        petsheet sweep SCENE.toml --param kappa --values V1 V2 ... [--continuation] [-o DIR]
@@ -20,7 +21,9 @@ USAGE = """petsheet [run] [SCENE.toml] [-o OUT.h5] [--set key=value ...] [--rest
 COMMANDS = ("run", "info", "analyze", "sweep", "export")
 
 _OWN_WITH_VALUE = {"-o", "--output", "--set", "--restart", "--backend", "--plots", "--param"}
-_OWN_FLAGS = {"-h", "--help", "-q", "--quiet", "--version", "--json", "--continuation"}
+_OWN_FLAGS = {"-h", "--help", "-q", "--quiet", "--version", "--json", "--continuation", "--force"}
+# PETSc options that name a file PETSc reads at start-up (it reports a missing one at length).
+_PETSC_FILE_OPTIONS = ("-options_file", "-options_file_yaml")
 _OWN_LISTS = {"--values"}
 
 
@@ -76,6 +79,7 @@ def _parser():
     p.add_argument("--values", nargs="+", type=float, default=[])
     p.add_argument("--continuation", action="store_true")
     p.add_argument("--version", action="store_true")
+    p.add_argument("--force", action="store_true", help="run even above the estimated available memory")
     return p
 
 
@@ -93,6 +97,9 @@ def parse_args(argv):
     p = _parser()
     p.__class__ = _Parser
     args = p.parse_args(own)
+    for opt, value in zip(petsc, petsc[1:] + [None]):
+        if opt in _PETSC_FILE_OPTIONS and (value is None or not os.path.isfile(value)):
+            raise _ArgError(f"{opt} {value!r}: no such file")
     if args.command not in COMMANDS:
         if args.target is None and (args.command.endswith(".toml") or "." in args.command):
             args.command, args.target = "run", args.command
@@ -124,6 +131,11 @@ def main(argv=None) -> int:
     import petsc4py
 
     petsc4py.init([sys.argv[0]] + petsc_args)
+    try:
+        from petsc4py import PETSc  # noqa: F401  (PETSc starts here, reading its options)
+    except Exception as exc:
+        print(f"petsheet: error: PETSc could not start with these options ({exc})", file=sys.stderr)
+        return 2
     from mpi4py import MPI
 
     from .log import setup_logging
@@ -156,8 +168,8 @@ def _dispatch(args, comm) -> int:
 
         if not args.target:
             raise PetsheetError("export needs a result file: petsheet export OUT.h5 [-o mesh.vtu]")
+        out = root_call(comm, export, args.target, args.output)
         if comm.rank == 0:
-            out = export(args.target, args.output)
             print(f"petsheet: wrote {out}")
         return 0
     if args.command == "analyze":
@@ -168,54 +180,70 @@ def _dispatch(args, comm) -> int:
         if not args.param:
             raise PetsheetError("sweep needs --param NAME --values V1 V2 ...")
         outdir = args.output or "sweep"
-        run_sweep(args.target, args.param, args.values, outdir, args.continuation, args.set)
+        run_sweep(args.target, args.param, args.values, outdir, args.continuation, args.set, force=args.force)
         return 0
     scene = _load(args)
     if args.command == "info":
-        from .app import describe, resolution_warning
-        from .sheet import lattice_vertices
+        from .app import describe, memory_line, resolution_warning, vertex_count
+        from .minimizer import resolve_tao_type
 
+        ttype, _ = resolve_tao_type(scene.solver, scene.confinement == "stamp")
         if comm.rank == 0:
-            if scene.mesh:
-                from .app import build_sheet
-
-                n = build_sheet(scene).n_vertices
-            else:
-                n = len(lattice_vertices(scene.W, scene.a)[1])
-            print(f"vertices: {n}")
+            print(f"vertices: {vertex_count(scene)}")
             for line in describe(scene):
                 print(line)
+            print(memory_line(scene, ttype, comm.size))
             warn = resolution_warning(scene)
             if warn:
                 print(warn)
         return 0
     from .app import solve_scene
 
-    result, *_ = solve_scene(scene, output=args.output, restart=args.restart, backend=args.backend)
-    return EXIT_STATUS.get(result.status, 0) if not result.reason.endswith("SIGINT") else 130
+    result, *_ = solve_scene(scene, output=args.output, restart=args.restart, backend=args.backend,
+                             force=args.force)
+    return exit_status(result)
 
 
 # converged and stopped (a limit, a line-search halt) succeed; the rest do not.
-EXIT_STATUS = {"converged": 0, "stopped": 0, "diverged": 3, "interrupted": 143}
+EXIT_STATUS = {"converged": 0, "stopped": 0, "diverged": 3}
+
+
+def exit_status(result) -> int:
+    """The exit status of a run: 128 + the signal's number for an interrupted one (the shell's rule)."""
+    if result.status == "interrupted":
+        import signal
+
+        return 128 + int(signal.Signals[result.reason.removeprefix("INTERRUPTED_")])
+    return EXIT_STATUS.get(result.status, 0)
 
 
 def _analyze(args, comm) -> int:
     """``petsheet analyze``: rank 0 reads the file, analyses it and writes /analysis."""
-    from .analysis import analyze, load, table, to_json, write_analysis
-
     if not args.target:
         raise PetsheetError("analyze needs a result file: petsheet analyze OUT.h5")
-    if comm.rank != 0:
-        return 0
+    root_call(comm, _analyze_on_root, args)
+    return 0
+
+
+def _analyze_on_root(args):
+    """Analyse, plot and print first, then store ``/analysis``: nothing shown is lost to a failed write."""
+    from .analysis import analyze, load, store_analysis, table, to_json
+    from .log import get_logger
+
+    if args.plots and os.path.exists(args.plots) and not os.path.isdir(args.plots):
+        raise PetsheetError(f"--plots {args.plots!r}: is a file, not a directory")
     res = load(args.target)
     out = analyze(res)
-    write_analysis(args.target, out)
     if args.plots:
         from .plots import analysis_plots
 
-        out["plots"] = analysis_plots(res, out, args.plots)
-    if args.json:
-        print(to_json(out))
-    else:
-        print(table(out))
-    return 0
+        try:
+            out["plots"] = analysis_plots(res, out, args.plots)
+        except OSError as exc:
+            raise PetsheetError(f"--plots {args.plots!r}: {exc.strerror or exc}") from None
+    text = to_json(out) if args.json else table(out)
+    why = store_analysis(args.target, out)
+    print(text)
+    if why:
+        get_logger(__name__).warning("/analysis was not stored in %s: %s (the analysis above is complete)",
+                                     args.target, why)
