@@ -59,10 +59,16 @@ def solve(text, tmp_path=None, backend="auto", write=False, name="out.h5"):
 
 
 def clean_env():
-    """The environment without this process's MPI singleton variables (they break mpirun)."""
+    """The environment without this process's MPI singleton variables (they break mpirun).
+
+    The repository comes first on PYTHONPATH, so that a command run from another
+    directory (``cwd``) still imports this tree's package.
+    """
     keep = ("OMPI_ALLOW_RUN_AS_ROOT", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM")
-    return {k: v for k, v in os.environ.items()
-            if k in keep or not k.startswith(("OMPI_", "PMIX_", "PRTE_", "OPAL_"))}
+    env = {k: v for k, v in os.environ.items()
+           if k in keep or not k.startswith(("OMPI_", "PMIX_", "PRTE_", "OPAL_"))}
+    env["PYTHONPATH"] = os.pathsep.join([ROOT] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
+    return env
 
 
 def run_cmd(cmd, np_=None, timeout=300, cwd=None):
