@@ -253,8 +253,8 @@ def test_divergence_keeps_last_finite_state(tmp_path):
     (["-tao_gatol", "abc"], "PETSc option"),
     (["-tao_ls_type", "nosuch"], "PETSc option"),
 ])
-def test_bad_petsc_options_exit_2(opts, needle):
-    r = run_cli("--set", "sheet.W=5", *opts, "-o", "/tmp/petsheet-bad-opt.h5")
+def test_bad_petsc_options_exit_2(tmp_path, opts, needle):
+    r = run_cli("--set", "sheet.W=5", *opts, "-o", str(tmp_path / "bad-opt.h5"))
     assert r.returncode == 2, r.stderr
     assert needle in r.stderr and "Traceback" not in r.stderr
     assert len([ln for ln in r.stderr.splitlines() if ln.startswith("petsheet: error")]) == 1

@@ -152,10 +152,11 @@ def test_every_tao_type_runs_or_is_refused_in_one_line(tmp_path, ttype):
             assert np.all(np.isfinite(f["state/q"][...]))
 
 
-def test_not_a_tao_type_suggests_only_types_that_run():
+def test_not_a_tao_type_suggests_only_types_that_run(tmp_path):
     from petsheet.minimizer import REFUSED, WORKING
 
-    line = refused(run_cli("--set", "sheet.W=5", "-tao_type", "nonsense", "-o", "x.h5"), "not a TAO type")
+    line = refused(run_cli("--set", "sheet.W=5", "-tao_type", "nonsense", "-o", str(tmp_path / "x.h5")),
+                   "not a TAO type")
     suggested = line.split("petsheet runs: ")[1].rstrip(")").split(", ")
     assert suggested == WORKING and not set(suggested) & set(REFUSED)
 
