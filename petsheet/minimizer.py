@@ -89,8 +89,12 @@ WORKING = [t for t in TAO_TYPES if t not in REFUSED]
 
 
 def chosen_tao_type(settings) -> str:
-    """The TAO type asked for: ``-tao_type`` from the command line, else the scene's."""
-    return PETSc.Options().getString("tao_type", settings.type)
+    """The TAO type asked for: the command line's, else ``solver.options``', else ``solver.type``."""
+    opts = PETSc.Options()
+    if opts.hasName("tao_type"):
+        return opts.getString("tao_type")
+    table = {key.lstrip("-"): value for key, value in settings.options.items()}
+    return str(table.get("tao_type", settings.type))
 
 
 def resolve_tao_type(settings, bounded: bool):

@@ -152,6 +152,11 @@ def test_every_tao_type_runs_or_is_refused_in_one_line(tmp_path, ttype):
             assert np.all(np.isfinite(f["state/q"][...]))
 
 
+def test_a_tao_type_in_the_options_table_is_checked_too(tmp_path):
+    scene = scene_file(tmp_path, WINKLER + 'options = { tao_type = "nls" }\n')
+    refused(run_cli("run", str(scene), "-o", str(tmp_path / "o.h5")), "needs a Hessian")
+
+
 def test_not_a_tao_type_suggests_only_types_that_run(tmp_path):
     from petsheet.minimizer import REFUSED, WORKING
 
