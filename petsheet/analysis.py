@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import theory as T
 from .errors import PetsheetError
 
 ANNULUS = 0.04  # annulus width in units of W (the paper's)
@@ -295,42 +296,8 @@ def project_stress(sigma, x, R):
 
 # ---------------------------------------------------------------------------------------
 def theory(p: dict) -> dict:
-    """ITFT and bare-state predictions for the parameters ``p`` of a result file."""
-    Y, B, K_sub, R, W = p["Y"], p["B"], p["K_sub"], p["R"], p["W"]
-    eps, chi = p["epsilon"], p["chi"]
-    out = {}
-    if B > 0 and K_sub > 0 and math.isfinite(R):
-        K_eff = K_sub + Y / R**2
-        out["wavelength"] = 2 * math.pi * (B / K_eff) ** 0.25
-        eK = eps / chi
-        out["core_radius"] = 2 ** (4 / 3) * eK ** (1 / 6) * W
-        out["epsilon_over_chi"] = eK
-        scale = Y * W**6 / R**4
-        out["U_bend_plus_sub_asymptotic"] = math.pi / 6 * math.sqrt(eK) * scale
-        L = min(out["core_radius"], W)
-        out["U_strain_expansion"] = math.pi * scale * (4 * eK * (-1 + math.log(W / L))
-                                                      + math.sqrt(eps * chi) / 12)
-        out["U_strain_asymptotic"] = scale * 2 * math.pi / 3 * eK * (-math.log(eK))
-        out["wrinkling_threshold_eps_over_chi"] = 2.0 ** -8  # L = W
-    return out
-
-
-def itft_stress(r, p):
-    """ITFT radial and hoop stresses (units of Y W^2/R^2), core and wrinkled zone."""
-    W = p["W"]
-    eK = p["epsilon"] / p["chi"]
-    L = 2 ** (4 / 3) * W * eK ** (1 / 6)
-    core = r < L
-    srr = np.where(core, 3 * eK ** (1 / 3) / 16 ** (1 / 3) - r**2 / (16 * W**2) - 2 * eK**0.5,
-                   2 * eK**0.5 * (W / np.maximum(r, 1e-300) - 1))
-    stt = np.where(core, 3 * eK ** (1 / 3) / 16 ** (1 / 3) - 3 * r**2 / (16 * W**2) - 2 * eK**0.5,
-                   -2 * eK**0.5)
-    return srr, stt
-
-
-def bare_stress(r, W):
-    """Bare-state stresses (units of Y W^2/R^2): (W^2 - r^2)/16 and (W^2 - 3 r^2)/16 over W^2."""
-    return (W**2 - r**2) / (16 * W**2), (W**2 - 3 * r**2) / (16 * W**2)
+    """ITFT and bare-state predictions for the parameters ``p`` of a result file (:mod:`petsheet.theory`)."""
+    return T.winkler(p["Y"], p["B"], p["K_sub"], p["R"], p["W"])
 
 
 # ---------------------------------------------------------------------------------------
@@ -400,10 +367,9 @@ def analyze(res: Result) -> dict:
         neg = np.flatnonzero(press < 0)
         z["pressure"] = press.tolist()
         z["pressure_sign_change"] = float(rc_s[neg[0]]) if len(neg) else math.nan
-        # Gap-limited wavelength pi delta/sqrt(Delta(r)), Delta = r^2/(6 R^2).
         rr = prof[:, 0]
         with np.errstate(divide="ignore"):
-            z["wavelength_gap_itft"] = (math.pi * p["delta"] * math.sqrt(6) * R / rr).tolist()
+            z["wavelength_gap_itft"] = T.wavelength_gap(rr, p["delta"], R).tolist()
         z["theory"] = th_s
         out["stamp"] = z
         e = res.energy
@@ -452,14 +418,8 @@ def stamp_zones(r, active, profile, W, frac=0.01):
 
 
 def theory_stamp(p: dict) -> dict:
-    """The paper's stamping scalings (prefactors of order one, as stated there)."""
-    W, R, d, t = p["W"], p["R"], p["delta"], p["thickness"]
-    if not (math.isfinite(R) and t > 0):
-        return {}
-    return {"thickness": t, "delta_over_t": d / t,
-            "L2_scaling": W * (t / d) ** (2 / 3), "L1": math.sqrt(6) * d * math.sqrt(R / t),
-            "delta_bar": W ** 0.6 * R ** -0.3 * t ** 0.7, "delta_c": W * math.sqrt(t / R),
-            "wavelength_curvature": math.sqrt(R * t), "pressure_sign_change": W / math.sqrt(2)}
+    """The paper's stamping scalings for the parameters ``p`` (:mod:`petsheet.theory`)."""
+    return T.stamp(p["W"], p["R"], p["delta"], p["thickness"])
 
 
 def write_analysis(path: str, out: dict):
@@ -546,9 +506,9 @@ def table(out: dict) -> str:
              f"{f(th.get('core_radius', math.nan) / W):>14}",
              f"{'  error bar (FWHM)/W':<28}{f(out['core_radius_error'] / W):>14}",
              f"{'U_strain/U_bare':<28}{f(en['strain_over_U_bare']):>14}"
-             f"{f(_ratio(th.get('U_strain_asymptotic', math.nan), U_bare)):>14}",
+             f"{f(_ratio(th.get('U_strain', math.nan), U_bare)):>14}",
              f"{'(U_bend+U_sub)/U_bare':<28}{f(en['bend_over_U_bare'] + en['substrate_over_U_bare']):>14}"
-             f"{f(_ratio(th.get('U_bend_plus_sub_asymptotic', math.nan), U_bare)):>14}",
+             f"{f(_ratio(th.get('U_bend_plus_sub', math.nan), U_bare)):>14}",
              f"{'U_total/U_bare':<28}{f(en['total_over_U_bare']):>14}",
              f"{'U_strain/(U_bend+U_sub)':<28}{f(en['strain_over_bend_plus_sub']):>14}"]
     st = out.get("stamp")

@@ -43,7 +43,7 @@ def describe(scene) -> list:
                      f"epsilon^-1 = ((W^2/2R)/t)^2 = {g['epsilon_inv_stamp']:.6g}")
     lam, L = scene.wavelength, scene.core_radius
     if not math.isnan(lam):
-        lines.append(f"ITFT: lambda = 2 pi (B/K_sub)^(1/4) = {lam:.4g} a (lambda/a = {lam / scene.a:.3g}), "
+        lines.append(f"ITFT: lambda = 2 pi (B/K_eff)^(1/4) = {lam:.4g} a (lambda/a = {lam / scene.a:.3g}), "
                      f"L = 2^(4/3) (epsilon/chi)^(1/6) W = {L:.4g} (L/W = {L / scene.W:.3g})")
     return lines
 

@@ -55,7 +55,8 @@ def top_view(res, out, path):
 def stress_profiles(out, path):
     """Radial and hoop stress against r with the ITFT and bare-state curves (Fig. 2D-F)."""
     plt = _plt()
-    from .analysis import bare_stress, itft_stress
+    from .theory import bare_stress
+    from .theory import stress as itft_stress
 
     sp = out["stress_profile"]
     r = np.array(sp["r"])
@@ -66,7 +67,7 @@ def stress_profiles(out, path):
     rr = np.linspace(1e-3, 1, 400) * W
     p = dict(out["parameters"], W=W)
     if math.isfinite(out["R"]) and math.isfinite(p["chi"]):
-        srr, stt = itft_stress(rr, p)
+        srr, stt = itft_stress(rr, W, p["epsilon"], p["chi"])
         ax.plot(rr / W, srr, "-", color="tab:blue", label=r"$\sigma_{rr}$ ITFT")
         ax.plot(rr / W, stt, "-", color="tab:red", label=r"$\sigma_{\theta\theta}$ ITFT")
     brr, btt = bare_stress(rr, W)

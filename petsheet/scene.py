@@ -11,10 +11,9 @@ converted to the other:
     K_\mathrm{sub} = \frac{2K}{\sqrt 3 a^2},\quad
     \epsilon = \frac{B R^2}{Y W^4},\quad \chi = \frac{Y}{K_\mathrm{sub} R^2},
 
-with the bare energy :math:`U_\mathrm{bare} = \pi Y W^6 / (384 R^4)`, the ITFT
-wavelength :math:`\lambda = 2\pi (B/K_\mathrm{sub})^{1/4}`, the core radius
-:math:`L = 2^{4/3} (\epsilon/\chi)^{1/6} W` and the sheet thickness
-:math:`t = \sqrt{12(1-\nu^2) B / Y}` with the lattice's :math:`\nu = 1/3`.
+and the sheet thickness :math:`t = \sqrt{12(1-\nu^2) B / Y}` with the lattice's
+:math:`\nu = 1/3`.  The predictions a scene reports (the bare energy, ITFT's wavelength
+and core radius) come from :mod:`petsheet.theory`.
 
 Every problem is a :class:`~petsheet.errors.PetsheetError` whose message names
 the key and the allowed range.
@@ -33,6 +32,7 @@ try:  # Python >= 3.11
 except ModuleNotFoundError:  # pragma: no cover
     import tomli as tomllib
 
+from . import theory
 from .errors import PetsheetError
 
 TERMS = ("strain", "bend", "substrate")
@@ -178,7 +178,7 @@ class Scene:
     @property
     def U_bare(self) -> float:
         """Bare energy ``pi Y W^6/(384 R^4)`` of the disk forced onto the sphere."""
-        return math.pi * self.Y * self.W**6 / (384.0 * self.R**4)
+        return theory.U_bare(self.Y, self.W, self.R)
 
     @property
     def thickness(self) -> float:
@@ -187,18 +187,13 @@ class Scene:
 
     @property
     def wavelength(self) -> float:
-        """Predicted wrinkle wavelength ``2 pi (B/K_sub)^(1/4)`` (nan without both)."""
-        if self.B <= 0 or self.K_sub <= 0:
-            return math.nan
-        return 2.0 * math.pi * (self.B / self.K_sub) ** 0.25
+        """ITFT wrinkle wavelength ``2 pi (B/K_eff)^(1/4)``, ``K_eff = K_sub + Y/R^2`` (nan without B, K_sub)."""
+        return theory.wavelength(self.B, self.K_sub, self.Y, self.R)
 
     @property
     def core_radius(self) -> float:
-        """Predicted unwrinkled core ``L = 2^(4/3) (epsilon/chi)^(1/6) W``."""
-        e, c = self.epsilon, self.chi
-        if not (0 < e < math.inf and 0 < c < math.inf):
-            return math.nan
-        return 2.0 ** (4.0 / 3.0) * (e / c) ** (1.0 / 6.0) * self.W
+        """ITFT unwrinkled core ``L = 2^(4/3) (epsilon/chi)^(1/6) W``."""
+        return theory.core_radius(self.epsilon, self.chi, self.W)
 
     def groups(self) -> Dict[str, float]:
         """Every parameter, lattice and dimensionless, as one flat mapping."""

@@ -8,6 +8,7 @@ import pytest
 
 from conftest import BARE, run_cli, solve
 from petsheet import analysis as A
+from petsheet import theory as T
 from petsheet.sheet import build_lattice
 
 
@@ -73,7 +74,7 @@ def test_virial_stress_bare_state(tmp_path):
     sp = out["stress_profile"]
     r = np.array(sp["r"]) / 50.0
     sel = r < 0.8
-    brr, btt = A.bare_stress(r * 50.0, 50.0)
+    brr, btt = T.bare_stress(r * 50.0, 50.0)
     tol = 0.1 / 16
     assert np.all(np.abs(np.array(sp["sigma_rr"])[sel] - brr[sel]) < tol)
     assert np.all(np.abs(np.array(sp["sigma_tt"])[sel] - btt[sel]) < tol)

@@ -136,14 +136,14 @@ def test_default_scene_wrinkles(tmp_path):
         X = f["sheet/reference_positions"][...]
         h = f["state/deflection"][...]
     # Near the edge the deflection oscillates around the azimuth with many wrinkles ...
-    # ITFT: lambda = 2 pi (B/K_sub)^(1/4), so m = 2 pi W/lambda = (epsilon chi)^(-1/4) =
-    # 17.8 for the default scene (epsilon = 1e-4, chi = 0.1).  The wrinkles are radial
-    # (m is the same at every radius of the wrinkled zone); allow one mode, and the
-    # (1 + chi)^(1/4) = 2.4 % by which K_sub + Y/R^2 in place of K_sub would move it.
+    # ITFT (the paper's Eq. 14): lambda = 2 pi (B/K_eff)^(1/4), K_eff = K_sub (1 + chi), so
+    # m = 2 pi W/lambda = (epsilon chi)^(-1/4) (1 + chi)^(1/4) = 18.2 for the default scene
+    # (epsilon = 1e-4, chi = 0.1).  The wrinkles are radial (m is the same at every radius
+    # of the wrinkled zone), and m is an integer: allow one mode and a half.
     modes, amp = azimuthal_spectrum(X, h, 0.85, 0.95)
     m_peak = modes[amp.argmax()]
-    m_itft = (1e-4 * 0.1) ** -0.25
-    assert abs(m_peak - m_itft) <= 1 + 0.025 * m_itft
+    m_itft = (1e-4 * 0.1) ** -0.25 * 1.1**0.25
+    assert abs(m_peak - m_itft) <= 1.5
     assert amp.max() > 10 * np.median(amp)
     # ... and the core is smooth (unwrinkled) in comparison.
     _, amp_core = azimuthal_spectrum(X, h, 0.2, 0.3)
