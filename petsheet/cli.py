@@ -47,11 +47,20 @@ def split_petsc_args(argv):
             own.append(a)
         else:
             petsc.append(a)
-            if i + 1 < len(argv) and not _looks_like_option(argv[i + 1]):
-                petsc.append(argv[i + 1])
+            # PETSc values are optional (-tao_view, -tao_monitor): the next token is this
+            # option's value unless it is petsheet's own target (a scene or result path).
+            nxt = argv[i + 1] if i + 1 < len(argv) else None
+            if nxt is not None and not _looks_like_option(nxt) and (
+                    a in _PETSC_FILE_OPTIONS or not _looks_like_target(nxt)):
+                petsc.append(nxt)
                 i += 1
         i += 1
     return own, petsc
+
+
+def _looks_like_target(tok: str) -> bool:
+    """A scene or result path: an existing file, or a name ending in .toml or .h5."""
+    return tok.endswith((".toml", ".h5")) or os.path.isfile(tok)
 
 
 def _looks_like_option(tok: str) -> bool:
@@ -65,7 +74,7 @@ def _looks_like_option(tok: str) -> bool:
 
 
 def _parser():
-    p = argparse.ArgumentParser(prog="petsheet", usage=USAGE, add_help=True)
+    p = _Parser(prog="petsheet", usage=USAGE, add_help=True)
     p.add_argument("command", nargs="?", default="run")
     p.add_argument("target", nargs="?")
     p.add_argument("-o", "--output")
@@ -94,9 +103,7 @@ class _Parser(argparse.ArgumentParser):
 
 def parse_args(argv):
     own, petsc = split_petsc_args(argv)
-    p = _parser()
-    p.__class__ = _Parser
-    args = p.parse_args(own)
+    args = _parser().parse_args(own)
     for opt, value in zip(petsc, petsc[1:] + [None]):
         if opt in _PETSC_FILE_OPTIONS and (value is None or not os.path.isfile(value)):
             raise _ArgError(f"{opt} {value!r}: no such file")

@@ -272,3 +272,17 @@ def test_same_rank_count_is_bitwise_deterministic(tmp_path):
     with h5py.File(outs[0]) as a, h5py.File(outs[1]) as b:
         assert np.array_equal(a["state/positions"][...], b["state/positions"][...])
         assert a["energy"].attrs["total"] == b["energy"].attrs["total"]
+
+
+@pytest.mark.parametrize("order", ["flag-first", "flag-last"])
+def test_a_petsc_flag_never_swallows_the_scene(tmp_path, order):
+    # PETSc flags take optional values: `-tao_converged_reason SCENE` must not eat SCENE.
+    scene = tmp_path / "small.toml"
+    scene.write_text("name = \"small-one\"\n[sheet]\nW = 5\n[physics]\nR = 50\nkappa = 0.01\nK = 0.01\n")
+    out = tmp_path / "o.h5"
+    args = (["run", "-tao_converged_reason", str(scene)] if order == "flag-first"
+            else ["run", str(scene), "-tao_converged_reason"]) + ["-o", str(out)]
+    r = run_cli(*args)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "small-one" in r.stderr and "default" not in r.stderr.split("\n")[0]
+    assert "CONVERGED" in r.stdout + r.stderr
