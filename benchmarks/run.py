@@ -26,31 +26,10 @@ import time
 
 import numpy as np
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-ROOT = os.path.dirname(HERE)
-PY = sys.executable
+from common import HERE, PY, ROOT, run_json
+
 RESULTS = os.path.join(HERE, "results")
 OUT = os.path.join(ROOT, "out", "bench")
-
-
-def env():
-    e = {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_COMM", "PMIX_", "OMPI_MCA_ess"))}
-    e.update(OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1", OMP_NUM_THREADS="1",
-             OPENBLAS_NUM_THREADS="1")
-    return e
-
-
-def run_json(cmd, np_=None, timeout=None):
-    if np_:
-        cmd = ["mpirun", "--oversubscribe", "-n", str(np_)] + cmd
-    t = time.time()
-    r = subprocess.run(cmd, capture_output=True, text=True, env=env(), cwd=ROOT, timeout=timeout)
-    if r.returncode != 0:
-        raise RuntimeError(f"{' '.join(cmd)} failed:\n{r.stderr[-3000:]}")
-    line = [ln for ln in r.stdout.splitlines() if ln.startswith("{")][-1]
-    d = json.loads(line)
-    d["_elapsed"] = time.time() - t
-    return d
 
 
 def machine():

@@ -8,8 +8,7 @@ tolerance).  Quick mode uses a smaller sheet than full mode.
 import math
 import os
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-ROOT = os.path.dirname(HERE)
+from common import HERE, PY, ROOT, run_json
 
 BASE = """
 name = "tradeoff"
@@ -38,8 +37,6 @@ def plan(mode):
 
 
 def solve(scene_path, out, sets, petsc=()):
-    from run import PY, run_json
-
     args = [PY, os.path.join(HERE, "probe.py"), "solve", scene_path, "-o", out]
     for s in sets:
         args += ["--set", s]
