@@ -155,6 +155,7 @@ def solve_scene(scene, comm=None, output=None, restart=None, backend="auto", wri
     from .minimizer import Minimizer, Result, resolve_tao_type
     from .output import check_writable, read_state, write_result
     from .problem import Problem
+    from .profiling import event, stage
 
     comm = comm if comm is not None else PETSc.COMM_WORLD
     mpi = comm.tompi4py()
@@ -169,17 +170,18 @@ def solve_scene(scene, comm=None, output=None, restart=None, backend="auto", wri
     if warn:
         log.warning("%s", warn)
     t0 = time.perf_counter()
-    sheet = build_sheet(scene)
-    restart = restart or scene.restart
-    q_restart = read_state(restart, sheet.X, scene.R, scene.a) if restart else None
-    ds = DistributedSheet(sheet, comm)
-    log.info("sheet: %d vertices, %d triangles, %d bonds, %d hinges on %d ranks (balance %.4f); "
-             "set-up %.2f s", sheet.n_vertices, len(sheet.triangles), len(sheet.bonds),
-             len(sheet.hinges), mpi.size, ds.balance(), time.perf_counter() - t0)
-    del sheet  # each rank keeps only its own part from here on
-    _release_heap()
-    problem = Problem(scene, ds, backend=backend)
-    q = problem.initial_state(q_restart)
+    with stage("petsheet: set-up"):
+        sheet = event("psSheet")(build_sheet)(scene)
+        restart = restart or scene.restart
+        q_restart = read_state(restart, sheet.X, scene.R, scene.a) if restart else None
+        ds = event("psDistribute")(DistributedSheet)(sheet, comm)
+        log.info("sheet: %d vertices, %d triangles, %d bonds, %d hinges on %d ranks (balance %.4f); "
+                 "set-up %.2f s", sheet.n_vertices, len(sheet.triangles), len(sheet.bonds),
+                 len(sheet.hinges), mpi.size, ds.balance(), time.perf_counter() - t0)
+        del sheet  # each rank keeps only its own part from here on
+        _release_heap()
+        problem = Problem(scene, ds, backend=backend)
+        q = problem.initial_state(q_restart)
 
     def checkpoint(x, iteration):
         partial = Result(status="running", reason="CHECKPOINT", iterations=iteration,
@@ -195,12 +197,14 @@ def solve_scene(scene, comm=None, output=None, restart=None, backend="auto", wri
 
         raise PetsheetError(f"bad solver settings or PETSc options: {petsc_message(exc)}") from None
     t_solve = time.perf_counter()
-    result = minimizer.solve(q)
+    with stage("petsheet: solve"):
+        result = minimizer.solve(q)
     minimizer.destroy()  # TAO's work vectors go before the output buffers come
     totals = None
     if write:
-        totals = write_result(output, scene, problem, q, result, {"tao_type": minimizer.ttype},
-                              xdmf=scene.xdmf)
+        with stage("petsheet: output"):
+            totals = write_result(output, scene, problem, q, result, {"tao_type": minimizer.ttype},
+                                  xdmf=scene.xdmf)
         log.info("energies: " + ", ".join(f"{k} = {v:.10g}" for k, v in totals.items() if np.ndim(v) == 0))
         log.info("wrote %s", output)
     return result, totals, problem, q

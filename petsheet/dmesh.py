@@ -25,6 +25,7 @@ from __future__ import annotations
 import numpy as np
 from petsc4py import PETSc
 
+from .profiling import event
 from .sheet import Sheet
 
 
@@ -163,11 +164,13 @@ class DistributedSheet:
             return bool(lf)
 
     @staticmethod
+    @event("psGhostFwd")
     def update_ghosts(v: PETSc.Vec):
         """Fill the ghost slots of ``v`` from their owners (INSERT, forward)."""
         v.ghostUpdate(PETSc.InsertMode.INSERT_VALUES, PETSc.ScatterMode.FORWARD)
 
     @staticmethod
+    @event("psGhostRev")
     def sum_ghosts(v: PETSc.Vec):
         """Add the ghost slots of ``v`` into their owners (ADD, reverse)."""
         v.ghostUpdate(PETSc.InsertMode.ADD_VALUES, PETSc.ScatterMode.REVERSE)

@@ -17,6 +17,7 @@ import numpy as np
 
 from . import __version__
 from .errors import PetsheetError, root_call
+from .profiling import event
 from .log import get_logger
 
 log = get_logger(__name__)
@@ -200,6 +201,7 @@ class Writer:
         root_call(self.comm, rename)
 
 
+@event("psWrite")
 def write_result(path, scene, problem, q, result, extra_attrs=None, xdmf=True):
     """Write a complete result file for the state ``q`` (collective).
 

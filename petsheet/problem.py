@@ -23,6 +23,7 @@ from .chart import Chart
 from .dmesh import DistributedSheet
 from .errors import PetsheetError
 from .log import get_logger
+from .profiling import event
 from .scene import Scene
 
 log = get_logger(__name__)
@@ -100,6 +101,7 @@ class Problem:
         v.copy(self._work[name])
         return self._work[name]
 
+    @event("psEnergyGrad")
     def evaluate(self, q: PETSc.Vec, g: PETSc.Vec) -> float:
         """Total energy at ``q``; its gradient (solver coordinates) into ``g``."""
         ds = self.ds

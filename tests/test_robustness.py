@@ -286,3 +286,11 @@ def test_a_petsc_flag_never_swallows_the_scene(tmp_path, order):
     assert r.returncode == 0, r.stderr[-2000:]
     assert "small-one" in r.stderr and "default" not in r.stderr.split("\n")[0]
     assert "CONVERGED" in r.stdout + r.stderr
+
+
+def test_log_view_shows_petsheet_stages_and_events(tmp_path):
+    r = run_cli("run", "--set", "sheet.W=6", "-o", str(tmp_path / "o.h5"), "-log_view")
+    assert r.returncode == 0, r.stderr[-2000:]
+    for name in ("petsheet: set-up", "petsheet: solve", "petsheet: output", "psEnergyGrad", "psGhostFwd",
+                 "psGhostRev", "psSheet", "psDistribute", "psWrite"):
+        assert name in r.stdout, name
