@@ -74,7 +74,7 @@ def load(path: str) -> Result:
                        attrs={k: (v.item() if hasattr(v, "item") else v) for k, v in f.attrs.items()})
             if "vertex/active" in f:
                 r.active = f["vertex/active"][...]
-                r.reaction = f["vertex/contact"][...]
+                r.reaction = f["vertex/reaction"][...]
         except KeyError as exc:
             raise PetsheetError(f"{path!r}: incomplete petsheet file (missing {exc})") from None
     return r
@@ -373,8 +373,8 @@ def analyze(res: Result) -> dict:
         z["theory"] = th_s
         out["stamp"] = z
         e = res.energy
-        out["stamp"]["force_top"] = float(e.get("reaction_top", math.nan))
-        out["stamp"]["force_bottom"] = float(e.get("reaction_bottom", math.nan))
+        out["stamp"]["reaction_top"] = float(e.get("reaction_top", math.nan))
+        out["stamp"]["reaction_bottom"] = float(e.get("reaction_bottom", math.nan))
         out["stamp"]["contact_fraction_top"] = float(e.get("contact_fraction_top", math.nan))
         out["stamp"]["contact_fraction_bottom"] = float(e.get("contact_fraction_bottom", math.nan))
     return out
@@ -516,7 +516,7 @@ def table(out: dict) -> str:
         ts = st["theory"]
         lines += [f"{'stamp: L1/W':<28}{f(st['L1'] / W):>14}{f(ts.get('L1', math.nan) / W):>14}",
                   f"{'stamp: L2/W':<28}{f(st['L2'] / W):>14}{f(ts.get('L2_scaling', math.nan) / W):>14}",
-                  f"{'stamp: force top':<28}{f(st['force_top']):>14}",
+                  f"{'stamp: reaction top':<28}{f(st['reaction_top']):>14}",
                   f"{'stamp: contact top/bottom':<28}{f(st['contact_fraction_top']) + '/' + f(st['contact_fraction_bottom']):>14}",
                   f"{'stamp: pressure sign r/W':<28}{f(st['pressure_sign_change'] / W):>14}{f(1 / math.sqrt(2)):>14}",
                   f"{'stamp: delta/t':<28}{f(ts.get('delta_over_t', math.nan)):>14}"]

@@ -153,6 +153,7 @@ def solve_scene(scene, comm=None, output=None, restart=None, backend="auto", wri
     from .dmesh import DistributedSheet
     from .errors import root_call
     from .minimizer import Minimizer, Result, resolve_tao_type
+    from .observables import observe
     from .output import check_writable, read_state, write_result
     from .problem import Problem
     from .profiling import event, stage
@@ -187,7 +188,8 @@ def solve_scene(scene, comm=None, output=None, restart=None, backend="auto", wri
         partial = Result(status="running", reason="CHECKPOINT", iterations=iteration,
                          n_evals=problem.n_evals, wall=time.perf_counter() - t_solve, energy=math.nan,
                          gnorm=math.nan, history=np.array(minimizer.history).reshape(-1, 4))
-        write_result(output, scene, problem, x, partial, {"tao_type": minimizer.ttype}, xdmf=False)
+        write_result(output, scene, problem, x, partial, observe(problem, x), {"tao_type": minimizer.ttype},
+                     xdmf=False)
         log.info("checkpoint at iteration %d written to %s", iteration, output)
 
     try:
@@ -203,8 +205,8 @@ def solve_scene(scene, comm=None, output=None, restart=None, backend="auto", wri
     totals = None
     if write:
         with stage("petsheet: output"):
-            totals = write_result(output, scene, problem, q, result, {"tao_type": minimizer.ttype},
-                                  xdmf=scene.xdmf)
+            totals = write_result(output, scene, problem, q, result, observe(problem, q),
+                                  {"tao_type": minimizer.ttype}, xdmf=scene.xdmf)
         log.info("energies: " + ", ".join(f"{k} = {v:.10g}" for k, v in totals.items() if np.ndim(v) == 0))
         log.info("wrote %s", output)
     return result, totals, problem, q

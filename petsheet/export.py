@@ -37,8 +37,10 @@ def export(path: str, out: str | None = None) -> str:
             pts = f["state/positions"][...]
             tri = f["sheet/triangles"][...]
             data = {"deflection": f["state/deflection"][...]}
-            for k in ("strain", "bend", "contact"):
+            for k in ("strain", "bend", "substrate", "wall"):
                 data[k] = f[f"vertex/{k}"][...]
+            if "vertex/reaction" in f:
+                data["reaction"] = f["vertex/reaction"][...]
     except OSError as exc:
         raise PetsheetError(f"{path!r}: cannot read HDF5: {exc}") from None
     except KeyError as exc:

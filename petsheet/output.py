@@ -17,11 +17,12 @@ import numpy as np
 
 from . import __version__
 from .errors import PetsheetError, root_call
+from .observables import RANK_COLUMNS, RANK_UNITS
 from .profiling import event
 from .log import get_logger
 
 log = get_logger(__name__)
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: vertex/substrate, vertex/wall, vertex/reaction (was vertex/contact); /ranks by quantity
 PARTS = ("strain", "bend", "substrate")
 
 
@@ -202,33 +203,29 @@ class Writer:
 
 
 @event("psWrite")
-def write_result(path, scene, problem, q, result, extra_attrs=None, xdmf=True):
-    """Write a complete result file for the state ``q`` (collective).
+def write_result(path, scene, problem, q, result, obs, extra_attrs=None, xdmf=True):
+    """Write a complete result file for the state ``q`` and its observables (collective).
+
+    The writer only writes: every measured quantity comes in ``obs``
+    (:func:`petsheet.observables.observe`).
 
     Parameters
     ----------
     path : str
     scene : Scene
     problem : Problem
+        Its distributed sheet gives the layout; nothing is evaluated here.
     q : PETSc.Vec
         Solver coordinates of the owned vertices.
     result : Result or None
         What the minimizer reported (None: an unsolved state).
+    obs : Observables
+        What was measured on ``q``.
     """
     ds = problem.ds
     comm = ds.mpi
-    lo, hi, N = ds.lo, ds.hi, ds.n_global
-    g = ds.create_global()
-    parts = problem.energy_parts(q, g)
-    vparts = problem.vertex_energies(q)
+    lo, N = ds.lo, ds.n_global
     qa = q.getArray(readonly=True).reshape(-1, 3)
-    x = problem.positions(q)
-    active, reaction, normal = problem.contact(q, g)
-    confined = scene.confinement in ("stamp", "penalty")
-    if confined:
-        contact, contact_kind = reaction, "stamp_reaction"
-    else:
-        contact, contact_kind = vparts["substrate"], "winkler_energy"
     w = Writer(path, comm)
     status = result.status if result is not None else "initial"
     root = {
@@ -249,39 +246,23 @@ def write_result(path, scene, problem, q, result, extra_attrs=None, xdmf=True):
     T = ds.n_triangles
     w.slab("sheet/triangles", ds.tri_slab.astype(np.int64), ds.tri_range[0], T)
     w.slab("state/q", qa, lo, N, {"columns": "u, v, h (gnomonic coordinates, radial offset)"})
-    w.slab("state/positions", x, lo, N, {"frame": "sphere centre at the origin" if not problem.chart.flat
-                                          else "substrate plane z = 0"})
+    w.slab("state/positions", obs.positions, lo, N, {"frame": "sphere centre at the origin" if not problem.chart.flat
+                                                     else "substrate plane z = 0"})
     w.slab("state/deflection", qa[:, 2].copy(), lo, N, {"definition": "|x| - R (flat: z)"})
-    w.slab("vertex/strain", vparts["strain"], lo, N)
-    w.slab("vertex/bend", vparts["bend"], lo, N)
-    w.slab("vertex/contact", contact, lo, N, {"kind": contact_kind})
-    if confined:
-        w.slab("vertex/active", active, lo, N, {"values": "-1 bottom shell, 0 free, +1 top shell"})
-        w.slab("vertex/reaction_bottom", np.where(reaction > 0, reaction, 0.0), lo, N)
-        w.slab("vertex/reaction_top", np.where(reaction < 0, -reaction, 0.0), lo, N)
-        w.slab("vertex/reaction_vector", reaction[:, None] * normal, lo, N,
-               {"definition": "force of the shells on the vertex: reaction times the radial unit vector"})
-    w.slab("vertex/gradient", g.getArray(readonly=True).reshape(-1, 3).copy(), lo, N,
-           {"columns": "dE/du, dE/dv, dE/dh"})
-    totals = dict(parts)
-    totals["total"] = float(sum(parts.values()))
-    r_bot, r_top = reaction[reaction > 0].sum(), -reaction[reaction < 0].sum()
-    if confined:
-        # Normal reactions of each shell (magnitudes), their force vectors and contact fractions.
-        totals["reaction_bottom"] = float(comm.allreduce(r_bot))
-        totals["reaction_top"] = float(comm.allreduce(r_top))
-        fb = comm.allreduce((np.where(reaction > 0, reaction, 0.0)[:, None] * normal).sum(axis=0))
-        ft = comm.allreduce((np.where(reaction < 0, reaction, 0.0)[:, None] * normal).sum(axis=0))
-        totals["force_bottom"] = np.asarray(fb, dtype=float)
-        totals["force_top"] = np.asarray(ft, dtype=float)
-        totals["contact_fraction_bottom"] = comm.allreduce(int((active == -1).sum())) / N
-        totals["contact_fraction_top"] = comm.allreduce(int((active == 1).sum())) / N
-    w.attrs("energy", totals)
-    # Per-rank table: owned vertices and the energies of owned elements.
-    local = np.array([comm.rank, ds.n_owned, vparts["strain"].sum(), vparts["bend"].sum(),
-                      float(contact.sum()), r_bot, r_top])
-    table = np.array(comm.allgather(local))
-    w.whole("ranks", table, {"columns": "rank, n_owned, strain, bend, contact, reaction_bottom, reaction_top"})
+    for name in ("strain", "bend", "substrate", "wall"):
+        w.slab(f"vertex/{name}", obs.vertex[name], lo, N, {"unit": "k a^2"})
+    if obs.confined:
+        reaction = obs.reaction
+        w.slab("vertex/active", obs.active, lo, N, {"values": "-1 bottom shell, 0 free, +1 top shell"})
+        w.slab("vertex/reaction", reaction, lo, N,
+               {"unit": "k a", "definition": "radial force of the shells on the vertex: > 0 from the bottom shell"})
+        w.slab("vertex/reaction_bottom", np.where(reaction > 0, reaction, 0.0), lo, N, {"unit": "k a"})
+        w.slab("vertex/reaction_top", np.where(reaction < 0, -reaction, 0.0), lo, N, {"unit": "k a"})
+        w.slab("vertex/reaction_vector", reaction[:, None] * obs.normal, lo, N,
+               {"unit": "k a", "definition": "force of the shells on the vertex: reaction times the radial unit vector"})
+    w.slab("vertex/gradient", obs.gradient, lo, N, {"columns": "dE/du, dE/dv, dE/dh"})
+    w.attrs("energy", obs.totals)
+    w.whole("ranks", obs.ranks, {"columns": ", ".join(RANK_COLUMNS), "units": ", ".join(RANK_UNITS)})
     hist = result.history if result is not None else np.zeros((0, 4))
     w.whole("history", hist, {"columns": "iteration, energy, gnorm, time"})
     w.close()
@@ -291,7 +272,7 @@ def write_result(path, scene, problem, q, result, extra_attrs=None, xdmf=True):
         except OSError as exc:  # the result itself is complete: say so, do not fail
             log.warning("could not write the XDMF sidecar %r (%s); the result %r is complete",
                         sidecar_name(path), exc.strerror, path)
-    return totals
+    return obs.totals
 
 
 def write_xdmf(path: str, n_vertices: int, n_triangles: int, xdmf_path: str | None = None):
@@ -312,7 +293,7 @@ def write_xdmf(path: str, n_vertices: int, n_triangles: int, xdmf_path: str | No
         f'<Attribute Name="{a}" Center="Node"><DataItem Dimensions="{n_vertices}" '
         f'Format="HDF" NumberType="Float" Precision="8">{name}:/{d}</DataItem></Attribute>'
         for a, d in (("deflection", "state/deflection"), ("strain", "vertex/strain"),
-                     ("bend", "vertex/bend"), ("contact", "vertex/contact")))
+                     ("bend", "vertex/bend"), ("substrate", "vertex/substrate")))
     text = f"""<?xml version="1.0" ?>
 <Xdmf Version="3.0"><Domain><Grid Name="sheet" GridType="Uniform">
 <Topology TopologyType="Triangle" NumberOfElements="{n_triangles}">

@@ -139,7 +139,7 @@ def stamp_sweep_plots(rows, outdir):
     ax[0].set_xlabel(r"$\delta/t$")
     ax[0].set_ylabel(r"energy / $U_{bare}$")
     ax[0].legend(fontsize=7)
-    ax[1].plot(x, [r["force_top"] for r in rows], "o-", label="reaction of the top shell")
+    ax[1].plot(x, [r["reaction_top"] for r in rows], "o-", label="reaction of the top shell")
     ax[1].plot(x, [r.get("force_virtual_work", math.nan) for r in rows], "x", ms=8,
                label=r"virtual work $-\frac{1}{2}\,dU/d\delta$")
     ax[1].set_xlabel(r"$\delta/t$")

@@ -101,9 +101,15 @@ class Problem:
         v.copy(self._work[name])
         return self._work[name]
 
-    @event("psEnergyGrad")
     def evaluate(self, q: PETSc.Vec, g: PETSc.Vec) -> float:
-        """Total energy at ``q``; its gradient (solver coordinates) into ``g``."""
+        """Total energy at ``q``; its gradient (solver coordinates) into ``g``: the solver's
+        evaluation, counted in ``n_evals``."""
+        self.n_evals += 1
+        return self._evaluate(q, g)
+
+    @event("psEnergyGrad")
+    def _evaluate(self, q: PETSc.Vec, g: PETSc.Vec) -> float:
+        """One evaluation, not counted (measurements after a solve use it too)."""
         ds = self.ds
         qv, gv = self._ghosted(q, "q"), self._ghosted(g, "g")
         ds.update_ghosts(qv)
@@ -132,7 +138,6 @@ class Problem:
             parts[i] = t.energy_gradient(qown, garr)
             i += 1
         total = ds.mpi.allreduce(parts)
-        self.n_evals += 1
         self.last_parts = {name: float(e) for name, e in zip(self.names, total)}
         if total[-1] > 0:
             return self._domain_error(garr)
@@ -163,7 +168,7 @@ class Problem:
 
         The gradient goes into ``g`` when given (one evaluation serves both).
         """
-        self.evaluate(q, g if g is not None else q.duplicate())
+        self._evaluate(q, g if g is not None else q.duplicate())
         parts = {name: 0.0 for name in ("strain", "bend", "substrate", "wall")}
         parts.update(self.last_parts)
         return parts

@@ -26,7 +26,7 @@ COLUMNS = ["index", "value", "epsilon", "chi", "epsilon_over_chi", "status", "it
            "L_method", "L_itft_over_W", "lambda_edge", "lambda_over_W", "lambda_itft_over_W", "m_edge",
            "U_strain", "U_bend", "U_substrate", "U_total", "U_strain_over_U_bare",
            "U_bend_plus_sub_over_U_bare", "U_total_over_U_bare", "strain_over_bend_plus_sub", "delta",
-           "delta_over_t", "thickness", "U_elastic", "U_elastic_over_U_bare", "force_top", "force_bottom",
+           "delta_over_t", "thickness", "U_elastic", "U_elastic_over_U_bare", "reaction_top", "reaction_bottom",
            "force_virtual_work", "contact_fraction_top", "contact_fraction_bottom", "L1", "L2", "L1_theory",
            "L2_scaling", "file"]
 DONE = ("converged", "stopped")
@@ -150,7 +150,7 @@ def summary_row(path, i, value):
         row.update(delta=p["delta"], delta_over_t=ts.get("delta_over_t", math.nan), thickness=p["thickness"],
                    U_elastic=en["strain"] + en["bend"],
                    U_elastic_over_U_bare=(en["strain"] + en["bend"]) / p["U_bare"],
-                   force_top=st["force_top"], force_bottom=st["force_bottom"],
+                   reaction_top=st["reaction_top"], reaction_bottom=st["reaction_bottom"],
                    contact_fraction_top=st["contact_fraction_top"],
                    contact_fraction_bottom=st["contact_fraction_bottom"], L1=st["L1"], L2=st["L2"],
                    L1_theory=ts.get("L1", math.nan), L2_scaling=ts.get("L2_scaling", math.nan))

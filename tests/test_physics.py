@@ -85,8 +85,8 @@ def test_stamp_bounds_exact_and_both_shells_touched(tmp_path):
     assert res.status == "converged"
     with h5py.File(path) as f:
         x = f["state/positions"][...]
-        react = f["vertex/contact"][...]
-        assert f["vertex/contact"].attrs["kind"] == "stamp_reaction"
+        react = f["vertex/reaction"][...]
+        assert f["vertex/reaction"].attrs["unit"] == "k a"
     rad = np.linalg.norm(x, axis=1)
     d = 0.15
     assert rad.min() >= 200 - d - 1e-9 and rad.max() <= 200 + d + 1e-9

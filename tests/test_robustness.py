@@ -90,7 +90,7 @@ def test_wide_gap_is_a_free_sheet(tmp_path):
     qa = sane(res, P, q)
     assert np.abs(qa[:, 2]).max() < W * W / R  # off both shells
     with h5py.File(path) as f:
-        assert np.all(f["vertex/contact"][...] == 0.0)
+        assert np.all(f["vertex/reaction"][...] == 0.0)
         assert f["energy"].attrs["reaction_top"] == 0.0 and f["energy"].attrs["reaction_bottom"] == 0.0
     assert res.energy < 1e-5 * P.scene.U_bare  # a free sheet: flat, stress-free
 
@@ -294,3 +294,23 @@ def test_log_view_shows_petsheet_stages_and_events(tmp_path):
     for name in ("petsheet: set-up", "petsheet: solve", "petsheet: output", "psEnergyGrad", "psGhostFwd",
                  "psGhostRev", "psSheet", "psDistribute", "psWrite"):
         assert name in r.stdout, name
+
+
+def test_checkpoints_are_not_solver_evaluations(tmp_path):
+    # A checkpoint measures its state (one evaluation) without counting it as the solver's.
+    counts = []
+    for every in (None, 7):
+        out = tmp_path / f"c{every}.h5"
+        extra = ["--set", f"output.checkpoint_every={every}"] if every else []
+        r = run_cli("run", "--set", "sheet.W=8", "-o", str(out), *extra)
+        assert r.returncode == 0, r.stderr[-2000:]
+        if every:
+            assert "checkpoint at iteration 7" in r.stderr
+        with h5py.File(out) as f:
+            counts.append((f.attrs["iterations"], f.attrs["function_evaluations"]))
+            ranks, cols = f["ranks"][...], f["ranks"].attrs["columns"].split(", ")
+            e = f["energy"].attrs
+            for name in ("strain", "bend", "substrate", "wall"):  # one quantity per column
+                assert ranks[:, cols.index(name)].sum() == pytest.approx(e[name], rel=1e-12, abs=1e-300)
+            assert np.array_equal(f["vertex/substrate"][...] > 0, f["state/deflection"][...] != 0)
+    assert counts[0] == counts[1]

@@ -31,7 +31,7 @@ def test_reactions_balance(tmp_path):
     # Reactions only where a vertex touches its shell, with the right sign.
     assert np.all(rb[act != -1] == 0) and np.all(rt[act != 1] == 0)
     assert np.all(rb[act == -1] > 0) and np.all(rt[act == 1] > 0)
-    assert e["reaction_top"] == pytest.approx(rt.sum()) and ranks[:, 6].sum() == pytest.approx(rt.sum())
+    assert e["reaction_top"] == pytest.approx(rt.sum()) and ranks[:, 7].sum() == pytest.approx(rt.sum())
 
 
 def test_virtual_work_matches_reaction(tmp_path):
@@ -45,7 +45,7 @@ def test_virtual_work_matches_reaction(tmp_path):
     with open(out / "summary.csv") as fh:
         rows = list(csv.DictReader(fh))
     mid = rows[1]
-    F_react, F_vw = float(mid["force_top"]), float(mid["force_virtual_work"])
+    F_react, F_vw = float(mid["reaction_top"]), float(mid["force_virtual_work"])
     assert F_react > 0
     assert F_vw == pytest.approx(F_react, rel=0.03)
     assert (out / "stamp_U_F.png").exists()

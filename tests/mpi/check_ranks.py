@@ -107,7 +107,7 @@ def check_solve(comm, outdir):
             hp, hs = fp["state/deflection"][...], fs["state/deflection"][...]
             assert np.abs(hp - hs).max() <= 1e-6 * np.abs(hs).max(), np.abs(hp - hs).max()
             ranks = fp["ranks"][...]
-            assert ranks.shape == (comm.size, 7) and ranks[:, 1].sum() == fp.attrs["n_vertices"]
+            assert ranks.shape == (comm.size, 8) and ranks[:, 1].sum() == fp.attrs["n_vertices"]
             assert abs(ranks[:, 2].sum() - fp["energy"].attrs["strain"]) <= 1e-12 * fp["energy"].attrs["strain"]
         for k in ("strain", "bend", "substrate", "total"):
             assert abs(totals[k] - totals1[k]) <= 1e-8 * abs(totals1["total"]), (k, totals[k], totals1[k])
