@@ -146,7 +146,7 @@ def detrend(r, dz):
     return dz - np.polyval(np.polyfit(t, dz, deg), t)
 
 
-def annuli(r, W, width=ANNULUS):
+def annuli(W, width=ANNULUS):
     """Edges of the annuli of the given width (units of W) covering [0, W]."""
     n = int(round(1.0 / width))
     return np.linspace(0.0, W, n + 1)
@@ -154,7 +154,7 @@ def annuli(r, W, width=ANNULUS):
 
 def wrinkle_profile(r, theta, dz, W, a=1.0, width=ANNULUS, min_amp=None):
     """Per annulus: centre radius, m, lambda, amplitude, zero-crossing count."""
-    edges = annuli(r, W, width)
+    edges = annuli(W, width)
     rows = []
     min_amp = 1e-3 * a if min_amp is None else min_amp
     for lo, hi in zip(edges[:-1], edges[1:]):
@@ -389,7 +389,7 @@ def stamp_zones(r, active, profile, W, frac=0.01):
     outermost run of gap-limited annuli (W if there is none), L2 that of the outermost
     run of wrinkled annuli (W if none).
     """
-    edges = annuli(r, W)
+    edges = annuli(W)
     zones, top, bot = [], [], []
     for j, (lo, hi) in enumerate(zip(edges[:-1], edges[1:])):
         sel = (r >= lo) & (r < hi)

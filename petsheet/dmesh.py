@@ -130,8 +130,6 @@ class DistributedSheet:
         nbr[a, np.arange(len(a)) - first] = b
         del a, b, first
         self.tri_neighbors = nbr
-        self.counts = {"bonds": len(self.bonds), "hinges": len(self.hinges),
-                       "triangles": len(self.triangles), "ghosts": len(ghosts)}
         # Keep only this rank's slices of the global sheet: what output and restarts need.
         self.X_owned = np.ascontiguousarray(sheet.X[lo:hi])
         T = len(sheet.triangles)
@@ -185,10 +183,6 @@ class DistributedSheet:
         """The whole (N, 3) array on ``root`` (None elsewhere); for tests and small sheets."""
         parts = self.mpi.gather(v.getArray(readonly=True).reshape(-1, 3).copy(), root=root)
         return np.concatenate(parts) if parts is not None else None
-
-    def allgather(self, v: PETSc.Vec) -> np.ndarray:
-        """The whole (N, 3) array on every rank; for tests and small sheets."""
-        return np.concatenate(self.mpi.allgather(v.getArray(readonly=True).reshape(-1, 3).copy()))
 
     def balance(self) -> float:
         """Max over mean of owned vertices per rank."""

@@ -23,7 +23,6 @@ from .log import get_logger
 
 log = get_logger(__name__)
 SCHEMA_VERSION = 2  # 2: vertex/substrate, vertex/wall, vertex/reaction (was vertex/contact); /ranks by quantity
-PARTS = ("strain", "bend", "substrate")
 
 
 def h5py_parallel() -> bool:

@@ -6,6 +6,8 @@ import os
 
 import numpy as np
 
+from . import theory as T
+
 
 def _plt():
     import matplotlib
@@ -55,8 +57,6 @@ def top_view(res, out, path):
 def stress_profiles(out, path):
     """Radial and hoop stress against r with the ITFT and bare-state curves (Fig. 2D-F)."""
     plt = _plt()
-    from .theory import bare_stress
-    from .theory import stress as itft_stress
 
     sp = out["stress_profile"]
     r = np.array(sp["r"])
@@ -67,10 +67,10 @@ def stress_profiles(out, path):
     rr = np.linspace(1e-3, 1, 400) * W
     p = dict(out["parameters"], W=W)
     if math.isfinite(out["R"]) and math.isfinite(p["chi"]):
-        srr, stt = itft_stress(rr, W, p["epsilon"], p["chi"])
+        srr, stt = T.stress(rr, W, p["epsilon"], p["chi"])
         ax.plot(rr / W, srr, "-", color="tab:blue", label=r"$\sigma_{rr}$ ITFT")
         ax.plot(rr / W, stt, "-", color="tab:red", label=r"$\sigma_{\theta\theta}$ ITFT")
-    brr, btt = bare_stress(rr, W)
+    brr, btt = T.bare_stress(rr, W)
     ax.plot(rr / W, brr, ":", color="tab:blue", lw=1, label=r"$\sigma_{rr}$ bare")
     ax.plot(rr / W, btt, ":", color="tab:red", lw=1, label=r"$\sigma_{\theta\theta}$ bare")
     ax.axhline(0, color="k", lw=0.5)
@@ -88,7 +88,7 @@ def analysis_plots(res, out, outdir, stem=None):
             stress_profiles(out, os.path.join(outdir, f"{stem}_stress.png"))]
 
 
-def sweep_plots(rows, outdir, W):
+def sweep_plots(rows, outdir):
     """L/W and lambda/W against epsilon/chi with ITFT lines (Fig. 2G); energies (Fig. 2H)."""
     plt = _plt()
     os.makedirs(outdir, exist_ok=True)
@@ -104,25 +104,30 @@ def sweep_plots(rows, outdir, W):
     ax[0].set_xscale("log")
     ax[0].set_xlabel(r"$\epsilon/\chi$")
     ax[0].set_ylabel("L / W")
-    ax[0].legend(fontsize=7)
+    ax[0].legend(fontsize=8)
     ax[1].plot(ec, get("lambda_over_W"), "s", label=r"$\lambda/W$ simulation")
     ax[1].plot(ec, get("lambda_itft_over_W"), "-", label=r"ITFT $2\pi(B/K_{eff})^{1/4}/W$")
     ax[1].set_xscale("log")
     ax[1].set_xlabel(r"$\epsilon/\chi$")
     ax[1].set_ylabel(r"$\lambda$ / W")
-    ax[1].legend(fontsize=7)
+    ax[1].legend(fontsize=8)
     p1 = _save(fig, os.path.join(outdir, "sweep_L_lambda.png"))
     fig, ax = plt.subplots(figsize=(5.6, 4.0), dpi=130)
     ax.plot(ec, get("U_bend_plus_sub_over_U_bare"), "o", color="tab:red", label=r"$(U_{bend}+U_{sub})/U_{bare}$")
     ax.plot(ec, get("U_strain_over_U_bare"), "o", color="tab:blue", label=r"$U_{strain}/U_{bare}$")
-    ax.plot(grid, 64 * np.sqrt(grid), "-", color="tab:red", lw=1, label=r"ITFT $64\sqrt{\epsilon/\chi}$")
-    ax.plot(grid, 256 * grid * (-np.log(grid)), "-", color="tab:blue", lw=1,
-            label=r"ITFT $256(\epsilon/\chi)\,|\log(\epsilon/\chi)|$")
+    # ITFT at each point (the appendix's expressions; in units of U_bare they depend on
+    # epsilon and chi only): bending + substrate with the core, strain with both terms.
+    th = [T.energies(rows[i]["epsilon"], rows[i]["chi"], 1.0, 1.0, 1.0) for i in o]
+    ub = T.U_bare(1.0, 1.0, 1.0)
+    ax.plot(ec, [t["U_bend_plus_sub"] / ub for t in th], "-", color="tab:red", lw=1,
+            label=r"ITFT $\frac{\pi}{6}\sqrt{\epsilon/\chi}\,[1-(L/W)^3]$")
+    ax.plot(ec, [t["U_strain"] / ub for t in th], "-", color="tab:blue", lw=1,
+            label=r"ITFT $U_{strain}$, both terms")
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel(r"$\epsilon/\chi$")
     ax.set_ylabel(r"energy / $U_{bare}$")
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=8)
     p2 = _save(fig, os.path.join(outdir, "sweep_energies.png"))
     return [p1, p2]
 
@@ -138,11 +143,11 @@ def stamp_sweep_plots(rows, outdir):
     ax[0].plot(x, [r["U_strain_over_U_bare"] for r in rows], "s--", ms=4, label=r"$U_{strain}/U_{bare}$")
     ax[0].set_xlabel(r"$\delta/t$")
     ax[0].set_ylabel(r"energy / $U_{bare}$")
-    ax[0].legend(fontsize=7)
+    ax[0].legend(fontsize=8)
     ax[1].plot(x, [r["reaction_top"] for r in rows], "o-", label="reaction of the top shell")
     ax[1].plot(x, [r.get("force_virtual_work", math.nan) for r in rows], "x", ms=8,
                label=r"virtual work $-\frac{1}{2}\,dU/d\delta$")
     ax[1].set_xlabel(r"$\delta/t$")
     ax[1].set_ylabel(r"stamping force F [$k a$]")
-    ax[1].legend(fontsize=7)
+    ax[1].legend(fontsize=8)
     return [_save(fig, os.path.join(outdir, "stamp_U_F.png"))]

@@ -40,7 +40,7 @@ CONFINEMENTS = ("none", "stamp", "penalty")
 NU_LATTICE = 1.0 / 3.0
 
 # key -> (type, description of the allowed range); the schema of a scene document.
-_SCHEMA: Dict[str, Dict[str, Any]] = {
+SCHEMA: Dict[str, Dict[str, Any]] = {
     "": {
         "name": (str, "a string"),
         "terms": (list, f"a list drawn from {list(TERMS)}"),
@@ -138,7 +138,6 @@ class Scene:
     solver: SolverSettings = field(default_factory=SolverSettings)
     output: str = "petsheet.h5"
     xdmf: bool = True
-    source: Dict[str, Any] = field(default_factory=dict, repr=False)
     file: Optional[str] = None  # the scene file it was read from (an input no output may overwrite)
     mesh_vertices: Optional[int] = None  # the mesh's vertex count (mesh scenes)
 
@@ -240,13 +239,13 @@ def _fail(msg: str):
 
 
 def _check_keys(table: dict, section: str):
-    allowed = _SCHEMA[section]
+    allowed = SCHEMA[section]
     for key, value in table.items():
         where = f"{section}.{key}" if section else key
         if key not in allowed:
             close = difflib.get_close_matches(key, list(allowed), n=1, cutoff=0.6)
             if not close:  # a key placed in the wrong table is a common slip
-                for sec, keys in _SCHEMA.items():
+                for sec, keys in SCHEMA.items():
                     if sec and key in keys:
                         close = [f"{sec}.{key}"]
             if close and "." not in close[0] and section:
@@ -342,7 +341,7 @@ def build_scene(doc: dict, base: Optional[str] = None) -> Scene:
     sheet, phys = doc.get("sheet", {}), doc.get("physics", {})
     solver_doc, out = doc.get("solver", {}), doc.get("output", {})
 
-    s = Scene(source=doc)
+    s = Scene()
     s.name = doc.get("name", "scene")
     terms = doc.get("terms", list(TERMS))
     for t in terms:
@@ -358,7 +357,7 @@ def build_scene(doc: dict, base: Optional[str] = None) -> Scene:
         _fail(f"'confinement' = {s.confinement!r} is invalid: must be one of {list(CONFINEMENTS)}")
 
     s.a = float(sheet.get("a", 1.0))
-    _positive("sheet.a", s.a, _SCHEMA["sheet"]["a"][1])
+    _positive("sheet.a", s.a, SCHEMA["sheet"]["a"][1])
     s.mesh = _resolve(sheet.get("mesh") or None, base)
     if s.mesh is not None:
         if "W" in sheet:
@@ -368,7 +367,7 @@ def build_scene(doc: dict, base: Optional[str] = None) -> Scene:
         s.W, s.mesh_vertices = mesh_extent(s.mesh)
     else:
         s.W = float(sheet.get("W", 40.0 * s.a))
-    _positive("sheet.W", s.W, _SCHEMA["sheet"]["W"][1])
+    _positive("sheet.W", s.W, SCHEMA["sheet"]["W"][1])
     if s.mesh is None and s.a > s.W:
         _fail(f"'sheet.a' = {s.a!r} is out of range: the lattice spacing must not exceed sheet.W = {s.W!r}")
     s.perturbation = float(sheet.get("perturbation", 0.0))
@@ -384,11 +383,11 @@ def build_scene(doc: dict, base: Optional[str] = None) -> Scene:
         if len(given) > 1:
             _fail(f"'physics' gives both {' and '.join(given)}: give one form only")
     s.k = float(phys.get("k", 1.0))
-    _positive("physics.k", s.k, _SCHEMA["physics"]["k"][1])
+    _positive("physics.k", s.k, SCHEMA["physics"]["k"][1])
     if "R" in phys:
         s.R = float(phys["R"])
         if not (s.R > 0):
-            _fail(f"'physics.R' = {s.R!r} is out of range: must be {_SCHEMA['physics']['R'][1]}")
+            _fail(f"'physics.R' = {s.R!r} is out of range: must be {SCHEMA['physics']['R'][1]}")
     elif "W_over_R" in phys:
         wr = float(phys["W_over_R"])
         if not (0 <= wr < 1):
@@ -399,18 +398,18 @@ def build_scene(doc: dict, base: Optional[str] = None) -> Scene:
     Y = 2.0 * s.k / math.sqrt(3.0)
     if "epsilon" in phys:
         eps = float(phys["epsilon"])
-        _positive("physics.epsilon", eps, _SCHEMA["physics"]["epsilon"][1])
+        _positive("physics.epsilon", eps, SCHEMA["physics"]["epsilon"][1])
         if s.flat:
             _fail("'physics.epsilon' needs a finite R: give kappa for a flat substrate")
         B = eps * Y * s.W**4 / s.R**2
         s.kappa = 2.0 * B / math.sqrt(3.0)
     else:
         s.kappa = float(phys.get("kappa", 0.0))
-        _positive("physics.kappa", s.kappa, _SCHEMA["physics"]["kappa"][1], allow_zero=True)
+        _positive("physics.kappa", s.kappa, SCHEMA["physics"]["kappa"][1], allow_zero=True)
     if "chi" in phys or "chi_inv" in phys:
         key = "chi" if "chi" in phys else "chi_inv"
         val = float(phys[key])
-        _positive(f"physics.{key}", val, _SCHEMA["physics"][key][1])
+        _positive(f"physics.{key}", val, SCHEMA["physics"][key][1])
         if s.flat:
             _fail(f"'physics.{key}' needs a finite R: give K for a flat substrate")
         chi = val if key == "chi" else 1.0 / val
@@ -418,13 +417,13 @@ def build_scene(doc: dict, base: Optional[str] = None) -> Scene:
         s.K = math.sqrt(3.0) * s.a**2 * K_sub / 2.0
     else:
         s.K = float(phys.get("K", 0.0))
-        _positive("physics.K", s.K, _SCHEMA["physics"]["K"][1], allow_zero=True)
+        _positive("physics.K", s.K, SCHEMA["physics"]["K"][1], allow_zero=True)
     if "delta" in phys:
         s.delta = float(phys["delta"])
-        _positive("physics.delta", s.delta, _SCHEMA["physics"]["delta"][1])
+        _positive("physics.delta", s.delta, SCHEMA["physics"]["delta"][1])
     if "K_w" in phys:
         s.K_w = float(phys["K_w"])
-        _positive("physics.K_w", s.K_w, _SCHEMA["physics"]["K_w"][1])
+        _positive("physics.K_w", s.K_w, SCHEMA["physics"]["K_w"][1])
     if s.confinement in ("stamp", "penalty") and s.delta is None:
         _fail(f"'physics.delta' is required for confinement = '{s.confinement}' (must be > 0)")
     if s.delta is not None and not s.flat and s.delta >= s.R:
@@ -443,7 +442,7 @@ def build_scene(doc: dict, base: Optional[str] = None) -> Scene:
     for key, value in solver_doc.items():
         setattr(st, key, dict(value) if key == "options" else value)
     for key in ("gatol", "grtol", "gttol", "paper_gtol", "monitor_seconds"):
-        _positive(f"solver.{key}", float(getattr(st, key)), _SCHEMA["solver"][key][1], allow_zero=True)
+        _positive(f"solver.{key}", float(getattr(st, key)), SCHEMA["solver"][key][1], allow_zero=True)
     for key in ("max_it", "max_funcs", "history", "monitor_every"):
         if getattr(st, key) < 1:
             _fail(f"'solver.{key}' = {getattr(st, key)!r} is out of range: must be >= 1")

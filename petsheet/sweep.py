@@ -36,9 +36,9 @@ def param_key(name: str) -> str:
     """``kappa`` -> ``physics.kappa``; dotted names pass through."""
     if "." in name:
         return name
-    from .scene import _SCHEMA
+    from .scene import SCHEMA
 
-    for sec, keys in _SCHEMA.items():
+    for sec, keys in SCHEMA.items():
         if sec and name in keys:
             return f"{sec}.{name}"
     raise PetsheetError(f"sweep: unknown parameter {name!r}")
@@ -245,7 +245,7 @@ def run_sweep(scene_path, param, values, outdir, continuation=False, overrides=(
         root_call(mpi, write_summary, rows, outdir, key)
         previous = path
     if plots:
-        root_call(mpi, _plots, rows, outdir, scenes[-1].W)
+        root_call(mpi, _plots, rows, outdir)
     return rows
 
 
@@ -256,13 +256,13 @@ def _make_outdir(outdir):
         raise PetsheetError(f"sweep: cannot create the directory {outdir!r}: {exc.strerror}") from None
 
 
-def _plots(rows, outdir, W):
+def _plots(rows, outdir):
     """The sweep's figures (rank 0)."""
     from .plots import stamp_sweep_plots, sweep_plots
 
     figs = []
     if any(math.isfinite(r["epsilon_over_chi"]) for r in rows):
-        figs += sweep_plots(rows, outdir, W)
+        figs += sweep_plots(rows, outdir)
     if any("delta" in r for r in rows):
         figs += stamp_sweep_plots(rows, outdir)
     for p in figs:

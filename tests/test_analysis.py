@@ -17,7 +17,7 @@ def synthetic(W=60.0, noise=0.02, seed=0):
     X = lat.X
     r = np.hypot(*X.T)
     th = np.arctan2(X[:, 1], X[:, 0])
-    edges = A.annuli(r, W)
+    edges = A.annuli(W)
     k = np.clip(np.digitize(r, edges) - 1, 0, len(edges) - 2)
     m_true = np.where(edges[k] >= 0.3 * W, 8 + 2 * k, 0)  # m varies by annulus
     f = 0.4 * (m_true > 0)

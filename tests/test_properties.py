@@ -7,9 +7,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from petsheet.errors import PetsheetError
-from petsheet.scene import _SCHEMA, dumps_toml, parse_scene
+from petsheet.scene import SCHEMA, dumps_toml, parse_scene
 
-keys = {sec: list(v) for sec, v in _SCHEMA.items()}
+keys = {sec: list(v) for sec, v in SCHEMA.items()}
 scalars = st.one_of(st.integers(-10, 10**6), st.floats(allow_nan=True, allow_infinity=True, width=64),
                     st.text(max_size=8), st.booleans(), st.lists(st.integers(), max_size=3))
 names = st.one_of(st.sampled_from(sum(keys.values(), [])), st.text(min_size=1, max_size=10))
