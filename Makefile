@@ -55,4 +55,4 @@ mutate: setup
 	$(PY) tools/mutate.py --doc docs/robustness.md
 
 clean:
-	rm -rf $(VENV) .stamp-apt build *.egg-info petsheet/*.so
+	rm -rf $(VENV) .stamp-apt build *.egg-info petsheet/energy/*.so

@@ -4,8 +4,8 @@ from setuptools import Extension, setup
 setup(
     ext_modules=[
         Extension(
-            "petsheet._ckernel",
-            sources=["petsheet/_ckernel.c"],
+            "petsheet.energy._ckernel",
+            sources=["petsheet/energy/_ckernel.c"],
             extra_compile_args=["-O3", "-std=c99", "-fno-math-errno"],
         )
     ]

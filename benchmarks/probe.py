@@ -15,10 +15,10 @@ def eval_probe(W, reps):
     from mpi4py import MPI
     from petsc4py import PETSc
 
-    from petsheet.dmesh import DistributedSheet
-    from petsheet.problem import Problem
-    from petsheet.scene import parse_scene
-    from petsheet.sheet import build_lattice
+    from petsheet.discretize.dmesh import DistributedSheet
+    from petsheet.solve.problem import Problem
+    from petsheet.model.scene import parse_scene
+    from petsheet.model.sheet import build_lattice
 
     comm = MPI.COMM_WORLD
     s = parse_scene(f"[sheet]\nW = {W}\nperturbation = 0.1\n[physics]\nW_over_R = 0.1\n"
@@ -87,15 +87,15 @@ def solve_probe(argv):
 
     from petsheet.app import solve_scene
     from petsheet.log import setup_logging
-    from petsheet.scene import load_scene
+    from petsheet.model.scene import load_scene
 
     comm = MPI.COMM_WORLD
     rss_imported = _rss()  # the process with Python, numpy, MPI and PETSc, before any data
     setup_logging(30, rank=comm.rank)
     sets = [argv[i + 1] for i, a in enumerate(argv) if a == "--set"]
     scene = load_scene(argv[0], sets)
-    import petsheet.minimizer as mm
-    import petsheet.problem as pm
+    import petsheet.solve.minimizer as mm
+    import petsheet.solve.problem as pm
 
     timer = {"objective": 0.0, "monitor": 0.0}
 

@@ -59,10 +59,10 @@ def bench_kernel(sizes, reps_c=10, reps_np=2, rounds=3):
     """
     from petsc4py import PETSc
 
-    from petsheet.dmesh import DistributedSheet
-    from petsheet.problem import Problem
-    from petsheet.scene import parse_scene
-    from petsheet.sheet import build_lattice
+    from petsheet.discretize.dmesh import DistributedSheet
+    from petsheet.solve.problem import Problem
+    from petsheet.model.scene import parse_scene
+    from petsheet.model.sheet import build_lattice
 
     cases = []
     for W in sizes:

@@ -25,10 +25,10 @@ def main():
     from scipy.optimize import minimize
 
     from petsheet.app import build_sheet
-    from petsheet.dmesh import DistributedSheet
+    from petsheet.discretize.dmesh import DistributedSheet
     from petsheet.log import setup_logging
-    from petsheet.problem import Problem
-    from petsheet.scene import load_scene
+    from petsheet.solve.problem import Problem
+    from petsheet.model.scene import load_scene
 
     setup_logging(30, rank=0)
     s = load_scene(scene_path, sets)

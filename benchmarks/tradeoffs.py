@@ -43,7 +43,7 @@ def solve(scene_path, out, sets, petsc=()):
     if petsc:
         args += ["--"] + list(petsc)
     d = run_json(args, np_=2)
-    from petsheet.analysis import analyze, load
+    from petsheet.post.analysis import analyze, load
 
     a = analyze(load(out))
     e = a["energies"]

@@ -16,7 +16,7 @@ log = get_logger(__name__)
 
 def build_sheet(scene):
     """The scene's sheet: the lattice, or the meshio file it names."""
-    from .sheet import build_lattice, read_mesh
+    from .model.sheet import build_lattice, read_mesh
 
     if scene.mesh:
         sheet = read_mesh(scene.mesh)
@@ -59,7 +59,7 @@ def resolution_warning(scene):
 
 def vertex_count(scene) -> int:
     """The scene's vertex count, without building the sheet."""
-    from .sheet import count_lattice_vertices
+    from .model.sheet import count_lattice_vertices
 
     return scene.mesh_vertices if scene.mesh else count_lattice_vertices(scene.W, scene.a)
 
@@ -79,7 +79,7 @@ def solver_bytes_per_vertex(ttype: str, history: int, n_vertices: int) -> float:
 
     Nelder-Mead keeps a simplex of 3N + 1 points of 3N coordinates: quadratic in N.
     """
-    from .minimizer import QUASI_NEWTON
+    from .solve.minimizer import QUASI_NEWTON
 
     if ttype in QUASI_NEWTON:
         extra = 0 if ttype in ("lmvm", "blmvm") else _BQNLS_EXTRA
@@ -150,12 +150,12 @@ def solve_scene(scene, comm=None, output=None, restart=None, backend="auto", wri
 
     import numpy as np
 
-    from .dmesh import DistributedSheet
+    from .discretize.dmesh import DistributedSheet
     from .errors import root_call
-    from .minimizer import Minimizer, Result, resolve_tao_type
-    from .observables import observe
-    from .output import check_writable, read_state, write_result
-    from .problem import Problem
+    from .solve.minimizer import Minimizer, Result, resolve_tao_type
+    from .solve.observables import observe
+    from .io.output import check_writable, read_state, write_result
+    from .solve.problem import Problem
     from .profiling import event, stage
 
     comm = comm if comm is not None else PETSc.COMM_WORLD
@@ -195,7 +195,7 @@ def solve_scene(scene, comm=None, output=None, restart=None, backend="auto", wri
     try:
         minimizer = Minimizer(problem, scene.solver, checkpoint=checkpoint if write else None)
     except PETSc.Error as exc:
-        from .minimizer import petsc_message
+        from .solve.minimizer import petsc_message
 
         raise PetsheetError(f"bad solver settings or PETSc options: {petsc_message(exc)}") from None
     t_solve = time.perf_counter()

@@ -116,7 +116,7 @@ def parse_args(argv):
 
 
 def _load(args):
-    from .scene import default_scene_text, load_scene, parse_scene
+    from .model.scene import default_scene_text, load_scene, parse_scene
 
     if args.target:
         return load_scene(args.target, args.set)
@@ -171,7 +171,7 @@ def main(argv=None) -> int:
 
 def _dispatch(args, comm) -> int:
     if args.command == "export":
-        from .export import export
+        from .io.export import export
 
         if not args.target:
             raise PetsheetError("export needs a result file: petsheet export OUT.h5 [-o mesh.vtu]")
@@ -192,7 +192,7 @@ def _dispatch(args, comm) -> int:
     scene = _load(args)
     if args.command == "info":
         from .app import describe, memory_line, resolution_warning, vertex_count
-        from .minimizer import resolve_tao_type
+        from .solve.minimizer import resolve_tao_type
 
         ttype, _ = resolve_tao_type(scene.solver, scene.confinement == "stamp")
         if comm.rank == 0:
@@ -234,7 +234,7 @@ def _analyze(args, comm) -> int:
 
 def _analyze_on_root(args):
     """Analyse, plot and print first, then store ``/analysis``: nothing shown is lost to a failed write."""
-    from .analysis import analyze, load, store_analysis, table, to_json
+    from .post.analysis import analyze, load, store_analysis, table, to_json
     from .log import get_logger
 
     if args.plots and os.path.exists(args.plots) and not os.path.isdir(args.plots):
@@ -242,7 +242,7 @@ def _analyze_on_root(args):
     res = load(args.target)
     out = analyze(res)
     if args.plots:
-        from .plots import analysis_plots
+        from .post.plots import analysis_plots
 
         try:
             out["plots"] = analysis_plots(res, out, args.plots)

@@ -36,7 +36,7 @@ def param_key(name: str) -> str:
     """``kappa`` -> ``physics.kappa``; dotted names pass through."""
     if "." in name:
         return name
-    from .scene import SCHEMA
+    from .model.scene import SCHEMA
 
     for sec, keys in SCHEMA.items():
         if sec and name in keys:
@@ -63,7 +63,7 @@ def scene_difference(recorded: str, scene) -> str | None:
         The ``scene`` attribute of the point file (TOML).
     scene : Scene
     """
-    from .scene import tomllib
+    from .model.scene import tomllib
 
     def flat(doc):
         out = {}
@@ -93,8 +93,8 @@ def point_status(path, scene):
     """
     import h5py
 
-    from .analysis import load
-    from .output import check_schema
+    from .post.analysis import load
+    from .io.output import check_schema
 
     if not os.path.exists(path):
         return None
@@ -121,7 +121,7 @@ def point_status(path, scene):
 
 def summary_row(path, i, value):
     """One summary row from a result file (its analysis)."""
-    from .analysis import analyze, load
+    from .post.analysis import analyze, load
 
     res = load(path)
     out = analyze(res)
@@ -214,7 +214,7 @@ def run_sweep(scene_path, param, values, outdir, continuation=False, overrides=(
     from petsc4py import PETSc
 
     from .app import solve_scene
-    from .scene import default_scene_text, load_scene, parse_scene
+    from .model.scene import default_scene_text, load_scene, parse_scene
 
     comm = comm if comm is not None else PETSc.COMM_WORLD
     mpi = comm.tompi4py()
@@ -258,7 +258,7 @@ def _make_outdir(outdir):
 
 def _plots(rows, outdir):
     """The sweep's figures (rank 0)."""
-    from .plots import stamp_sweep_plots, sweep_plots
+    from .post.plots import stamp_sweep_plots, sweep_plots
 
     figs = []
     if any(math.isfinite(r["epsilon_over_chi"]) for r in rows):

@@ -41,7 +41,7 @@ gatol = 1e-7
 
 
 def scene_from(text, **over):
-    from petsheet.scene import parse_scene
+    from petsheet.model.scene import parse_scene
 
     return parse_scene(text, [f"{k}={v}" for k, v in over.items()])
 

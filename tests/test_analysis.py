@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from conftest import BARE, run_cli, solve
-from petsheet import analysis as A
-from petsheet import theory as T
-from petsheet.sheet import build_lattice
+from petsheet.post import analysis as A
+from petsheet.post import theory as T
+from petsheet.model.sheet import build_lattice
 
 
 def synthetic(W=60.0, noise=0.02, seed=0):

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from petsheet.chart import Chart
+from petsheet.discretize.chart import Chart
 
 
 @pytest.mark.parametrize("compiled", [False, True])

@@ -38,7 +38,7 @@ paths = st.one_of(st.sampled_from(TARGETS), st.text(alphabet="ab./_-", max_size=
 
 
 def _tao_types():
-    from petsheet.minimizer import TAO_TYPES
+    from petsheet.solve.minimizer import TAO_TYPES
 
     return TAO_TYPES + ["nonsense"]
 

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from petsc4py import PETSc
 
-from petsheet.dmesh import DistributedSheet
-from petsheet.problem import Problem
-from petsheet.scene import parse_scene
-from petsheet.sheet import build_lattice
+from petsheet.discretize.dmesh import DistributedSheet
+from petsheet.solve.problem import Problem
+from petsheet.model.scene import parse_scene
+from petsheet.model.sheet import build_lattice
 
 CURVED = """
 terms = {terms}
@@ -208,9 +208,9 @@ def test_import_configures_nothing():
     import subprocess
     import sys
 
-    code = ("import sys, logging, petsheet.log, petsheet.scene, petsheet.sheet\n"
+    code = ("import sys, logging, petsheet.log, petsheet.model.scene, petsheet.model.sheet\n"
             "assert 'mpi4py.MPI' not in sys.modules, 'MPI initialised at import'\n"
-            "import petsheet.app, petsheet.minimizer, petsheet.sweep\n"
+            "import petsheet.app, petsheet.solve.minimizer, petsheet.sweep\n"
             "h = logging.getLogger('petsheet').handlers\n"
             "assert [type(x).__name__ for x in h] == ['NullHandler'], h\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)

@@ -23,10 +23,10 @@ import pytest
 from petsc4py import PETSc
 
 from lattice_reference import brute_force_lattice
-from petsheet.dmesh import DistributedSheet
-from petsheet.problem import Problem
-from petsheet.scene import parse_scene
-from petsheet.sheet import build_lattice
+from petsheet.discretize.dmesh import DistributedSheet
+from petsheet.solve.problem import Problem
+from petsheet.model.scene import parse_scene
+from petsheet.model.sheet import build_lattice
 
 W, R = 9.5, 95.0
 SCENE = """

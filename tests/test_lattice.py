@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from petsheet.sheet import build_lattice, check_orientation, from_triangles, lattice_vertices
+from petsheet.model.sheet import build_lattice, check_orientation, from_triangles, lattice_vertices
 from petsheet.errors import PetsheetError
 from lattice_reference import brute_force_lattice
 
@@ -70,7 +70,7 @@ def test_meshio_import(tmp_path):
     X3 = np.column_stack([lat.X * 1.5, np.zeros(lat.n_vertices)])
     path = str(tmp_path / "sheet.vtu")
     meshio.write(path, meshio.Mesh(X3, [("triangle", lat.triangles)]))
-    from petsheet.sheet import read_mesh
+    from petsheet.model.sheet import read_mesh
 
     s = read_mesh(path)
     assert s.n_vertices == lat.n_vertices

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from conftest import ROOT, run_cmd
-from petsheet.dmesh import ownership_ranges
-from petsheet.sheet import build_lattice
+from petsheet.discretize.dmesh import ownership_ranges
+from petsheet.model.sheet import build_lattice
 
 
 @pytest.mark.parametrize("nprocs", [2, 3])
@@ -33,7 +33,7 @@ def test_failure_on_one_rank_ends_all(tmp_path):
     script.write_text(
         "import sys\nsys.argv = ['petsheet', '-o', sys.argv[1]]\n"
         "from mpi4py import MPI\n"
-        "import petsheet.problem as p\n"
+        "import petsheet.solve.problem as p\n"
         "orig = p.Problem.evaluate\n"
         "def bad(self, q, g):\n"
         "    if MPI.COMM_WORLD.rank == 1 and self.n_evals == 5:\n"

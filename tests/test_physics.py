@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from conftest import BARE, STAMP, run_cli, solve
-from petsheet.sheet import build_lattice
+from petsheet.model.sheet import build_lattice
 
 
 @pytest.fixture(scope="module")
@@ -53,7 +53,7 @@ def test_bare_stress_profiles(bare):
     # Interior stresses of the solved bare state: sigma_rr = Y (W^2 - r^2)/(16 R^2) and
     # sigma_tt = Y (W^2 - 3 r^2)/(16 R^2), over 1 + chi.  The free edge's softening
     # (deficit d, above) shifts them by O(d) of the scale Y W^2/(16 R^2).
-    from petsheet import analysis as A
+    from petsheet.post import analysis as A
 
     P, q = bare[50]
     W, R = 50.0, 500.0

@@ -7,7 +7,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from petsheet.errors import PetsheetError
-from petsheet.scene import SCHEMA, dumps_toml, parse_scene
+from petsheet.model.scene import SCHEMA, dumps_toml, parse_scene
 
 keys = {sec: list(v) for sec, v in SCHEMA.items()}
 scalars = st.one_of(st.integers(-10, 10**6), st.floats(allow_nan=True, allow_infinity=True, width=64),

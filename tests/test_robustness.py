@@ -40,7 +40,7 @@ def winkler(W, WR, eps, chi_inv, extra=""):
 def test_high_bendability_stable_and_warns():
     # epsilon = 1e-8 at chi^-1 = 78: lambda/a ~ 0.6, unresolvable; stays stable and warns.
     from petsheet.app import resolution_warning
-    from petsheet.scene import parse_scene
+    from petsheet.model.scene import parse_scene
 
     text = winkler(20, 0.1, 1e-8, 78)
     assert "cannot resolve" in resolution_warning(parse_scene(text))
@@ -103,7 +103,7 @@ def test_strong_curvature_converges():
 
 
 def test_stiff_sheet_stays_unwrinkled():
-    from petsheet import analysis as A
+    from petsheet.post import analysis as A
 
     res, P, q, _ = solve(winkler(20, 0.1, 1.0, 78))
     qa = sane(res, P, q)
@@ -128,9 +128,9 @@ def test_domain_errors_back_off_instead_of_poisoning():
     from petsc4py import PETSc
 
     from petsheet.app import build_sheet
-    from petsheet.dmesh import DistributedSheet
-    from petsheet.minimizer import Minimizer
-    from petsheet.problem import Problem
+    from petsheet.discretize.dmesh import DistributedSheet
+    from petsheet.solve.minimizer import Minimizer
+    from petsheet.solve.problem import Problem
     from conftest import scene_from
 
     s = scene_from('terms = ["strain", "bend"]\n[sheet]\nW = 8\n[physics]\nR = inf\nkappa = 0.01\n'
@@ -231,7 +231,7 @@ def test_divergence_keeps_last_finite_state(tmp_path):
         "import sys, math, petsc4py\n"
         "petsc4py.init([sys.argv[0], '-tao_type', 'lmvm', '-tao_ls_type', 'unit'])\n"
         "sys.argv = ['petsheet', '-o', sys.argv[1]]\n"
-        "import petsheet.problem as p\n"
+        "import petsheet.solve.problem as p\n"
         "orig = p.Problem.evaluate\n"
         "def bad(self, q, g):\n"
         "    E = orig(self, q, g)\n"

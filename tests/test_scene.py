@@ -5,7 +5,7 @@ import pytest
 
 from conftest import run_cli
 from petsheet.errors import PetsheetError
-from petsheet.scene import default_scene_text, parse_scene
+from petsheet.model.scene import default_scene_text, parse_scene
 
 
 def test_groups_round_trip():
@@ -118,7 +118,7 @@ def test_cli_unwritable_output_reported_before_solving(tmp_path):
 
 
 def test_lmvm_scaling_by_tolerance():
-    from petsheet.minimizer import lmvm_scale_type
+    from petsheet.solve.minimizer import lmvm_scale_type
 
     assert lmvm_scale_type(parse_scene("[solver]\ngatol = 1e-6\n").solver) == "diagonal"
     assert lmvm_scale_type(parse_scene("[solver]\ngatol = 1e-9\n").solver) == "scalar"

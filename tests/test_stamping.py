@@ -9,7 +9,7 @@ import pytest
 from conftest import STAMP as STAMP_R, run_cli, solve
 
 STAMP = STAMP_R.replace("R = {R}", "R = 200.0")
-from petsheet import analysis as A
+from petsheet.post import analysis as A
 
 
 
@@ -73,7 +73,7 @@ def test_pinched_gap_reaction_changes_sign_near_W_over_sqrt2(tmp_path):
 
 
 def test_zone_finder_synthetic():
-    from petsheet.sheet import build_lattice
+    from petsheet.model.sheet import build_lattice
 
     W, L1, L2 = 60.0, 0.72, 0.4
     lat = build_lattice(W)

@@ -128,14 +128,14 @@ def test_unbounded_scenes_take_any_working_type(tmp_path, confinement, ttype):
 
 
 def _tao_types():
-    from petsheet.minimizer import TAO_TYPES
+    from petsheet.solve.minimizer import TAO_TYPES
 
     return TAO_TYPES
 
 
 @pytest.mark.parametrize("ttype", _tao_types())
 def test_every_tao_type_runs_or_is_refused_in_one_line(tmp_path, ttype):
-    from petsheet.minimizer import REFUSED
+    from petsheet.solve.minimizer import REFUSED
 
     out = tmp_path / "t.h5"
     r = run_cli("--set", "sheet.W=5", "--set", "solver.max_it=40", "-o", str(out), "-tao_type", ttype,
@@ -158,7 +158,7 @@ def test_a_tao_type_in_the_options_table_is_checked_too(tmp_path):
 
 
 def test_not_a_tao_type_suggests_only_types_that_run(tmp_path):
-    from petsheet.minimizer import REFUSED, WORKING
+    from petsheet.solve.minimizer import REFUSED, WORKING
 
     line = refused(run_cli("--set", "sheet.W=5", "-tao_type", "nonsense", "-o", str(tmp_path / "x.h5")),
                    "not a TAO type")
@@ -222,7 +222,7 @@ def test_a_failed_rename_keeps_the_finished_file(tmp_path):
     from mpi4py import MPI
 
     from petsheet.errors import PetsheetError
-    from petsheet.output import Writer
+    from petsheet.io.output import Writer
 
     target = tmp_path / "r.h5"
     w = Writer(str(target), MPI.COMM_SELF)
@@ -250,7 +250,7 @@ def test_an_unwritable_sidecar_is_reported_before_solving(tmp_path):
 
 
 def test_a_sidecar_that_fails_at_the_end_keeps_the_result(tmp_path, monkeypatch):
-    from petsheet import output
+    from petsheet.io import output
 
     def no_sidecar(*a, **k):
         raise PermissionError(13, "Permission denied")
@@ -267,7 +267,7 @@ def test_a_sidecar_that_fails_at_the_end_keeps_the_result(tmp_path, monkeypatch)
 def _mesh(tmp_path, W=6.0):
     import meshio
 
-    from petsheet.sheet import build_lattice
+    from petsheet.model.sheet import build_lattice
 
     s = build_lattice(W, 1.0)
     path = tmp_path / "sheet.vtu"
@@ -304,7 +304,7 @@ def test_an_unreadable_mesh_is_one_line(tmp_path):
 
 # ----------------------------------------------------------------------------- 9: memory
 def test_info_counts_vertices_analytically():
-    from petsheet.sheet import count_lattice_vertices, lattice_vertices
+    from petsheet.model.sheet import count_lattice_vertices, lattice_vertices
 
     for W, a in [(0.5, 0.5), (1.0, 1.0), (7.3, 1.0), (12.0, 0.7), (40.0, 1.0), (25.0, 2.0 / 3.0)]:
         assert count_lattice_vertices(W, a) == len(lattice_vertices(W, a)[1])

@@ -25,26 +25,26 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 # (name, file, old, new): `old` must occur exactly once in `file`.
 FAULTS = [
-    ("kappa x 2", "petsheet/problem.py", "mod.Bend(scene.kappa,", "mod.Bend(2 * scene.kappa,"),
-    ("K x 2", "petsheet/problem.py", "mod.Substrate(scene.K)", "mod.Substrate(2 * scene.K)"),
-    ("k x 2", "petsheet/problem.py", "mod.Strain(scene.k,", "mod.Strain(2 * scene.k,"),
-    ("one boundary triangle dropped", "petsheet/sheet.py",
+    ("kappa x 2", "petsheet/solve/problem.py", "mod.Bend(scene.kappa,", "mod.Bend(2 * scene.kappa,"),
+    ("K x 2", "petsheet/solve/problem.py", "mod.Substrate(scene.K)", "mod.Substrate(2 * scene.K)"),
+    ("k x 2", "petsheet/solve/problem.py", "mod.Strain(scene.k,", "mod.Strain(2 * scene.k,"),
+    ("one boundary triangle dropped", "petsheet/model/sheet.py",
      "    has_dn = (up >= 0) & (upleft >= 0)\n",
      "    has_dn = (up >= 0) & (upleft >= 0)\n    has_dn[np.flatnonzero(has_dn)[-1]] = False\n"),
-    ("stamp bounds swapped", "petsheet/problem.py",
+    ("stamp bounds swapped", "petsheet/solve/problem.py",
      "la[:, 2], ua[:, 2] = -self.scene.delta, self.scene.delta",
      "la[:, 2], ua[:, 2] = self.scene.delta, -self.scene.delta"),
-    ("chart Jacobian transposed (C pull-back computes J g, not J^T g)", "petsheet/_ckernel.c",
+    ("chart Jacobian transposed (C pull-back computes J g, not J^T g)", "petsheet/energy/_ckernel.c",
      "        gi[0] = f * (gi[0] - nis * u);\n        gi[1] = f * (gi[1] - nis * v);\n        gi[2] = ng + K * h;\n",
      "        const double gu = gi[0], gv = gi[1], gh = gi[2], w = f * (u * gu + v * gv) * is * is;\n"
      "        gi[0] = f * gu - w * u + u * is * gh;\n        gi[1] = f * gv - w * v + v * is * gh;\n"
      "        gi[2] = -w * R + R * is * gh + K * h;\n"),
-    ("TAO capped at 2 iterations", "petsheet/minimizer.py",
+    ("TAO capped at 2 iterations", "petsheet/solve/minimizer.py",
      'default("tao_max_it", settings.max_it)', 'opts.setValue("tao_max_it", 2)'),
-    ("one bond owned by two ranks", "petsheet/dmesh.py",
+    ("one bond owned by two ranks", "petsheet/discretize/dmesh.py",
      "        gbonds = sheet.bonds[own_b]\n",
      "        own_b[0] = True\n        gbonds = sheet.bonds[own_b]\n"),
-    ("Winkler sign of h flipped (C pull-back)", "petsheet/_ckernel.c",
+    ("Winkler sign of h flipped (C pull-back)", "petsheet/energy/_ckernel.c",
      "        gi[2] = ng + K * h;\n", "        gi[2] = ng - K * h;\n"),
 ]
 

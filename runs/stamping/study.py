@@ -54,7 +54,7 @@ def petsheet(*args, np_=int(os.environ.get("PETSHEET_NP", "2"))):
 
 def analyze(path):
     sys.path.insert(0, ROOT)
-    from petsheet.analysis import analyze as an, load
+    from petsheet.post.analysis import analyze as an, load
 
     return an(load(path))
 

@@ -98,8 +98,8 @@ def plots(series):
 
 
 def figures_of(outdir, series):
-    from petsheet.analysis import analyze, load
-    from petsheet.plots import analysis_plots
+    from petsheet.post.analysis import analyze, load
+    from petsheet.post.plots import analysis_plots
 
     made = []
     for name, rows in series.items():

@@ -25,17 +25,17 @@ SCENES = {
 def check_evaluation(comm):
     from petsc4py import PETSc
 
-    from petsheet.dmesh import DistributedSheet
-    from petsheet.problem import Problem
-    from petsheet.scene import parse_scene
-    from petsheet.sheet import build_lattice
+    from petsheet.discretize.dmesh import DistributedSheet
+    from petsheet.solve.problem import Problem
+    from petsheet.model.scene import parse_scene
+    from petsheet.model.sheet import build_lattice
 
     for name, text in SCENES.items():
         for backend in ("numpy", "c"):
             s = parse_scene(text)
             sheet = build_lattice(s.W)
             rng = np.random.default_rng(7)  # the same state on every rank, in global order
-            from petsheet.chart import Chart
+            from petsheet.discretize.chart import Chart
 
             qfull = Chart(s.R).project_plane(sheet.X) + rng.normal(scale=0.1, size=(sheet.n_vertices, 3))
             if s.confinement == "stamp":
@@ -68,8 +68,8 @@ def check_evaluation(comm):
 def check_balance(comm):
     from petsc4py import PETSc
 
-    from petsheet.dmesh import DistributedSheet
-    from petsheet.sheet import build_lattice
+    from petsheet.discretize.dmesh import DistributedSheet
+    from petsheet.model.sheet import build_lattice
 
     ds = DistributedSheet(build_lattice(100.0), PETSc.COMM_WORLD)
     counts = comm.allgather(ds.n_owned)
@@ -86,7 +86,7 @@ def check_solve(comm, outdir):
     from petsc4py import PETSc
 
     from petsheet.app import solve_scene
-    from petsheet.scene import parse_scene
+    from petsheet.model.scene import parse_scene
 
     text = ("[sheet]\nW = 12\nperturbation = 0.05\nseed = 2\n[physics]\nW_over_R = 0.1\n"
             "chi_inv = 1000\nepsilon = 5e-5\n[solver]\ngatol = 1e-10\n")

@@ -25,8 +25,8 @@ from __future__ import annotations
 import numpy as np
 from petsc4py import PETSc
 
-from .profiling import event
-from .sheet import Sheet
+from ..profiling import event
+from ..model.sheet import Sheet
 
 
 def ownership_ranges(n: int, size: int) -> np.ndarray:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import os
 
-from .errors import PetsheetError
+from ..errors import PetsheetError
 
 XDMF_EXTENSIONS = (".xdmf", ".xmf")
 

@@ -3,7 +3,7 @@ r"""The problem: the sum of the energy terms a scene names, plus its bounds.
 .. math::  E(q) = \sum_{\text{terms}} E_t(x(q)), \qquad
            -\delta \le h_\alpha \le \delta \ \text{(stamp only)},
 
-where :math:`q` are the solver coordinates of :mod:`petsheet.chart`.  Only the
+where :math:`q` are the solver coordinates of :mod:`petsheet.discretize.chart`.  Only the
 named terms are built; a term whose modulus is zero is dropped (and logged).
 One evaluation fills the ghost slots of :math:`q` (a forward exchange of ghost
 values only), maps the local form (owned then ghost vertices) to positions,
@@ -18,20 +18,20 @@ import math
 import numpy as np
 from petsc4py import PETSc
 
-from . import energy
-from .chart import Chart
-from .dmesh import DistributedSheet
-from .errors import PetsheetError
-from .log import get_logger
-from .profiling import event
-from .scene import Scene
+from ..energy import terms as energy
+from ..discretize.chart import Chart
+from ..discretize.dmesh import DistributedSheet
+from ..errors import PetsheetError
+from ..log import get_logger
+from ..profiling import event
+from ..model.scene import Scene
 
 log = get_logger(__name__)
 
 
 def make_terms(scene: Scene, ds: DistributedSheet, backend: str = "auto"):
     """The energy terms the scene names, on the rank's local elements."""
-    from . import kernel
+    from ..energy import kernel
 
     use_c = kernel.available() if backend == "auto" else backend == "c"
     if use_c and not kernel.available():
@@ -87,7 +87,7 @@ class Problem:
         # Without a bending term the triangles are still checked for inversion.
         self._bend = next((t for t in self.cart_terms if t.name == "bend"), None)
         self._inv_R = 0.0 if math.isinf(scene.R) else 1.0 / scene.R
-        from . import kernel
+        from ..energy import kernel
 
         self._count_bad = kernel.count_bad if (backend != "numpy" and kernel.available()) else energy.count_bad
 

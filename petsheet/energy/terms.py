@@ -18,7 +18,7 @@ are summed across ranks afterwards.
   evaluated in the solver's chart coordinates, where the deflection
   :math:`h = |x| - R` is a coordinate (no cancellation at large :math:`R`).
 
-The numpy code here is the reference; :mod:`petsheet.kernel` provides the
+The numpy code here is the reference; :mod:`petsheet.energy.kernel` provides the
 compiled kernel that runs by default, and the tests hold the two to 1e-12.
 """
 from __future__ import annotations

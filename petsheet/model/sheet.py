@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import PetsheetError
+from ..errors import PetsheetError
 
 
 @dataclass

@@ -42,13 +42,13 @@ class Chart:
         self.R = float(R)
         self.flat = math.isinf(self.R)
         if compiled is None:
-            from . import kernel
+            from ..energy import kernel
 
             compiled = kernel.available()
         self._c = None
         self._inv_s, self._kept = None, False
         if compiled:
-            from . import kernel
+            from ..energy import kernel
 
             self._c = kernel
 

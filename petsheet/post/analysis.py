@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import theory as T
-from .errors import PetsheetError
+from ..errors import PetsheetError
 
 ANNULUS = 0.04  # annulus width in units of W (the paper's)
 
@@ -58,7 +58,7 @@ def load(path: str) -> Result:
     """Read a petsheet result; a clear error for anything else."""
     import h5py
 
-    from .output import check_schema
+    from ..io.output import check_schema
 
     try:
         f = h5py.File(path, "r")
@@ -296,7 +296,7 @@ def project_stress(sigma, x, R):
 
 # ---------------------------------------------------------------------------------------
 def theory(p: dict) -> dict:
-    """ITFT and bare-state predictions for the parameters ``p`` of a result file (:mod:`petsheet.theory`)."""
+    """ITFT and bare-state predictions for the parameters ``p`` of a result file (:mod:`petsheet.post.theory`)."""
     return T.winkler(p["Y"], p["B"], p["K_sub"], p["R"], p["W"])
 
 
@@ -418,7 +418,7 @@ def stamp_zones(r, active, profile, W, frac=0.01):
 
 
 def theory_stamp(p: dict) -> dict:
-    """The paper's stamping scalings for the parameters ``p`` (:mod:`petsheet.theory`)."""
+    """The paper's stamping scalings for the parameters ``p`` (:mod:`petsheet.post.theory`)."""
     return T.stamp(p["W"], p["R"], p["delta"], p["thickness"])
 
 

@@ -1,8 +1,8 @@
-r"""The compiled energy kernel: the same terms as :mod:`petsheet.energy`, in C.
+r"""The compiled energy kernel: the same terms as :mod:`petsheet.energy.terms`, in C.
 
 :math:`E_\mathrm{strain} = \frac{k}{2}\sum (|x_a-x_b|-\ell_{ab})^2` and
 :math:`E_\mathrm{bend} = \frac{\kappa}{2}\sum |n_\alpha-n_\beta|^2` with their
-exact gradients, plus the chart map of :mod:`petsheet.chart`, computed in
+exact gradients, plus the chart map of :mod:`petsheet.discretize.chart`, computed in
 ``petsheet/_ckernel.c``.  pip compiles it when the package is installed; it is
 loaded with ctypes, so nothing is compiled at run time.  Work arrays are
 allocated once per term, so an evaluation allocates nothing large.
@@ -14,7 +14,7 @@ import importlib.util
 
 import numpy as np
 
-from . import energy
+from . import terms as energy
 
 _lib = None
 
@@ -22,7 +22,7 @@ _lib = None
 def _load():
     global _lib
     if _lib is None:
-        spec = importlib.util.find_spec("petsheet._ckernel")
+        spec = importlib.util.find_spec("petsheet.energy._ckernel")
         if spec is None or spec.origin is None:
             _lib = False
             return _lib
@@ -58,7 +58,7 @@ def _check(x, g):
 
 
 class Strain(energy.Strain):
-    """:class:`petsheet.energy.Strain` evaluated by the compiled kernel."""
+    """:class:`petsheet.energy.terms.Strain` evaluated by the compiled kernel."""
 
     def __init__(self, k, bonds, rest):
         super().__init__(k, np.ascontiguousarray(bonds, dtype=np.int32), rest)
@@ -69,7 +69,7 @@ class Strain(energy.Strain):
 
 
 class Bend(energy.Bend):
-    """:class:`petsheet.energy.Bend` evaluated triangle-wise by the compiled kernel.
+    """:class:`petsheet.energy.terms.Bend` evaluated triangle-wise by the compiled kernel.
 
     Each owned triangle takes half of each of its hinges (``neighbors``: its
     edge-neighbours, -1 at the boundary), so the sum over ranks is the hinge sum.
@@ -94,14 +94,14 @@ class Bend(energy.Bend):
 
 
 def count_bad(triangles, x, inv_R, work=None):
-    """Degenerate or inverted triangles (compiled); see :func:`petsheet.energy.count_bad`."""
+    """Degenerate or inverted triangles (compiled); see :func:`petsheet.energy.terms.count_bad`."""
     tri = np.ascontiguousarray(triangles, dtype=np.int32)
     n, a = (np.empty((len(tri), 3)), np.empty(len(tri))) if work is None else work
     return int(_load().ps_count_bad(len(tri), _ptr(tri), _ptr(x), _ptr(n), _ptr(a), inv_R))
 
 
 class Substrate(energy.Substrate):
-    """:class:`petsheet.energy.Substrate` evaluated by the compiled kernel."""
+    """:class:`petsheet.energy.terms.Substrate` evaluated by the compiled kernel."""
 
     def energy_gradient(self, q, g):
         if not (q.flags.c_contiguous and g.flags.c_contiguous):

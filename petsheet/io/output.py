@@ -15,11 +15,11 @@ import time
 
 import numpy as np
 
-from . import __version__
-from .errors import PetsheetError, root_call
-from .observables import RANK_COLUMNS, RANK_UNITS
-from .profiling import event
-from .log import get_logger
+from .. import __version__
+from ..errors import PetsheetError, root_call
+from ..solve.observables import RANK_COLUMNS, RANK_UNITS
+from ..profiling import event
+from ..log import get_logger
 
 log = get_logger(__name__)
 SCHEMA_VERSION = 2  # 2: vertex/substrate, vertex/wall, vertex/reaction (was vertex/contact); /ranks by quantity
@@ -206,7 +206,7 @@ def write_result(path, scene, problem, q, result, obs, extra_attrs=None, xdmf=Tr
     """Write a complete result file for the state ``q`` and its observables (collective).
 
     The writer only writes: every measured quantity comes in ``obs``
-    (:func:`petsheet.observables.observe`).
+    (:func:`petsheet.solve.observables.observe`).
 
     Parameters
     ----------

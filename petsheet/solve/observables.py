@@ -15,7 +15,7 @@ For the owned vertices of a state :math:`q`:
 * a per-rank table of the owned shares.
 
 The evaluation here is a measurement, not a solver step: it is not counted among the
-solver's function evaluations.  The writer (:mod:`petsheet.output`) only writes this.
+solver's function evaluations.  The writer (:mod:`petsheet.io.output`) only writes this.
 """
 from __future__ import annotations
 

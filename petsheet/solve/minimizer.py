@@ -25,8 +25,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from petsc4py import PETSc
 
-from .errors import PetsheetError
-from .log import get_logger
+from ..errors import PetsheetError
+from ..log import get_logger
 from .problem import Problem
 
 from mpi4py import MPI
@@ -202,7 +202,7 @@ def set_default_options(settings, k: float = 1.0, a: float = 1.0, ttype: str | N
 
 
 class Minimizer:
-    """TAO on a :class:`~petsheet.problem.Problem`.
+    """TAO on a :class:`~petsheet.solve.problem.Problem`.
 
     Parameters
     ----------
