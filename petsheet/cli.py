@@ -74,21 +74,37 @@ def _looks_like_option(tok: str) -> bool:
 
 
 def _parser():
-    p = _Parser(prog="petsheet", usage=USAGE, add_help=True)
-    p.add_argument("command", nargs="?", default="run")
-    p.add_argument("target", nargs="?")
-    p.add_argument("-o", "--output")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-    p.add_argument("--restart")
-    p.add_argument("--backend", choices=["auto", "c", "numpy"], default="auto")
-    p.add_argument("-q", "--quiet", action="store_true")
-    p.add_argument("--plots", metavar="DIR")
-    p.add_argument("--json", action="store_true")
-    p.add_argument("--param")
-    p.add_argument("--values", nargs="+", type=float, default=[])
-    p.add_argument("--continuation", action="store_true")
+    """The command line: one subcommand per task, each with only its own options."""
+    common = _Parser(add_help=False)
+    common.add_argument("-q", "--quiet", action="store_true", help="warnings and errors only")
+    scene = _Parser(add_help=False)
+    scene.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a scene key")
+    solving = _Parser(add_help=False)
+    solving.add_argument("--backend", choices=["auto", "c", "numpy"], default="auto")
+    solving.add_argument("--force", action="store_true", help="run even above the estimated available memory")
+
+    p = _Parser(prog="petsheet", usage=USAGE, parents=[common])
     p.add_argument("--version", action="store_true")
-    p.add_argument("--force", action="store_true", help="run even above the estimated available memory")
+    sub = p.add_subparsers(dest="command", parser_class=_Parser)
+    r = sub.add_parser("run", parents=[common, scene, solving], help="solve a scene (the default)")
+    r.add_argument("target", nargs="?", metavar="SCENE")
+    r.add_argument("-o", "--output")
+    r.add_argument("--restart", metavar="OUT.h5")
+    i = sub.add_parser("info", parents=[common, scene], help="counts, moduli, groups, ITFT, memory")
+    i.add_argument("target", nargs="?", metavar="SCENE")
+    a = sub.add_parser("analyze", parents=[common], help="observables against theory -> /analysis")
+    a.add_argument("target", nargs="?", metavar="OUT.h5")
+    a.add_argument("--plots", metavar="DIR")
+    a.add_argument("--json", action="store_true")
+    w = sub.add_parser("sweep", parents=[common, scene, solving], help="a parameter sweep, resumable")
+    w.add_argument("target", nargs="?", metavar="SCENE")
+    w.add_argument("--param")
+    w.add_argument("--values", nargs="+", type=float, default=[])
+    w.add_argument("--continuation", action="store_true")
+    w.add_argument("-o", "--output", metavar="DIR")
+    e = sub.add_parser("export", parents=[common], help="a result as any mesh format meshio writes")
+    e.add_argument("target", nargs="?", metavar="OUT.h5")
+    e.add_argument("-o", "--output")
     return p
 
 
@@ -101,17 +117,27 @@ class _Parser(argparse.ArgumentParser):
         raise _ArgError(message)
 
 
+# Every attribute a command may read, with its value when the command has no such option.
+_DEFAULTS = {"target": None, "output": None, "set": [], "restart": None, "backend": "auto", "force": False,
+             "plots": None, "json": False, "param": None, "values": [], "continuation": False}
+
+
 def parse_args(argv):
     own, petsc = split_petsc_args(argv)
-    args = _parser().parse_args(own)
     for opt, value in zip(petsc, petsc[1:] + [None]):
         if opt in _PETSC_FILE_OPTIONS and (value is None or not os.path.isfile(value)):
             raise _ArgError(f"{opt} {value!r}: no such file")
-    if args.command not in COMMANDS:
-        if args.target is None and (args.command.endswith(".toml") or "." in args.command):
-            args.command, args.target = "run", args.command
-        else:
-            raise _ArgError(f"unknown command {args.command!r} ({', '.join(COMMANDS)})")
+    # `petsheet` alone and `petsheet SCENE ...` run: the subcommand is implied.
+    first = next((k for k, t in enumerate(own) if not t.startswith("-")), None)
+    if first is None or own[first] not in COMMANDS:
+        if first is not None and not _looks_like_target(own[first]) and "." not in own[first]:
+            raise _ArgError(f"unknown command {own[first]!r} ({', '.join(COMMANDS)})")
+        if "--version" not in own and not {"-h", "--help"} & set(own):
+            own = ["run"] + own
+    args = _parser().parse_args(own)
+    for k, v in _DEFAULTS.items():
+        if not hasattr(args, k):
+            setattr(args, k, v)
     return args, petsc
 
 
