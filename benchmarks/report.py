@@ -107,13 +107,14 @@ def write_reports(results_dir):
             blocks += ["### Against scipy's L-BFGS-B", "",
                        "Same energy, same start, same stopping rule (gradient 2-norm below the tolerance), history 10."
                        , ""] + section_scipy(r) + [""]
-    write_doc("performance.md", blocks, "performance_notes.md")
+    write_doc("performance.md", blocks, "performance.md")
     write_tradeoffs(results_dir)
 
 
 def write_doc(name, lines, notes):
-    """docs/NAME from generated lines, followed by the hand-written docs/NOTES if present."""
-    path = os.path.join(ROOT, "docs", notes)
+    """docs/NAME from generated lines, followed by the hand-written benchmarks/notes/NOTES if present
+    (the notes live beside the benchmarks, so docs/ holds each text once)."""
+    path = os.path.join(HERE, "notes", notes)
     if os.path.exists(path):
         with open(path) as fh:
             lines = lines + [fh.read()]
@@ -148,7 +149,7 @@ def write_tradeoffs(results_dir):
                      f"{fmt(x.get('err_L_over_W'), '{:.1%}')} | {fmt(x.get('err_lambda_over_W'), '{:.1%}')} | "
                      f"{fmt(x.get('err_U_over_U_bare'), '{:.2%}')} |")
     lines += ["", "![Pareto plot](tradeoffs.png)", ""]
-    write_doc("tradeoffs.md", lines, "tradeoffs_guidance.md")
+    write_doc("tradeoffs.md", lines, "tradeoffs.md")
     pareto(rows, os.path.join(ROOT, "docs", "tradeoffs.png"))
 
 
