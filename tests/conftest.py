@@ -114,3 +114,47 @@ def file_identity(path):
     st = os.stat(path)
     with open(path, "rb") as fh:
         return st.st_ino, st.st_mtime_ns, hashlib.sha256(fh.read()).hexdigest()
+
+
+# ------------------------------------------------------------------ parallel test items
+# `@pytest.mark.parallel(nprocs=N)` (after Firedrake): the item re-runs itself, alone,
+# under `mpirun -n N` (pytest on every rank, PETSHEET_IN_MPI set), so each parallel
+# check is one test item with its own result.  Inside, a failure on any rank aborts
+# them all (MPI_Abort), so no rank waits in a collective for one that has failed; the
+# parent's timeout is only a hang guard.
+IN_MPI = os.environ.get("PETSHEET_IN_MPI") == "1"
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "parallel(nprocs): run this test under mpirun -n nprocs")
+
+
+def pytest_runtest_call(item):
+    mark = item.get_closest_marker("parallel")
+    if mark is None or IN_MPI:
+        return
+    nprocs = mark.kwargs.get("nprocs", mark.args[0] if mark.args else 2)
+    if nprocs == 1:
+        return
+    env = clean_env()
+    env["PETSHEET_IN_MPI"] = "1"
+    cmd = ["mpirun", "--oversubscribe", "-n", str(nprocs), sys.executable, "-m", "pytest", "-q", "-x",
+           "-p", "no:cacheprovider", f"{item.path}::{item.name}"]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=ROOT, env=env)
+    if r.returncode != 0:
+        pytest.fail(f"under mpirun -n {nprocs}:\n{r.stdout[-4000:]}\n{r.stderr[-2000:]}", pytrace=False)
+    # The body ran under mpirun; do not run it again here.
+    item.obj = lambda *a, **k: None
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    outcome = yield
+    rep = outcome.get_result()
+    if IN_MPI and rep.when == "call" and rep.failed:
+        from mpi4py import MPI
+
+        if MPI.COMM_WORLD.size > 1:
+            sys.stderr.write(f"rank {MPI.COMM_WORLD.rank}: {rep.longreprtext[-3000:]}\n")
+            sys.stderr.flush()
+            MPI.COMM_WORLD.Abort(1)
