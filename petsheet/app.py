@@ -137,7 +137,7 @@ def check_memory(scene, ttype: str, nprocs: int, force: bool = False):
     log.warning("%s: --force given, trying anyway", msg)
 
 
-def solve_scene(scene, comm=None, output=None, restart=None, backend="auto", write=True, force=False):
+def solve_scene(scene, comm=None, output=None, restart=None, backend=None, write=True, force=False):
     """Minimise a scene and write its result.
 
     Everything that can be checked is checked before the sheet is built: the TAO
@@ -182,6 +182,7 @@ def solve_scene(scene, comm=None, output=None, restart=None, backend="auto", wri
         del sheet  # each rank keeps only its own part from here on
         _release_heap()
         problem = Problem(scene, ds, backend=backend)
+        log.info("kernel: %s", "c (compiled)" if problem.kernel == "c" else "numpy (the reference, ~19x slower)")
         q = problem.initial_state(q_restart)
 
     def checkpoint(x, iteration):

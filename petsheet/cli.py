@@ -20,7 +20,7 @@ USAGE = """petsheet [run] [SCENE.toml] [-o OUT.h5] [--set key=value ...] [--rest
        petsheet export OUT.h5 [-o mesh.vtu]"""
 COMMANDS = ("run", "info", "analyze", "sweep", "export")
 
-_OWN_WITH_VALUE = {"-o", "--output", "--set", "--restart", "--backend", "--plots", "--param"}
+_OWN_WITH_VALUE = {"-o", "--output", "--set", "--restart", "--kernel", "--backend", "--plots", "--param"}
 _OWN_FLAGS = {"-h", "--help", "-q", "--quiet", "--version", "--json", "--continuation", "--force"}
 # PETSc options that name a file PETSc reads at start-up (it reports a missing one at length).
 _PETSC_FILE_OPTIONS = ("-options_file", "-options_file_yaml")
@@ -80,7 +80,8 @@ def _parser():
     scene = _Parser(add_help=False)
     scene.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a scene key")
     solving = _Parser(add_help=False)
-    solving.add_argument("--backend", choices=["auto", "c", "numpy"], default="auto")
+    solving.add_argument("--kernel", "--backend", dest="backend", choices=["c", "numpy"], default=None,
+                         help="the energy kernel (default: the scene's, c)")
     solving.add_argument("--force", action="store_true", help="run even above the estimated available memory")
 
     p = _Parser(prog="petsheet", usage=USAGE, parents=[common])
@@ -118,7 +119,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 # Every attribute a command may read, with its value when the command has no such option.
-_DEFAULTS = {"target": None, "output": None, "set": [], "restart": None, "backend": "auto", "force": False,
+_DEFAULTS = {"target": None, "output": None, "set": [], "restart": None, "backend": None, "force": False,
              "plots": None, "json": False, "param": None, "values": [], "continuation": False}
 
 

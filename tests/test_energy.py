@@ -215,3 +215,45 @@ def test_import_configures_nothing():
             "assert [type(x).__name__ for x in h] == ['NullHandler'], h\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
+
+
+def test_missing_kernel_is_an_error_unless_the_reference_is_asked_for(monkeypatch):
+    from petsheet.energy import kernel
+    from petsheet.errors import PetsheetError
+
+    s = parse_scene("[sheet]\nW = 4\n[physics]\nR = 30\nkappa = 0.1\nK = 0.1\n")
+    ds = DistributedSheet(build_lattice(s.W), PETSc.COMM_SELF)
+    monkeypatch.setattr(kernel, "_lib", False)  # as if the shared object were not built
+    with pytest.raises(PetsheetError, match="compiled kernel is not built"):
+        Problem(s, ds)
+    assert Problem(s, ds, backend="numpy").kernel == "numpy"
+    s_np = parse_scene('kernel = "numpy"\n[sheet]\nW = 4\n[physics]\nR = 30\nkappa = 0.1\nK = 0.1\n')
+    assert Problem(s_np, ds).kernel == "numpy"
+
+
+def test_kernel_refuses_bad_arrays_and_wide_indices():
+    from petsheet.energy import kernel
+
+    s, ds, P = make(backend="c")
+    term = next(t for t in P.terms if t.name == "strain")
+    x = np.zeros((ds.n_local, 3))
+    with pytest.raises(TypeError, match="C-contiguous float64"):
+        term.energy_gradient(np.asfortranarray(x), np.zeros_like(x))
+    with pytest.raises(TypeError, match="C-contiguous float64"):
+        term.energy_gradient(x.astype(np.float32), np.zeros_like(x))
+    with pytest.raises(ValueError, match="32-bit"):
+        kernel.Strain(1.0, np.array([[0, 2**31]]), np.ones(1))
+
+
+def test_the_kernel_that_ran_is_recorded(tmp_path):
+    import h5py
+
+    from conftest import run_cli
+
+    for flag, name in (([], "c"), (["--kernel", "numpy"], "numpy")):
+        out = tmp_path / f"{name}.h5"
+        r = run_cli("run", "--set", "sheet.W=5", "-o", str(out), "-tao_max_it", "3", *flag)
+        assert r.returncode == 0, r.stderr[-1500:]
+        assert f"kernel: {name}" in r.stderr
+        with h5py.File(out) as f:
+            assert f.attrs["kernel"] == name

@@ -54,14 +54,33 @@ def _ptr(a: np.ndarray):
 
 
 def _check(x, g):
-    assert x.flags.c_contiguous and g.flags.c_contiguous and x.dtype == np.float64 and g.dtype == np.float64
+    """The C loops read ``x`` and write ``g`` as packed (n, 3) doubles: anything else is refused."""
+    for name, a in (("positions", x), ("gradient", g)):
+        if not (isinstance(a, np.ndarray) and a.dtype == np.float64 and a.flags.c_contiguous
+                and a.ndim == 2 and a.shape[1] == 3):
+            raise TypeError(f"compiled kernel: the {name} must be a C-contiguous float64 (n, 3) array, "
+                            f"got {getattr(a, 'dtype', type(a))} {getattr(a, 'shape', '')}")
+    if g.shape[0] < x.shape[0]:
+        raise ValueError(f"compiled kernel: gradient has {g.shape[0]} rows for {x.shape[0]} positions")
+
+
+INT32_MAX = 2**31 - 1
+
+
+def _indices(a, what):
+    """``a`` as the kernel's C ``int`` indices: refused, not wrapped, past 2^31 - 1."""
+    a = np.asarray(a)
+    if a.size and (a.max() > INT32_MAX or a.min() < -1):
+        raise ValueError(f"compiled kernel: {what} index {int(a.max())} does not fit the kernel's 32-bit "
+                         "indices; use the numpy reference (kernel = \"numpy\")")
+    return np.ascontiguousarray(a, dtype=np.int32)
 
 
 class Strain(energy.Strain):
     """:class:`petsheet.energy.terms.Strain` evaluated by the compiled kernel."""
 
     def __init__(self, k, bonds, rest):
-        super().__init__(k, np.ascontiguousarray(bonds, dtype=np.int32), rest)
+        super().__init__(k, _indices(bonds, "bond"), rest)
 
     def energy_gradient(self, x, g):
         _check(x, g)
@@ -76,9 +95,9 @@ class Bend(energy.Bend):
     """
 
     def __init__(self, kappa, triangles, hinges, neighbors, R=float("inf")):
-        super().__init__(kappa, np.ascontiguousarray(triangles, dtype=np.int32), hinges, R)
+        super().__init__(kappa, _indices(triangles, "triangle"), hinges, R)
         self.tri32 = self.tri
-        self.nbr = np.ascontiguousarray(neighbors, dtype=np.int32)
+        self.nbr = _indices(neighbors, "triangle-neighbour")
         nt = len(self.tri32)
         self._n = np.empty((nt, 3))
         self._a = np.empty(nt)

@@ -237,6 +237,7 @@ def write_result(path, scene, problem, q, result, obs, extra_attrs=None, xdmf=Tr
         "tao_type": extra_attrs.pop("tao_type", "") if extra_attrs else "",
         "created": comm.bcast(time.strftime("%Y-%m-%dT%H:%M:%S%z") if comm.rank == 0 else None, root=0),
         "n_vertices": N, "confinement": scene.confinement, "terms": ",".join(t.name for t in problem.terms),
+        "kernel": problem.kernel,
     }
     root.update(extra_attrs or {})
     w.attrs("/", root)

@@ -38,6 +38,8 @@ from ..errors import PetsheetError
 TERMS = ("strain", "bend", "substrate")
 CONFINEMENTS = ("none", "stamp", "penalty")
 NU_LATTICE = 1.0 / 3.0
+#: The implementations of the energy terms: the compiled kernel and the numpy reference.
+KERNELS = ("c", "numpy")
 
 # key -> (type, description of the allowed range); the schema of a scene document.
 SCHEMA: Dict[str, Dict[str, Any]] = {
@@ -45,6 +47,7 @@ SCHEMA: Dict[str, Dict[str, Any]] = {
         "name": (str, "a string"),
         "terms": (list, f"a list drawn from {list(TERMS)}"),
         "confinement": (str, f"one of {list(CONFINEMENTS)}"),
+        "kernel": (str, f"one of {list(KERNELS)} (numpy: the reference, about 19x slower)"),
         "sheet": (dict, "a table"),
         "physics": (dict, "a table"),
         "solver": (dict, "a table"),
@@ -123,6 +126,7 @@ class Scene:
     name: str = "scene"
     terms: List[str] = field(default_factory=lambda: list(TERMS))
     confinement: str = "none"
+    kernel: str = "c"
     W: float = 40.0
     a: float = 1.0
     mesh: Optional[str] = None
@@ -217,7 +221,7 @@ class Scene:
     def to_toml(self) -> str:
         """The resolved scene as a TOML document (lattice form: it reloads exactly)."""
         doc = {
-            "name": self.name, "terms": list(self.terms), "confinement": self.confinement,
+            "name": self.name, "terms": list(self.terms), "confinement": self.confinement, "kernel": self.kernel,
             # A mesh's W is its radius, not a setting: it reloads from the mesh.
             "sheet": {k: v for k, v in (("W", None if self.mesh else self.W), ("a", self.a), ("mesh", self.mesh),
                       ("perturbation", self.perturbation), ("seed", self.seed),
@@ -355,6 +359,9 @@ def build_scene(doc: dict, base: Optional[str] = None) -> Scene:
     s.confinement = doc.get("confinement", "none")
     if s.confinement not in CONFINEMENTS:
         _fail(f"'confinement' = {s.confinement!r} is invalid: must be one of {list(CONFINEMENTS)}")
+    s.kernel = doc.get("kernel", "c")
+    if s.kernel not in KERNELS:
+        _fail(f"'kernel' = {s.kernel!r} is invalid: must be one of {list(KERNELS)}")
 
     s.a = float(sheet.get("a", 1.0))
     _positive("sheet.a", s.a, SCHEMA["sheet"]["a"][1])

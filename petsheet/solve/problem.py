@@ -29,13 +29,29 @@ from ..model.scene import Scene
 log = get_logger(__name__)
 
 
-def make_terms(scene: Scene, ds: DistributedSheet, backend: str = "auto"):
+def resolve_kernel(scene: Scene, backend: str | None = None) -> str:
+    """``"c"`` or ``"numpy"``: ``backend`` if given (``"auto"`` is ``"c"``), else the scene's.
+
+    A missing compiled kernel is an error, never a silent fall-back to the 19x slower
+    reference: that one runs only when asked for.
+    """
+    from ..energy import kernel
+
+    name = backend if backend not in (None, "auto") else scene.kernel
+    if name not in ("c", "numpy"):
+        raise PetsheetError(f"kernel {name!r}: must be 'c' or 'numpy'")
+    if name == "c" and not kernel.available():
+        raise PetsheetError("the compiled kernel is not built (`make setup`, or pip install -e .); "
+                            "`--kernel numpy` or kernel = \"numpy\" in the scene runs the numpy reference, "
+                            "about 19x slower")
+    return name
+
+
+def make_terms(scene: Scene, ds: DistributedSheet, backend: str | None = None):
     """The energy terms the scene names, on the rank's local elements."""
     from ..energy import kernel
 
-    use_c = kernel.available() if backend == "auto" else backend == "c"
-    if use_c and not kernel.available():
-        raise RuntimeError("the compiled kernel is not built (pip install -e .)")
+    use_c = resolve_kernel(scene, backend) == "c"
     mod = kernel if use_c else energy
     moduli = {"strain": scene.k, "bend": scene.kappa, "substrate": scene.K}
     terms = []
@@ -62,14 +78,16 @@ class Problem:
     ----------
     scene : Scene
     ds : DistributedSheet
-    backend : {"auto", "c", "numpy"}
-        Which implementation of the terms to use.
+    backend : {None, "c", "numpy"}
+        Which implementation of the terms to use (None: the scene's ``kernel``;
+        ``"auto"`` is accepted as ``"c"``).
     """
 
-    def __init__(self, scene: Scene, ds: DistributedSheet, backend: str = "auto"):
+    def __init__(self, scene: Scene, ds: DistributedSheet, backend: str | None = None):
         self.scene, self.ds = scene, ds
-        self.terms = make_terms(scene, ds, backend)
-        self.chart = Chart(scene.R, compiled=None if backend == "auto" else backend == "c")
+        self.kernel = resolve_kernel(scene, backend)
+        self.terms = make_terms(scene, ds, self.kernel)
+        self.chart = Chart(scene.R, compiled=self.kernel == "c")
         self.cart_terms = [t for t in self.terms if t.space == "cartesian"]
         # The Winkler term rides on the pullback's pass over the owned vertices.
         self._sub = next((t for t in self.terms if t.name == "substrate"), None)
@@ -89,7 +107,7 @@ class Problem:
         self._inv_R = 0.0 if math.isinf(scene.R) else 1.0 / scene.R
         from ..energy import kernel
 
-        self._count_bad = kernel.count_bad if (backend != "numpy" and kernel.available()) else energy.count_bad
+        self._count_bad = kernel.count_bad if self.kernel == "c" else energy.count_bad
 
     # ---------------------------------------------------------------------------
     def _ghosted(self, v: PETSc.Vec, name: str) -> PETSc.Vec:
