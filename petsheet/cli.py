@@ -50,7 +50,7 @@ def split_petsc_args(argv):
             # PETSc values are optional (-tao_view, -tao_monitor): the next token is this
             # option's value unless it is petsheet's own target (a scene or result path).
             nxt = argv[i + 1] if i + 1 < len(argv) else None
-            if nxt is not None and not _looks_like_option(nxt) and (
+            if nxt is not None and not _looks_like_option(nxt) and nxt not in COMMANDS and (
                     a in _PETSC_FILE_OPTIONS or not _looks_like_target(nxt)):
                 petsc.append(nxt)
                 i += 1
@@ -59,8 +59,9 @@ def split_petsc_args(argv):
 
 
 def _looks_like_target(tok: str) -> bool:
-    """A scene or result path: an existing file, or a name ending in .toml or .h5."""
-    return tok.endswith((".toml", ".h5")) or os.path.isfile(tok)
+    """A scene or result path: an existing file, or a name ending in .toml or .h5 that is
+    not a PETSc viewer specification (``:file.h5``, ``hdf5:out.h5``)."""
+    return os.path.isfile(tok) or (tok.endswith((".toml", ".h5")) and ":" not in tok)
 
 
 def _looks_like_option(tok: str) -> bool:

@@ -1,9 +1,12 @@
 """Logging: rank 0 speaks.
 
-Importing petsheet configures nothing and does not touch MPI: modules take their
-logger with :func:`get_logger`, and the library's root logger ``petsheet`` only has a
+Importing petsheet configures no logging: modules take their logger with
+:func:`get_logger`, and the library's root logger ``petsheet`` only has a
 ``NullHandler`` (the library convention), so a program that embeds petsheet decides
-where its messages go.  The command line calls :func:`setup_logging`, which sends
+where its messages go.  This module does not touch MPI either (the model, the
+output and the post-processing modules do not start PETSc when imported; the
+discretisation and the solver do, as petsc4py does on import, which is why the
+command line initialises petsc4py with its options before importing them).  The command line calls :func:`setup_logging`, which sends
 them to stderr on rank 0 and drops everything below ERROR on the other ranks, so a
 failure on any rank is still reported.
 """

@@ -8,16 +8,34 @@ distributed sheet) and ``psWrite`` (one HDF5 file written).
 """
 from __future__ import annotations
 
+import functools
 from contextlib import contextmanager
 
-from petsc4py import PETSc
-
 _stages: dict = {}
+_events: dict = {}
 
 
 def event(name: str):
-    """Decorator: the call is timed as the PETSc log event ``name``."""
-    return PETSc.Log.EventDecorator(name)
+    """Decorator: each call is timed as the PETSc log event ``name``.
+
+    The event is registered on the first call, not at import: importing a module
+    that uses it does not start PETSc (the command line starts it with its options).
+    """
+    def wrap(f):
+        @functools.wraps(f)
+        def timed(*args, **kwargs):
+            ev = _events.get(name)
+            if ev is None:
+                from petsc4py import PETSc
+
+                ev = _events[name] = PETSc.Log.Event(name)
+            ev.begin()
+            try:
+                return f(*args, **kwargs)
+            finally:
+                ev.end()
+        return timed
+    return wrap
 
 
 @contextmanager
@@ -25,6 +43,8 @@ def stage(name: str):
     """The block runs inside the PETSc log stage ``name`` (created once)."""
     st = _stages.get(name)
     if st is None:
+        from petsc4py import PETSc
+
         st = _stages[name] = PETSc.Log.Stage(name)
     st.push()
     try:

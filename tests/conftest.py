@@ -151,7 +151,7 @@ def pytest_runtest_call(item):
 def pytest_runtest_makereport(item, call):
     outcome = yield
     rep = outcome.get_result()
-    if IN_MPI and rep.when == "call" and rep.failed:
+    if IN_MPI and rep.failed:  # set-up, call or teardown: one failing rank must not hang the rest
         from mpi4py import MPI
 
         if MPI.COMM_WORLD.size > 1:

@@ -49,6 +49,23 @@ def test_bare_state_energy(bare):
     assert 2 * r50 - r25 == pytest.approx(1.0, abs=(6 * alpha_max[25] / 25) ** 2)
 
 
+def test_bare_state_has_the_lattice_symmetry(bare):
+    # The bare state of a six-fold symmetric sheet from a symmetric start (BARE has no
+    # perturbation) is six-fold symmetric: every vertex's strain share equals that of its
+    # image under the 60-degree rotation.  A sheet missing boundary elements on one side
+    # (the pre-fix lattice) breaks this at its edge by the share of a bond: 0.8 of the
+    # largest share, measured on that lattice.  The solver's residual (|g| < 1e-7) and its
+    # path leave ~5e-5 here; the bound is 1e-3.
+    P, q = bare[25]
+    X = P.ds.X_owned
+    share = P.vertex_energies(q)["strain"]
+    c, s = math.cos(math.pi / 3), math.sin(math.pi / 3)
+    Xr = X @ np.array([[c, -s], [s, c]]).T
+    key = {tuple(np.round(x, 6) + 0.0): i for i, x in enumerate(X)}
+    image = np.array([key[tuple(np.round(x, 6) + 0.0)] for x in Xr])
+    assert np.abs(share[image] - share).max() <= 1e-3 * share.max()
+
+
 def test_bare_stress_profiles(bare):
     # Interior stresses of the solved bare state: sigma_rr = Y (W^2 - r^2)/(16 R^2) and
     # sigma_tt = Y (W^2 - 3 r^2)/(16 R^2), over 1 + chi.  The free edge's softening
@@ -136,14 +153,15 @@ def test_default_scene_wrinkles(tmp_path):
         X = f["sheet/reference_positions"][...]
         h = f["state/deflection"][...]
     # Near the edge the deflection oscillates around the azimuth with many wrinkles ...
-    # ITFT (the paper's Eq. 14): lambda = 2 pi (B/K_eff)^(1/4), K_eff = K_sub (1 + chi), so
-    # m = 2 pi W/lambda = (epsilon chi)^(-1/4) (1 + chi)^(1/4) = 18.2 for the default scene
-    # (epsilon = 1e-4, chi = 0.1).  The wrinkles are radial (m is the same at every radius
-    # of the wrinkled zone), and m is an integer: allow one mode and a half.
+    # The paper measures lambda at r = W: lambda(W) = 2 pi W/m, with m the pattern's number
+    # of wrinkles, read in the outer annulus.  ITFT (Eq. 14): lambda = 2 pi (B/K_eff)^(1/4),
+    # K_eff = K_sub (1 + chi), so 2 pi W/lambda = (epsilon chi)^(-1/4) (1 + chi)^(1/4) = 18.2
+    # for the default scene (epsilon = 1e-4, chi = 0.1).  Allowed: m's integer rounding
+    # (1/2) and ITFT's next order, a relative sqrt(epsilon/chi) = 3 %.
     modes, amp = azimuthal_spectrum(X, h, 0.85, 0.95)
     m_peak = modes[amp.argmax()]
     m_itft = (1e-4 * 0.1) ** -0.25 * 1.1**0.25
-    assert abs(m_peak - m_itft) <= 1.5
+    assert abs(m_peak - m_itft) <= 0.5 + m_itft * math.sqrt(1e-3)
     assert amp.max() > 10 * np.median(amp)
     # ... and the core is smooth (unwrinkled) in comparison.
     _, amp_core = azimuthal_spectrum(X, h, 0.2, 0.3)

@@ -314,3 +314,13 @@ def test_checkpoints_are_not_solver_evaluations(tmp_path):
                 assert ranks[:, cols.index(name)].sum() == pytest.approx(e[name], rel=1e-12, abs=1e-300)
             assert np.array_equal(f["vertex/substrate"][...] > 0, f["state/deflection"][...] != 0)
     assert counts[0] == counts[1]
+
+
+@pytest.mark.parametrize("args", [["-tao_view", "run"], ["-tao_converged_reason", "run"]])
+def test_a_petsc_flag_never_swallows_the_subcommand(tmp_path, args):
+    out = tmp_path / "o.h5"
+    r = run_cli(*args, "--set", "sheet.W=5", "-o", str(out), "-tao_max_it", "3")
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert out.exists()
+    r = run_cli("-tao_converged_reason", "info", "--set", "sheet.W=5")
+    assert r.returncode == 0 and "vertices:" in r.stdout, r.stderr[-2000:]

@@ -78,3 +78,9 @@ def test_energies_reduce_to_their_leading_terms():
     r = [x["U_strain"] / x["U_strain_leading"] - 1 for x in (small, tiny)]
     assert abs(r[1]) < abs(r[0])
     assert r[0] == pytest.approx((1 - 8 * math.log(2)) / -math.log(1e-6), rel=0.01)
+
+
+def test_no_itft_energies_above_the_threshold():
+    for e in (T.WRINKLING_THRESHOLD, 0.025):
+        assert all(math.isnan(v) for v in T.energies(e, 1.0, 1.0, W, R).values())
+    assert all(math.isfinite(v) for v in T.energies(0.9 * T.WRINKLING_THRESHOLD, 1.0, 1.0, W, R).values())

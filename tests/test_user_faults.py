@@ -10,13 +10,12 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
 import h5py
 import numpy as np
 import pytest
 
-from conftest import ROOT, clean_env, run_cli
+from conftest import ROOT, clean_env, run_cli, wait_for
 
 WINKLER = """
 [sheet]
@@ -388,9 +387,7 @@ def test_sighup_is_treated_like_sigterm(tmp_path):
            "--set", "output.checkpoint_every=50"]
     p = subprocess.Popen(cmd, cwd=ROOT, env=clean_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          text=True)
-    t0 = time.time()
-    while not out.exists() and time.time() - t0 < 120 and p.poll() is None:  # the first checkpoint
-        time.sleep(0.1)
+    wait_for(out, p)  # the first checkpoint has been written: the solve is running
     p.send_signal(signal.SIGHUP)
     _, err = p.communicate(timeout=60)
     assert p.returncode == 128 + signal.SIGHUP, err[-2000:]

@@ -3,7 +3,7 @@ r"""The compiled energy kernel: the same terms as :mod:`petsheet.energy.terms`, 
 :math:`E_\mathrm{strain} = \frac{k}{2}\sum (|x_a-x_b|-\ell_{ab})^2` and
 :math:`E_\mathrm{bend} = \frac{\kappa}{2}\sum |n_\alpha-n_\beta|^2` with their
 exact gradients, plus the chart map of :mod:`petsheet.discretize.chart`, computed in
-``petsheet/_ckernel.c``.  pip compiles it when the package is installed; it is
+``petsheet/energy/_ckernel.c``.  pip compiles it when the package is installed; it is
 loaded with ctypes, so nothing is compiled at run time.  Work arrays are
 allocated once per term, so an evaluation allocates nothing large.
 """

@@ -115,7 +115,7 @@ class Writer:
     Parameters
     ----------
     path : str
-        Final file name; the data goes to ``path + '.tmp'`` until :meth:`close`.
+        Final file name; the data goes to a temporary ``path + '.tmpPID'`` beside it until :meth:`close` renames it.
     comm : mpi4py communicator
     """
 

@@ -97,10 +97,11 @@ def sweep_plots(rows, outdir):
     ec = ec[o]
     get = lambda k: np.array([rows[i].get(k, math.nan) for i in o], dtype=float)  # noqa: E731
     fig, ax = plt.subplots(1, 2, figsize=(9, 3.8), dpi=130)
-    grid = np.geomspace(ec.min() / 2, max(ec.max() * 2, 2 ** -8 * 1.2), 200)
+    grid = np.geomspace(ec.min() / 2, max(ec.max() * 2, T.WRINKLING_THRESHOLD * 1.2), 200)
     ax[0].plot(ec, get("L_over_W"), "o", label="L/W simulation")
-    ax[0].plot(grid, np.minimum(2 ** (4 / 3) * grid ** (1 / 6), 1.0), "-", label=r"ITFT $2^{4/3}(\epsilon/\chi)^{1/6}$")
-    ax[0].axvline(2 ** -8, ls="--", color="gray", lw=1, label="threshold")
+    ax[0].plot(grid, np.minimum([T.core_radius(e, 1.0, 1.0) for e in grid], 1.0), "-",
+               label=r"ITFT $2^{4/3}(\epsilon/\chi)^{1/6}$")
+    ax[0].axvline(T.WRINKLING_THRESHOLD, ls="--", color="gray", lw=1, label="threshold")
     ax[0].set_xscale("log")
     ax[0].set_xlabel(r"$\epsilon/\chi$")
     ax[0].set_ylabel("L / W")
@@ -120,7 +121,7 @@ def sweep_plots(rows, outdir):
     th = [T.energies(rows[i]["epsilon"], rows[i]["chi"], 1.0, 1.0, 1.0) for i in o]
     ub = T.U_bare(1.0, 1.0, 1.0)
     ax.plot(ec, [t["U_bend_plus_sub"] / ub for t in th], "-", color="tab:red", lw=1,
-            label=r"ITFT $\frac{\pi}{6}\sqrt{\epsilon/\chi}\,[1-(L/W)^3]$")
+            label=r"ITFT $64\sqrt{\epsilon/\chi}\,[1-(L/W)^3]$")
     ax.plot(ec, [t["U_strain"] / ub for t in th], "-", color="tab:blue", lw=1,
             label=r"ITFT $U_{strain}$, both terms")
     ax.set_xscale("log")

@@ -11,12 +11,17 @@ Moduli (the paper's definitions, from the lattice constants :math:`k, \kappa, K,
 and :math:`U_\mathrm{bare} = \pi Y W^6/(384 R^4)` (for any Poisson ratio: the cross term
 integrates to zero over the disk).
 
-**ITFT** (main text Eqs. 11--14, Appendix).  The wavelength is the paper's Eq. 14,
-:math:`\lambda = 2\pi (B/K_\mathrm{eff})^{1/4}` with :math:`K_\mathrm{eff} = K_\mathrm{sub} + Y/R^2`:
-the *curvature-induced stiffness* :math:`K_\mathrm{curv} = Y/R^2` renormalises the
-substrate (Appendix, step 5), and Fig. 2G compares the simulations with this form.
-Its leading order, Eq. 12, :math:`2\pi(B/K_\mathrm{sub})^{1/4} = 2\pi W(\epsilon\chi)^{1/4}`,
-differs by the factor :math:`(1+\chi)^{1/4}` and is kept as ``wavelength_leading``.
+**ITFT** (main text Eqs. 11--14, Appendix).  The wavelength is the paper's generalised
+form, Eq. 14, :math:`\lambda = 2\pi (B/K_\mathrm{eff})^{1/4}` with
+:math:`K_\mathrm{eff} = K_\mathrm{sub} + Y/R^2`: the *curvature-induced stiffness*
+:math:`K_\mathrm{curv} = Y/R^2` (main text, ITFT step 5) renormalises the substrate, and
+the Appendix carries :math:`K_\mathrm{eff}` through (:math:`\sigma_{\theta\theta} \to
+-2\sqrt{BK_\mathrm{eff}}`).  Fig. 2's caption cites the leading form, Eq. 11,
+:math:`2\pi(B/K_\mathrm{sub})^{1/4} = 2\pi W(\epsilon\chi)^{1/4}`, kept here as
+``wavelength_leading``; the two differ by :math:`(1+\chi)^{1/4}`: 0.3 % at
+:math:`\chi^{-1} = 78` (the paper's runs, where the text calls the difference negligible)
+and 2.4 % at :math:`\chi^{-1} = 10`.  petsheet compares with Eq. 14 everywhere because it
+is the one that stays right when :math:`\chi` is not small.
 The core radius is :math:`L = 2^{4/3}(\epsilon/\chi)^{1/6} W` (Appendix Eq. Lfin), so the
 sheet wrinkles for :math:`\epsilon/\chi < 2^{-8}` (where :math:`L < W`).  Energies, in
 units of :math:`\pi Y W^6/R^4`, with :math:`e = \epsilon/\chi`:
@@ -101,8 +106,15 @@ def stress(r, W, epsilon, chi):
 
 
 def energies(epsilon: float, chi: float, Y: float, W: float, R: float) -> dict:
-    """ITFT energies (absolute), each with its expression in the module docstring."""
+    """ITFT energies (absolute), each with its expression in the module docstring.
+
+    Above the wrinkling threshold (``epsilon/chi >= 2^-8``) ITFT has no wrinkled state:
+    every value is nan (the sheet is in the bare state, ``U_bare``).
+    """
     e = epsilon / chi
+    if not e < WRINKLING_THRESHOLD:
+        return dict.fromkeys(("U_bend_plus_sub", "U_bend_plus_sub_leading", "U_strain", "U_strain_leading"),
+                             math.nan)
     scale = math.pi * Y * W**6 / R**4
     L = min(core_radius(epsilon, chi, W), W)
     return {
