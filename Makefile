@@ -3,11 +3,14 @@
 SHELL := /bin/bash
 VENV  := .venv
 PY    := $(VENV)/bin/python
-APT_PACKAGES := python3-petsc4py python3-mpi4py python3-h5py-mpi python3-meshio \
+APT_PACKAGES := python3-petsc4py python3-slepc4py python3-mpi4py python3-h5py-mpi python3-meshio \
                 python3-matplotlib python3-scipy python3-pytest python3-hypothesis \
                 python3-venv python3-dev python3-setuptools python3-pip gcc
 PETSC_DIR ?= /usr/lib/petscdir/petsc3.18/x86_64-linux-gnu-real
 export PETSC_DIR
+# Debian's slepc4py (stability analysis) is found through SLEPC_DIR, like petsc4py.
+SLEPC_DIR ?= /usr/lib/slepcdir/slepc3.18/x86_64-linux-gnu-real
+export SLEPC_DIR
 export OMPI_ALLOW_RUN_AS_ROOT := 1
 export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM := 1
 # Keep BLAS single-threaded: the parallelism is MPI's.
@@ -31,7 +34,7 @@ $(VENV)/.stamp: .stamp-apt pyproject.toml setup.py
 	@echo "== creating $(VENV)"
 	@test -x $(PY) || /usr/bin/python3 -m venv --system-site-packages $(VENV)
 	@# Debian's petsc4py is found only with PETSC_DIR set: set it for every venv python.
-	@echo "import os; os.environ.setdefault('PETSC_DIR', '$(PETSC_DIR)')" \
+	@echo "import os; os.environ.setdefault('PETSC_DIR', '$(PETSC_DIR)'); os.environ.setdefault('SLEPC_DIR', '$(SLEPC_DIR)')" \
 	  > $$($(PY) -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')/00-petsheet-petsc.pth
 	@$(PY) -m pip install -q --no-build-isolation --no-deps -e .
 	@touch $@
