@@ -1,0 +1,418 @@
+r"""The exact Hessian of the energy in the solver coordinates, assembled in parallel.
+
+The energy is :math:`E(q) = E_x(x(q)) + E_q(q)`: the Cartesian terms (strain,
+bend) of the positions :math:`x` and the chart-space terms (Winkler, walls) of
+:math:`q = (u, v, h)`.  By the chain rule, per pair of vertices :math:`a, b`,
+
+.. math::  H^q_{ab} = J_a^\mathsf{T} H^x_{ab} J_b
+           + \delta_{ab}\Big(\sum_i g_{a,i}\,\frac{\partial^2 x_{a,i}}{\partial q_a^2}
+           + \frac{\partial^2 E_q}{\partial q_a^2}\Big),
+
+with :math:`J_a = \partial x_a/\partial q_a` the chart's Jacobian and
+:math:`g_a = \partial E_x/\partial x_a` the *total* Cartesian gradient (summed over
+ranks).  The pieces, each vectorised over its elements:
+
+**Chart** (:mod:`petsheet.chart`): :math:`x = (R+h)\hat n - R\hat z`,
+:math:`\hat n = p/s`, :math:`p = (u, v, R)`, :math:`s = |p|`. With
+:math:`\partial_a \hat n = (e_a - \hat n\,\hat n_a)/s` for :math:`a \in \{u, v\}`,
+
+.. math::  x_{,a} = (R+h)\,\partial_a\hat n,\quad x_{,h} = \hat n,\quad
+           x_{,ah} = \partial_a \hat n,\quad x_{,hh} = 0,\quad
+           x_{,ab} = \frac{R+h}{s^2}\big(3\hat n\,\hat n_a\hat n_b - e_a\hat n_b - e_b\hat n_a
+           - \delta_{ab}\hat n\big).
+
+Flat (:math:`R = \infty`): :math:`J = I` and no curvature term.
+
+**Strain**, per bond :math:`d = x_b - x_a`, :math:`L = |d|`, :math:`\hat d = d/L`:
+the 6x6 block is :math:`\begin{pmatrix} K & -K\\ -K & K\end{pmatrix}` with
+:math:`K = k\,[\hat d\hat d^\mathsf{T} + (1 - \ell/L)(I - \hat d\hat d^\mathsf{T})]`.
+
+**Bend**, per hinge of triangles :math:`\alpha, \beta` (four vertices, 12x12):
+with :math:`\Delta = n_\alpha - n_\beta`,
+
+.. math::  H = \kappa\,(D_\alpha - D_\beta)^\mathsf{T}(D_\alpha - D_\beta)
+           + \kappa \sum_c \Delta_c\,(\nabla^2 n_{\alpha,c} - \nabla^2 n_{\beta,c}),
+
+where :math:`D = \partial n/\partial X` (3x9 per triangle).  For a triangle
+:math:`N = \sum_{\rm cyc} x_i\times x_{i+1}`, :math:`n = N/|N|`,
+:math:`\partial N/\partial x_i = A_i = [x_{i+2} - x_{i+1}]_\times`,
+:math:`D = P A` with :math:`P = (I - nn^\mathsf{T})/|N|`, and the contraction of the
+second derivative with a weight :math:`w`,
+
+.. math::  \sum_c w_c \nabla^2 n_c = A^\mathsf{T} M A + Z,\qquad
+           M = \frac{3(w\cdot n)\,nn^\mathsf{T} - wn^\mathsf{T} - nw^\mathsf{T} - (w\cdot n) I}{|N|^2},
+
+where :math:`Z` holds :math:`z = Pw` through the second derivatives of the cross
+product: blocks :math:`Z_{i,i+1} = -[z]_\times`, :math:`Z_{i+1,i} = [z]_\times`
+(indices cyclic), zero diagonal blocks.
+
+**Winkler** :math:`K/2\,h^2`: :math:`K` on the :math:`hh` entry.
+**Penalty walls**: :math:`K_w` on the :math:`hh` entry where :math:`|h| > \delta`.
+
+The matrix is a parallel AIJ with block size 3 (one block per vertex pair),
+preallocated exactly from the distributed sheet: each rank computes the block
+pairs of its own elements, sends the pairs of rows it does not own to their
+owners, and every rank preallocates its rows from the union.  An assembly sums
+each rank's element blocks into its pairs (locally), adds them through the
+ghosted local-to-global map, and PETSc moves the ghost rows to their owners.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.sparse as sp
+from petsc4py import PETSc
+
+from .log import get_logger
+
+log = get_logger(__name__)
+
+
+# --- the chart ------------------------------------------------------------------
+def chart_jacobian(R: float, q: np.ndarray) -> np.ndarray:
+    """``J[v, i, j] = dx_i/dq_j`` per vertex, shape (n, 3, 3)."""
+    n = len(q)
+    if math.isinf(R):
+        return np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
+    nh, s = _direction(R, q)
+    J = np.empty((n, 3, 3))
+    rho = (R + q[:, 2]) / s
+    for a in range(2):
+        J[:, :, a] = -rho[:, None] * nh * nh[:, a:a + 1]
+        J[:, a, a] += rho
+    J[:, :, 2] = nh
+    return J
+
+
+def chart_curvature(R: float, q: np.ndarray, g: np.ndarray) -> np.ndarray:
+    r"""``C[v] = sum_i g_i d^2 x_i/dq^2`` per vertex, shape (n, 3, 3) (zero when flat)."""
+    n = len(q)
+    C = np.zeros((n, 3, 3))
+    if math.isinf(R):
+        return C
+    nh, s = _direction(R, q)
+    gn = np.einsum("ij,ij->i", g, nh)
+    f = (R + q[:, 2]) / (s * s)
+    for a in range(2):
+        # g . x_ah = (g_a - (g.n) n_a)/s
+        C[:, a, 2] = C[:, 2, a] = (g[:, a] - gn * nh[:, a]) / s
+        for b in range(a, 2):
+            c = 3.0 * gn * nh[:, a] * nh[:, b] - g[:, a] * nh[:, b] - g[:, b] * nh[:, a]
+            if a == b:
+                c -= gn
+            C[:, a, b] = C[:, b, a] = f * c
+    return C
+
+
+def _direction(R, q):
+    s = np.sqrt(q[:, 0] ** 2 + q[:, 1] ** 2 + R * R)
+    nh = np.empty_like(q)
+    nh[:, 0], nh[:, 1], nh[:, 2] = q[:, 0] / s, q[:, 1] / s, R / s
+    return nh, s
+
+
+def chart_velocity(R: float, q: np.ndarray, xdot: np.ndarray) -> np.ndarray:
+    """The solver-coordinate velocity ``qdot = J^-1 xdot`` of a Cartesian velocity field."""
+    return np.linalg.solve(chart_jacobian(R, q), xdot[:, :, None])[:, :, 0]
+
+
+# --- the Cartesian terms ----------------------------------------------------------
+def strain_blocks(term, x: np.ndarray) -> np.ndarray:
+    """Per bond the 3x3 block ``K`` of its 6x6 Hessian ``[[K, -K], [-K, K]]``."""
+    d = x[term.b1] - x[term.b0]
+    L = np.sqrt(np.einsum("ij,ij->i", d, d))
+    dd = np.einsum("ij,ik->ijk", d, d) / (L * L)[:, None, None]
+    t = 1.0 - term.rest / L  # the tension's share, transverse to the bond
+    K = dd * (1.0 - t)[:, None, None]
+    K += t[:, None, None] * np.eye(3)
+    return term.k * K
+
+
+def _cross_matrix(z):
+    """``[z]_x`` per row of ``z``: ``[z]_x b = z x b``."""
+    m = np.zeros(z.shape + (3,))
+    m[:, 0, 1], m[:, 0, 2] = -z[:, 2], z[:, 1]
+    m[:, 1, 0], m[:, 1, 2] = z[:, 2], -z[:, 0]
+    m[:, 2, 0], m[:, 2, 1] = -z[:, 1], z[:, 0]
+    return m
+
+
+def triangle_normals(x: np.ndarray, tri: np.ndarray):
+    """Unit normals ``n``, ``|N|``, ``A = dN/dX`` (T, 3, 9) and ``D = dn/dX`` (T, 3, 9)."""
+    p = [x[tri[:, i]] for i in range(3)]
+    N = np.cross(p[1] - p[0], p[2] - p[0])
+    area2 = np.sqrt(np.einsum("ij,ij->i", N, N))
+    n = N / area2[:, None]
+    A = np.concatenate([_cross_matrix(p[(i + 2) % 3] - p[(i + 1) % 3]) for i in range(3)], axis=2)
+    P = (np.eye(3) - np.einsum("ij,ik->ijk", n, n)) / area2[:, None, None]
+    return n, area2, A, P, P @ A
+
+
+def normal_second(n, area2, A, P, w) -> np.ndarray:
+    r"""``sum_c w_c d^2 n_c / dX^2`` per triangle (T, 9, 9) for weights ``w`` (T, 3)."""
+    wn = np.einsum("ij,ij->i", w, n)
+    M = 3.0 * wn[:, None, None] * np.einsum("ij,ik->ijk", n, n)
+    wnT = np.einsum("ij,ik->ijk", w, n)
+    M -= wnT + wnT.transpose(0, 2, 1)
+    M -= wn[:, None, None] * np.eye(3)
+    M /= (area2 * area2)[:, None, None]
+    S = np.einsum("tki,tkl,tlj->tij", A, M, A, optimize=True)
+    zx = _cross_matrix(np.einsum("tij,tj->ti", P, w))
+    for i in range(3):
+        j = (i + 1) % 3
+        S[:, 3 * i:3 * i + 3, 3 * j:3 * j + 3] -= zx
+        S[:, 3 * j:3 * j + 3, 3 * i:3 * i + 3] += zx
+    return S
+
+
+def hinge_vertices(tri: np.ndarray, ha: np.ndarray, hb: np.ndarray):
+    """The four vertices of each hinge (``alpha``'s three, then ``beta``'s apex) and
+    the slots (0..3) of ``beta``'s vertices among them."""
+    ta, tb = tri[ha], tri[hb]
+    eq = tb[:, :, None] == ta[:, None, :]
+    shared = eq.any(axis=2)
+    slot = np.where(shared, eq.argmax(axis=2), 3)
+    apex = tb[~shared]
+    if len(apex) != len(ha):
+        raise ValueError("every hinge must join two triangles sharing exactly one edge")
+    return np.column_stack([ta, apex]), slot
+
+
+def bend_blocks(term, x: np.ndarray, slot: np.ndarray) -> np.ndarray:
+    """Per hinge the 12x12 Hessian of ``kappa/2 |n_alpha - n_beta|^2`` (vertex order
+    of :func:`hinge_vertices`)."""
+    n, area2, A, P, D = triangle_normals(x, term.tri)
+    ha, hb = term.ha, term.hb
+    nh = len(ha)
+    delta = n[ha] - n[hb]
+    # Scalar columns of beta's nine coordinates among the hinge's twelve.
+    cols_b = (3 * slot[:, :, None] + np.arange(3)).reshape(nh, 9)
+    rows = np.arange(nh)[:, None]
+    Dd = np.zeros((nh, 3, 12))
+    Dd[:, :, :9] = D[ha]
+    Dd[rows[:, :, None], np.arange(3)[None, :, None], cols_b[:, None, :]] -= D[hb]
+    H = np.einsum("hki,hkj->hij", Dd, Dd)
+    H[:, :9, :9] += normal_second(n[ha], area2[ha], A[ha], P[ha], delta)
+    Sb = normal_second(n[hb], area2[hb], A[hb], P[hb], delta)
+    H[rows[:, :, None], cols_b[:, :, None], cols_b[:, None, :]] -= Sb
+    return term.kappa * H
+
+
+# --- chart-space terms -----------------------------------------------------------
+def chart_term_diagonal(term, q: np.ndarray) -> np.ndarray:
+    """``d^2 E / dh^2`` per owned vertex of a chart-space term (Winkler or walls)."""
+    h = q[:, 2]
+    if term.name == "substrate":
+        return np.full(len(h), term.K)
+    if term.name == "wall":
+        return np.where(np.abs(h) > term.delta, term.K_w, 0.0)
+    raise ValueError(f"no Hessian for the chart-space term {term.name!r}")
+
+
+# --- parallel assembly ----------------------------------------------------------
+class Hessian:
+    """The exact Hessian of a :class:`~petsheet.problem.Problem` as a PETSc matrix.
+
+    Parameters
+    ----------
+    problem : Problem
+
+    Attributes
+    ----------
+    mat : PETSc.Mat
+        Parallel AIJ, block size 3, rows of the owned vertices; :meth:`assemble` fills it.
+    n_assemblies : int
+    """
+
+    def __init__(self, problem):
+        self.problem = problem
+        ds = self.ds = problem.ds
+        self.R = problem.chart.R
+        self.n_assemblies = 0
+        self.time = 0.0
+        nloc, nown = ds.n_local, ds.n_owned
+        # Element blocks as (row, col) local vertex pairs, in the order the values come.
+        rows, cols = [], []
+        self._strain = next((t for t in problem.cart_terms if t.name == "strain"), None)
+        self._bend = next((t for t in problem.cart_terms if t.name == "bend"), None)
+        if self._strain is not None:
+            b = np.column_stack([self._strain.b0, self._strain.b1]).astype(np.int64)
+            rows.append(np.repeat(b, 2, axis=1).ravel())
+            cols.append(np.tile(b, (1, 2)).ravel())
+        if self._bend is not None:
+            self._hv, self._slot = hinge_vertices(self._bend.tri, self._bend.ha, self._bend.hb)
+            hv = self._hv.astype(np.int64)
+            rows.append(np.repeat(hv, 4, axis=1).ravel())
+            cols.append(np.tile(hv, (1, 4)).ravel())
+        own = np.arange(nown, dtype=np.int64)
+        rows.append(own)  # every owned vertex has its diagonal block (chart, Winkler, PCs)
+        cols.append(own)
+        rows, cols = np.concatenate(rows), np.concatenate(cols)
+        key, inverse = np.unique(rows * nloc + cols, return_inverse=True)
+        self.pr, self.pc = key // nloc, key % nloc  # the local pairs, sorted by row
+        npairs = len(key)
+        # Summing element blocks into pairs is one sparse product per assembly.
+        self._sum = sp.csr_matrix((np.ones(len(rows)), (inverse, np.arange(len(rows)))),
+                                  shape=(npairs, len(rows)))
+        self._diag = inverse[-nown:]
+        self._n_strain = 4 * len(self._strain.b0) if self._strain is not None else 0
+        # Local block CSR (petsc4py takes its values as consecutive 3x3 blocks).
+        counts = np.bincount(self.pr, minlength=nloc)
+        self._ia = np.concatenate([[0], np.cumsum(counts)]).astype(PETSc.IntType)
+        self._ja = self.pc.astype(PETSc.IntType)
+        self.mat = self._create_matrix()
+        self._gx = ds.create_global()  # the Cartesian gradient, summed over ranks
+
+    def _create_matrix(self) -> PETSc.Mat:
+        ds = self.ds
+        l2g = ds.local_to_global
+        grow, gcol = l2g[self.pr], l2g[self.pc]
+        mpi = ds.mpi
+        owner = np.searchsorted(ds.ranges, grow, side="right") - 1
+        mine = owner == mpi.rank
+        # Rows owned elsewhere: their pairs go to the owners for the preallocation.
+        send = [np.stack([grow[owner == r], gcol[owner == r]]) if r != mpi.rank else None
+                for r in range(mpi.size)]
+        recv = mpi.alltoall(send)
+        pairs = [np.stack([grow[mine], gcol[mine]])] + [p for p in recv if p is not None]
+        allp = np.concatenate(pairs, axis=1)
+        N = ds.n_global
+        key = np.unique(allp[0] * N + allp[1])
+        brow, bcol = key // N - ds.lo, key % N
+        nown = ds.n_owned
+        bcount = np.bincount(brow, minlength=nown)
+        bia = np.concatenate([[0], np.cumsum(bcount)])
+        # Scalar CSR: each block row gives three rows, each block column three columns.
+        ia = np.concatenate([[0], np.cumsum(np.repeat(3 * bcount, 3))]).astype(PETSc.IntType)
+        ja = np.empty(9 * len(key), dtype=PETSc.IntType)
+        ecol = (3 * bcol[:, None] + np.arange(3)).ravel()
+        seg = np.repeat(np.arange(nown), 3 * bcount)  # block row of each entry of ecol
+        within = np.arange(len(ecol)) - 3 * bia[seg]
+        for r3 in range(3):  # scalar row 3r + r3 repeats block row r's columns
+            ja[ia[3 * seg + r3] + within] = ecol
+        M = PETSc.Mat().createAIJ(((3 * nown, 3 * N), (3 * nown, 3 * N)), bsize=3,
+                                  csr=(ia, ja), comm=ds.comm)
+        lgmap = PETSc.LGMap().create(ds.local_to_global.astype(PETSc.IntType), bsize=3, comm=ds.comm)
+        M.setLGMap(lgmap, lgmap)
+        M.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)
+        M.setOption(PETSc.Mat.Option.SYMMETRIC, True)
+        M.setOption(PETSc.Mat.Option.SYMMETRY_ETERNAL, True)
+        return M
+
+    # ---------------------------------------------------------------------------
+    def cartesian_gradient(self, x: np.ndarray) -> np.ndarray:
+        """The Cartesian gradient of the Cartesian terms at the owned vertices (all ranks' shares)."""
+        ds = self.ds
+        with self._gx.localForm() as lf:
+            gl = lf.getArray().reshape(-1, 3)
+            gl.fill(0.0)
+            for t in self.problem.cart_terms:
+                t.energy_gradient(x, gl)
+        ds.sum_ghosts(self._gx)
+        return self._gx.getArray(readonly=True).reshape(-1, 3)
+
+    def pair_blocks(self, q_local: np.ndarray) -> np.ndarray:
+        """The 3x3 blocks of every local pair in solver coordinates, this rank's share (P, 3, 3)."""
+        x = self.problem.chart.to_cartesian(q_local)
+        parts = []
+        if self._strain is not None:
+            K = strain_blocks(self._strain, x)
+            parts.append(np.stack([K, -K, -K, K], axis=1).reshape(-1, 9))
+        if self._bend is not None:
+            Hh = bend_blocks(self._bend, x, self._slot)
+            parts.append(Hh.reshape(-1, 4, 3, 4, 3).transpose(0, 1, 3, 2, 4).reshape(-1, 9))
+        nown = self.ds.n_owned
+        parts.append(np.zeros((nown, 9)))
+        Hx = (self._sum @ np.concatenate(parts)).reshape(-1, 3, 3)
+        J = chart_jacobian(self.R, q_local)
+        Hq = np.einsum("pki,pkl,plj->pij", J[self.pr], Hx, J[self.pc], optimize=True)
+        qown = q_local[:nown]
+        dg = Hq[self._diag]
+        if self.problem.cart_terms:
+            dg += chart_curvature(self.R, qown, self.cartesian_gradient(x))
+        for t in self.problem.terms:
+            if t.space == "chart":
+                dg[:, 2, 2] += chart_term_diagonal(t, qown)
+        Hq[self._diag] = dg
+        return Hq
+
+    def assemble(self, q: PETSc.Vec, mat: PETSc.Mat | None = None) -> PETSc.Mat:
+        """Fill ``mat`` (default :attr:`mat`) with the Hessian at ``q``."""
+        import time
+
+        t0 = time.perf_counter()
+        mat = self.mat if mat is None else mat
+        qv = self.problem._ghosted(q, "q")
+        self.ds.update_ghosts(qv)
+        with qv.localForm() as ql:
+            qloc = ql.getArray(readonly=True).reshape(-1, 3)
+            Hq = self.pair_blocks(qloc)
+        mat.zeroEntries()
+        mat.setValuesBlockedLocalCSR(self._ia, self._ja, Hq.ravel(), PETSc.InsertMode.ADD_VALUES)
+        mat.assemble()
+        self.n_assemblies += 1
+        self.time += time.perf_counter() - t0
+        return mat
+
+    # ---------------------------------------------------------------------------
+    def rotation_modes(self, q: PETSc.Vec) -> list:
+        """The three rotations about the sphere's centre as solver-coordinate vectors.
+
+        Flat: the in-plane translations and the rotation about the normal.  They
+        are exact symmetries of the energy (strain and bend are rigid-invariant,
+        the Winkler term depends only on ``|x|``), so at a stationary point
+        ``H r = 0``.  Not normalised.
+        """
+        qa = q.getArray(readonly=True).reshape(-1, 3)
+        out = []
+        if math.isinf(self.R):
+            for e in ([1.0, 0.0, 0.0], [0.0, 1.0, 0.0]):
+                v = q.duplicate()
+                v.getArray().reshape(-1, 3)[:] = e
+                out.append(v)
+            v = q.duplicate()
+            va = v.getArray().reshape(-1, 3)
+            va[:, 0], va[:, 1], va[:, 2] = -qa[:, 1], qa[:, 0], 0.0
+            out.append(v)
+            return out
+        y = self.problem.chart.absolute(self.problem.chart.to_cartesian(qa))
+        for axis in np.eye(3):
+            v = q.duplicate()
+            v.getArray().reshape(-1, 3)[:] = chart_velocity(self.R, qa, np.cross(axis, y))
+            out.append(v)
+        return out
+
+    def translation_modes(self, q: PETSc.Vec) -> list:
+        """The three Cartesian translations as solver-coordinate vectors (not normalised)."""
+        qa = q.getArray(readonly=True).reshape(-1, 3)
+        out = []
+        for e in np.eye(3):
+            v = q.duplicate()
+            v.getArray().reshape(-1, 3)[:] = chart_velocity(self.R, qa, np.broadcast_to(e, qa.shape))
+            out.append(v)
+        return out
+
+    def set_near_null_space(self, q: PETSc.Vec, rigid: bool = True):
+        """Attach the rotations (and, with ``rigid``, the translations) as near-null space.
+
+        The translations are not null modes of the Winkler energy, but the substrate
+        is soft against the springs, so for the preconditioner (GAMG) they are
+        near-null.  The vectors are orthonormalised, as PETSc requires.
+        """
+        vecs = self.rotation_modes(q) + (self.translation_modes(q) if rigid and not math.isinf(self.R) else [])
+        basis = []
+        for v in vecs:  # modified Gram-Schmidt, twice for safety
+            for _ in range(2):
+                for b in basis:
+                    v.axpy(-b.dot(v), b)
+            nv = v.norm()
+            if nv > 1e-10 * math.sqrt(v.getSize()):
+                v.scale(1.0 / nv)
+                basis.append(v)
+        ns = PETSc.NullSpace().create(vectors=basis, comm=self.ds.comm)
+        self.mat.setNearNullSpace(ns)
+        return ns
+
+    def destroy(self):
+        self.mat.destroy()
