@@ -43,6 +43,17 @@ log = get_logger(__name__)
 
 _REASONS = {getattr(PETSc.TAO.Reason, n): n for n in dir(PETSc.TAO.Reason) if n.isupper()}
 QUASI_NEWTON = ("bqnls", "blmvm", "lmvm", "bqnktr", "bqnktl", "bqnkls")
+# TAO types that call the Hessian: they get petsheet's exact, assembled one.
+NEWTON_TYPES = ("bnls", "bntr", "bntl", "nls", "ntr", "ntl", "tron")
+# ``solver.type = "newton"``: petsheet's measured-best Newton-Krylov configuration
+# (docs/newton.md).  Each option is a default: the command line and solver.options win.
+NEWTON_ALIAS = "newton"
+NEWTON_OPTIONS = {
+    "tao_type": "bntr",
+    "tao_bnk_ksp_type": "stcg",
+    "tao_bnk_pc_type": "bjacobi",
+    "tao_bnk_sub_pc_type": "icc",
+}
 
 
 def reason_name(code: int) -> str:
@@ -75,6 +86,8 @@ class Result:
     energy: float
     gnorm: float
     history: np.ndarray = field(repr=False)  # columns: iteration, energy, gnorm, time
+    n_hessians: int = 0  # Hessian assemblies (Newton types)
+    n_krylov: int = 0  # Krylov iterations, all solves (Newton types)
 
 
 # Measured (docs/performance.md, 2026-12-12): PETSc's diagonal J0 scaling reaches
@@ -107,7 +120,11 @@ def set_default_options(settings, k: float = 1.0, a: float = 1.0):
             opts.setValue(key, value)
             inserted.append(key)
 
-    default("tao_type", settings.type)
+    if settings.type == NEWTON_ALIAS:
+        for key, value in NEWTON_OPTIONS.items():
+            default(key, value)
+    else:
+        default("tao_type", settings.type)
     ttype = opts.getString("tao_type")
     ka = k * a  # gradient tolerances are given in units of k a
     default("tao_gatol", settings.gatol * ka)
@@ -153,6 +170,14 @@ class Minimizer:
         if b is not None:
             tao.setVariableBounds(b)
         self.lb, self.ub = b if b is not None else (None, None)
+        self.hessian = None
+        self.n_krylov = 0
+        if self.ttype in NEWTON_TYPES:
+            from .hessian import Hessian
+
+            self.hessian = Hessian(problem)
+            tao.setHessian(self._hessian, self.hessian.mat)
+            tao.getKSP().setMonitor(self._count_krylov)
         tao.setMonitor(self._monitor)
         try:
             tao.setFromOptions()
@@ -177,6 +202,18 @@ class Minimizer:
 
     def _objgrad(self, tao, x, g):
         return self.problem.evaluate(x, g)
+
+    def _hessian(self, tao, x, H, P):
+        self.hessian.assemble(x, H)
+        if self.settings.near_null and self._pc_type() == "gamg":
+            self.hessian.set_near_null_space(x)
+
+    def _pc_type(self):
+        return self.tao.getKSP().getPC().getType()
+
+    def _count_krylov(self, ksp, it, rnorm):
+        if it > 0:
+            self.n_krylov += 1
 
     def projected_gradient_sum(self, x: PETSc.Vec, g: PETSc.Vec) -> float:
         """The paper's measure: sum over vertices of |grad| with active bounds removed."""
@@ -215,8 +252,10 @@ class Minimizer:
         self.history.append((it, f, gnorm, t))
         if it == 0 or it % st.monitor_every == 0 or t >= self._next_log:
             self._next_log = t + st.monitor_seconds
-            log.info("it %7d  E = %.12e  |g| = %.3e  evals %7d  %8.1f s",
-                     it, f, gnorm, self.problem.n_evals, t)
+            log.info("it %7d  E = %.12e  |g| = %.3e  evals %7d  %8.1f s%s",
+                     it, f, gnorm, self.problem.n_evals, t,
+                     f"  hessians {self.hessian.n_assemblies}  krylov {self.n_krylov}"
+                     if self.hessian is not None else "")
         if flags[0]:
             self.status_override = "interrupted"
             name = signal.Signals(flags[0]).name
@@ -251,6 +290,7 @@ class Minimizer:
         cm = self.settings.checkpoint_minutes
         self._next_ckpt = 60.0 * cm if cm else math.inf
         n0 = self.problem.n_evals
+        h0, k0 = (self.hessian.n_assemblies if self.hessian is not None else 0), self.n_krylov
         self.tao.setSolution(x0)
         previous = {s: signal.signal(s, self._on_signal) for s in SIGNALS}
         try:
@@ -282,10 +322,17 @@ class Minimizer:
         hist = np.array(self.history, dtype=float).reshape(-1, 4)
         res = Result(status=status, reason=reason, iterations=int(self.tao.getIterationNumber()),
                      n_evals=self.problem.n_evals - n0, wall=wall, energy=float(f),
-                     gnorm=float(gnorm), history=hist)
+                     gnorm=float(gnorm), history=hist,
+                     n_hessians=(self.hessian.n_assemblies - h0) if self.hessian is not None else 0,
+                     n_krylov=self.n_krylov - k0)
         log.info("TAO %s stopped: %s after %d iterations, %d evaluations, %.2f s (E = %.12e, |g| = %.3e)",
                  self.ttype, res.reason, res.iterations, res.n_evals, wall, res.energy, res.gnorm)
+        if self.hessian is not None:
+            log.info("Newton: %d Hessian assemblies (%.2f s), %d Krylov iterations (%.1f per assembly)",
+                     res.n_hessians, self.hessian.time, res.n_krylov, res.n_krylov / max(res.n_hessians, 1))
         return res
 
     def destroy(self):
         self.tao.destroy()
+        if self.hessian is not None:
+            self.hessian.destroy()

@@ -71,7 +71,8 @@ _SCHEMA: Dict[str, Dict[str, Any]] = {
         "K_w": (float, "> 0 (penalty wall stiffness, for confinement = 'penalty')"),
     },
     "solver": {
-        "type": (str, "a TAO type such as bqnls, blmvm, lmvm, bncg"),
+        "type": (str, "a TAO type such as bqnls, blmvm, lmvm, bncg, bntr, or 'newton' "
+                      "(petsheet's Newton-Krylov configuration)"),
         "gatol": (float, ">= 0, gradient 2-norm in units of k a"),
         "grtol": (float, ">= 0"),
         "gttol": (float, ">= 0"),
@@ -80,6 +81,7 @@ _SCHEMA: Dict[str, Dict[str, Any]] = {
         "max_funcs": (int, ">= 1"),
         "history": (int, ">= 1, LMVM history size"),
         "scale_type": (str, "one of auto, none, scalar, diagonal"),
+        "near_null": (bool, "true or false (rigid motions as GAMG's near-null space)"),
         "monitor_every": (int, ">= 1 iterations"),
         "monitor_seconds": (float, ">= 0 seconds"),
         "options": (dict, "a table of raw PETSc options"),
@@ -106,6 +108,7 @@ class SolverSettings:
     max_funcs: int = 10_000_000
     history: int = 10
     scale_type: str = "auto"
+    near_null: bool = True
     monitor_every: int = 5000
     monitor_seconds: float = 10.0
     options: Dict[str, Any] = field(default_factory=dict)

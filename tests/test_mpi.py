@@ -16,6 +16,7 @@ def test_rank_equivalence(nprocs, tmp_path):
                 np_=nprocs, timeout=600)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     assert r.stdout.count("ok evaluation") == 6
+    assert r.stdout.count("ok hessian") == 7
     assert "ok balance" in r.stdout and "ok solve" in r.stdout
 
 

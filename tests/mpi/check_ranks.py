@@ -3,7 +3,9 @@
 * the energy and the gradient at a given state agree to 1e-12 relative between
   P ranks and one rank (rank 0 recomputes on COMM_SELF), for every term;
 * ownership is balanced (max/mean <= 1.10 for a W = 100 disk);
-* a parallel solve written in parallel matches a one-rank solve entry by entry.
+* a parallel solve written in parallel matches a one-rank solve entry by entry;
+* the assembled Hessian equals the one-rank matrix entry by entry, is symmetric,
+  and its products match central differences of the parallel gradient.
 
 Any failure on any rank aborts every rank (no hang).
 """
@@ -63,6 +65,71 @@ def check_evaluation(comm):
                 assert err <= 1e-12, (name, backend, err)
                 print(f"ok evaluation {name}/{backend} on {comm.size} ranks: dE/E = "
                       f"{abs(E - E1) / abs(E1):.1e}, |dg|/|g| = {err:.1e}", flush=True)
+
+
+def _dense(ds, M):
+    """The whole matrix on rank 0 (None elsewhere), from every rank's rows."""
+    ia, ja, a = M.getValuesCSR()
+    rows = ds.mpi.gather((M.getOwnershipRange()[0], ia, ja, a), root=0)
+    if rows is None:
+        return None
+    n = M.getSize()[0]
+    A = np.zeros((n, n))
+    for r0, i, j, v in rows:
+        for k in range(len(i) - 1):
+            A[r0 + k, j[i[k]:i[k + 1]]] = v[i[k]:i[k + 1]]
+    return A
+
+
+def check_hessian(comm):
+    from petsc4py import PETSc
+
+    from petsheet.chart import Chart
+    from petsheet.dmesh import DistributedSheet
+    from petsheet.hessian import Hessian
+    from petsheet.problem import Problem
+    from petsheet.scene import parse_scene
+    from petsheet.sheet import build_lattice
+
+    # Each term alone, their sum (winkler), and the confinements.
+    scenes = {t: f'terms = ["{t}"]\n' + SCENES["winkler"] for t in ("strain", "bend", "substrate")}
+    scenes.update(SCENES, penalty='terms = ["strain", "bend"]\nconfinement = "penalty"\n[sheet]\nW = 9\n'
+                  "[physics]\nR = 40\nkappa = 0.3\ndelta = 0.05\nK_w = 20\n")
+    for name, text in scenes.items():
+        s = parse_scene(text)
+        sheet = build_lattice(s.W)
+        rng = np.random.default_rng(11)
+        qfull = Chart(s.R).project_plane(sheet.X) + rng.normal(scale=0.1, size=(sheet.n_vertices, 3))
+        dfull = rng.normal(size=qfull.shape)
+        ds = DistributedSheet(sheet, PETSc.COMM_WORLD)
+        P = Problem(s, ds, backend="c")
+        q, d = ds.from_global_array(qfull), ds.from_global_array(dfull)
+        M = Hessian(P).assemble(q)
+        info = M.getInfo(PETSc.Mat.InfoType.GLOBAL_SUM)
+        assert info["nz_used"] == info["nz_allocated"] and info["mallocs"] == 0, info
+        norm = M.norm(PETSc.NormType.FROBENIUS)
+        assert M.isSymmetric(1e-14 * norm), name
+        Hd = q.duplicate()
+        M.mult(d, Hd)
+        eps = 1e-5
+        gp, gm = q.duplicate(), q.duplicate()
+        qp, qm = q.copy(), q.copy()
+        qp.axpy(eps, d)
+        qm.axpy(-eps, d)
+        P.evaluate(qp, gp)
+        P.evaluate(qm, gm)
+        fd = (gp - gm) / (2 * eps)
+        err = (Hd - fd).norm() / fd.norm()
+        assert err < 1e-6, (name, err)
+        A = _dense(ds, M)
+        if comm.rank == 0:
+            ds1 = DistributedSheet(sheet, PETSc.COMM_SELF)
+            P1 = Problem(s, ds1, backend="c")
+            A1 = _dense(ds1, Hessian(P1).assemble(ds1.from_global_array(qfull)))
+            diff = np.abs(A - A1).max() / np.abs(A1).max()
+            assert diff <= 1e-13, (name, diff)
+            print(f"ok hessian {name} on {comm.size} ranks: |H - H1|/|H1| = {diff:.1e}, "
+                  f"FD {err:.1e}", flush=True)
 
 
 def check_balance(comm):
@@ -125,6 +192,7 @@ def main():
     setup_logging(40, rank=comm.rank)
     outdir = sys.argv[1] if len(sys.argv) > 1 else "."
     check_evaluation(comm)
+    check_hessian(comm)
     check_balance(comm)
     check_solve(comm, outdir)
     comm.Barrier()
