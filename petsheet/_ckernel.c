@@ -182,6 +182,152 @@ double ps_chart_pullback(int64_t n, double R, const double *restrict q, double *
     return 0.5 * K * E;
 }
 
+/* ---- The exact Hessian (petsheet/hessian.py states the equations; its numpy code
+ * is the reference these loops are tested against). Cartesian 3x3 blocks are ADDED
+ * into pair slots: element block (a, b) of bond e goes to Hx[9 * pb[4e + 2a + b]],
+ * of hinge h (vertices: alpha's three, then beta's apex) to Hx[9 * ph[16h + 4a + b]]. */
+
+/* [z]_x, row-major. */
+static inline void cross_mat(const double z[3], double m[9])
+{
+    m[0] = 0.0;   m[1] = -z[2]; m[2] = z[1];
+    m[3] = z[2];  m[4] = 0.0;   m[5] = -z[0];
+    m[6] = -z[1]; m[7] = z[0];  m[8] = 0.0;
+}
+
+/* One triangle: unit normal n, |N|, A_i = dN/dx_i = [x_{i+2} - x_{i+1}]_x and
+ * D_i = P A_i with P = (I - n n^T)/|N|. */
+typedef struct { double n[3], area2, A[3][9], P[9], D[3][9]; } tri_geom;
+
+static inline void mat3_mul(const double *a, const double *b, double *c)
+{
+    for (int i = 0; i < 3; ++i)
+        for (int j = 0; j < 3; ++j)
+            c[3 * i + j] = a[3 * i] * b[j] + a[3 * i + 1] * b[3 + j] + a[3 * i + 2] * b[6 + j];
+}
+
+static void tri_geometry(const idx_t *t, const double *restrict x, tri_geom *G)
+{
+    const double *p[3] = {x + 3 * t[0], x + 3 * t[1], x + 3 * t[2]};
+    double e1[3], e2[3], N[3];
+    for (int c = 0; c < 3; ++c) { e1[c] = p[1][c] - p[0][c]; e2[c] = p[2][c] - p[0][c]; }
+    N[0] = e1[1] * e2[2] - e1[2] * e2[1];
+    N[1] = e1[2] * e2[0] - e1[0] * e2[2];
+    N[2] = e1[0] * e2[1] - e1[1] * e2[0];
+    G->area2 = sqrt(N[0] * N[0] + N[1] * N[1] + N[2] * N[2]);
+    for (int c = 0; c < 3; ++c) G->n[c] = N[c] / G->area2;
+    for (int i = 0; i < 3; ++i)
+        for (int j = 0; j < 3; ++j)
+            G->P[3 * i + j] = ((i == j) - G->n[i] * G->n[j]) / G->area2;
+    for (int i = 0; i < 3; ++i) {
+        double d[3];
+        const double *a = p[(i + 2) % 3], *b = p[(i + 1) % 3];
+        for (int c = 0; c < 3; ++c) d[c] = a[c] - b[c];
+        cross_mat(d, G->A[i]);
+        mat3_mul(G->P, G->A[i], G->D[i]);
+    }
+}
+
+/* sign * sum_c w_c d^2 n_c/dX^2 added into the 12x12 H at the slots sl[0..2]:
+ * A^T M A + Z, M = (3 (w.n) n n^T - w n^T - n w^T - (w.n) I)/|N|^2,
+ * Z_{i,i+1} = -[Pw]_x, Z_{i+1,i} = [Pw]_x. */
+static void add_normal_second(const tri_geom *G, const double w[3], const int sl[3], double sign,
+                              double H[144])
+{
+    const double *n = G->n;
+    const double wn = w[0] * n[0] + w[1] * n[1] + w[2] * n[2], ia2 = 1.0 / (G->area2 * G->area2);
+    double M[9], z[3], zx[9];
+    for (int i = 0; i < 3; ++i)
+        for (int j = 0; j < 3; ++j)
+            M[3 * i + j] = (3.0 * wn * n[i] * n[j] - w[i] * n[j] - n[i] * w[j] - (i == j) * wn) * ia2;
+    for (int i = 0; i < 3; ++i)
+        z[i] = G->P[3 * i] * w[0] + G->P[3 * i + 1] * w[1] + G->P[3 * i + 2] * w[2];
+    cross_mat(z, zx);
+    for (int a = 0; a < 3; ++a) {
+        double MA[9];
+        mat3_mul(M, G->A[a], MA);  /* M A_a */
+        for (int b = 0; b < 3; ++b) {
+            double *blk_row = H + 36 * sl[b] + 3 * sl[a];  /* block (b, a): A_b^T M A_a */
+            const double *Ab = G->A[b];
+            for (int i = 0; i < 3; ++i)
+                for (int j = 0; j < 3; ++j) {
+                    double v = Ab[i] * MA[j] + Ab[3 + i] * MA[3 + j] + Ab[6 + i] * MA[6 + j];
+                    if (a == (b + 1) % 3) v -= zx[3 * i + j];
+                    else if (b == (a + 1) % 3) v += zx[3 * i + j];
+                    blk_row[12 * i + j] += sign * v;
+                }
+        }
+    }
+}
+
+static inline void add_block(double *restrict dst, const double *src, int stride, double f)
+{
+    for (int i = 0; i < 3; ++i)
+        for (int j = 0; j < 3; ++j) dst[3 * i + j] += f * src[stride * i + j];
+}
+
+void ps_hessian_cartesian(int64_t nb, const idx_t *restrict bonds, const double *restrict rest, double k,
+                          const int64_t *restrict pb,
+                          int64_t nh, const idx_t *restrict tri, const idx_t *restrict ha, const idx_t *restrict hb,
+                          const idx_t *restrict slot, double kappa, const int64_t *restrict ph,
+                          const double *restrict x, double *restrict Hx)
+{
+    for (int64_t e = 0; e < nb; ++e) {
+        const idx_t a = bonds[2 * e], b = bonds[2 * e + 1];
+        double d[3], K[9];
+        for (int c = 0; c < 3; ++c) d[c] = x[3 * b + c] - x[3 * a + c];
+        const double L2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2], L = sqrt(L2);
+        const double t = 1.0 - rest[e] / L;  /* the tension's transverse share */
+        for (int i = 0; i < 3; ++i)
+            for (int j = 0; j < 3; ++j) K[3 * i + j] = k * ((1.0 - t) * d[i] * d[j] / L2 + (i == j) * t);
+        const int64_t *p = pb + 4 * e;
+        add_block(Hx + 9 * p[0], K, 3, 1.0);
+        add_block(Hx + 9 * p[1], K, 3, -1.0);
+        add_block(Hx + 9 * p[2], K, 3, -1.0);
+        add_block(Hx + 9 * p[3], K, 3, 1.0);
+    }
+    for (int64_t h = 0; h < nh; ++h) {
+        tri_geom Ga, Gb;
+        tri_geometry(tri + 3 * ha[h], x, &Ga);
+        tri_geometry(tri + 3 * hb[h], x, &Gb);
+        const int sa[3] = {0, 1, 2}, sb[3] = {slot[3 * h], slot[3 * h + 1], slot[3 * h + 2]};
+        double Dd[36] = {0.0}, H[144] = {0.0}, w[3];  /* Dd: 3 x 12 */
+        for (int c = 0; c < 3; ++c) w[c] = Ga.n[c] - Gb.n[c];
+        for (int i = 0; i < 3; ++i)
+            for (int r = 0; r < 3; ++r)
+                for (int c = 0; c < 3; ++c) {
+                    Dd[12 * r + 3 * sa[i] + c] += Ga.D[i][3 * r + c];
+                    Dd[12 * r + 3 * sb[i] + c] -= Gb.D[i][3 * r + c];
+                }
+        for (int i = 0; i < 12; ++i)
+            for (int j = i; j < 12; ++j) {
+                const double v = Dd[i] * Dd[j] + Dd[12 + i] * Dd[12 + j] + Dd[24 + i] * Dd[24 + j];
+                H[12 * i + j] = v;
+                H[12 * j + i] = v;
+            }
+        add_normal_second(&Ga, w, sa, 1.0, H);
+        add_normal_second(&Gb, w, sb, -1.0, H);
+        const int64_t *p = ph + 16 * h;
+        for (int a = 0; a < 4; ++a)
+            for (int b = 0; b < 4; ++b) add_block(Hx + 9 * p[4 * a + b], H + 36 * a + 3 * b, 12, kappa);
+    }
+}
+
+/* Hq[p] = J[r_p]^T Hx[p] J[c_p] per pair (J: dx/dq per local vertex, row-major 3x3). */
+void ps_hessian_pullback(int64_t np, const int64_t *restrict pr, const int64_t *restrict pc,
+                         const double *restrict J, const double *restrict Hx, double *restrict Hq)
+{
+    for (int64_t p = 0; p < np; ++p) {
+        const double *Jr = J + 9 * pr[p], *Jc = J + 9 * pc[p], *B = Hx + 9 * p;
+        double BJ[9];
+        mat3_mul(B, Jc, BJ);
+        double *out = Hq + 9 * p;
+        for (int i = 0; i < 3; ++i)
+            for (int j = 0; j < 3; ++j)
+                out[3 * i + j] = Jr[i] * BJ[j] + Jr[3 + i] * BJ[3 + j] + Jr[6 + i] * BJ[6 + j];
+    }
+}
+
 static struct PyModuleDef moddef = {PyModuleDef_HEAD_INIT, "_ckernel",
                                     "petsheet's compiled energy kernel (used through ctypes)", -1, NULL};
 

@@ -217,6 +217,9 @@ class Hessian:
     Parameters
     ----------
     problem : Problem
+    compiled : bool or None
+        Compute the blocks with the compiled kernel (default: when it is built);
+        False: the numpy reference of this module.
 
     Attributes
     ----------
@@ -225,7 +228,10 @@ class Hessian:
     n_assemblies : int
     """
 
-    def __init__(self, problem):
+    def __init__(self, problem, compiled: bool | None = None):
+        from . import kernel
+
+        self.compiled = kernel.available() if compiled is None else bool(compiled)
         self.problem = problem
         ds = self.ds = problem.ds
         self.R = problem.chart.R
@@ -252,11 +258,22 @@ class Hessian:
         key, inverse = np.unique(rows * nloc + cols, return_inverse=True)
         self.pr, self.pc = key // nloc, key % nloc  # the local pairs, sorted by row
         npairs = len(key)
-        # Summing element blocks into pairs is one sparse product per assembly.
-        self._sum = sp.csr_matrix((np.ones(len(rows)), (inverse, np.arange(len(rows)))),
-                                  shape=(npairs, len(rows)))
+        if not self.compiled:  # the reference sums element blocks into pairs by a sparse product
+            self._sum = sp.csr_matrix((np.ones(len(rows)), (inverse, np.arange(len(rows)))),
+                                      shape=(npairs, len(rows)))
         self._diag = inverse[-nown:]
-        self._n_strain = 4 * len(self._strain.b0) if self._strain is not None else 0
+        n_strain = 4 * len(self._strain.b0) if self._strain is not None else 0
+        if self.compiled:  # contiguous copies of the tables, and each element block's pair
+            st, bt = self._strain, self._bend
+            self._c_strain = None if st is None else (
+                np.ascontiguousarray(np.column_stack([st.b0, st.b1]), dtype=np.int32), st.rest, st.k)
+            self._c_bend = None if bt is None else (
+                np.ascontiguousarray(bt.tri, dtype=np.int32), np.ascontiguousarray(bt.ha, dtype=np.int32),
+                np.ascontiguousarray(bt.hb, dtype=np.int32), np.ascontiguousarray(self._slot, dtype=np.int32),
+                bt.kappa)
+            self._pb = np.ascontiguousarray(inverse[:n_strain], dtype=np.int64)
+            self._ph = np.ascontiguousarray(inverse[n_strain:len(inverse) - nown], dtype=np.int64)
+            self._pr64, self._pc64 = self.pr.astype(np.int64), self.pc.astype(np.int64)
         # Local block CSR (petsc4py takes its values as consecutive 3x3 blocks).
         counts = np.bincount(self.pr, minlength=nloc)
         self._ia = np.concatenate([[0], np.cumsum(counts)]).astype(PETSc.IntType)
@@ -315,6 +332,29 @@ class Hessian:
     def pair_blocks(self, q_local: np.ndarray) -> np.ndarray:
         """The 3x3 blocks of every local pair in solver coordinates, this rank's share (P, 3, 3)."""
         x = self.problem.chart.to_cartesian(q_local)
+        J = chart_jacobian(self.R, q_local)
+        if self.compiled:
+            from . import kernel
+
+            Hx = np.zeros((len(self.pr), 3, 3))
+            kernel.hessian_cartesian(self._c_strain, self._c_bend, self._pb, self._ph, x, Hx)
+            Hq = np.empty_like(Hx)
+            kernel.hessian_pullback(self._pr64, self._pc64, J, Hx, Hq)
+        else:
+            Hq = self._pair_blocks_numpy(x, J)
+        nown = self.ds.n_owned
+        qown = q_local[:nown]
+        dg = Hq[self._diag]
+        if self.problem.cart_terms:
+            dg += chart_curvature(self.R, qown, self.cartesian_gradient(x))
+        for t in self.problem.terms:
+            if t.space == "chart":
+                dg[:, 2, 2] += chart_term_diagonal(t, qown)
+        Hq[self._diag] = dg
+        return Hq
+
+    def _pair_blocks_numpy(self, x, J):
+        """The reference: element blocks, summed into pairs, pulled back through ``J``."""
         parts = []
         if self._strain is not None:
             K = strain_blocks(self._strain, x)
@@ -325,17 +365,7 @@ class Hessian:
         nown = self.ds.n_owned
         parts.append(np.zeros((nown, 9)))
         Hx = (self._sum @ np.concatenate(parts)).reshape(-1, 3, 3)
-        J = chart_jacobian(self.R, q_local)
-        Hq = np.einsum("pki,pkl,plj->pij", J[self.pr], Hx, J[self.pc], optimize=True)
-        qown = q_local[:nown]
-        dg = Hq[self._diag]
-        if self.problem.cart_terms:
-            dg += chart_curvature(self.R, qown, self.cartesian_gradient(x))
-        for t in self.problem.terms:
-            if t.space == "chart":
-                dg[:, 2, 2] += chart_term_diagonal(t, qown)
-        Hq[self._diag] = dg
-        return Hq
+        return np.einsum("pki,pkl,plj->pij", J[self.pr], Hx, J[self.pc], optimize=True)
 
     def assemble(self, q: PETSc.Vec, mat: PETSc.Mat | None = None) -> PETSc.Mat:
         """Fill ``mat`` (default :attr:`mat`) with the Hessian at ``q``."""

@@ -31,6 +31,7 @@ PENALTY = "delta = 0.1\nK_w = 50.0"
 
 
 def make(terms=("strain", "bend", "substrate"), conf="none", R=25.0, W=7, backend="numpy", extra=""):
+    """A small sheet; ``backend`` picks the energy terms (the Hessian is chosen apart)."""
     s = parse_scene(SCENE.format(terms=list(terms), conf=conf, R=R, W=W, extra=extra))
     ds = DistributedSheet(build_lattice(s.W), PETSc.COMM_SELF)
     return Problem(s, ds, backend=backend)
@@ -55,12 +56,13 @@ CASES = [(("strain",), "none", ""), (("bend",), "none", ""), (("substrate",), "n
          (("strain", "bend"), "penalty", PENALTY), (("strain", "bend", "substrate"), "none", "")]
 
 
+@pytest.mark.parametrize("compiled", [False, True])
 @pytest.mark.parametrize("R", [25.0, math.inf])
 @pytest.mark.parametrize("terms,conf,extra", CASES)
-def test_hessian_vector_product_finite_difference(terms, conf, extra, R, rng):
+def test_hessian_vector_product_finite_difference(terms, conf, extra, R, compiled, rng):
     P = make(terms, conf, R, extra=extra)
     q = P.initial_state()
-    H = Hessian(P)
+    H = Hessian(P, compiled=compiled)
     M = H.assemble(q)
     for _ in range(3):
         d = q.duplicate()
@@ -80,6 +82,16 @@ def test_penalty_walls_engaged():
     P = make(("strain", "bend"), "penalty", extra=PENALTY)
     h = P.initial_state().getArray().reshape(-1, 3)[:, 2]
     assert np.count_nonzero(np.abs(h) > 0.1) > 10
+
+
+@pytest.mark.parametrize("R", [25.0, math.inf])
+def test_compiled_matches_reference(R, rng):
+    P = make(R=R, backend="c")
+    q = P.initial_state()
+    q.getArray()[:] += rng.normal(scale=0.1, size=q.getLocalSize())
+    A = dense(Hessian(P, compiled=False).assemble(q))
+    B = dense(Hessian(P, compiled=True).assemble(q))
+    assert np.abs(A - B).max() <= 1e-13 * np.abs(A).max()
 
 
 @pytest.mark.parametrize("backend", ["numpy", "c"])
