@@ -185,7 +185,9 @@ double ps_chart_pullback(int64_t n, double R, const double *restrict q, double *
 /* ---- The exact Hessian (petsheet/hessian.py states the equations; its numpy code
  * is the reference these loops are tested against). Cartesian 3x3 blocks are ADDED
  * into pair slots: element block (a, b) of bond e goes to Hx[9 * pb[4e + 2a + b]],
- * of hinge h (vertices: alpha's three, then beta's apex) to Hx[9 * ph[16h + 4a + b]]. */
+ * of hinge h (vertices: alpha's three, then beta's apex) to Hx[9 * ph[16h + 4a + b]].
+ * gauss_newton: the positive semi-definite part only (compressed bonds without their
+ * transverse term, hinges without the normals' second derivatives), a preconditioner. */
 
 /* [z]_x, row-major. */
 static inline void cross_mat(const double z[3], double m[9])
@@ -270,14 +272,15 @@ void ps_hessian_cartesian(int64_t nb, const idx_t *restrict bonds, const double 
                           const int64_t *restrict pb,
                           int64_t nh, const idx_t *restrict tri, const idx_t *restrict ha, const idx_t *restrict hb,
                           const idx_t *restrict slot, double kappa, const int64_t *restrict ph,
-                          const double *restrict x, double *restrict Hx)
+                          const double *restrict x, int gauss_newton, double *restrict Hx)
 {
     for (int64_t e = 0; e < nb; ++e) {
         const idx_t a = bonds[2 * e], b = bonds[2 * e + 1];
         double d[3], K[9];
         for (int c = 0; c < 3; ++c) d[c] = x[3 * b + c] - x[3 * a + c];
         const double L2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2], L = sqrt(L2);
-        const double t = 1.0 - rest[e] / L;  /* the tension's transverse share */
+        double t = 1.0 - rest[e] / L;  /* the tension's transverse share */
+        if (gauss_newton && t < 0.0) t = 0.0;  /* compression: dropped (PSD) */
         for (int i = 0; i < 3; ++i)
             for (int j = 0; j < 3; ++j) K[3 * i + j] = k * ((1.0 - t) * d[i] * d[j] / L2 + (i == j) * t);
         const int64_t *p = pb + 4 * e;
@@ -305,8 +308,10 @@ void ps_hessian_cartesian(int64_t nb, const idx_t *restrict bonds, const double 
                 H[12 * i + j] = v;
                 H[12 * j + i] = v;
             }
-        add_normal_second(&Ga, w, sa, 1.0, H);
-        add_normal_second(&Gb, w, sb, -1.0, H);
+        if (!gauss_newton) {
+            add_normal_second(&Ga, w, sa, 1.0, H);
+            add_normal_second(&Gb, w, sb, -1.0, H);
+        }
         const int64_t *p = ph + 16 * h;
         for (int a = 0; a < 4; ++a)
             for (int b = 0; b < 4; ++b) add_block(Hx + 9 * p[4 * a + b], H + 36 * a + 3 * b, 12, kappa);

@@ -46,6 +46,11 @@ where :math:`Z` holds :math:`z = Pw` through the second derivatives of the cross
 product: blocks :math:`Z_{i,i+1} = -[z]_\times`, :math:`Z_{i+1,i} = [z]_\times`
 (indices cyclic), zero diagonal blocks.
 
+The *Gauss-Newton* matrix, a positive semi-definite preconditioner for the
+indefinite Hessian of a wrinkling sheet, keeps only :math:`\kappa D^\mathsf{T} D` of
+each hinge, drops the transverse term of compressed bonds (:math:`\ell > L`) and the
+chart's curvature term.
+
 **Winkler** :math:`K/2\,h^2`: :math:`K` on the :math:`hh` entry.
 **Penalty walls**: :math:`K_w` on the :math:`hh` entry where :math:`|h| > \delta`.
 
@@ -118,12 +123,16 @@ def chart_velocity(R: float, q: np.ndarray, xdot: np.ndarray) -> np.ndarray:
 
 
 # --- the Cartesian terms ----------------------------------------------------------
-def strain_blocks(term, x: np.ndarray) -> np.ndarray:
-    """Per bond the 3x3 block ``K`` of its 6x6 Hessian ``[[K, -K], [-K, K]]``."""
+def strain_blocks(term, x: np.ndarray, gauss_newton: bool = False) -> np.ndarray:
+    """Per bond the 3x3 block ``K`` of its 6x6 Hessian ``[[K, -K], [-K, K]]``.
+
+    ``gauss_newton``: compressed bonds lose their (negative) transverse term."""
     d = x[term.b1] - x[term.b0]
     L = np.sqrt(np.einsum("ij,ij->i", d, d))
     dd = np.einsum("ij,ik->ijk", d, d) / (L * L)[:, None, None]
     t = 1.0 - term.rest / L  # the tension's share, transverse to the bond
+    if gauss_newton:
+        t = np.maximum(t, 0.0)
     K = dd * (1.0 - t)[:, None, None]
     K += t[:, None, None] * np.eye(3)
     return term.k * K
@@ -179,9 +188,9 @@ def hinge_vertices(tri: np.ndarray, ha: np.ndarray, hb: np.ndarray):
     return np.column_stack([ta, apex]), slot
 
 
-def bend_blocks(term, x: np.ndarray, slot: np.ndarray) -> np.ndarray:
+def bend_blocks(term, x: np.ndarray, slot: np.ndarray, gauss_newton: bool = False) -> np.ndarray:
     """Per hinge the 12x12 Hessian of ``kappa/2 |n_alpha - n_beta|^2`` (vertex order
-    of :func:`hinge_vertices`)."""
+    of :func:`hinge_vertices`); ``gauss_newton``: the first term only."""
     n, area2, A, P, D = triangle_normals(x, term.tri)
     ha, hb = term.ha, term.hb
     nh = len(ha)
@@ -193,6 +202,8 @@ def bend_blocks(term, x: np.ndarray, slot: np.ndarray) -> np.ndarray:
     Dd[:, :, :9] = D[ha]
     Dd[rows[:, :, None], np.arange(3)[None, :, None], cols_b[:, None, :]] -= D[hb]
     H = np.einsum("hki,hkj->hij", Dd, Dd)
+    if gauss_newton:
+        return term.kappa * H
     H[:, :9, :9] += normal_second(n[ha], area2[ha], A[ha], P[ha], delta)
     Sb = normal_second(n[hb], area2[hb], A[hb], P[hb], delta)
     H[rows[:, :, None], cols_b[:, :, None], cols_b[:, None, :]] -= Sb
@@ -329,7 +340,7 @@ class Hessian:
         ds.sum_ghosts(self._gx)
         return self._gx.getArray(readonly=True).reshape(-1, 3)
 
-    def pair_blocks(self, q_local: np.ndarray) -> np.ndarray:
+    def pair_blocks(self, q_local: np.ndarray, gauss_newton: bool = False) -> np.ndarray:
         """The 3x3 blocks of every local pair in solver coordinates, this rank's share (P, 3, 3)."""
         x = self.problem.chart.to_cartesian(q_local)
         J = chart_jacobian(self.R, q_local)
@@ -337,15 +348,15 @@ class Hessian:
             from . import kernel
 
             Hx = np.zeros((len(self.pr), 3, 3))
-            kernel.hessian_cartesian(self._c_strain, self._c_bend, self._pb, self._ph, x, Hx)
+            kernel.hessian_cartesian(self._c_strain, self._c_bend, self._pb, self._ph, x, Hx, gauss_newton)
             Hq = np.empty_like(Hx)
             kernel.hessian_pullback(self._pr64, self._pc64, J, Hx, Hq)
         else:
-            Hq = self._pair_blocks_numpy(x, J)
+            Hq = self._pair_blocks_numpy(x, J, gauss_newton)
         nown = self.ds.n_owned
         qown = q_local[:nown]
         dg = Hq[self._diag]
-        if self.problem.cart_terms:
+        if self.problem.cart_terms and not gauss_newton:
             dg += chart_curvature(self.R, qown, self.cartesian_gradient(x))
         for t in self.problem.terms:
             if t.space == "chart":
@@ -353,22 +364,27 @@ class Hessian:
         Hq[self._diag] = dg
         return Hq
 
-    def _pair_blocks_numpy(self, x, J):
+    def _pair_blocks_numpy(self, x, J, gauss_newton):
         """The reference: element blocks, summed into pairs, pulled back through ``J``."""
         parts = []
         if self._strain is not None:
-            K = strain_blocks(self._strain, x)
+            K = strain_blocks(self._strain, x, gauss_newton)
             parts.append(np.stack([K, -K, -K, K], axis=1).reshape(-1, 9))
         if self._bend is not None:
-            Hh = bend_blocks(self._bend, x, self._slot)
+            Hh = bend_blocks(self._bend, x, self._slot, gauss_newton)
             parts.append(Hh.reshape(-1, 4, 3, 4, 3).transpose(0, 1, 3, 2, 4).reshape(-1, 9))
         nown = self.ds.n_owned
         parts.append(np.zeros((nown, 9)))
         Hx = (self._sum @ np.concatenate(parts)).reshape(-1, 3, 3)
         return np.einsum("pki,pkl,plj->pij", J[self.pr], Hx, J[self.pc], optimize=True)
 
-    def assemble(self, q: PETSc.Vec, mat: PETSc.Mat | None = None) -> PETSc.Mat:
-        """Fill ``mat`` (default :attr:`mat`) with the Hessian at ``q``."""
+    def gauss_newton_matrix(self) -> PETSc.Mat:
+        """A second matrix of the same pattern, for :meth:`assemble` with ``gauss_newton``."""
+        return self.mat.duplicate(copy=False)
+
+    def assemble(self, q: PETSc.Vec, mat: PETSc.Mat | None = None, gauss_newton: bool = False) -> PETSc.Mat:
+        """Fill ``mat`` (default :attr:`mat`) with the Hessian at ``q``, or with its
+        Gauss-Newton part (a positive semi-definite preconditioner)."""
         import time
 
         t0 = time.perf_counter()
@@ -377,7 +393,7 @@ class Hessian:
         self.ds.update_ghosts(qv)
         with qv.localForm() as ql:
             qloc = ql.getArray(readonly=True).reshape(-1, 3)
-            Hq = self.pair_blocks(qloc)
+            Hq = self.pair_blocks(qloc, gauss_newton)
         mat.zeroEntries()
         mat.setValuesBlockedLocalCSR(self._ia, self._ja, Hq.ravel(), PETSc.InsertMode.ADD_VALUES)
         mat.assemble()
@@ -423,7 +439,7 @@ class Hessian:
             out.append(v)
         return out
 
-    def set_near_null_space(self, q: PETSc.Vec, rigid: bool = True):
+    def set_near_null_space(self, q: PETSc.Vec, rigid: bool = True, mats=()):
         """Attach the rotations (and, with ``rigid``, the translations) as near-null space.
 
         The translations are not null modes of the Winkler energy, but the substrate
@@ -441,7 +457,8 @@ class Hessian:
                 v.scale(1.0 / nv)
                 basis.append(v)
         ns = PETSc.NullSpace().create(vectors=basis, comm=self.ds.comm)
-        self.mat.setNearNullSpace(ns)
+        for m in (self.mat,) + tuple(mats):
+            m.setNearNullSpace(ns)
         return ns
 
     def destroy(self):

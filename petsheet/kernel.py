@@ -40,7 +40,7 @@ def _load():
         lib.ps_chart_map.restype = None
         lib.ps_chart_pullback.argtypes = [I, D, P, P, D, P]
         lib.ps_chart_pullback.restype = D
-        lib.ps_hessian_cartesian.argtypes = [I, P, P, D, P, I, P, P, P, P, D, P, P, P]
+        lib.ps_hessian_cartesian.argtypes = [I, P, P, D, P, I, P, P, P, P, D, P, P, ctypes.c_int, P]
         lib.ps_hessian_cartesian.restype = None
         lib.ps_hessian_pullback.argtypes = [I, P, P, P, P, P]
         lib.ps_hessian_pullback.restype = None
@@ -134,19 +134,20 @@ def chart_pullback(R: float, q: np.ndarray, g: np.ndarray, K: float = 0.0,
     return _load().ps_chart_pullback(len(q), R, _ptr(q), _ptr(g), K, None if inv_s is None else _ptr(inv_s))
 
 
-def hessian_cartesian(strain, bend, pb, ph, x, Hx):
+def hessian_cartesian(strain, bend, pb, ph, x, Hx, gauss_newton=False):
     """Add the strain and bend Hessian blocks into their pair slots ``Hx`` (P, 3, 3), in C.
 
     ``strain``/``bend``: ``(bonds, rest, k)`` and ``(tri, ha, hb, slot, kappa)`` as
     contiguous int32/float64 arrays, or None; ``pb``/``ph``: int64 pair index of each
-    element block (see :class:`petsheet.hessian.Hessian`)."""
+    element block (see :class:`petsheet.hessian.Hessian`); ``gauss_newton``: the
+    positive semi-definite part only."""
     z = np.zeros(1, dtype=np.int32)
     bonds, rest, k = strain if strain is not None else (z, np.zeros(1), 0.0)
     tri, ha, hb, slot, kappa = bend if bend is not None else (z, z, z, z, 0.0)
     nb = len(rest) if strain is not None else 0
     nh = len(ha) if bend is not None else 0
     _load().ps_hessian_cartesian(nb, _ptr(bonds), _ptr(rest), k, _ptr(pb), nh, _ptr(tri), _ptr(ha), _ptr(hb),
-                                 _ptr(slot), kappa, _ptr(ph), _ptr(x), _ptr(Hx))
+                                 _ptr(slot), kappa, _ptr(ph), _ptr(x), int(gauss_newton), _ptr(Hx))
 
 
 def hessian_pullback(pr, pc, J, Hx, Hq):

@@ -17,6 +17,7 @@ gradient, in solver coordinates.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import signal
 import time
@@ -48,6 +49,8 @@ NEWTON_TYPES = ("bnls", "bntr", "bntl", "nls", "ntr", "ntl", "tron")
 # ``solver.type = "newton"``: petsheet's measured-best Newton-Krylov configuration
 # (docs/newton.md).  Each option is a default: the command line and solver.options win.
 NEWTON_ALIAS = "newton"
+# ``solver.type = "hybrid"``: BQNLS down to ``solver.switch_gatol``, then "newton".
+HYBRID = "hybrid"
 NEWTON_OPTIONS = {
     "tao_type": "bntr",
     "tao_bnk_ksp_type": "stcg",
@@ -156,27 +159,54 @@ class Minimizer:
         self.checkpoint = checkpoint  # callable(q, iteration) or None
         ds = problem.ds
         s = problem.scene
-        self.ttype, inserted = set_default_options(settings, s.k, s.a)
-        if self.ttype not in TAO_TYPES:
-            self._forget(inserted)
-            raise PetsheetError(f"-tao_type / solver.type {self.ttype!r} is not a TAO type "
-                                f"(e.g. bqnls, blmvm, lmvm, bncg, bntr, nls)")
         self.paper_tol = settings.paper_gtol * s.k * s.a
-        tao = PETSc.TAO().create(comm=ds.comm)
-        tao.setType(self.ttype)
         self.g = ds.create_global()
-        tao.setObjectiveGradient(self._objgrad, self.g)
         b = problem.bounds()
-        if b is not None:
-            tao.setVariableBounds(b)
         self.lb, self.ub = b if b is not None else (None, None)
         self.hessian = None
-        self.n_krylov = 0
-        if self.ttype in NEWTON_TYPES:
-            from .hessian import Hessian
+        self.n_krylov = self.n_hessians = 0
+        if settings.type == HYBRID:
+            # Quasi-Newton down to switch_gatol, then Newton: each stage is its own TAO.
+            first = dataclasses.replace(settings, type="bqnls", gatol=max(settings.switch_gatol, settings.gatol))
+            self.stages = [self._create_tao(first)]
+            if settings.gatol < settings.switch_gatol:
+                self.stages.append(self._create_tao(dataclasses.replace(settings, type=NEWTON_ALIAS)))
+        else:
+            self.stages = [self._create_tao(settings)]
+        self.ttype = "+".join(t.getType() for t in self.stages)
+        self.tao = self.stages[-1]
+        self.history = []
+        self.status_override = None
+        self._signal = 0
+        self._it0 = 0  # iterations of the stages before the running one
+        self._last_good = ds.create_global()
+        self._t0 = time.perf_counter()
+        self._next_log = 0.0
+        self._next_ckpt = math.inf
 
-            self.hessian = Hessian(problem)
-            tao.setHessian(self._hessian, self.hessian.mat)
+    def _create_tao(self, settings) -> PETSc.TAO:
+        """A TAO for ``settings``, with the problem's callbacks (and Hessian for Newton types)."""
+        s = self.problem.scene
+        ttype, inserted = set_default_options(settings, s.k, s.a)
+        if ttype not in TAO_TYPES:
+            self._forget(inserted)
+            raise PetsheetError(f"-tao_type / solver.type {ttype!r} is not a TAO type "
+                                f"(e.g. bqnls, blmvm, lmvm, bncg, bntr, nls, or newton, hybrid)")
+        tao = PETSc.TAO().create(comm=self.problem.ds.comm)
+        tao.setType(ttype)
+        tao.setObjectiveGradient(self._objgrad, self.g)
+        if self.lb is not None:
+            tao.setVariableBounds((self.lb, self.ub))
+        if ttype in NEWTON_TYPES:
+            if self.hessian is None:
+                from .hessian import Hessian
+
+                self.hessian = Hessian(self.problem)
+                # The preconditioner's matrix: the Hessian, or its positive semi-definite
+                # Gauss-Newton part (GAMG's smoothers need a definite matrix).
+                self.pmat = self.hessian.gauss_newton_matrix() if settings.pc_matrix == "gauss_newton" \
+                    else self.hessian.mat
+            tao.setHessian(self._hessian, self.hessian.mat, self.pmat)
             tao.getKSP().setMonitor(self._count_krylov)
         tao.setMonitor(self._monitor)
         try:
@@ -185,14 +215,7 @@ class Minimizer:
             raise PetsheetError(f"bad PETSc option: {petsc_message(exc)}") from None
         finally:
             self._forget(inserted)
-        self.tao = tao
-        self.history = []
-        self.status_override = None
-        self._signal = 0
-        self._last_good = ds.create_global()
-        self._t0 = time.perf_counter()
-        self._next_log = 0.0
-        self._next_ckpt = math.inf
+        return tao
 
     @staticmethod
     def _forget(keys):
@@ -204,12 +227,12 @@ class Minimizer:
         return self.problem.evaluate(x, g)
 
     def _hessian(self, tao, x, H, P):
+        self.n_hessians += 1
         self.hessian.assemble(x, H)
-        if self.settings.near_null and self._pc_type() == "gamg":
-            self.hessian.set_near_null_space(x)
-
-    def _pc_type(self):
-        return self.tao.getKSP().getPC().getType()
+        if P.handle != H.handle:
+            self.hessian.assemble(x, P, gauss_newton=True)
+        if self.settings.near_null and tao.getKSP().getPC().getType() == "gamg":
+            self.hessian.set_near_null_space(x, mats=(P,))
 
     def _count_krylov(self, ksp, it, rnorm):
         if it > 0:
@@ -228,7 +251,7 @@ class Minimizer:
         return self.problem.ds.mpi.allreduce(local)
 
     def _monitor(self, tao):
-        it = tao.getIterationNumber()
+        it = tao.getIterationNumber() + self._it0
         f, gnorm, _ = tao.getSolutionNorm()
         t = time.perf_counter() - self._t0
         x = tao.getSolution()
@@ -254,7 +277,7 @@ class Minimizer:
             self._next_log = t + st.monitor_seconds
             log.info("it %7d  E = %.12e  |g| = %.3e  evals %7d  %8.1f s%s",
                      it, f, gnorm, self.problem.n_evals, t,
-                     f"  hessians {self.hessian.n_assemblies}  krylov {self.n_krylov}"
+                     f"  hessians {self.n_hessians}  krylov {self.n_krylov}"
                      if self.hessian is not None else "")
         if flags[0]:
             self.status_override = "interrupted"
@@ -290,11 +313,20 @@ class Minimizer:
         cm = self.settings.checkpoint_minutes
         self._next_ckpt = 60.0 * cm if cm else math.inf
         n0 = self.problem.n_evals
-        h0, k0 = (self.hessian.n_assemblies if self.hessian is not None else 0), self.n_krylov
-        self.tao.setSolution(x0)
+        h0, k0 = self.n_hessians, self.n_krylov
+        self._it0 = 0
         previous = {s: signal.signal(s, self._on_signal) for s in SIGNALS}
         try:
-            self.tao.solve()
+            for tao in self.stages:
+                self.tao = tao
+                tao.setSolution(x0)
+                tao.solve()
+                if tao is not self.stages[-1]:
+                    if self.status_override or int(tao.getConvergedReason()) <= 0:
+                        break  # a stage that did not converge ends the solve
+                    self._it0 += tao.getIterationNumber()
+                    log.info("stage %s done after %d iterations: switching to %s", tao.getType(),
+                             tao.getIterationNumber(), self.stages[-1].getType())
         except PETSc.Error as exc:
             # TAO refuses a non-finite energy at an accepted point (in TaoMonitor, on
             # every rank alike, since the energy is global): that is a divergence.
@@ -320,19 +352,23 @@ class Minimizer:
         if not math.isfinite(f):
             f = self.problem.evaluate(x0, self.g)
         hist = np.array(self.history, dtype=float).reshape(-1, 4)
-        res = Result(status=status, reason=reason, iterations=int(self.tao.getIterationNumber()),
+        res = Result(status=status, reason=reason, iterations=self._it0 + int(self.tao.getIterationNumber()),
                      n_evals=self.problem.n_evals - n0, wall=wall, energy=float(f),
                      gnorm=float(gnorm), history=hist,
-                     n_hessians=(self.hessian.n_assemblies - h0) if self.hessian is not None else 0,
+                     n_hessians=self.n_hessians - h0,
                      n_krylov=self.n_krylov - k0)
         log.info("TAO %s stopped: %s after %d iterations, %d evaluations, %.2f s (E = %.12e, |g| = %.3e)",
                  self.ttype, res.reason, res.iterations, res.n_evals, wall, res.energy, res.gnorm)
         if self.hessian is not None:
-            log.info("Newton: %d Hessian assemblies (%.2f s), %d Krylov iterations (%.1f per assembly)",
-                     res.n_hessians, self.hessian.time, res.n_krylov, res.n_krylov / max(res.n_hessians, 1))
+            log.info("Newton: %d Hessians (%d assemblies, %.2f s), %d Krylov iterations (%.1f per Hessian)",
+                     res.n_hessians, self.hessian.n_assemblies, self.hessian.time, res.n_krylov,
+                     res.n_krylov / max(res.n_hessians, 1))
         return res
 
     def destroy(self):
-        self.tao.destroy()
+        for tao in self.stages:
+            tao.destroy()
         if self.hessian is not None:
+            if self.pmat.handle != self.hessian.mat.handle:
+                self.pmat.destroy()
             self.hessian.destroy()

@@ -72,7 +72,8 @@ _SCHEMA: Dict[str, Dict[str, Any]] = {
     },
     "solver": {
         "type": (str, "a TAO type such as bqnls, blmvm, lmvm, bncg, bntr, or 'newton' "
-                      "(petsheet's Newton-Krylov configuration)"),
+                      "(petsheet's Newton-Krylov configuration) or 'hybrid' (bqnls, then newton)"),
+        "switch_gatol": (float, ">= 0, where 'hybrid' switches from bqnls to newton, in units of k a"),
         "gatol": (float, ">= 0, gradient 2-norm in units of k a"),
         "grtol": (float, ">= 0"),
         "gttol": (float, ">= 0"),
@@ -81,6 +82,7 @@ _SCHEMA: Dict[str, Dict[str, Any]] = {
         "max_funcs": (int, ">= 1"),
         "history": (int, ">= 1, LMVM history size"),
         "scale_type": (str, "one of auto, none, scalar, diagonal"),
+        "pc_matrix": (str, "one of hessian, gauss_newton (the Newton preconditioner's matrix)"),
         "near_null": (bool, "true or false (rigid motions as GAMG's near-null space)"),
         "monitor_every": (int, ">= 1 iterations"),
         "monitor_seconds": (float, ">= 0 seconds"),
@@ -109,6 +111,8 @@ class SolverSettings:
     history: int = 10
     scale_type: str = "auto"
     near_null: bool = True
+    pc_matrix: str = "hessian"
+    switch_gatol: float = 1e-6
     monitor_every: int = 5000
     monitor_seconds: float = 10.0
     options: Dict[str, Any] = field(default_factory=dict)
@@ -426,13 +430,15 @@ def build_scene(doc: dict) -> Scene:
     st = SolverSettings()
     for key, value in solver_doc.items():
         setattr(st, key, dict(value) if key == "options" else value)
-    for key in ("gatol", "grtol", "gttol", "paper_gtol", "monitor_seconds"):
+    for key in ("gatol", "grtol", "gttol", "paper_gtol", "monitor_seconds", "switch_gatol"):
         _positive(f"solver.{key}", float(getattr(st, key)), _SCHEMA["solver"][key][1], allow_zero=True)
     for key in ("max_it", "max_funcs", "history", "monitor_every"):
         if getattr(st, key) < 1:
             _fail(f"'solver.{key}' = {getattr(st, key)!r} is out of range: must be >= 1")
     if st.scale_type not in ("auto", "none", "scalar", "diagonal"):
         _fail(f"'solver.scale_type' = {st.scale_type!r} is invalid: must be one of auto, none, scalar, diagonal")
+    if st.pc_matrix not in ("hessian", "gauss_newton"):
+        _fail(f"'solver.pc_matrix' = {st.pc_matrix!r} is invalid: must be one of hessian, gauss_newton")
     for key, value in st.options.items():
         if not isinstance(value, (str, int, float, bool)):
             _fail(f"'solver.options.{key}' = {value!r} has the wrong type: must be a string, number or boolean")
