@@ -165,12 +165,18 @@ class Minimizer:
         self.lb, self.ub = b if b is not None else (None, None)
         self.hessian = None
         self.n_krylov = self.n_hessians = 0
+        self._late_keys = []
         if settings.type == HYBRID:
             # Quasi-Newton down to switch_gatol, then Newton: each stage is its own TAO.
             first = dataclasses.replace(settings, type="bqnls", gatol=max(settings.switch_gatol, settings.gatol))
             self.stages = [self._create_tao(first)]
             if settings.gatol < settings.switch_gatol:
-                self.stages.append(self._create_tao(dataclasses.replace(settings, type=NEWTON_ALIAS)))
+                # Near the minimum the Gauss-Newton part preconditions far better; with
+                # bounds (a stamp) BNTR's trust region stalls on it (docs/newton.md).
+                pm = settings.pc_matrix
+                if pm == "auto":
+                    pm = "hessian" if self.lb is not None else "gauss_newton"
+                self.stages.append(self._create_tao(dataclasses.replace(settings, type=NEWTON_ALIAS, pc_matrix=pm)))
         else:
             self.stages = [self._create_tao(settings)]
         self.ttype = "+".join(t.getType() for t in self.stages)
@@ -202,19 +208,25 @@ class Minimizer:
                 from .hessian import Hessian
 
                 self.hessian = Hessian(self.problem)
-                # The preconditioner's matrix: the Hessian, or its positive semi-definite
-                # Gauss-Newton part (GAMG's smoothers need a definite matrix).
+                # The preconditioner's matrix: the Hessian (robust far from a minimum, where
+                # it is indefinite), or its positive semi-definite Gauss-Newton part (an order
+                # of magnitude fewer Krylov iterations near one, but the trust region stalls
+                # on it in the wrinkling phase; docs/newton.md).
                 self.pmat = self.hessian.gauss_newton_matrix() if settings.pc_matrix == "gauss_newton" \
                     else self.hessian.mat
             tao.setHessian(self._hessian, self.hessian.mat, self.pmat)
             tao.getKSP().setMonitor(self._count_krylov)
         tao.setMonitor(self._monitor)
+        # Block Jacobi reads its sub-solvers' options (-tao_bnk_sub_*) only when the PC is
+        # set up, inside the solve: those are forgotten after the solve, the rest now.
+        late = [k for k in inserted if "_sub_" in k]
+        self._late_keys.extend(late)
         try:
             tao.setFromOptions()
         except PETSc.Error as exc:
             raise PetsheetError(f"bad PETSc option: {petsc_message(exc)}") from None
         finally:
-            self._forget(inserted)
+            self._forget([k for k in inserted if k not in late])
         return tao
 
     @staticmethod
@@ -337,6 +349,8 @@ class Minimizer:
         finally:
             for s, h in previous.items():
                 signal.signal(s, h)
+            self._forget(self._late_keys)
+            self._late_keys = []
         wall = self.problem.ds.mpi.bcast(time.perf_counter() - self._t0, root=0)
         code = int(self.tao.getConvergedReason())
         f, gnorm, _ = self.tao.getSolutionNorm()
@@ -366,6 +380,8 @@ class Minimizer:
         return res
 
     def destroy(self):
+        self._forget(self._late_keys)
+        self._late_keys = []
         for tao in self.stages:
             tao.destroy()
         if self.hessian is not None:
