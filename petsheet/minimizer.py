@@ -8,6 +8,13 @@ down to gatol 5e-8, scalar below; measured, see :func:`lmvm_scale_type`), bounde
 and evaluation limits high enough that a real run is not cut off at PETSc's
 defaults (50 iterations for the BNK family).
 
+The TAO types that use a Hessian (BNTR, BNLS, BNTL, NLS, NTR, NTL, TRON) get the
+exact one of :mod:`petsheet.hessian`, assembled at every Newton step.
+``solver.type = "newton"`` is BNTR with Steihaug-Toint CG and block-Jacobi ICC(0)
+(the Hessian is indefinite while a sheet wrinkles); ``"hybrid"`` runs BQNLS down
+to ``solver.switch_gatol`` and then that Newton configuration, preconditioned with
+the Hessian's Gauss-Newton part.  Measurements: docs/newton.md.
+
 Besides TAO's norms, the paper's stopping rule is offered: stop when
 
 .. math::  \sum_\alpha |\nabla_\alpha E| < \tau\,k a,

@@ -104,7 +104,9 @@ def check_hessian(comm):
         ds = DistributedSheet(sheet, PETSc.COMM_WORLD)
         P = Problem(s, ds, backend="c")
         q, d = ds.from_global_array(qfull), ds.from_global_array(dfull)
-        M = Hessian(P).assemble(q)
+        Hp = Hessian(P)
+        M = Hp.assemble(q)
+        G = Hp.assemble(q, Hp.gauss_newton_matrix(), gauss_newton=True)
         info = M.getInfo(PETSc.Mat.InfoType.GLOBAL_SUM)
         assert info["nz_used"] == info["nz_allocated"] and info["mallocs"] == 0, info
         norm = M.norm(PETSc.NormType.FROBENIUS)
@@ -121,13 +123,17 @@ def check_hessian(comm):
         fd = (gp - gm) / (2 * eps)
         err = (Hd - fd).norm() / fd.norm()
         assert err < 1e-6, (name, err)
-        A = _dense(ds, M)
+        A, AG = _dense(ds, M), _dense(ds, G)
         if comm.rank == 0:
             ds1 = DistributedSheet(sheet, PETSc.COMM_SELF)
             P1 = Problem(s, ds1, backend="c")
-            A1 = _dense(ds1, Hessian(P1).assemble(ds1.from_global_array(qfull)))
+            H1 = Hessian(P1)
+            q1 = ds1.from_global_array(qfull)
+            A1 = _dense(ds1, H1.assemble(q1))
+            G1 = _dense(ds1, H1.assemble(q1, H1.gauss_newton_matrix(), gauss_newton=True))
             diff = np.abs(A - A1).max() / np.abs(A1).max()
             assert diff <= 1e-13, (name, diff)
+            assert np.abs(AG - G1).max() <= 1e-13 * np.abs(G1).max(), name
             print(f"ok hessian {name} on {comm.size} ranks: |H - H1|/|H1| = {diff:.1e}, "
                   f"FD {err:.1e}", flush=True)
 
