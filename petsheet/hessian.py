@@ -64,14 +64,11 @@ ghosted local-to-global map, and PETSc moves the ghost rows to their owners.
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import scipy.sparse as sp
 from petsc4py import PETSc
-
-from .log import get_logger
-
-log = get_logger(__name__)
 
 
 # --- the chart ------------------------------------------------------------------
@@ -237,6 +234,8 @@ class Hessian:
     mat : PETSc.Mat
         Parallel AIJ, block size 3, rows of the owned vertices; :meth:`assemble` fills it.
     n_assemblies : int
+    time : float
+        Seconds spent in :meth:`assemble`.
     """
 
     def __init__(self, problem, compiled: bool | None = None):
@@ -385,8 +384,6 @@ class Hessian:
     def assemble(self, q: PETSc.Vec, mat: PETSc.Mat | None = None, gauss_newton: bool = False) -> PETSc.Mat:
         """Fill ``mat`` (default :attr:`mat`) with the Hessian at ``q``, or with its
         Gauss-Newton part (a positive semi-definite preconditioner)."""
-        import time
-
         t0 = time.perf_counter()
         mat = self.mat if mat is None else mat
         qv = self.problem._ghosted(q, "q")
