@@ -13,7 +13,7 @@ exact one of :mod:`petsheet.hessian`, assembled at every Newton step.
 ``solver.type = "newton"`` is BNTR with Steihaug-Toint CG and block-Jacobi ICC(0)
 (the Hessian is indefinite while a sheet wrinkles); ``"hybrid"`` runs BQNLS down
 to ``solver.switch_gatol`` and then that Newton configuration, preconditioned with
-the Hessian's Gauss-Newton part.  Measurements: docs/newton.md.
+the Hessian's Gauss-Newton part and with at most 300 Krylov iterations per step.  Measurements: docs/newton.md.
 
 Besides TAO's norms, the paper's stopping rule is offered: stop when
 
@@ -58,6 +58,7 @@ NEWTON_TYPES = ("bnls", "bntr", "bntl", "nls", "ntr", "ntl", "tron")
 NEWTON_ALIAS = "newton"
 # ``solver.type = "hybrid"``: BQNLS down to ``solver.switch_gatol``, then "newton".
 HYBRID = "hybrid"
+HYBRID_NEWTON_OPTIONS = {"tao_bnk_ksp_max_it": 300}
 NEWTON_OPTIONS = {
     "tao_type": "bntr",
     "tao_bnk_ksp_type": "stcg",
@@ -179,11 +180,15 @@ class Minimizer:
             self.stages = [self._create_tao(first)]
             if settings.gatol < settings.switch_gatol:
                 # Near the minimum the Gauss-Newton part preconditions far better; with
-                # bounds (a stamp) BNTR's trust region stalls on it (docs/newton.md).
+                # bounds (a stamp) BNTR's trust region stalled on it (docs/newton.md).
                 pm = settings.pc_matrix
                 if pm == "auto":
                     pm = "hessian" if self.lb is not None else "gauss_newton"
-                self.stages.append(self._create_tao(dataclasses.replace(settings, type=NEWTON_ALIAS, pc_matrix=pm)))
+                # Inexact Newton steps: capping STCG turned the W = 100a end phase from a
+                # loss against BQNLS into a tie (docs/newton.md).  The scene's options win.
+                opts = {**HYBRID_NEWTON_OPTIONS, **settings.options}
+                self.stages.append(self._create_tao(dataclasses.replace(
+                    settings, type=NEWTON_ALIAS, pc_matrix=pm, options=opts)))
         else:
             self.stages = [self._create_tao(settings)]
         self.ttype = "+".join(t.getType() for t in self.stages)
