@@ -142,8 +142,7 @@ def test_every_tao_type_runs_or_is_refused_in_one_line(tmp_path, ttype):
     if ttype in REFUSED:
         refused(r, ttype)
         assert not out.exists()
-        if REFUSED[ttype].startswith("needs a Hessian"):
-            assert "Hessian" in r.stderr
+        assert REFUSED[ttype] in r.stderr
     else:
         assert r.returncode == 0, r.stderr[-2000:]
         assert r.stderr.count("petsheet: it ") <= 3  # the log is not one line per evaluation
@@ -152,8 +151,8 @@ def test_every_tao_type_runs_or_is_refused_in_one_line(tmp_path, ttype):
 
 
 def test_a_tao_type_in_the_options_table_is_checked_too(tmp_path):
-    scene = scene_file(tmp_path, WINKLER + 'options = { tao_type = "nls" }\n')
-    refused(run_cli("run", str(scene), "-o", str(tmp_path / "o.h5")), "needs a Hessian")
+    scene = scene_file(tmp_path, WINKLER + 'options = { tao_type = "gpcg" }\n')
+    refused(run_cli("run", str(scene), "-o", str(tmp_path / "o.h5")), "quadratic programs")
 
 
 def test_not_a_tao_type_suggests_only_types_that_run(tmp_path):

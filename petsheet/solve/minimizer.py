@@ -8,6 +8,13 @@ down to gatol 5e-8, scalar below; measured, see :func:`lmvm_scale_type`), bounde
 and evaluation limits high enough that a real run is not cut off at PETSc's
 defaults (50 iterations for the BNK family).
 
+The TAO types that use a Hessian (BNTR, BNLS, BNTL, NLS, NTR, NTL, TRON) get the
+exact one of :mod:`petsheet.energy.hessian`, assembled at every Newton step.
+``solver.type = "newton"`` is BNTR with Steihaug-Toint CG and block-Jacobi ICC(0)
+(the Hessian is indefinite while a sheet wrinkles); ``"hybrid"`` runs BQNLS down
+to ``solver.switch_gatol`` and then that Newton configuration, preconditioned with
+the Hessian's Gauss-Newton part and with at most 300 Krylov iterations per step.  Measurements: docs/newton.md.
+
 Besides TAO's norms, the paper's stopping rule is offered: stop when
 
 .. math::  \sum_\alpha |\nabla_\alpha E| < \tau\,k a,
@@ -17,6 +24,7 @@ gradient, in solver coordinates.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import signal
 import time
@@ -43,6 +51,20 @@ log = get_logger(__name__)
 
 _REASONS = {getattr(PETSc.TAO.Reason, n): n for n in dir(PETSc.TAO.Reason) if n.isupper()}
 QUASI_NEWTON = ("bqnls", "blmvm", "lmvm", "bqnktr", "bqnktl", "bqnkls")
+# TAO types that call the Hessian: they get petsheet's exact, assembled one.
+NEWTON_TYPES = ("bnls", "bntr", "bntl", "nls", "ntr", "ntl", "tron")
+# ``solver.type = "newton"``: petsheet's measured-best Newton-Krylov configuration
+# (docs/newton.md).  Each option is a default: the command line and solver.options win.
+NEWTON_ALIAS = "newton"
+# ``solver.type = "hybrid"``: BQNLS down to ``solver.switch_gatol``, then "newton".
+HYBRID = "hybrid"
+HYBRID_NEWTON_OPTIONS = {"tao_bnk_ksp_max_it": 300}
+NEWTON_OPTIONS = {
+    "tao_type": "bntr",
+    "tao_bnk_ksp_type": "stcg",
+    "tao_bnk_pc_type": "bjacobi",
+    "tao_bnk_sub_pc_type": "icc",
+}
 
 
 def reason_name(code: int) -> str:
@@ -65,8 +87,8 @@ SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 # TAO types that cannot minimise a sheet's energy as petsheet poses it (PETSc 3.18),
 # with the reason the refusal gives; every other type runs.  Measured on the
 # default scene: each of these crashes, aborts or returns a meaningless state.
-_HESSIAN = "needs a Hessian, which petsheet does not provide yet"
-REFUSED = {t: _HESSIAN for t in ("nls", "ntr", "ntl", "tron", "bnls", "bntr", "bntl", "gpcg", "bqpip")}
+REFUSED = {t: "solves bound-constrained quadratic programs; a sheet's energy is not quadratic"
+           for t in ("gpcg", "bqpip")}
 REFUSED.update({t: "solves least-squares problems (residuals and their Jacobian), not an energy minimisation"
                 for t in ("brgn", "pounders")})
 REFUSED.update({t: "solves constrained problems (constraint functions), which a sheet does not have"
@@ -94,7 +116,10 @@ def chosen_tao_type(settings) -> str:
     if opts.hasName("tao_type"):
         return opts.getString("tao_type")
     table = {key.lstrip("-"): value for key, value in settings.options.items()}
-    return str(table.get("tao_type", settings.type))
+    # The aliases: "newton" is its TAO type; "hybrid" starts as BQNLS (its Newton stage
+    # is resolved as "newton" when it is created).
+    alias = {NEWTON_ALIAS: NEWTON_OPTIONS["tao_type"], HYBRID: "bqnls"}
+    return str(table.get("tao_type", alias.get(settings.type, settings.type)))
 
 
 def resolve_tao_type(settings, bounded: bool):
@@ -146,6 +171,8 @@ class Result:
     energy: float
     gnorm: float
     history: np.ndarray = field(repr=False)  # columns: iteration, energy, gnorm, time
+    n_hessians: int = 0  # Hessian assemblies (Newton types)
+    n_krylov: int = 0  # Krylov iterations, all solves (Newton types)
 
 
 # Measured (docs/performance.md, 2026-12-12): PETSc's diagonal J0 scaling reaches
@@ -185,6 +212,10 @@ def set_default_options(settings, k: float = 1.0, a: float = 1.0, ttype: str | N
     if previous != ttype:
         inserted["tao_type"] = previous
         opts.setValue("tao_type", ttype)
+    if settings.type == NEWTON_ALIAS:  # the measured-best Newton-Krylov options, as defaults
+        for key, value in NEWTON_OPTIONS.items():
+            if key != "tao_type":
+                default(key, value)
     ka = k * a  # gradient tolerances are given in units of k a
     default("tao_gatol", settings.gatol * ka)
     default("tao_grtol", settings.grtol)
@@ -215,34 +246,82 @@ class Minimizer:
         self.checkpoint = checkpoint  # callable(q, iteration) or None
         ds = problem.ds
         s = problem.scene
-        ttype, note = resolve_tao_type(settings, problem.bounded)
+        self.paper_tol = settings.paper_gtol * s.k * s.a
+        self.g = ds.create_global()
+        b = problem.bounds()
+        self.lb, self.ub = b if b is not None else (None, None)
+        self.hessian = None
+        self.n_krylov = self.n_hessians = 0
+        self._late_keys = {}
+        if settings.type == HYBRID:
+            # Quasi-Newton down to switch_gatol, then Newton: each stage is its own TAO.
+            first = dataclasses.replace(settings, type="bqnls", gatol=max(settings.switch_gatol, settings.gatol))
+            self.stages = [self._create_tao(first)]
+            if settings.gatol < settings.switch_gatol:
+                # Near the minimum the Gauss-Newton part preconditions far better; with
+                # bounds (a stamp) BNTR's trust region stalled on it (docs/newton.md).
+                pm = settings.pc_matrix
+                if pm == "auto":
+                    pm = "hessian" if self.lb is not None else "gauss_newton"
+                # Inexact Newton steps: capping STCG turned the W = 100a end phase from a
+                # loss against BQNLS into a tie (docs/newton.md).  The scene's options win.
+                opts = {**HYBRID_NEWTON_OPTIONS, **settings.options}
+                self.stages.append(self._create_tao(dataclasses.replace(
+                    settings, type=NEWTON_ALIAS, pc_matrix=pm, options=opts)))
+        else:
+            self.stages = [self._create_tao(settings)]
+        self.ttype = "+".join(t.getType() for t in self.stages)
+        self.tao = self.stages[-1]
+        self.history = []
+        self.status_override = None
+        self._signal = 0
+        self._it0 = 0  # iterations of the stages before the running one
+        self._last_good = ds.create_global()
+        self._t0 = time.perf_counter()
+        self._next_log = 0.0
+        self._next_ckpt = math.inf
+
+    def _create_tao(self, settings) -> PETSc.TAO:
+        """A TAO for ``settings``, with the problem's callbacks (and Hessian for Newton types).
+
+        The type is resolved first (:func:`resolve_tao_type`): a type that cannot
+        minimise a sheet is refused in one line, an unbounded one runs as its bounded
+        twin on a stamp (and says so)."""
+        s = self.problem.scene
+        ttype, note = resolve_tao_type(settings, self.lb is not None)
         if note:
             log.warning("%s", note)
-        self.ttype, inserted = set_default_options(settings, s.k, s.a, ttype)
-        self.paper_tol = settings.paper_gtol * s.k * s.a
-        tao = PETSc.TAO().create(comm=ds.comm)
-        tao.setType(self.ttype)
-        self.g = ds.create_global()
+        ttype, inserted = set_default_options(settings, s.k, s.a, ttype)
+        tao = PETSc.TAO().create(comm=self.problem.ds.comm)
+        tao.setType(ttype)
         tao.setObjectiveGradient(self._objgrad, self.g)
-        b = problem.bounds()
-        if b is not None:
-            tao.setVariableBounds(b)
-        self.lb, self.ub = b if b is not None else (None, None)
+        if self.lb is not None:
+            tao.setVariableBounds((self.lb, self.ub))
+        if ttype in NEWTON_TYPES:
+            if self.hessian is None:
+                from ..energy.hessian import Hessian
+
+                self.hessian = Hessian(self.problem)
+                # The preconditioner's matrix: the Hessian (robust far from a minimum, where
+                # it is indefinite), or its positive semi-definite Gauss-Newton part (an order
+                # of magnitude fewer Krylov iterations near one, but the trust region stalls
+                # on it in the wrinkling phase; docs/newton.md).
+                self.pmat = self.hessian.gauss_newton_matrix() if settings.pc_matrix == "gauss_newton" \
+                    else self.hessian.mat
+            tao.setHessian(self._hessian, self.hessian.mat, self.pmat)
+            tao.getKSP().setMonitor(self._count_krylov)
         tao.setMonitor(self._monitor)
+        # Block Jacobi reads its sub-solvers' options (-tao_bnk_sub_*) only when the PC is
+        # set up, inside the solve: those are forgotten after the solve, the rest now.
+        late = {k: v for k, v in inserted.items() if "_sub_" in k}
+        self._late_keys.update(late)
         try:
             tao.setFromOptions()
         except PETSc.Error as exc:
             raise PetsheetError(f"bad PETSc option: {petsc_message(exc)}") from None
         finally:
-            self._forget(inserted)
-        self.tao = tao
-        self.history = []
-        self.status_override = None
-        self._signal = 0
-        self._last_good = ds.create_global()
-        self._t0 = time.perf_counter()
-        self._next_log = 0.0
-        self._next_ckpt = math.inf
+            self._forget({k: v for k, v in inserted.items() if k not in late})
+        return tao
 
     @staticmethod
     def _forget(changed):
@@ -257,6 +336,18 @@ class Minimizer:
     def _objgrad(self, tao, x, g):
         return self.problem.evaluate(x, g)
 
+    def _hessian(self, tao, x, H, P):
+        self.n_hessians += 1
+        self.hessian.assemble(x, H)
+        if P.handle != H.handle:
+            self.hessian.assemble(x, P, gauss_newton=True)
+        if self.settings.near_null and tao.getKSP().getPC().getType() == "gamg":
+            self.hessian.set_near_null_space(x, mats=(P,))
+
+    def _count_krylov(self, ksp, it, rnorm):
+        if it > 0:
+            self.n_krylov += 1
+
     def projected_gradient_sum(self, x: PETSc.Vec, g: PETSc.Vec) -> float:
         """The paper's measure: sum over vertices of |grad| with active bounds removed."""
         ga = g.getArray(readonly=True).reshape(-1, 3).copy()
@@ -270,7 +361,7 @@ class Minimizer:
         return self.problem.ds.mpi.allreduce(local)
 
     def _monitor(self, tao):
-        it = tao.getIterationNumber()
+        it = tao.getIterationNumber() + self._it0
         f, gnorm, _ = tao.getSolutionNorm()
         t = time.perf_counter() - self._t0
         x = tao.getSolution()
@@ -295,8 +386,10 @@ class Minimizer:
         # The first call, not iteration 0: some types call the monitor again before iterating.
         if len(self.history) == 1 or (it > 0 and it % st.monitor_every == 0) or t >= self._next_log:
             self._next_log = t + st.monitor_seconds
-            log.info("it %7d  E = %.12e  |g| = %.3e  evals %7d  %8.1f s",
-                     it, f, gnorm, self.problem.n_evals, t)
+            log.info("it %7d  E = %.12e  |g| = %.3e  evals %7d  %8.1f s%s",
+                     it, f, gnorm, self.problem.n_evals, t,
+                     f"  hessians {self.n_hessians}  krylov {self.n_krylov}"
+                     if self.hessian is not None else "")
         if flags[0]:
             self.status_override = "interrupted"
             name = signal.Signals(flags[0]).name
@@ -331,10 +424,20 @@ class Minimizer:
         cm = self.settings.checkpoint_minutes
         self._next_ckpt = 60.0 * cm if cm else math.inf
         n0 = self.problem.n_evals
-        self.tao.setSolution(x0)
+        h0, k0 = self.n_hessians, self.n_krylov
+        self._it0 = 0
         previous = {s: signal.signal(s, self._on_signal) for s in SIGNALS}
         try:
-            self.tao.solve()
+            for tao in self.stages:
+                self.tao = tao
+                tao.setSolution(x0)
+                tao.solve()
+                if tao is not self.stages[-1]:
+                    if self.status_override or int(tao.getConvergedReason()) <= 0:
+                        break  # a stage that did not converge ends the solve
+                    self._it0 += tao.getIterationNumber()
+                    log.info("stage %s done after %d iterations: switching to %s", tao.getType(),
+                             tao.getIterationNumber(), self.stages[-1].getType())
         except PETSc.Error as exc:
             # TAO refuses a non-finite energy at an accepted point (in TaoMonitor, on
             # every rank alike, since the energy is global): that is a divergence.
@@ -345,6 +448,8 @@ class Minimizer:
         finally:
             for s, h in previous.items():
                 signal.signal(s, h)
+            self._forget(self._late_keys)
+            self._late_keys = {}
         wall = self.problem.ds.mpi.bcast(time.perf_counter() - self._t0, root=0)
         code = int(self.tao.getConvergedReason())
         f, gnorm, _ = self.tao.getSolutionNorm()
@@ -360,12 +465,25 @@ class Minimizer:
         if not math.isfinite(f):
             f = self.problem.evaluate(x0, self.g)
         hist = np.array(self.history, dtype=float).reshape(-1, 4)
-        res = Result(status=status, reason=reason, iterations=int(self.tao.getIterationNumber()),
+        res = Result(status=status, reason=reason, iterations=self._it0 + int(self.tao.getIterationNumber()),
                      n_evals=self.problem.n_evals - n0, wall=wall, energy=float(f),
-                     gnorm=float(gnorm), history=hist)
+                     gnorm=float(gnorm), history=hist,
+                     n_hessians=self.n_hessians - h0,
+                     n_krylov=self.n_krylov - k0)
         log.info("TAO %s stopped: %s after %d iterations, %d evaluations, %.2f s (E = %.12e, |g| = %.3e)",
                  self.ttype, res.reason, res.iterations, res.n_evals, wall, res.energy, res.gnorm)
+        if self.hessian is not None:
+            log.info("Newton: %d Hessians (%d assemblies, %.2f s), %d Krylov iterations (%.1f per Hessian)",
+                     res.n_hessians, self.hessian.n_assemblies, self.hessian.time, res.n_krylov,
+                     res.n_krylov / max(res.n_hessians, 1))
         return res
 
     def destroy(self):
-        self.tao.destroy()
+        self._forget(self._late_keys)
+        self._late_keys = {}
+        for tao in self.stages:
+            tao.destroy()
+        if self.hessian is not None:
+            if self.pmat.handle != self.hessian.mat.handle:
+                self.pmat.destroy()
+            self.hessian.destroy()
