@@ -17,10 +17,11 @@ USAGE = """petsheet [run] [SCENE.toml] [-o OUT.h5] [--set key=value ...] [--rest
        petsheet info SCENE.toml [--set key=value ...]
        petsheet analyze OUT.h5 [--plots DIR] [--json]
        petsheet sweep SCENE.toml --param kappa --values V1 V2 ... [--continuation] [-o DIR]
-       petsheet export OUT.h5 [-o mesh.vtu]"""
-COMMANDS = ("run", "info", "analyze", "sweep", "export")
+       petsheet export OUT.h5 [-o mesh.vtu]
+       petsheet stability OUT.h5 [-k K] [--plots DIR]"""
+COMMANDS = ("run", "info", "analyze", "sweep", "export", "stability")
 
-_OWN_WITH_VALUE = {"-o", "--output", "--set", "--restart", "--kernel", "--backend", "--plots", "--param"}
+_OWN_WITH_VALUE = {"-o", "--output", "--set", "--restart", "--kernel", "--backend", "--plots", "--param", "-k"}
 _OWN_FLAGS = {"-h", "--help", "-q", "--quiet", "--version", "--json", "--continuation", "--force"}
 # PETSc options that name a file PETSc reads at start-up (it reports a missing one at length).
 _PETSC_FILE_OPTIONS = ("-options_file", "-options_file_yaml")
@@ -104,6 +105,10 @@ def _parser():
     w.add_argument("--values", nargs="+", type=float, default=[])
     w.add_argument("--continuation", action="store_true")
     w.add_argument("-o", "--output", metavar="DIR")
+    s = sub.add_parser("stability", parents=[common], help="the lowest Hessian modes: minimum or saddle")
+    s.add_argument("target", nargs="?", metavar="OUT.h5")
+    s.add_argument("-k", type=int, default=6, help="non-rigid eigenpairs (default 6)")
+    s.add_argument("--plots", metavar="DIR")
     e = sub.add_parser("export", parents=[common], help="a result as any mesh format meshio writes")
     e.add_argument("target", nargs="?", metavar="OUT.h5")
     e.add_argument("-o", "--output")
@@ -120,7 +125,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 # Every attribute a command may read, with its value when the command has no such option.
-_DEFAULTS = {"target": None, "output": None, "set": [], "restart": None, "backend": None, "force": False,
+_DEFAULTS = {"target": None, "output": None, "set": [], "restart": None, "backend": None, "force": False, "k": 6,
              "plots": None, "json": False, "param": None, "values": [], "continuation": False}
 
 
@@ -209,6 +214,17 @@ def _dispatch(args, comm) -> int:
         return 0
     if args.command == "analyze":
         return _analyze(args, comm)
+    if args.command == "stability":
+        from petsc4py import PETSc
+
+        from .post.stability import run as stability
+
+        if not args.target:
+            raise PetsheetError("stability needs a result file: petsheet stability OUT.h5 [-k K]")
+        if args.k < 1:
+            raise PetsheetError(f"-k {args.k}: must be >= 1")
+        stability(args.target, args.k, PETSc.COMM_WORLD, args.plots)
+        return 0
     if args.command == "sweep":
         from .sweep import run_sweep
 

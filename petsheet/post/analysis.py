@@ -26,13 +26,13 @@ from __future__ import annotations
 import json
 import math
 import os
-import shutil
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from . import theory as T
 from ..errors import PetsheetError
+from ..io.groups import store_group, write_group
 
 ANNULUS = 0.04  # annulus width in units of W (the paper's)
 
@@ -423,60 +423,13 @@ def theory_stamp(p: dict) -> dict:
 
 
 def write_analysis(path: str, out: dict):
-    """Store the results in ``/analysis`` of the file (copy, modify, rename: atomic).
-
-    Raises OSError when the copy cannot be written or renamed; no copy is left then.
-    """
-    import h5py
-
-    tmp = path + ".analysis.tmp"
-    try:
-        shutil.copyfile(path, tmp)
-        shutil.copymode(path, tmp)
-        with h5py.File(tmp, "a") as f:
-            if "analysis" in f:
-                del f["analysis"]
-            g = f.create_group("analysis")
-            _store(g, out)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+    """Store the results in ``/analysis`` of the file (atomic; :mod:`petsheet.io.groups`)."""
+    write_group(path, "analysis", out)
 
 
 def store_analysis(path: str, out: dict):
-    """Store ``/analysis`` in ``path`` unless the file is read-only.
-
-    A file without write permission is left alone even where it could be replaced
-    (by its owner in a writable directory, or by root): it was made read-only.
-
-    Returns
-    -------
-    None when stored, else why not (one phrase).
-    """
-    if not os.stat(path).st_mode & 0o222:
-        return "the file is read-only"
-    try:
-        write_analysis(path, out)
-    except OSError as exc:
-        return exc.strerror or str(exc)
-    return None
-
-
-def _store(g, d: dict):
-    """Mappings become groups, lists datasets, scalars attributes."""
-    import h5py
-
-    for key, v in d.items():
-        if isinstance(v, dict):
-            _store(g.create_group(key), v)
-        elif isinstance(v, list):
-            if v and isinstance(v[0], str):
-                g.create_dataset(key, data=np.array(v, dtype=h5py.string_dtype()))
-            else:
-                g.create_dataset(key, data=np.asarray(v, dtype=float))
-        elif v is not None:
-            g.attrs[key] = v
+    """Store ``/analysis`` in ``path`` unless the file is read-only (None, or why not)."""
+    return store_group(path, "analysis", out)
 
 
 def _ratio(a: float, b: float) -> float:
