@@ -48,11 +48,11 @@ def test_eigenvalues_against_a_dense_eigensolver(text):
 
 
 def test_axisymmetric_state_past_the_threshold_is_a_saddle_and_the_wrinkled_one_a_minimum():
-    # epsilon/chi = 1e-3 < 2^-8: the axisymmetric state (no perturbation: the solver keeps
+    # epsilon/chi = 1.5e-3 < 2^-8 (lambda = 7a): the axisymmetric state (no perturbation: the solver keeps
     # the lattice's symmetry) is unstable to wrinkling; the wrinkled state from noise is not.
     from petsheet.post.stability import analyse
 
-    text = ("[sheet]\nW = 14\nperturbation = {p}\n[physics]\nW_over_R = 0.1\nchi_inv = 10\nepsilon = 1e-4\n"
+    text = ("[sheet]\nW = 18\nperturbation = {p}\n[physics]\nW_over_R = 0.1\nchi_inv = 10\nepsilon = 1.5e-4\n"
             "[solver]\ngatol = 1e-9\nmax_it = 30000\n")
     res, P, q, _ = solve(text.format(p=0.0))
     st = analyse(P, q, k=2)
