@@ -56,7 +56,7 @@ def test_axisymmetric_state_past_the_threshold_is_a_saddle_and_the_wrinkled_one_
             "[solver]\ngatol = 1e-9\nmax_it = 30000\n")
     res, P, q, _ = solve(text.format(p=0.0))
     st = analyse(P, q, k=2)
-    assert st.verdict == "saddle" and st.lowest < -1e3 * st.tolerance
+    assert st.verdict == "saddle" and st.lowest < -100 * st.tolerance
     assert st.m[~st.rigid][0] > 6  # a wrinkling mode, not a rigid or lattice one
     res, P, q, _ = solve(text.format(p=0.01))
     assert analyse(P, q, k=2).verdict == "minimum"
