@@ -25,6 +25,21 @@ epsilon = 5e-5
 gatol = 1e-7
 """
 
+# A small curved sheet far from equilibrium, for derivative checks (format terms, conf, W, R, extra).
+CURVED = """
+terms = {terms}
+confinement = "{conf}"
+[sheet]
+W = {W}
+perturbation = 0.2
+seed = 3
+[physics]
+R = {R}
+kappa = 0.7
+K = 0.4
+{extra}
+"""
+
 # A small stamp that touches both shells (format R and delta).
 STAMP = """
 terms = ["strain", "bend"]

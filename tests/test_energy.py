@@ -6,28 +6,16 @@ import numpy as np
 import pytest
 from petsc4py import PETSc
 
+from conftest import CURVED
 from petsheet.discretize.dmesh import DistributedSheet
 from petsheet.solve.problem import Problem
 from petsheet.model.scene import parse_scene
 from petsheet.model.sheet import build_lattice
 
-CURVED = """
-terms = {terms}
-confinement = "{conf}"
-[sheet]
-W = 7
-perturbation = 0.2
-seed = 3
-[physics]
-R = {R}
-kappa = 0.7
-K = 0.4
-{extra}
-"""
 
 
 def make(terms=("strain", "bend", "substrate"), conf="none", R=25.0, backend="auto", extra=""):
-    text = CURVED.format(terms=list(terms), conf=conf, R=R, extra=extra)
+    text = CURVED.format(terms=list(terms), conf=conf, R=R, W=7, extra=extra)
     s = parse_scene(text)
     ds = DistributedSheet(build_lattice(s.W), PETSc.COMM_SELF)
     return s, ds, Problem(s, ds, backend=backend)

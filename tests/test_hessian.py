@@ -12,21 +12,9 @@ from petsheet.discretize.dmesh import DistributedSheet
 from petsheet.energy.hessian import Hessian, chart_curvature, chart_jacobian
 from petsheet.solve.problem import Problem
 from petsheet.model.scene import parse_scene
+from conftest import CURVED as SCENE
 from petsheet.model.sheet import build_lattice
 
-SCENE = """
-terms = {terms}
-confinement = "{conf}"
-[sheet]
-W = {W}
-perturbation = 0.2
-seed = 3
-[physics]
-R = {R}
-kappa = 0.7
-K = 0.4
-{extra}
-"""
 PENALTY = "delta = 0.1\nK_w = 50.0"
 
 
