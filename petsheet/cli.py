@@ -261,6 +261,8 @@ EXIT_STATUS = {"converged": 0, "stopped": 0, "diverged": 3}
 
 def exit_status(result) -> int:
     """The exit status of a run: 128 + the signal's number for an interrupted one (the shell's rule)."""
+    if result.reason == "PETSC_ERROR":
+        return 2  # bad input that PETSc read only inside the solve: the result is written
     if result.status == "interrupted":
         import signal
 

@@ -324,3 +324,14 @@ def test_a_petsc_flag_never_swallows_the_subcommand(tmp_path, args):
     assert out.exists()
     r = run_cli("-tao_converged_reason", "info", "--set", "sheet.W=5")
     assert r.returncode == 0 and "vertices:" in r.stdout, r.stderr[-2000:]
+
+
+def test_a_petsc_error_inside_the_solve_keeps_the_result(tmp_path):
+    # -tao_view with a viewer PETSc cannot open is read only at the end of TaoSolve.
+    out = tmp_path / "o.h5"
+    r = run_cli("run", "--set", "sheet.W=5", "-o", str(out), "-tao_view", "nosuchviewer")
+    assert r.returncode == 2, r.stderr[-2000:]
+    assert "Traceback" not in r.stderr and "PETSc stopped the solve" in r.stderr
+    with h5py.File(out) as f:
+        assert f.attrs["status"] == "stopped" and f.attrs["reason"] == "PETSC_ERROR"
+        assert f.attrs["iterations"] > 0 and np.all(np.isfinite(f["state/q"][...]))

@@ -274,6 +274,7 @@ class Minimizer:
         self.tao = self.stages[-1]
         self.history = []
         self.status_override = None
+        self.petsc_error = None  # the message, when PETSc raised inside the solve
         self._signal = 0
         self._it0 = 0  # iterations of the stages before the running one
         self._last_good = ds.create_global()
@@ -441,10 +442,15 @@ class Minimizer:
         except PETSc.Error as exc:
             # TAO refuses a non-finite energy at an accepted point (in TaoMonitor, on
             # every rank alike, since the energy is global): that is a divergence.
-            if "Inf or NaN" not in str(exc):
-                raise
-            self.status_override = "diverged"
-            self._nonfinite_message(self.tao.getIterationNumber())
+            if "Inf or NaN" in str(exc):
+                self.status_override = "diverged"
+                self._nonfinite_message(self.tao.getIterationNumber())
+            else:
+                # Anything else PETSc raises inside the solve (a viewer option it reads only
+                # at the end, a failing sub-solver): keep the state reached and say why.
+                self.status_override = "stopped"
+                self.petsc_error = petsc_message(exc)
+                log.warning("error: PETSc stopped the solve: %s (the state reached is kept)", self.petsc_error)
         finally:
             for s, h in previous.items():
                 signal.signal(s, h)
@@ -459,6 +465,8 @@ class Minimizer:
         status = self.status_override or status_of(code)
         if status == "interrupted":
             reason = "INTERRUPTED_" + signal.Signals(self._signal or signal.SIGTERM).name
+        elif self.petsc_error:
+            reason = "PETSC_ERROR"
         elif status == "diverged" and self.status_override:
             reason = "DIVERGED_NONFINITE"
             self._last_good.copy(x0)
