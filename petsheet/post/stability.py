@@ -24,7 +24,10 @@ the sheet may move in, and a saddle otherwise:
   :math:`|\sum_\alpha \delta h_\alpha e^{-i m\theta_\alpha}|`, with :math:`\theta` the
   reference azimuth (-1 for the rigid modes, which move no vertex off its sphere).
 
-The eigensolver is SLEPc's (Krylov--Schur, smallest real part, by default); every
+The eigensolver is SLEPc's (Krylov--Schur, smallest real part, by default).  The
+lattice's symmetry makes many eigenvalues degenerate (the pairs :math:`\pm m`), and a
+Krylov method sees one vector of each eigenspace, so it may list a degenerate
+eigenvalue once; a block method (``-stability_eps_type lobpcg``) lists every copy.  Every
 EPS option can be given under the prefix ``stability_`` (``-stability_eps_type
 lobpcg``, ``-stability_st_type sinvert -stability_eps_target 0``).
 """
