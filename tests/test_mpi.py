@@ -1,4 +1,5 @@
-"""Tests that need ranks: they run scripts under mpirun -n 2 and -n 3 (timeouts guard hangs)."""
+"""Tests that need ranks: each runs under mpirun -n 2 or -n 3 as its own item (the parallel
+marker of conftest.py; a failing rank aborts the others, a timeout guards hangs)."""
 import os
 import sys
 
@@ -10,14 +11,26 @@ from petsheet.discretize.dmesh import ownership_ranges
 from petsheet.model.sheet import build_lattice
 
 
-@pytest.mark.parametrize("nprocs", [2, 3])
-def test_rank_equivalence(nprocs, tmp_path):
-    r = run_cmd([sys.executable, os.path.join(ROOT, "tests", "mpi", "check_ranks.py"), str(tmp_path)],
-                np_=nprocs, timeout=600)
-    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
-    assert r.stdout.count("ok evaluation") == 6
-    assert r.stdout.count("ok hessian") == 7
-    assert "ok balance" in r.stdout and "ok solve" in r.stdout
+RANKS = [pytest.param(n, marks=pytest.mark.parallel(nprocs=n), id=f"np{n}") for n in (2, 3)]
+
+
+@pytest.mark.parametrize("check", ["evaluation", "hessian", "balance", "solve"])
+@pytest.mark.parametrize("nprocs", RANKS)
+def test_rank_equivalence(nprocs, check, tmp_path):
+    # Each check of tests/mpi/check_ranks.py is its own item, run under mpirun -n nprocs
+    # (the parallel marker): energies, gradients and Hessians equal to one rank's, the
+    # ownership balance, and a parallel solve written in parallel against a serial one.
+    from mpi4py import MPI
+
+    sys.path.insert(0, os.path.join(ROOT, "tests", "mpi"))
+    import check_ranks
+
+    comm = MPI.COMM_WORLD
+    assert comm.size == nprocs
+    if check == "solve":  # one directory for every rank: rank 0's
+        check_ranks.check_solve(comm, comm.bcast(str(tmp_path), root=0))
+    else:
+        getattr(check_ranks, f"check_{check}")(comm)
 
 
 @pytest.mark.parametrize("nprocs", [2, 3, 4])
