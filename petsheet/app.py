@@ -9,11 +9,13 @@ import math
 import time
 
 from .errors import PetsheetError
+from .profiling import event
 from .log import get_logger
 
 log = get_logger(__name__)
 
 
+@event("psSheet")
 def build_sheet(scene):
     """The scene's sheet: the lattice, or the meshio file it names."""
     from .model.sheet import build_lattice, read_mesh
@@ -156,7 +158,7 @@ def solve_scene(scene, comm=None, output=None, restart=None, backend=None, write
     from .solve.observables import observe
     from .io.output import check_writable, read_state, write_result
     from .solve.problem import Problem
-    from .profiling import event, stage
+    from .profiling import stage
 
     comm = comm if comm is not None else PETSc.COMM_WORLD
     mpi = comm.tompi4py()
@@ -172,10 +174,10 @@ def solve_scene(scene, comm=None, output=None, restart=None, backend=None, write
         log.warning("%s", warn)
     t0 = time.perf_counter()
     with stage("petsheet: set-up"):
-        sheet = event("psSheet")(build_sheet)(scene)
+        sheet = build_sheet(scene)
         restart = restart or scene.restart
         q_restart = read_state(restart, sheet.X, scene.R, scene.a) if restart else None
-        ds = event("psDistribute")(DistributedSheet)(sheet, comm)
+        ds = DistributedSheet(sheet, comm)
         log.info("sheet: %d vertices, %d triangles, %d bonds, %d hinges on %d ranks (balance %.4f); "
                  "set-up %.2f s", sheet.n_vertices, len(sheet.triangles), len(sheet.bonds),
                  len(sheet.hinges), mpi.size, ds.balance(), time.perf_counter() - t0)

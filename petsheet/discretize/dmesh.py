@@ -56,6 +56,7 @@ class DistributedSheet:
     The global sheet is not kept: after set-up a rank holds only its own part.
     """
 
+    @event("psDistribute")
     def __init__(self, sheet: Sheet, comm=None):
         self.comm = comm if comm is not None else PETSc.COMM_WORLD
         self.mpi = self.comm.tompi4py()
