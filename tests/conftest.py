@@ -174,3 +174,14 @@ def pytest_runtest_makereport(item, call):
             sys.stderr.write(f"rank {MPI.COMM_WORLD.rank}: {rep.longreprtext[-3000:]}\n")
             sys.stderr.flush()
             MPI.COMM_WORLD.Abort(1)
+
+
+def fd_gradient(P, q, d, eps):
+    """Central difference of the gradient along ``d``, as a vector (collective)."""
+    gp, gm = q.duplicate(), q.duplicate()
+    qp, qm = q.copy(), q.copy()
+    qp.axpy(eps, d)
+    qm.axpy(-eps, d)
+    P.evaluate(qp, gp)
+    P.evaluate(qm, gm)
+    return (gp - gm) / (2 * eps)

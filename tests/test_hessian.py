@@ -13,6 +13,7 @@ from petsheet.energy.hessian import Hessian, chart_curvature, chart_jacobian
 from petsheet.solve.problem import Problem
 from petsheet.model.scene import parse_scene
 from conftest import CURVED as SCENE
+from conftest import fd_gradient
 from petsheet.model.sheet import build_lattice
 
 PENALTY = "delta = 0.1\nK_w = 50.0"
@@ -23,17 +24,6 @@ def make(terms=("strain", "bend", "substrate"), conf="none", R=25.0, W=7, backen
     s = parse_scene(SCENE.format(terms=list(terms), conf=conf, R=R, W=W, extra=extra))
     ds = DistributedSheet(build_lattice(s.W), PETSc.COMM_SELF)
     return Problem(s, ds, backend=backend)
-
-
-def fd_gradient(P, q, d, eps):
-    """Central difference of the gradient along ``d``."""
-    gp, gm = q.duplicate(), q.duplicate()
-    qp, qm = q.copy(), q.copy()
-    qp.axpy(eps, d)
-    qm.axpy(-eps, d)
-    P.evaluate(qp, gp)
-    P.evaluate(qm, gm)
-    return (gp.getArray() - gm.getArray()) / (2 * eps)
 
 
 def dense(M):
@@ -57,7 +47,7 @@ def test_hessian_vector_product_finite_difference(terms, conf, extra, R, compile
         d.getArray()[:] = rng.normal(size=d.getLocalSize())
         Hd = q.duplicate()
         M.mult(d, Hd)
-        fd = fd_gradient(P, q, d, 1e-5)
+        fd = fd_gradient(P, q, d, 1e-5).getArray()
         err = np.linalg.norm(Hd.getArray() - fd) / np.linalg.norm(fd)
         assert err < 1e-6, err
     assert M.isSymmetric(1e-14 * M.norm(PETSc.NormType.FROBENIUS))
@@ -94,7 +84,7 @@ def test_hessian_entrywise(backend):
         e = q.duplicate()
         e.set(0.0)
         e.getArray()[j] = 1.0
-        F[:, j] = fd_gradient(P, q, e, 1e-5)
+        F[:, j] = fd_gradient(P, q, e, 1e-5).getArray()
     assert np.abs(A - F).max() <= 1e-7 * np.abs(F).max()
     assert np.array_equal(A, A.T) or np.abs(A - A.T).max() <= 1e-15 * np.abs(A).max()
 

@@ -84,6 +84,8 @@ def _dense(ds, M):
 def check_hessian(comm):
     from petsc4py import PETSc
 
+    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # tests/
+    from conftest import fd_gradient
     from petsheet.discretize.chart import Chart
     from petsheet.discretize.dmesh import DistributedSheet
     from petsheet.energy.hessian import Hessian
@@ -113,14 +115,7 @@ def check_hessian(comm):
         assert M.isSymmetric(1e-14 * norm), name
         Hd = q.duplicate()
         M.mult(d, Hd)
-        eps = 1e-5
-        gp, gm = q.duplicate(), q.duplicate()
-        qp, qm = q.copy(), q.copy()
-        qp.axpy(eps, d)
-        qm.axpy(-eps, d)
-        P.evaluate(qp, gp)
-        P.evaluate(qm, gm)
-        fd = (gp - gm) / (2 * eps)
+        fd = fd_gradient(P, q, d, 1e-5)
         err = (Hd - fd).norm() / fd.norm()
         assert err < 1e-6, (name, err)
         A, AG = _dense(ds, M), _dense(ds, G)
