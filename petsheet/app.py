@@ -154,6 +154,7 @@ def solve_scene(scene, comm=None, output=None, restart=None, backend=None, write
 
     from .discretize.dmesh import DistributedSheet
     from .errors import root_call
+    from .solve.handlers import Handler
     from .solve.minimizer import Minimizer, Result, resolve_tao_type
     from .solve.observables import observe
     from .io.output import check_writable, read_state, write_result
@@ -196,7 +197,9 @@ def solve_scene(scene, comm=None, output=None, restart=None, backend=None, write
         log.info("checkpoint at iteration %d written to %s", iteration, output)
 
     try:
-        minimizer = Minimizer(problem, scene.solver, checkpoint=checkpoint if write else None)
+        handlers = [Handler(checkpoint, scene.checkpoint_every, 60.0 * scene.checkpoint_minutes, "checkpoint")] \
+            if write and (scene.checkpoint_every or scene.checkpoint_minutes) else []
+        minimizer = Minimizer(problem, scene.solver, handlers=handlers)
     except PETSc.Error as exc:
         from .solve.minimizer import petsc_message
 

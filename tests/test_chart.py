@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from petsheet.discretize.chart import Chart
+from petsheet.energy.terms import Substrate
 
 
 @pytest.mark.parametrize("compiled", [False, True])
@@ -50,6 +51,8 @@ def test_cached_pullback_and_fused_substrate(R, compiled, rng):
     E = c.pullback(q[:40], g1[:40], K=0.3, cached=True)
     g2 = g0.copy()
     assert Chart(R, compiled=compiled).pullback(q[:40], g2[:40]) == 0.0
-    g2[:40, 2] += 0.3 * q[:40, 2]
+    # The substrate term's reference (what the fused pass stands in for in a solve).
+    E2 = Substrate(0.3).energy_gradient(q[:40], g2[:40])
     assert np.allclose(g1, g2, rtol=1e-13, atol=1e-15)
     assert E == pytest.approx(0.15 * float(q[:40, 2] @ q[:40, 2]), rel=1e-13)
+    assert E == pytest.approx(E2, rel=1e-13)

@@ -26,7 +26,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # (name, file, old, new): `old` must occur exactly once in `file`.
 FAULTS = [
     ("kappa x 2", "petsheet/solve/problem.py", "mod.Bend(scene.kappa,", "mod.Bend(2 * scene.kappa,"),
-    ("K x 2", "petsheet/solve/problem.py", "mod.Substrate(scene.K)", "mod.Substrate(2 * scene.K)"),
+    ("K x 2", "petsheet/solve/problem.py", "energy.Substrate(scene.K)", "energy.Substrate(2 * scene.K)"),
     ("k x 2", "petsheet/solve/problem.py", "mod.Strain(scene.k,", "mod.Strain(2 * scene.k,"),
     ("one boundary triangle dropped", "petsheet/model/sheet.py",
      "    has_dn = (up >= 0) & (upleft >= 0)\n",

@@ -102,9 +102,7 @@ class Chart:
         if self.flat:
             if K == 0.0:
                 return 0.0
-            if c:
-                return self._c.substrate(K, q, g)
-            g[:, 2] += K * h
+            g[:, 2] += K * h  # flat: q is x, so nothing to pull back; one vector operation
             return 0.5 * K * float(h @ h)
         R = self.R
         if c:

@@ -133,18 +133,6 @@ int64_t ps_count_bad(int64_t nt, const idx_t *restrict tri, const double *restri
     return normals(nt, tri, x, n, area2, inv_R);
 }
 
-/* Winkler substrate in chart coordinates: E = K/2 sum h^2, dE/dh = K h (owned vertices). */
-double ps_substrate(int64_t n, double K, const double *restrict q, double *restrict g)
-{
-    double E = 0.0;
-    for (int64_t i = 0; i < n; ++i) {
-        const double h = q[3 * i + 2];
-        E += h * h;
-        g[3 * i + 2] += K * h;
-    }
-    return 0.5 * K * E;
-}
-
 /* Chart of petsheet/chart.py: q = (u, v, h) -> x measured from the pole.
  * g (may be NULL) is zeroed on the way: the gradient accumulator of the same vertices.
  * inv_s (may be NULL) keeps 1/s per vertex for the pullback of the same q.

@@ -358,7 +358,7 @@ class Hessian:
         if self.problem.cart_terms and not gauss_newton:
             dg += chart_curvature(self.R, qown, self.cartesian_gradient(x))
         for t in self.problem.terms:
-            if t.space == "chart":
+            if t.space in ("chart", "radial"):
                 dg[:, 2, 2] += chart_term_diagonal(t, qown)
         Hq[self._diag] = dg
         return Hq

@@ -33,8 +33,6 @@ def _load():
         lib.ps_bend.argtypes = [I, P, I, P, D, P, P, P, P, D, P]
         lib.ps_count_bad.argtypes = [I, P, P, P, P, D]
         lib.ps_count_bad.restype = I
-        lib.ps_substrate.argtypes = [I, D, P, P]
-        lib.ps_substrate.restype = D
         lib.ps_bend.restype = D
         lib.ps_chart_map.argtypes = [I, D, P, P, P, P]
         lib.ps_chart_map.restype = None
@@ -121,20 +119,6 @@ def count_bad(triangles, x, inv_R, work=None):
     tri = np.ascontiguousarray(triangles, dtype=np.int32)
     n, a = (np.empty((len(tri), 3)), np.empty(len(tri))) if work is None else work
     return int(_load().ps_count_bad(len(tri), _ptr(tri), _ptr(x), _ptr(n), _ptr(a), inv_R))
-
-
-class Substrate(energy.Substrate):
-    """:class:`petsheet.energy.terms.Substrate` evaluated by the compiled kernel."""
-
-    def energy_gradient(self, q, g):
-        if not (q.flags.c_contiguous and g.flags.c_contiguous):
-            return super().energy_gradient(q, g)
-        return substrate(self.K, q, g)
-
-
-def substrate(K: float, q: np.ndarray, g: np.ndarray) -> float:
-    """The Winkler term K/2 sum h^2 on owned vertices, its gradient added into ``g``."""
-    return _load().ps_substrate(len(q), K, _ptr(q), _ptr(g))
 
 
 def chart_map(R: float, q: np.ndarray, x: np.ndarray, zero: np.ndarray | None = None,

@@ -15,11 +15,22 @@ are summed across ranks afterwards.
   + \max(0, -\delta - h_\alpha)^2]`, in chart coordinates.
 * :class:`Substrate` -- the spherical Winkler foundation,
   :math:`E_\mathrm{sub} = \frac{K}{2}\sum_\alpha (|x_\alpha| - R)^2 = \frac{K}{2}\sum_\alpha h_\alpha^2`,
-  evaluated in the solver's chart coordinates, where the deflection
+  in the solver's chart coordinates, where the deflection
   :math:`h = |x| - R` is a coordinate (no cancellation at large :math:`R`).
 
-The numpy code here is the reference; :mod:`petsheet.energy.kernel` provides the
-compiled kernel that runs by default, and the tests hold the two to 1e-12.
+What runs (``Term.space``):
+
+* ``"cartesian"`` (strain, bend): :meth:`Term.energy_gradient` on the local
+  positions, compiled (:mod:`petsheet.energy.kernel`) or this numpy reference;
+* ``"radial"`` (the substrate): a function of :math:`h` alone, which the chart's
+  pull-back evaluates in the same pass over the owned vertices
+  (:meth:`petsheet.discretize.chart.Chart.pullback` with ``K``), compiled or numpy;
+  :meth:`Substrate.energy_gradient` is the reference the tests hold that pass to;
+* ``"chart"`` (penalty walls): :meth:`Term.energy_gradient` on the owned chart
+  coordinates, numpy in both back-ends (a vectorised O(N) clip with no scatter:
+  nothing for a compiled loop to gain).
+
+The tests hold the compiled kernel and the chart's fused pass to this reference to 1e-12.
 """
 from __future__ import annotations
 
@@ -37,8 +48,9 @@ class Term:
     """One energy term: a value and its exact gradient on local elements.
 
     ``space`` is ``"cartesian"`` for terms of the positions ``x`` (local,
-    ghosts included) and ``"chart"`` for terms of the solver coordinates
-    ``q`` of owned vertices.
+    ghosts included), ``"chart"`` for terms of the solver coordinates ``q`` of
+    owned vertices, and ``"radial"`` for ``K/2 sum h^2``, which the chart's
+    pull-back evaluates (see the module docstring).
     """
 
     name = "term"
@@ -155,10 +167,14 @@ class Bend(Term):
 
 
 class Substrate(Term):
-    """Winkler springs ``K/2 h^2`` on the owned vertices (chart coordinates)."""
+    """Winkler springs ``K/2 h^2`` on the owned vertices (chart coordinates).
+
+    In a solve the chart's pull-back evaluates it (``space = "radial"``); this
+    method is the reference.
+    """
 
     name = "substrate"
-    space = "chart"
+    space = "radial"
 
     def __init__(self, K: float):
         self.K = float(K)

@@ -119,8 +119,6 @@ class SolverSettings:
     monitor_every: int = 5000
     monitor_seconds: float = 10.0
     options: Dict[str, Any] = field(default_factory=dict)
-    checkpoint_every: int = 0
-    checkpoint_minutes: float = 0.0
 
 
 @dataclass
@@ -149,6 +147,8 @@ class Scene:
     solver: SolverSettings = field(default_factory=SolverSettings)
     output: str = "petsheet.h5"
     xdmf: bool = True
+    checkpoint_every: int = 0  # [output]: a checkpoint every this many iterations (0: off)
+    checkpoint_minutes: float = 0.0  # [output]: ... and every this many minutes (0: off)
     file: Optional[str] = None  # the scene file it was read from (an input no output may overwrite)
     mesh_vertices: Optional[int] = None  # the mesh's vertex count (mesh scenes)
 
@@ -235,11 +235,10 @@ class Scene:
                       ("restart", self.restart)) if v is not None},
             "physics": {k: v for k, v in (("k", self.k), ("kappa", self.kappa), ("K", self.K),
                         ("R", self.R), ("delta", self.delta), ("K_w", self.K_w)) if v is not None},
-            "solver": {k: v for k, v in dataclasses.asdict(self.solver).items()
-                       if not k.startswith("checkpoint")},
+            "solver": dataclasses.asdict(self.solver),
             "output": {"path": self.output, "xdmf": self.xdmf,
-                       "checkpoint_every": self.solver.checkpoint_every,
-                       "checkpoint_minutes": self.solver.checkpoint_minutes},
+                       "checkpoint_every": self.checkpoint_every,
+                       "checkpoint_minutes": self.checkpoint_minutes},
         }
         return dumps_toml(doc)
 
@@ -470,11 +469,11 @@ def build_scene(doc: dict, base: Optional[str] = None) -> Scene:
     s.solver = st
     s.output = out.get("path", "petsheet.h5")
     s.xdmf = bool(out.get("xdmf", True))
-    st.checkpoint_every = int(out.get("checkpoint_every", 0))
-    st.checkpoint_minutes = float(out.get("checkpoint_minutes", 0.0))
-    if st.checkpoint_every < 0:
-        _fail(f"'output.checkpoint_every' = {st.checkpoint_every} is out of range: must be >= 0")
-    _positive("output.checkpoint_minutes", st.checkpoint_minutes, ">= 0", allow_zero=True)
+    s.checkpoint_every = int(out.get("checkpoint_every", 0))
+    s.checkpoint_minutes = float(out.get("checkpoint_minutes", 0.0))
+    if s.checkpoint_every < 0:
+        _fail(f"'output.checkpoint_every' = {s.checkpoint_every} is out of range: must be >= 0")
+    _positive("output.checkpoint_minutes", s.checkpoint_minutes, ">= 0", allow_zero=True)
     return s
 
 

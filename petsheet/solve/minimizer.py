@@ -1,8 +1,11 @@
 r"""The minimizer: a thin wrapper around TAO, and nothing else.
 
-Settings flow into the PETSc options database; whatever the command line
+Settings become a table of PETSc options (:func:`solver_options`), in force for the
+TAO's set-up and its whole solve and removed afterwards
+(:class:`~petsheet.solve.options.OptionsManager`); whatever the command line
 already set wins (Firedrake's rule), so plain ``-tao_type``, ``-tao_gatol``,
-``-tao_monitor`` ... work as everywhere in PETSc.  The default is BQNLS with
+``-tao_monitor`` ... work as everywhere in PETSc, and options that no solver
+read are reported as a warning.  The default is BQNLS with
 an LMVM history of 10 and the initial-Hessian scaling chosen by tolerance (diagonal
 down to gatol 5e-8, scalar below; measured, see :func:`lmvm_scale_type`), bounded whenever the problem has bounds, with iteration
 and evaluation limits high enough that a real run is not cut off at PETSc's
@@ -35,6 +38,7 @@ from petsc4py import PETSc
 
 from ..errors import PetsheetError
 from ..log import get_logger
+from .options import OptionsManager
 from .problem import Problem
 
 from mpi4py import MPI
@@ -173,6 +177,7 @@ class Result:
     history: np.ndarray = field(repr=False)  # columns: iteration, energy, gnorm, time
     n_hessians: int = 0  # Hessian assemblies (Newton types)
     n_krylov: int = 0  # Krylov iterations, all solves (Newton types)
+    unused_options: list = field(default_factory=list)  # inserted options no PETSc object read
 
 
 # Measured (docs/performance.md, 2026-12-12): PETSc's diagonal J0 scaling reaches
@@ -189,47 +194,39 @@ def lmvm_scale_type(settings) -> str:
     return "scalar" if 0 < settings.gatol < AUTO_SCALAR_BELOW else "diagonal"
 
 
-def set_default_options(settings, k: float = 1.0, a: float = 1.0, ttype: str | None = None):
-    """Put the scene's solver settings into the options database.
+def lmvm_prefix(ttype: str) -> str:
+    """The options prefix of the LMVM matrix of a quasi-Newton TAO type.
 
-    Options already present (from the command line) are left alone, except
-    ``tao_type`` when ``ttype`` (the type :func:`resolve_tao_type` chose) differs.
-    Returns the TAO type and what was changed here (key -> previous value, None
-    when there was none), which the caller restores once TAO has read them
-    (:meth:`Minimizer._forget`), so that the next solve in the same process (a
-    sweep, a test) starts from the command line again, not from this scene.
+    PETSc 3.18 (checked with ``-tao_view`` and ``-options_left``): the BQNK family
+    (bqnkls, bqnktr, bqnktl) shares ``tao_bqnk_``; bqnls, blmvm and lmvm use their own
+    name.  A prefix no object reads is caught by the unused-options warning.
     """
-    opts = PETSc.Options()
-    inserted = {}
+    return "tao_bqnk_" if ttype.startswith("bqnk") else f"tao_{ttype}_"
 
-    def default(key, value):
-        if not opts.hasName(key):
-            opts.setValue(key, value)
-            inserted[key] = None
 
+def solver_options(settings, k: float = 1.0, a: float = 1.0, ttype: str | None = None) -> dict:
+    """The PETSc options of one TAO stage: petsheet's defaults, then ``solver.options``.
+
+    ``tao_type`` is the type :func:`resolve_tao_type` chose (``ttype``); the command
+    line wins over every other key (:class:`~petsheet.solve.options.OptionsManager`).
+    """
     ttype = ttype or chosen_tao_type(settings)
-    previous = opts.getString("tao_type") if opts.hasName("tao_type") else None
-    if previous != ttype:
-        inserted["tao_type"] = previous
-        opts.setValue("tao_type", ttype)
+    table = {}
     if settings.type == NEWTON_ALIAS:  # the measured-best Newton-Krylov options, as defaults
-        for key, value in NEWTON_OPTIONS.items():
-            if key != "tao_type":
-                default(key, value)
+        table.update({key: v for key, v in NEWTON_OPTIONS.items() if key != "tao_type"})
     ka = k * a  # gradient tolerances are given in units of k a
-    default("tao_gatol", settings.gatol * ka)
-    default("tao_grtol", settings.grtol)
-    default("tao_gttol", settings.gttol)
-    default("tao_max_it", settings.max_it)
-    default("tao_max_funcs", settings.max_funcs)
+    table.update({"tao_gatol": settings.gatol * ka, "tao_grtol": settings.grtol,
+                  "tao_gttol": settings.gttol, "tao_max_it": settings.max_it,
+                  "tao_max_funcs": settings.max_funcs})
     if ttype in QUASI_NEWTON:
         # PETSc >= 3.10 names the history size "hist_size" (older: num_vecs).
-        default(f"tao_{ttype}_mat_lmvm_hist_size", settings.history)
-        default(f"tao_{ttype}_mat_lmvm_scale_type", lmvm_scale_type(settings))
-    for key, value in settings.options.items():
-        key = key.lstrip("-")
-        default(key, str(value).lower() if isinstance(value, bool) else value)
-    return ttype, inserted
+        pre = lmvm_prefix(ttype)
+        table[pre + "mat_lmvm_hist_size"] = settings.history
+        if not ttype.startswith("bqnk"):  # the BQNK family's default matrix, SR1, has no J0 scaling
+            table[pre + "mat_lmvm_scale_type"] = lmvm_scale_type(settings)
+    table.update({key.lstrip("-"): value for key, value in settings.options.items()})
+    table["tao_type"] = ttype
+    return table
 
 
 class Minimizer:
@@ -241,9 +238,9 @@ class Minimizer:
     settings : SolverSettings
     """
 
-    def __init__(self, problem: Problem, settings, checkpoint=None):
+    def __init__(self, problem: Problem, settings, handlers=()):
         self.problem, self.settings = problem, settings
-        self.checkpoint = checkpoint  # callable(q, iteration) or None
+        self.handlers = list(handlers)  # solve.handlers.Handler: checkpoints and the like, on cadences
         ds = problem.ds
         s = problem.scene
         self.paper_tol = settings.paper_gtol * s.k * s.a
@@ -252,7 +249,7 @@ class Minimizer:
         self.lb, self.ub = b if b is not None else (None, None)
         self.hessian = None
         self.n_krylov = self.n_hessians = 0
-        self._late_keys = {}
+        self.managers = []  # one OptionsManager per stage, in force for its set-up and solve
         if settings.type == HYBRID:
             # Quasi-Newton down to switch_gatol, then Newton: each stage is its own TAO.
             first = dataclasses.replace(settings, type="bqnls", gatol=max(settings.switch_gatol, settings.gatol))
@@ -280,7 +277,6 @@ class Minimizer:
         self._last_good = ds.create_global()
         self._t0 = time.perf_counter()
         self._next_log = 0.0
-        self._next_ckpt = math.inf
 
     def _create_tao(self, settings) -> PETSc.TAO:
         """A TAO for ``settings``, with the problem's callbacks (and Hessian for Newton types).
@@ -292,7 +288,8 @@ class Minimizer:
         ttype, note = resolve_tao_type(settings, self.lb is not None)
         if note:
             log.warning("%s", note)
-        ttype, inserted = set_default_options(settings, s.k, s.a, ttype)
+        manager = OptionsManager(solver_options(settings, s.k, s.a, ttype), forced=("tao_type",))
+        self.managers.append(manager)
         tao = PETSc.TAO().create(comm=self.problem.ds.comm)
         tao.setType(ttype)
         tao.setObjectiveGradient(self._objgrad, self.g)
@@ -312,27 +309,14 @@ class Minimizer:
             tao.setHessian(self._hessian, self.hessian.mat, self.pmat)
             tao.getKSP().setMonitor(self._count_krylov)
         tao.setMonitor(self._monitor)
-        # Block Jacobi reads its sub-solvers' options (-tao_bnk_sub_*) only when the PC is
-        # set up, inside the solve: those are forgotten after the solve, the rest now.
-        late = {k: v for k, v in inserted.items() if "_sub_" in k}
-        self._late_keys.update(late)
-        try:
-            tao.setFromOptions()
-        except PETSc.Error as exc:
-            raise PetsheetError(f"bad PETSc option: {petsc_message(exc)}") from None
-        finally:
-            self._forget({k: v for k, v in inserted.items() if k not in late})
+        # The options are in force again for the solve (Minimizer.solve): TAO, KSP and PC
+        # read some of them only there (viewers, block Jacobi's sub-solver options).
+        with manager.inserted():
+            try:
+                tao.setFromOptions()
+            except PETSc.Error as exc:
+                raise PetsheetError(f"bad PETSc option: {petsc_message(exc)}") from None
         return tao
-
-    @staticmethod
-    def _forget(changed):
-        """Restore the options database entries ``set_default_options`` changed."""
-        opts = PETSc.Options()
-        for key, previous in changed.items():
-            if previous is None:
-                opts.delValue(key)
-            else:
-                opts.setValue(key, previous)
 
     def _objgrad(self, tao, x, g):
         return self.problem.evaluate(x, g)
@@ -370,10 +354,8 @@ class Minimizer:
         mpi = self.problem.ds.mpi
         finite = math.isfinite(f) and math.isfinite(gnorm)
         # One small reduction per iteration keeps every rank's decision identical.
-        want_ckpt = self.checkpoint is not None and (
-            (st.checkpoint_every and it > 0 and it % st.checkpoint_every == 0)
-            or (it > 0 and t >= self._next_ckpt))
-        flags = mpi.allreduce([self._signal, int(not finite), int(want_ckpt)], op=_MAX)
+        flags = mpi.allreduce([self._signal, int(not finite)] + [int(h.due(it, t)) for h in self.handlers],
+                              op=_MAX)
         if flags[1]:
             # A non-finite energy at an accepted point: keep the last finite state.
             self._last_good.copy(x)
@@ -382,7 +364,7 @@ class Minimizer:
             tao.setConvergedReason(PETSc.TAO.Reason.DIVERGED_USER)
             return
         x.copy(self._last_good)
-        self.problem.f_ref = f
+        self.problem.accept(f)
         self.history.append((it, f, gnorm, t))
         # The first call, not iteration 0: some types call the monitor again before iterating.
         if len(self.history) == 1 or (it > 0 and it % st.monitor_every == 0) or t >= self._next_log:
@@ -397,9 +379,9 @@ class Minimizer:
             log.warning("%s received at iteration %d: writing a checkpoint and stopping", name, it)
             tao.setConvergedReason(PETSc.TAO.Reason.DIVERGED_USER)
             return
-        if flags[2]:
-            self._next_ckpt = t + 60.0 * st.checkpoint_minutes if st.checkpoint_minutes else math.inf
-            self.checkpoint(x, it)
+        for h, due in zip(self.handlers, flags[2:]):
+            if due:
+                h.run(x, it, t)
         if self.paper_tol > 0:
             sg = self.projected_gradient_sum(x, self.g)
             if sg < self.paper_tol:
@@ -422,17 +404,20 @@ class Minimizer:
         """
         self._t0 = time.perf_counter()
         self._next_log = 0.0
-        cm = self.settings.checkpoint_minutes
-        self._next_ckpt = 60.0 * cm if cm else math.inf
+        for h in self.handlers:
+            h.start()
         n0 = self.problem.n_evals
         h0, k0 = self.n_hessians, self.n_krylov
         self._it0 = 0
         previous = {s: signal.signal(s, self._on_signal) for s in SIGNALS}
+        ran = []
         try:
-            for tao in self.stages:
+            for tao, manager in zip(self.stages, self.managers):
                 self.tao = tao
+                ran.append(manager)
                 tao.setSolution(x0)
-                tao.solve()
+                with manager.inserted():
+                    tao.solve()
                 if tao is not self.stages[-1]:
                     if self.status_override or int(tao.getConvergedReason()) <= 0:
                         break  # a stage that did not converge ends the solve
@@ -454,8 +439,11 @@ class Minimizer:
         finally:
             for s, h in previous.items():
                 signal.signal(s, h)
-            self._forget(self._late_keys)
-            self._late_keys = {}
+        unused = sorted({key for m in ran for key in (m.unused() or ())})
+        if unused:
+            log.warning("warning: PETSc options set by petsheet or the scene that no solver read: %s "
+                        "(a prefix no object uses, or an option of another solver type)",
+                        ", ".join("-" + key for key in unused))
         wall = self.problem.ds.mpi.bcast(time.perf_counter() - self._t0, root=0)
         code = int(self.tao.getConvergedReason())
         f, gnorm, _ = self.tao.getSolutionNorm()
@@ -477,7 +465,7 @@ class Minimizer:
                      n_evals=self.problem.n_evals - n0, wall=wall, energy=float(f),
                      gnorm=float(gnorm), history=hist,
                      n_hessians=self.n_hessians - h0,
-                     n_krylov=self.n_krylov - k0)
+                     n_krylov=self.n_krylov - k0, unused_options=unused)
         log.info("TAO %s stopped: %s after %d iterations, %d evaluations, %.2f s (E = %.12e, |g| = %.3e)",
                  self.ttype, res.reason, res.iterations, res.n_evals, wall, res.energy, res.gnorm)
         if self.hessian is not None:
@@ -487,8 +475,6 @@ class Minimizer:
         return res
 
     def destroy(self):
-        self._forget(self._late_keys)
-        self._late_keys = {}
         for tao in self.stages:
             tao.destroy()
         if self.hessian is not None:

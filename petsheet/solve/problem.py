@@ -64,8 +64,8 @@ def make_terms(scene: Scene, ds: DistributedSheet, backend: str | None = None):
         elif name == "bend":
             extra = (ds.tri_neighbors,) if use_c else ()
             terms.append(mod.Bend(scene.kappa, ds.triangles, ds.hinges, *extra, R=scene.R))
-        elif name == "substrate":
-            terms.append(mod.Substrate(scene.K))
+        elif name == "substrate":  # radial: evaluated by the chart's pull-back, either back-end
+            terms.append(energy.Substrate(scene.K))
     if scene.confinement == "penalty":
         terms.append(energy.PenaltyWall(scene.K_w, scene.delta))
     return terms
@@ -89,9 +89,9 @@ class Problem:
         self.terms = make_terms(scene, ds, self.kernel)
         self.chart = Chart(scene.R, compiled=self.kernel == "c")
         self.cart_terms = [t for t in self.terms if t.space == "cartesian"]
-        # The Winkler term rides on the pullback's pass over the owned vertices.
-        self._sub = next((t for t in self.terms if t.name == "substrate"), None)
-        self.chart_terms = [t for t in self.terms if t.space == "chart" and t is not self._sub]
+        # The Winkler term rides on the pull-back's pass over the owned vertices.
+        self._sub = next((t for t in self.terms if t.space == "radial"), None)
+        self.chart_terms = [t for t in self.terms if t.space == "chart"]
         self.names = [t.name for t in self.cart_terms] + (["substrate"] if self._sub is not None else []) + [
             t.name for t in self.chart_terms]
         self.bounded = scene.confinement == "stamp"
@@ -100,7 +100,7 @@ class Problem:
         self._work = {}  # ghosted copies, only for vectors handed in without ghost slots
         self.n_evals = 0
         self.n_domain_errors = 0
-        self.f_ref = None  # the last accepted energy (set by the minimizer's monitor)
+        self.f_ref = None  # the last accepted energy: the reference of a domain error (accept())
         self.last_parts = {}
         # Without a bending term the triangles are still checked for inversion.
         self._bend = next((t for t in self.cart_terms if t.name == "bend"), None)
@@ -164,6 +164,10 @@ class Problem:
             self.f_ref = E
         return E
 
+    def accept(self, E: float):
+        """The solver accepted an iterate of energy ``E``: the reference for domain errors."""
+        self.f_ref = float(E)
+
     def _domain_error(self, garr):
         """A trial state with degenerate or inverted triangles is outside the domain.
 
@@ -205,7 +209,7 @@ class Problem:
                 term = next((t for t in self.terms if t.name == name), None)
                 if term is None:
                     out[name] = np.zeros(ds.n_owned)
-                elif term.space == "chart":
+                elif term.space in ("chart", "radial"):
                     out[name] = term.vertex_energy(qloc[: ds.n_owned])
                 else:
                     with tmp.localForm() as tl:

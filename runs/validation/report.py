@@ -1,11 +1,15 @@
 #!/usr/bin/env python3
 """Tables and Fig. 2G/H-style plots for docs/validation.md from the validation sweeps.
 
-    .venv/bin/python runs/validation/report.py [OUTDIR]   (default out/validation)
+    .venv/bin/python runs/validation/report.py            # from the committed summaries
+    .venv/bin/python runs/validation/report.py OUTDIR     # copy OUTDIR/*/summary.csv first
 
-Reads OUTDIR/*/summary.csv (written by runs/validation/run.sh), prints Markdown tables
-and writes docs/validation_fig2g.png, docs/validation_fig2h.png and, for the deepest
-points, the top views and stress profiles.
+The sweeps (runs/validation/run.sh) write OUTDIR/<series>/summary.csv; with OUTDIR
+given they are copied into docs/validation/data/<series>.csv (committed, so the tables
+and figures rebuild from the repository alone) and the deepest points' top views and
+stress profiles are drawn from the result files.  Prints the Markdown table and writes
+docs/validation_fig2g.png and docs/validation_fig2h.png.  Theory curves come from
+:mod:`petsheet.post.theory` (the appendix's full energy expressions).
 """
 import csv
 import glob
@@ -17,6 +21,8 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
 sys.path.insert(0, ROOT)
 
+from petsheet.post import theory as T  # noqa: E402
+
 
 def num(x):
     try:
@@ -25,17 +31,36 @@ def num(x):
         return math.nan
 
 
-def load(outdir):
-    series = {}
+DATA = os.path.join(ROOT, "docs", "validation", "data")
+
+
+def collect(outdir):
+    """Copy each sweep's summary.csv into docs/validation/data/<series>.csv."""
+    import shutil
+
+    os.makedirs(DATA, exist_ok=True)
     for p in sorted(glob.glob(os.path.join(outdir, "*", "summary.csv"))):
+        shutil.copyfile(p, os.path.join(DATA, os.path.basename(os.path.dirname(p)) + ".csv"))
+
+
+def load(data=DATA):
+    series = {}
+    for p in sorted(glob.glob(os.path.join(data, "*.csv"))):
         with open(p) as fh:
-            series[os.path.basename(os.path.dirname(p))] = list(csv.DictReader(fh))
+            series[os.path.splitext(os.path.basename(p))[0]] = list(csv.DictReader(fh))
     return series
 
 
+def lattice_lambda(r):
+    """λ/a of the edge annulus (W from L and L/W, else from the series name)."""
+    L, LW = num(r.get("L")), num(r.get("L_over_W"))
+    W = L / LW if math.isfinite(L) and LW > 0 else math.nan
+    return num(r["lambda_over_W"]) * W
+
+
 def table(series):
-    lines = ["| series | ε | χ⁻¹ | ε/χ | iterations | wall (s) | L/W | L/W ITFT | ΔL | method | λ/W | λ/W ITFT | Δλ | U_strain/U_bare | (U_bend+U_sub)/U_bare | U_strain/(U_bend+U_sub) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| series | ε | χ⁻¹ | ε/χ | iterations | wall (s) | L/W | ± | L/W ITFT | ΔL | method | λ/W | λ/a | λ/W ITFT | Δλ | U_strain/U_bare | (U_bend+U_sub)/U_bare | U_strain/(U_bend+U_sub) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, rows in series.items():
         for r in rows:
             L, Lt, lam, lamt = num(r["L_over_W"]), num(r["L_itft_over_W"]), num(r["lambda_over_W"]), num(r["lambda_itft_over_W"])
@@ -43,8 +68,10 @@ def table(series):
             dl = (lam - lamt) / lamt if math.isfinite(lam) else math.nan
             f = lambda v, s="{:.3f}": "—" if not math.isfinite(v) else s.format(v)  # noqa: E731
             lines.append(f"| {name} | {num(r['epsilon']):.3g} | {1 / num(r['chi']):.0f} | {num(r['epsilon_over_chi']):.3g} | "
-                         f"{r['iterations']} | {num(r['wall_time']):.0f} | {f(L)} | {f(Lt)} | {f(dL, '{:+.1%}')} | "
-                         f"{r['L_method']} | {f(lam, '{:.4f}')} | {f(lamt, '{:.4f}')} | {f(dl, '{:+.1%}')} | "
+                         f"{r['iterations']} | {num(r['wall_time']):.0f} | {f(L)} | {f(num(r['L_error_over_W']) / 2)} | "
+                         f"{f(Lt)} | {f(dL, '{:+.1%}')} | "
+                         f"{r['L_method']} | {f(lam, '{:.4f}')} | {f(lattice_lambda(r), '{:.1f}')} | {f(lamt, '{:.4f}')} | "
+                         f"{f(dl, '{:+.1%}')} | "
                          f"{num(r['U_strain_over_U_bare']):.3f} | {num(r['U_bend_plus_sub_over_U_bare']):.3f} | "
                          f"{num(r['strain_over_bend_plus_sub']):.3f} |")
     return "\n".join(lines)
@@ -64,7 +91,8 @@ def plots(series):
     for name, rows in series.items():
         mk, c = marks.get(name, ("x", "k"))
         ec = [num(r["epsilon_over_chi"]) for r in rows]
-        ax[0].plot(ec, [num(r["L_over_W"]) for r in rows], mk, color=c, label=f"L/W {name}")
+        ax[0].errorbar(ec, [num(r["L_over_W"]) for r in rows], yerr=[num(r["L_error_over_W"]) / 2 for r in rows],
+                       fmt=mk, color=c, capsize=2, label=f"L/W {name}")
         ax[1].plot(ec, [num(r["lambda_over_W"]) for r in rows], mk, color=c, label=f"λ/W {name}")
         ax[1].plot(ec, [num(r["lambda_itft_over_W"]) for r in rows], "-", color=c, lw=1, label=f"ITFT {name}")
     ax[0].plot(g, np.minimum(2 ** (4 / 3) * g ** (1 / 6), 1), "k-", lw=1, label=r"ITFT $2^{4/3}(\epsilon/\chi)^{1/6}$")
@@ -72,7 +100,7 @@ def plots(series):
         a.axvline(2 ** -8, ls="--", color="gray", lw=1)
         a.set_xscale("log")
         a.set_xlabel(r"$\epsilon/\chi$")
-        a.legend(fontsize=6)
+        a.legend(fontsize=8)
     ax[0].set_ylabel("L / W")
     ax[1].set_ylabel(r"$\lambda$ / W (edge annulus)")
     fig.tight_layout()
@@ -84,14 +112,21 @@ def plots(series):
         ec = [num(r["epsilon_over_chi"]) for r in rows]
         ax.plot(ec, [num(r["U_bend_plus_sub_over_U_bare"]) for r in rows], mk, color="tab:red", mfc="none" if "156" in name else "tab:red", label=f"(U_bend+U_sub)/U_bare {name}")
         ax.plot(ec, [num(r["U_strain_over_U_bare"]) for r in rows], mk, color="tab:blue", mfc="none" if "156" in name else "tab:blue", label=f"U_strain/U_bare {name}")
-    ax.plot(g, 64 * np.sqrt(g), "-", color="tab:red", lw=1, label=r"ITFT $64\sqrt{\epsilon/\chi}$")
-    ax.plot(g, 256 * g * -np.log(g), "-", color="tab:blue", lw=1, label=r"ITFT $256\,(\epsilon/\chi)|\ln(\epsilon/\chi)|$")
+    # The appendix's full expressions (petsheet.post.theory.energies), per chi of a series.
+    for chi_inv, ls in sorted({(round(1 / num(r["chi"])), "-" if round(1 / num(r["chi"])) == 78 else ":")
+                               for rows in series.values() for r in rows}):
+        th = [T.energies(e / chi_inv, 1.0 / chi_inv, 1.0, 1.0, 1.0) for e in g]
+        ub = T.U_bare(1.0, 1.0, 1.0)
+        ax.plot(g, [t["U_bend_plus_sub"] / ub for t in th], ls, color="tab:red", lw=1,
+                label=f"ITFT (U_bend+U_sub)/U_bare, χ⁻¹ = {chi_inv}")
+        ax.plot(g, [t["U_strain"] / ub for t in th], ls, color="tab:blue", lw=1,
+                label=f"ITFT U_strain/U_bare (two terms), χ⁻¹ = {chi_inv}")
     ax.axvline(2 ** -8, ls="--", color="gray", lw=1)
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel(r"$\epsilon/\chi$")
     ax.set_ylabel(r"energy / $U_{bare}$")
-    ax.legend(fontsize=6)
+    ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(os.path.join(ROOT, "docs", "validation_fig2h.png"))
     plt.close(fig)
@@ -113,9 +148,12 @@ def figures_of(outdir, series):
 
 
 if __name__ == "__main__":
-    outdir = sys.argv[1] if len(sys.argv) > 1 else os.path.join(ROOT, "out", "validation")
-    s = load(outdir)
+    outdir = sys.argv[1] if len(sys.argv) > 1 else None
+    if outdir:
+        collect(outdir)
+    s = load()
     print(table(s))
     plots(s)
-    for p in figures_of(outdir, s):
-        print("wrote", p)
+    if outdir:
+        for p in figures_of(outdir, s):
+            print("wrote", p)
