@@ -40,7 +40,12 @@ FAULTS = [
      "        gi[0] = f * gu - w * u + u * is * gh;\n        gi[1] = f * gv - w * v + v * is * gh;\n"
      "        gi[2] = -w * R + R * is * gh + K * h;\n"),
     ("TAO capped at 2 iterations", "petsheet/solve/minimizer.py",
-     'default("tao_max_it", settings.max_it)', 'opts.setValue("tao_max_it", 2)'),
+     '"tao_max_it": settings.max_it,', '"tao_max_it": 2,'),
+    ("LMVM history under each BQNK type's own prefix", "petsheet/solve/minimizer.py",
+     'return "tao_bqnk_" if ttype.startswith("bqnk") else f"tao_{ttype}_"', 'return f"tao_{ttype}_"'),
+    ("scene options removed before the solve", "petsheet/solve/minimizer.py",
+     "                with manager.inserted():\n                    tao.solve()\n",
+     "                tao.solve()\n"),
     ("one bond owned by two ranks", "petsheet/discretize/dmesh.py",
      "        gbonds = sheet.bonds[own_b]\n",
      "        own_b[0] = True\n        gbonds = sheet.bonds[own_b]\n"),
