@@ -191,7 +191,7 @@ def solve_scene(scene, comm=None, output=None, restart=None, backend=None, write
         partial = Result(status="running", reason="CHECKPOINT", iterations=iteration,
                          n_evals=problem.n_evals, wall=time.perf_counter() - t_solve, energy=math.nan,
                          gnorm=math.nan, history=np.array(minimizer.history).reshape(-1, 4))
-        write_result(output, scene, problem, x, partial, observe(problem, x), {"tao_type": minimizer.ttype},
+        write_result(output, scene, problem, x, partial, observe(problem, x), minimizer.result_attrs(),
                      xdmf=False)
         log.info("checkpoint at iteration %d written to %s", iteration, output)
 
@@ -209,7 +209,7 @@ def solve_scene(scene, comm=None, output=None, restart=None, backend=None, write
     if write:
         with stage("petsheet: output"):
             totals = write_result(output, scene, problem, q, result, observe(problem, q),
-                                  {"tao_type": minimizer.ttype}, xdmf=scene.xdmf)
+                                  minimizer.result_attrs(result), xdmf=scene.xdmf)
         log.info("energies: " + ", ".join(f"{k} = {v:.10g}" for k, v in totals.items() if np.ndim(v) == 0))
         log.info("wrote %s", output)
     return result, totals, problem, q

@@ -15,12 +15,21 @@ exact one of :mod:`petsheet.energy.hessian`, assembled at every Newton step.
 to ``solver.switch_gatol`` and then that Newton configuration, preconditioned with
 the Hessian's Gauss-Newton part and with at most 300 Krylov iterations per step.  Measurements: docs/newton.md.
 
-Besides TAO's norms, the paper's stopping rule is offered: stop when
+The paper's stopping rule can be switched on (``solver.paper_gtol = 5e-7`` is the
+paper's value, :data:`PAPER_GTOL`): stop when
 
 .. math::  \sum_\alpha |\nabla_\alpha E| < \tau\,k a,
 
-the sum over vertices of the Euclidean norm of each vertex's (projected)
-gradient, in solver coordinates.
+the sum over vertices of the Euclidean norm of each vertex's *Cartesian* gradient
+(the paper's derivative), :math:`\nabla_\alpha E = J_\alpha^{-T} \partial E/\partial q_\alpha`
+with the chart's Jacobian :math:`J = \partial x/\partial q` (:func:`cartesian_gradient`).
+On a stamp the gradient is the projected one: at a vertex on a shell whose gradient
+pushes into it, the shell's reaction cancels the radial part (the shell's normal is
+the radial direction, the chart's :math:`h`), and the tangential rest counts.  With the
+rule on, TAO's own gradient tolerances are off unless the command line sets them, so
+the run stops by the paper's rule (or a limit).  Whether on or not, the sum is computed
+at the final state of every solve and reported (``Result.paper_gsum``, the HDF5 root
+attribute ``paper_gradient_sum``, the final log line).
 """
 from __future__ import annotations
 
@@ -59,6 +68,8 @@ NEWTON_ALIAS = "newton"
 # ``solver.type = "hybrid"``: BQNLS down to ``solver.switch_gatol``, then "newton".
 HYBRID = "hybrid"
 HYBRID_NEWTON_OPTIONS = {"tao_bnk_ksp_max_it": 300}
+# The paper's stopping threshold: sum over vertices of |dE/dx| below 5e-7 k a.
+PAPER_GTOL = 5e-7
 NEWTON_OPTIONS = {
     "tao_type": "bntr",
     "tao_bnk_ksp_type": "stcg",
@@ -159,6 +170,40 @@ def resolve_tao_type(settings, bounded: bool):
     return twin, f"TAO type '{asked}' ignores variable bounds: the stamp is solved with its bounded twin '{twin}'"
 
 
+def cartesian_gradient(R: float, q: np.ndarray, gq: np.ndarray) -> np.ndarray:
+    r"""The Cartesian gradient :math:`J^{-T} g_q` per vertex, from the gradient in ``q = (u, v, h)``.
+
+    The chart's pullback (:mod:`petsheet.discretize.chart`) is
+    :math:`g_h = \hat n\cdot G`, :math:`(g_u, g_v) = \frac{R+h}{s}(T_x, T_y)` with
+    :math:`T = G - (\hat n\cdot G)\hat n` the tangential part; :math:`T\cdot\hat n = 0`
+    gives :math:`T_z = -(u T_x + v T_y)/R`, so :math:`G = g_h \hat n + T`.  Flat
+    (:math:`R = \infty`): the identity.
+
+    Parameters
+    ----------
+    R : float
+    q, gq : (n, 3) arrays
+        Solver coordinates and the gradient in them (all terms, Winkler included:
+        its Cartesian gradient :math:`K h \hat n` is radial, as :math:`g_h` has it).
+
+    Returns
+    -------
+    (n, 3) array
+    """
+    if math.isinf(R):
+        return np.array(gq, dtype=float)
+    u, v, h = q[:, 0], q[:, 1], q[:, 2]
+    s = np.sqrt(u * u + v * v + R * R)
+    f = s / (R + h)
+    G = np.empty_like(gq)
+    tx, ty = gq[:, 0] * f, gq[:, 1] * f
+    gh = gq[:, 2] / s
+    G[:, 0] = tx + gh * u
+    G[:, 1] = ty + gh * v
+    G[:, 2] = gh * R - (u * tx + v * ty) / R
+    return G
+
+
 @dataclass
 class Result:
     """What a solve did: status, TAO's reason, counts and the history."""
@@ -173,6 +218,7 @@ class Result:
     history: np.ndarray = field(repr=False)  # columns: iteration, energy, gnorm, time
     n_hessians: int = 0  # Hessian assemblies (Newton types)
     n_krylov: int = 0  # Krylov iterations, all solves (Newton types)
+    paper_gsum: float = math.nan  # the paper's measure at the final state: sum_alpha |dE/dx_alpha|, k a
 
 
 # Measured (docs/performance.md, 2026-12-12): PETSc's diagonal J0 scaling reaches
@@ -217,9 +263,12 @@ def set_default_options(settings, k: float = 1.0, a: float = 1.0, ttype: str | N
             if key != "tao_type":
                 default(key, value)
     ka = k * a  # gradient tolerances are given in units of k a
-    default("tao_gatol", settings.gatol * ka)
-    default("tao_grtol", settings.grtol)
-    default("tao_gttol", settings.gttol)
+    # With the paper's rule on, it alone stops the run: TAO's norms are off (the command
+    # line may still set them).
+    norms = settings.paper_gtol <= 0
+    default("tao_gatol", settings.gatol * ka if norms else 0.0)
+    default("tao_grtol", settings.grtol if norms else 0.0)
+    default("tao_gttol", settings.gttol if norms else 0.0)
     default("tao_max_it", settings.max_it)
     default("tao_max_funcs", settings.max_funcs)
     if ttype in QUASI_NEWTON:
@@ -255,9 +304,12 @@ class Minimizer:
         self._late_keys = {}
         if settings.type == HYBRID:
             # Quasi-Newton down to switch_gatol, then Newton: each stage is its own TAO.
-            first = dataclasses.replace(settings, type="bqnls", gatol=max(settings.switch_gatol, settings.gatol))
+            # The switch is TAO's gatol even when the paper's rule is on (the monitor checks the
+            # rule in both stages).
+            first = dataclasses.replace(settings, type="bqnls", gatol=max(settings.switch_gatol, settings.gatol),
+                                        paper_gtol=0.0)
             self.stages = [self._create_tao(first)]
-            if settings.gatol < settings.switch_gatol:
+            if settings.gatol < settings.switch_gatol or self.paper_tol > 0:
                 # Near the minimum the Gauss-Newton part preconditions far better; with
                 # bounds (a stamp) BNTR's trust region stalled on it (docs/newton.md).
                 pm = settings.pc_matrix
@@ -273,6 +325,8 @@ class Minimizer:
         self.ttype = "+".join(t.getType() for t in self.stages)
         self.tao = self.stages[-1]
         self.history = []
+        self.paper_history = []  # (iteration, sum_alpha |dE/dx_alpha|, time) while the rule is on
+        self.paper_met = False
         self.status_override = None
         self.petsc_error = None  # the message, when PETSc raised inside the solve
         self._signal = 0
@@ -349,16 +403,22 @@ class Minimizer:
         if it > 0:
             self.n_krylov += 1
 
-    def projected_gradient_sum(self, x: PETSc.Vec, g: PETSc.Vec) -> float:
-        """The paper's measure: sum over vertices of |grad| with active bounds removed."""
+    def paper_gradient_sum(self, x: PETSc.Vec, g: PETSc.Vec) -> float:
+        """The paper's measure, sum over vertices of the Cartesian |dE/dx| (projected on a stamp).
+
+        ``g`` is the gradient in solver coordinates at ``x``.  On a stamp the radial
+        (``h``) component is dropped where a vertex sits on a shell and the gradient
+        pushes into it (PETSc's bound projection, ``VecBoundGradientProjection``).
+        """
+        xa = x.getArray(readonly=True).reshape(-1, 3)
         ga = g.getArray(readonly=True).reshape(-1, 3).copy()
         if self.lb is not None:
-            xa = x.getArray(readonly=True).reshape(-1, 3)
             lo = self.lb.getArray(readonly=True).reshape(-1, 3)
             hi = self.ub.getArray(readonly=True).reshape(-1, 3)
             ga[(xa <= lo) & (ga > 0)] = 0.0
             ga[(xa >= hi) & (ga < 0)] = 0.0
-        local = float(np.sqrt((ga * ga).sum(axis=1)).sum())
+        G = cartesian_gradient(self.problem.scene.R, xa, ga)
+        local = float(np.sqrt((G * G).sum(axis=1)).sum())
         return self.problem.ds.mpi.allreduce(local)
 
     def _monitor(self, tao):
@@ -384,13 +444,19 @@ class Minimizer:
         x.copy(self._last_good)
         self.problem.f_ref = f
         self.history.append((it, f, gnorm, t))
+        sg = math.nan
+        if self.paper_tol > 0:
+            # TAO's gradient at the accepted point (projected by TAO on a stamp).
+            sg = self.paper_gradient_sum(x, tao.getGradient()[0])
+            self.paper_history.append((it, sg, t))
         # The first call, not iteration 0: some types call the monitor again before iterating.
         if len(self.history) == 1 or (it > 0 and it % st.monitor_every == 0) or t >= self._next_log:
             self._next_log = t + st.monitor_seconds
-            log.info("it %7d  E = %.12e  |g| = %.3e  evals %7d  %8.1f s%s",
+            log.info("it %7d  E = %.12e  |g| = %.3e  evals %7d  %8.1f s%s%s",
                      it, f, gnorm, self.problem.n_evals, t,
                      f"  hessians {self.n_hessians}  krylov {self.n_krylov}"
-                     if self.hessian is not None else "")
+                     if self.hessian is not None else "",
+                     f"  sum|dE/dx| = {sg / (self.paper_tol / st.paper_gtol):.3e} k a" if sg == sg else "")
         if flags[0]:
             self.status_override = "interrupted"
             name = signal.Signals(flags[0]).name
@@ -400,10 +466,9 @@ class Minimizer:
         if flags[2]:
             self._next_ckpt = t + 60.0 * st.checkpoint_minutes if st.checkpoint_minutes else math.inf
             self.checkpoint(x, it)
-        if self.paper_tol > 0:
-            sg = self.projected_gradient_sum(x, self.g)
-            if sg < self.paper_tol:
-                tao.setConvergedReason(PETSc.TAO.Reason.CONVERGED_USER)
+        if self.paper_tol > 0 and sg < self.paper_tol:
+            self.paper_met = True
+            tao.setConvergedReason(PETSc.TAO.Reason.CONVERGED_USER)
 
     def _nonfinite_message(self, it):
         log.error("energy or gradient became non-finite at iteration %d: likely a degenerate "
@@ -434,8 +499,8 @@ class Minimizer:
                 tao.setSolution(x0)
                 tao.solve()
                 if tao is not self.stages[-1]:
-                    if self.status_override or int(tao.getConvergedReason()) <= 0:
-                        break  # a stage that did not converge ends the solve
+                    if self.status_override or int(tao.getConvergedReason()) <= 0 or self.paper_met:
+                        break  # a stage that did not converge, or met the paper's rule, ends the solve
                     self._it0 += tao.getIterationNumber()
                     log.info("stage %s done after %d iterations: switching to %s", tao.getType(),
                              tao.getIterationNumber(), self.stages[-1].getType())
@@ -460,7 +525,7 @@ class Minimizer:
         code = int(self.tao.getConvergedReason())
         f, gnorm, _ = self.tao.getSolutionNorm()
         reason = reason_name(code)
-        if code == PETSc.TAO.Reason.CONVERGED_USER and self.paper_tol > 0:
+        if code == PETSc.TAO.Reason.CONVERGED_USER and self.paper_met:
             reason = "CONVERGED_PAPER_GTOL"
         status = self.status_override or status_of(code)
         if status == "interrupted":
@@ -470,21 +535,39 @@ class Minimizer:
         elif status == "diverged" and self.status_override:
             reason = "DIVERGED_NONFINITE"
             self._last_good.copy(x0)
+        # The paper's measure at the final state, from a fresh gradient (one evaluation,
+        # not counted: TAO's gradient vector may hold a trial point's or a projected one).
+        f_final = self.problem._evaluate(x0, self.g)
+        paper_gsum = self.paper_gradient_sum(x0, self.g) / (self.problem.scene.k * self.problem.scene.a)
         if not math.isfinite(f):
-            f = self.problem.evaluate(x0, self.g)
+            f = f_final
         hist = np.array(self.history, dtype=float).reshape(-1, 4)
         res = Result(status=status, reason=reason, iterations=self._it0 + int(self.tao.getIterationNumber()),
                      n_evals=self.problem.n_evals - n0, wall=wall, energy=float(f),
                      gnorm=float(gnorm), history=hist,
                      n_hessians=self.n_hessians - h0,
-                     n_krylov=self.n_krylov - k0)
-        log.info("TAO %s stopped: %s after %d iterations, %d evaluations, %.2f s (E = %.12e, |g| = %.3e)",
-                 self.ttype, res.reason, res.iterations, res.n_evals, wall, res.energy, res.gnorm)
+                     n_krylov=self.n_krylov - k0, paper_gsum=paper_gsum)
+        log.info("TAO %s stopped: %s after %d iterations, %d evaluations, %.2f s (E = %.12e, |g| = %.3e, "
+                 "paper's sum |dE/dx| = %.3e k a%s)", self.ttype, res.reason, res.iterations, res.n_evals, wall,
+                 res.energy, res.gnorm, paper_gsum,
+                 f", rule {self.settings.paper_gtol:g} {'met' if paper_gsum < self.settings.paper_gtol else 'not met'}"
+                 if self.paper_tol > 0 else "")
         if self.hessian is not None:
             log.info("Newton: %d Hessians (%d assemblies, %.2f s), %d Krylov iterations (%.1f per Hessian)",
                      res.n_hessians, self.hessian.n_assemblies, self.hessian.time, res.n_krylov,
                      res.n_krylov / max(res.n_hessians, 1))
         return res
+
+    def result_attrs(self, result: Result | None = None) -> dict:
+        """The solver's root attributes of a result file: the TAO type and the paper's measure
+        (of ``result``; for a checkpoint, the last one the monitor computed, or NaN)."""
+        if result is not None:
+            gsum = result.paper_gsum
+        else:
+            ka = self.problem.scene.k * self.problem.scene.a
+            gsum = self.paper_history[-1][1] / ka if self.paper_history else math.nan
+        return {"tao_type": self.ttype, "paper_gradient_sum": float(gsum),
+                "paper_gtol": float(self.settings.paper_gtol)}
 
     def destroy(self):
         self._forget(self._late_keys)
