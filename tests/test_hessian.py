@@ -138,3 +138,29 @@ def test_rotations_about_the_centre_are_null_modes(converged_winkler):
     assert len(vecs) == 6 and M.getNearNullSpace().handle == ns.handle
     G = np.array([[a.dot(b) for b in vecs] for a in vecs])
     assert np.allclose(G, np.eye(6), atol=1e-12)
+
+
+@pytest.mark.parametrize("nprocs", [pytest.param(n, marks=pytest.mark.parallel(nprocs=n), id=f"np{n}")
+                                    for n in (1, 2, 3)])
+def test_values_written_in_place_equal_matsetvalues(nprocs):
+    # The in-place writer (the owned rows' values straight into the AIJ arrays, ghost
+    # rows through PETSc's stash) against PETSc's own MatSetValuesBlockedLocal.
+    from petsheet.energy.hessian import _DirectWriter
+
+    s = parse_scene(SCENE.format(terms=["strain", "bend", "substrate"], conf="none", R=25.0, W=7, extra=""))
+    ds = DistributedSheet(build_lattice(s.W), PETSc.COMM_WORLD)
+    P = Problem(s, ds, backend="c")
+    q = P.initial_state()
+    H = Hessian(P)
+    for gn in (False, True):
+        A = H.assemble(q, H.mat, gauss_newton=gn)
+        assert isinstance(H._writers[A.handle], _DirectWriter)
+        B = H.mat.duplicate(copy=False)
+        H._writers[B.handle] = None  # this one through MatSetValues
+        H.assemble(q, B, gauss_newton=gn)
+        D = A.copy()
+        D.axpy(-1.0, B)
+        assert D.norm() <= 1e-15 * A.norm()
+        assert A.getInfo()["mallocs"] == 0
+        B.destroy()
+        D.destroy()

@@ -289,6 +289,7 @@ class Hessian:
         self._ia = np.concatenate([[0], np.cumsum(counts)]).astype(PETSc.IntType)
         self._ja = self.pc.astype(PETSc.IntType)
         self.mat = self._create_matrix()
+        self._writers = {}  # Mat handle -> _DirectWriter (None: MatSetValues is used)
         self._gx = ds.create_global()  # the Cartesian gradient, summed over ranks
 
     def _create_matrix(self) -> PETSc.Mat:
@@ -391,8 +392,14 @@ class Hessian:
         with qv.localForm() as ql:
             qloc = ql.getArray(readonly=True).reshape(-1, 3)
             Hq = self.pair_blocks(qloc, gauss_newton)
-        mat.zeroEntries()
-        mat.setValuesBlockedLocalCSR(self._ia, self._ja, Hq.ravel(), PETSc.InsertMode.ADD_VALUES)
+        writer = self._writers.get(mat.handle)
+        if writer is None:
+            writer = self._writers[mat.handle] = _DirectWriter.create(self, mat)
+        if writer is not None:
+            writer.write(Hq)
+        else:
+            mat.zeroEntries()
+            mat.setValuesBlockedLocalCSR(self._ia, self._ja, Hq.ravel(), PETSc.InsertMode.ADD_VALUES)
         mat.assemble()
         self.n_assemblies += 1
         self.time += time.perf_counter() - t0
@@ -460,3 +467,139 @@ class Hessian:
 
     def destroy(self):
         self.mat.destroy()
+
+
+# --- writing a fixed pattern's values in place ------------------------------------
+def _libpetsc():
+    """The PETSc library petsc4py runs on, for ctypes (None where it cannot be found)."""
+    import ctypes
+    import os
+
+    try:
+        with open("/proc/self/maps") as fh:
+            paths = {ln.split()[-1] for ln in fh if "/libpetsc" in ln}
+    except OSError:
+        return None
+    for path in sorted(paths):
+        if os.path.isfile(path):
+            try:
+                return ctypes.CDLL(path)
+            except OSError:
+                pass
+    return None
+
+
+class _DirectWriter:
+    r"""Writes the owned rows' blocks straight into an AIJ matrix's value arrays.
+
+    The pattern is fixed (exact preallocation), so the position of every entry in the
+    diagonal and off-diagonal parts (``MatMPIAIJGetSeqAIJ``; a sequential matrix is
+    its own diagonal part) is found once; an assembly then zeroes the arrays and
+    scatters the blocks into them (``MatSeqAIJGetArray``, which also marks the matrix
+    changed, so preconditioners refactor).  Only the rows this rank holds as ghosts go
+    through ``MatSetValuesBlockedLocal`` and PETSc's stash to their owners.  Measured at
+    W = 100a on 1 rank: docs/newton.md.  Where libpetsc cannot be reached by ctypes,
+    or the matrix is not (MPI)AIJ, :meth:`create` returns None and MatSetValues is used.
+    """
+
+    @classmethod
+    def create(cls, hess, mat):
+        lib = _libpetsc()
+        if lib is None or mat.getType() not in ("seqaij", "mpiaij"):
+            return None
+        try:
+            return cls(hess, mat, lib)
+        except (AttributeError, ValueError):
+            return None
+
+    def __init__(self, hess, mat, lib):
+        import ctypes
+
+        self.lib, self.mat = lib, mat
+        ds = hess.ds
+        c_int = np.ctypeslib.as_ctypes_type(PETSc.IntType)
+        self._ct = ctypes
+        mp = ctypes.c_void_p(mat.handle)
+        if mat.getType() == "mpiaij":
+            A, B, colmap = ctypes.c_void_p(), ctypes.c_void_p(), ctypes.POINTER(c_int)()
+            if lib.MatMPIAIJGetSeqAIJ(mp, ctypes.byref(A), ctypes.byref(B), ctypes.byref(colmap)):
+                raise ValueError("MatMPIAIJGetSeqAIJ")
+            parts = [A, B]
+        else:
+            parts, colmap = [mp], None
+        csr = [self._row_ij(p, c_int) for p in parts]
+        nown = ds.n_owned
+        own = hess.pr < nown
+        pr, pc = hess.pr[own], hess.pc[own]
+        gcol = ds.local_to_global[pc].astype(np.int64)
+        # Scalar (row, column) of every entry of every owned block, in Hq's order.
+        i3 = np.arange(3)
+        rows = (3 * pr[:, None, None] + i3[None, :, None]).repeat(3, axis=2).ravel()
+        cols = (3 * gcol[:, None, None] + i3[None, None, :]).repeat(3, axis=1).ravel()
+        lo, hi = 3 * ds.lo, 3 * ds.hi
+        in_a = (cols >= lo) & (cols < hi) if colmap is not None else np.ones(len(cols), bool)
+        self._pos = []
+        for k, (ia, ja) in enumerate(csr):
+            sel = in_a if k == 0 else ~in_a
+            if colmap is not None and k == 0:
+                c = cols[sel] - lo
+            elif colmap is not None:
+                gmap = np.ctypeslib.as_array(colmap, shape=(int(ja.max()) + 1 if len(ja) else 0,)).astype(np.int64)
+                c = np.searchsorted(gmap, cols[sel])
+                if np.any(c >= len(gmap)) or np.any(gmap[np.minimum(c, len(gmap) - 1)] != cols[sel]):
+                    raise ValueError("an owned entry outside the off-diagonal pattern")
+            else:
+                c = cols[sel]
+            r = rows[sel]
+            nc = int(max(ja.max() if len(ja) else 0, c.max() if len(c) else 0)) + 1
+            key = np.repeat(np.arange(len(ia) - 1, dtype=np.int64), np.diff(ia)) * nc + ja
+            want = r * nc + c
+            at = np.searchsorted(key, want)
+            if np.any(at >= len(key)) or np.any(key[np.minimum(at, len(key) - 1)] != want):
+                raise ValueError("an owned entry outside the pattern")
+            # One gather per part: storage position -> entry of the owned blocks (-1: an
+            # entry only other ranks contribute to, zeroed here).
+            src = np.full(len(key), -1, dtype=np.int64)
+            src[at] = np.flatnonzero(sel)
+            missing = np.flatnonzero(src < 0)
+            src[missing] = 0
+            self._pos.append((src, missing))
+        self._parts = parts
+        self._own_blocks = np.flatnonzero(own)
+        if not np.array_equal(self._own_blocks, np.arange(len(self._own_blocks))):
+            raise ValueError("the owned rows' pairs do not come first")
+        # The ghost rows' blocks: a local CSR with the owned rows empty.
+        ghost = ~own
+        counts = np.bincount(hess.pr[ghost], minlength=ds.n_local)
+        self._gia = np.concatenate([[0], np.cumsum(counts)]).astype(PETSc.IntType)
+        self._gja = hess.pc[ghost].astype(PETSc.IntType)
+        self._ghost_blocks = np.flatnonzero(ghost)
+        self._ptr = ctypes.POINTER(ctypes.c_double)
+
+    def _row_ij(self, part, c_int):
+        ct = self._ct
+        n, ia, ja, done = c_int(), ct.POINTER(c_int)(), ct.POINTER(c_int)(), ct.c_int()
+        args = (part, c_int(0), ct.c_int(0), ct.c_int(0), ct.byref(n), ct.byref(ia), ct.byref(ja), ct.byref(done))
+        if self.lib.MatGetRowIJ(*args) or not done.value:
+            raise ValueError("MatGetRowIJ")
+        ia_np = np.ctypeslib.as_array(ia, shape=(n.value + 1,)).astype(np.int64)
+        ja_np = np.ctypeslib.as_array(ja, shape=(int(ia_np[-1]),)).astype(np.int64) if ia_np[-1] else \
+            np.zeros(0, np.int64)
+        self.lib.MatRestoreRowIJ(*args)
+        return ia_np, ja_np
+
+    def write(self, Hq):
+        ct = self._ct
+        n_own = len(self._own_blocks)  # the owned rows' pairs come first (sorted by local row)
+        vals = Hq[:n_own].reshape(-1)
+        for part, (src, missing) in zip(self._parts, self._pos):
+            arr = self._ptr()
+            if self.lib.MatSeqAIJGetArray(part, ct.byref(arr)):
+                raise PETSc.Error(1)
+            a = np.ctypeslib.as_array(arr, shape=(len(src),))
+            np.take(vals, src, out=a)
+            a[missing] = 0.0
+            self.lib.MatSeqAIJRestoreArray(part, ct.byref(arr))
+        if len(self._gja):
+            self.mat.setValuesBlockedLocalCSR(self._gia, self._gja, Hq[self._ghost_blocks].ravel(),
+                                              PETSc.InsertMode.ADD_VALUES)
