@@ -1,7 +1,8 @@
 """MPI probes for the benchmarks; run under mpirun by benchmarks/run.py.
 
     probe.py eval  W REPS          time one energy+gradient evaluation, split in parts
-    probe.py solve SCENE [--set k=v ...] [-o OUT] [-- PETSc options]   one solve, timed, with peak memory
+    probe.py solve SCENE [--set k=v ...] [--cap S] [-o OUT] [-- PETSc options]   one solve, timed, with
+                                   peak memory, petsheet's log events and the Newton records
 
 Prints one JSON line on rank 0.
 """
@@ -9,6 +10,24 @@ import json
 import resource
 import sys
 import time
+
+
+EVENTS = ("psEnergyGrad", "psGhostFwd", "psGhostRev", "psHessian")
+
+
+def event_totals() -> dict:
+    """Seconds in each of petsheet's log events so far, summed over its log stages
+    (PETSc's logging must be on: ``PETSc.Log.begin()``)."""
+    from petsc4py import PETSc
+
+    from petsheet import profiling
+
+    stages = [0] + [st.id for st in profiling._stages.values()]
+    out = {}
+    for name in EVENTS:
+        ev = profiling._events.get(name) or PETSc.Log.Event(name)
+        out[name] = sum(ev.getPerfInfo(i)["time"] for i in stages)
+    return out
 
 
 def eval_probe(W, reps):
@@ -20,6 +39,7 @@ def eval_probe(W, reps):
     from petsheet.model.scene import parse_scene
     from petsheet.model.sheet import build_lattice
 
+    PETSc.Log.begin()
     comm = MPI.COMM_WORLD
     s = parse_scene(f"[sheet]\nW = {W}\nperturbation = 0.1\n[physics]\nW_over_R = 0.1\n"
                     "epsilon = 2e-6\nchi_inv = 78\n")
@@ -28,40 +48,19 @@ def eval_probe(W, reps):
     q = P.initial_state()
     g = q.duplicate()
     P.evaluate(q, g)
-    parts = {"exchange": 0.0, "chart": 0.0, "terms": 0.0}
     best = float("inf")
+    before = event_totals()
     for _ in range(reps):
         comm.Barrier()
         t0 = time.perf_counter()
         P.evaluate(q, g)
         comm.Barrier()
         best = min(best, time.perf_counter() - t0)
-    # The split: the same steps as Problem.evaluate, timed one by one.
-    x = P._x
-    for _ in range(reps):
-        t = time.perf_counter()
-        ds.update_ghosts(q)
-        t1 = time.perf_counter()
-        with q.localForm() as ql, g.localForm() as gll:
-            qloc = ql.getArray(readonly=True).reshape(-1, 3)
-            gl = gll.getArray().reshape(-1, 3)
-            P.chart.to_cartesian(qloc, out=x, zero=gl, keep=True)
-            t2 = time.perf_counter()
-            for term in P.cart_terms:
-                term.energy_gradient(x, gl)
-        t3 = time.perf_counter()
-        ds.sum_ghosts(g)
-        t4 = time.perf_counter()
-        garr = g.getArray().reshape(-1, 3)
-        qown = q.getArray(readonly=True).reshape(-1, 3)
-        P.chart.pullback(qown, garr, K=P._sub.K if P._sub is not None else 0.0, cached=True)
-        for term in P.chart_terms:
-            term.energy_gradient(qown, garr)
-        t5 = time.perf_counter()
-        parts["exchange"] += (t1 - t) + (t4 - t3)
-        parts["chart"] += (t2 - t1) + (t5 - t4)
-        parts["terms"] += t3 - t2
-    parts = {k: comm.allreduce(v / reps, op=MPI.MAX) for k, v in parts.items()}
+    # The split from petsheet's own log events (psEnergyGrad holds the ghost exchange).
+    ev = {k: v - before.get(k, 0.0) for k, v in event_totals().items()}
+    exchange = (ev["psGhostFwd"] + ev["psGhostRev"]) / reps
+    parts = {"exchange": exchange, "compute": ev["psEnergyGrad"] / reps - exchange}
+    parts = {k: comm.allreduce(v, op=MPI.MAX) for k, v in parts.items()}
     if comm.rank == 0:
         print(json.dumps({"W": W, "n_vertices": ds.n_global, "nprocs": comm.size, "eval_s": best,
                           "ns_per_vertex": best / ds.n_global * 1e9, "split_s": parts}))
@@ -76,12 +75,22 @@ def _rss() -> int:
         return 0
 
 
+def first_time(rows, col, tol):
+    """The time column of the first row whose column ``col`` is below ``tol`` (None: never)."""
+    return next((float(r[-1]) for r in rows if r[col] <= tol), None)
+
+
 def solve_probe(argv):
+    """One solve of a scene through ``petsheet.app.solve_scene``; ``--cap S`` stops it after
+    S seconds (rank 0's clock, as a signal would: every rank stops at the same iteration)."""
     import petsc4py
 
     petsc = argv[argv.index("--") + 1:] if "--" in argv else []
     argv = argv[:argv.index("--")] if "--" in argv else argv
     petsc4py.init([sys.argv[0]] + petsc)
+    import signal
+    import threading
+
     from mpi4py import MPI
     from petsc4py import PETSc
 
@@ -89,58 +98,81 @@ def solve_probe(argv):
     from petsheet.log import setup_logging
     from petsheet.model.scene import load_scene
 
+    PETSc.Log.begin()  # petsheet's log events: where the time went
     comm = MPI.COMM_WORLD
     rss_imported = _rss()  # the process with Python, numpy, MPI and PETSc, before any data
     setup_logging(30, rank=comm.rank)
     sets = [argv[i + 1] for i, a in enumerate(argv) if a == "--set"]
+    cap = float(argv[argv.index("--cap") + 1]) if "--cap" in argv else None
     scene = load_scene(argv[0], sets)
     import petsheet.solve.minimizer as mm
-    import petsheet.solve.problem as pm
 
-    timer = {"objective": 0.0, "monitor": 0.0}
+    timer = {"monitor": 0.0}
+    orig_monitor = mm.Minimizer._monitor
 
-    def time_calls(cls, name, key):
-        orig_method = getattr(cls, name)
+    def timed_monitor(self, *args):  # petsheet's Python per iteration
+        t = time.perf_counter()
+        try:
+            return orig_monitor(self, *args)
+        finally:
+            timer["monitor"] += time.perf_counter() - t
 
-        def timed(self, *args):
-            t = time.perf_counter()
-            try:
-                return orig_method(self, *args)
-            finally:
-                timer[key] += time.perf_counter() - t
-
-        setattr(cls, name, timed)
-
-    time_calls(pm.Problem, "evaluate", "objective")
-    time_calls(mm.Minimizer, "_monitor", "monitor")  # petsheet's Python per iteration
-
-    rss_at = {}
+    mm.Minimizer._monitor = timed_monitor
+    rss_at, seen = {}, {}
     orig_solve = mm.Minimizer.solve
 
     def solve_noting_rss(self, x0):  # resident memory once the sheet and problem are set up
         rss_at["before_solve"] = _rss()
-        return orig_solve(self, x0)
+        seen["minimizer"] = self
+        timer_thread = None
+        if cap and comm.rank == 0:  # the minimizer's per-iteration flag reduction spreads it
+            timer_thread = threading.Timer(cap, lambda: setattr(self, "_signal", int(signal.SIGALRM)))
+            timer_thread.daemon = True
+            timer_thread.start()
+        try:
+            return orig_solve(self, x0)
+        finally:
+            if timer_thread is not None:
+                timer_thread.cancel()
 
     mm.Minimizer.solve = solve_noting_rss
     out = next((argv[i + 1] for i, a in enumerate(argv) if a == "-o"), None)
     t0 = time.perf_counter()
     res, totals, prob, q = solve_scene(scene, comm=PETSc.COMM_WORLD, output=out, write=out is not None)
     total = time.perf_counter() - t0
+    ev = {k: comm.allreduce(v, op=MPI.MAX) for k, v in event_totals().items()}
     rss = comm.allgather(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
-    obj = comm.allreduce(timer["objective"], op=MPI.MAX)
     mon = comm.allreduce(timer["monitor"], op=MPI.MAX)
     before = comm.allgather(rss_at.get("before_solve", 0))
     imported = comm.allgather(rss_imported)
     owned = comm.allgather(prob.ds.n_owned)
     parts = prob.energy_parts(q)
+    m = seen["minimizer"]
+    ka = scene.k * scene.a
+    hist = res.history
+    newton = {}
+    if m.krylov_solves:
+        reasons = {}
+        for its, why, _ in m.krylov_solves:
+            reasons[why] = reasons.get(why, 0) + 1
+        newton = {"krylov_per_solve": [int(r[0]) for r in m.krylov_solves],
+                  "krylov_reasons": reasons,
+                  "step_norms": [float(r[2]) for r in m.krylov_solves],
+                  "radius_history": [[int(i), float(r)] for i, r in m.radius_history]}
     if comm.rank == 0:
-        print(json.dumps({"scene": argv[0], "sets": sets, "nprocs": comm.size, "status": res.status,
-                          "reason": res.reason, "iterations": res.iterations, "evals": res.n_evals,
-                          "solve_s": res.wall, "total_s": total, "objective_s": obj, "monitor_s": mon,
-                          "energy": res.energy, "gnorm": res.gnorm, "parts": parts,
-                          "n_vertices": prob.ds.n_global, "peak_rss_bytes": rss,
+        print(json.dumps({"scene": argv[0], "sets": sets, "petsc": petsc, "nprocs": comm.size, "status": res.status,
+                          "reason": res.reason, "capped": res.reason == "INTERRUPTED_SIGALRM", "cap_s": cap,
+                          "iterations": res.iterations, "evals": res.n_evals,
+                          "hessians": res.n_hessians, "krylov": res.n_krylov,
+                          "solve_s": res.wall, "total_s": total, "objective_s": ev["psEnergyGrad"],
+                          "hessian_s": ev["psHessian"], "monitor_s": mon, "events_s": ev,
+                          "energy": res.energy, "gnorm": res.gnorm, "paper_gsum": res.paper_gsum,
+                          "t_gatol_1e-6": first_time(hist[:, [2, 3]], 0, 1e-6 * ka),
+                          "t_gatol_1e-8": first_time(hist[:, [2, 3]], 0, 1e-8 * ka),
+                          "t_paper": first_time([(sg, t) for _, sg, t in m.paper_history], 0, 5e-7 * ka),
+                          "parts": parts, "n_vertices": prob.ds.n_global, "peak_rss_bytes": rss,
                           "rss_before_solve_bytes": before, "rss_after_import_bytes": imported,
-                          "n_owned": owned}))
+                          "n_owned": owned, **newton}))
 
 
 if __name__ == "__main__":

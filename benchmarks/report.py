@@ -26,15 +26,28 @@ def section_kernel(r):
 def section_scaling(r):
     s = r["scaling"]
     e1, e2 = s["eval"]
-    lines = [f"One evaluation at W = {e1['W']:g}a ({e1['n_vertices']:,} vertices), ghost exchange included: the time is "
-             "the best of 20 (in the best of three alternated 1-/2-rank rounds); the split is the mean of the steps "
-             "timed one by one on the slowest rank (the exchange includes waiting for the other rank):",
-             "", "| ranks | time (ms) | ns/vertex | kernel (ms) | ghost exchange (ms) | chart (ms) | speed-up |",
-             "|---|---|---|---|---|---|---|"]
-    for e in (e1, e2):
-        sp = e["split_s"]
-        lines.append(f"| {e['nprocs']} | {e['eval_s'] * 1e3:.2f} | {e['ns_per_vertex']:.1f} | {sp['terms'] * 1e3:.2f} | "
-                     f"{sp['exchange'] * 1e3:.2f} | {sp['chart'] * 1e3:.2f} | {e1['eval_s'] / e['eval_s']:.2f}× |")
+    split = e1["split_s"]
+    if "compute" in split:  # from petsheet's log events (psEnergyGrad, psGhostFwd + psGhostRev)
+        lines = [f"One evaluation at W = {e1['W']:g}a ({e1['n_vertices']:,} vertices), ghost exchange included: the time is "
+                 "the best of 20 (in the best of three alternated 1-/2-rank rounds); the split is the mean per call of "
+                 "petsheet's log events on the slowest rank (the exchange, psGhostFwd + psGhostRev, includes waiting "
+                 "for the other rank; compute is psEnergyGrad without it):",
+                 "", "| ranks | time (ms) | ns/vertex | compute (ms) | ghost exchange (ms) | speed-up |",
+                 "|---|---|---|---|---|---|"]
+        for e in (e1, e2):
+            sp = e["split_s"]
+            lines.append(f"| {e['nprocs']} | {e['eval_s'] * 1e3:.2f} | {e['ns_per_vertex']:.1f} | {sp['compute'] * 1e3:.2f} | "
+                         f"{sp['exchange'] * 1e3:.2f} | {e1['eval_s'] / e['eval_s']:.2f}× |")
+    else:
+        lines = [f"One evaluation at W = {e1['W']:g}a ({e1['n_vertices']:,} vertices), ghost exchange included: the time is "
+                 "the best of 20 (in the best of three alternated 1-/2-rank rounds); the split is the mean of the steps "
+                 "timed one by one on the slowest rank (the exchange includes waiting for the other rank):",
+                 "", "| ranks | time (ms) | ns/vertex | kernel (ms) | ghost exchange (ms) | chart (ms) | speed-up |",
+                 "|---|---|---|---|---|---|---|"]
+        for e in (e1, e2):
+            sp = e["split_s"]
+            lines.append(f"| {e['nprocs']} | {e['eval_s'] * 1e3:.2f} | {e['ns_per_vertex']:.1f} | {sp['terms'] * 1e3:.2f} | "
+                         f"{sp['exchange'] * 1e3:.2f} | {sp['chart'] * 1e3:.2f} | {e1['eval_s'] / e['eval_s']:.2f}× |")
     s1, s2 = s["solve"]
     lines += ["", f"Whole solve ({s1['n_vertices']:,} vertices, `{os.path.basename(s1['scene'])}` {' '.join(s1['sets'])}):", "",
               "| ranks | iterations | evaluations | solve (s) | per iteration (ms) | in the energy (ms/it) | "
@@ -59,6 +72,34 @@ def section_scipy(r):
         sp = base["wall_s"] / x["wall_s"] if base else None
         lines.append(f"| {x['solver']} | {x['evals']} | {x['wall_s']:.2f} | {x['energy']:.10e} | {x['gnorm']:.2e} | "
                      f"{fmt(sp, '{:.1f}×')} |")
+    return lines
+
+
+def section_solvers(r):
+    """One table per scene: counts first, then the times at which each run crossed the tolerances."""
+    lines = []
+    for scene in dict.fromkeys(x["scene_label"] for x in r["solvers"]):
+        rows = [x for x in r["solvers"] if x["scene_label"] == scene]
+        x0 = rows[0]
+        lines += [f"**{scene}** ({x0['n_vertices']:,} vertices, `{os.path.basename(x0['scene'])}` "
+                  f"{' '.join(s for s in x0['sets'] if not s.startswith('solver.'))}; 2 ranks; each run to the paper's "
+                  f"rule Σ_α \|∇_α E\| < 5e-7 k a or the {x0['cap_s']:g} s cap):", "",
+                  "| solver | stop | iterations | evaluations | Hessians | Krylov its per Newton step (mean / max) | "
+                  "trust-region radius (first → last; min–max) | energy evals (s) | Hessians (s) | to gatol 1e-6 (s) | "
+                  "to gatol 1e-8 (s) | to the paper's rule (s) | wall (s) | E | \|g\| | Σ\|∇E\| (k a) |",
+                  "|" + "---|" * 16]
+        for x in rows:
+            kp = x.get("krylov_per_solve") or []
+            rad = [v for _, v in x.get("radius_history") or [] if v == v and v > 0]
+            kry = f"{sum(kp) / len(kp):.0f} / {max(kp)}" if kp else "—"
+            trr = f"{rad[0]:.2g} → {rad[-1]:.2g}; {min(rad):.2g}–{max(rad):.2g}" if rad else "—"
+            stop = "cap" if x.get("capped") else x["reason"].replace("CONVERGED_", "").lower()
+            lines.append(f"| {x['solver']} | {stop} | {x['iterations']} | {x['evals']} | {x.get('hessians', 0)} | {kry} | "
+                         f"{trr} | {x['objective_s']:.1f} | {fmt(x.get('hessian_s') or None, '{:.1f}')} | "
+                         f"{fmt(x.get('t_gatol_1e-6'), '{:.1f}')} | {fmt(x.get('t_gatol_1e-8'), '{:.1f}')} | "
+                         f"{fmt(x.get('t_paper'), '{:.1f}')} | {x['solve_s']:.1f} | {x['energy']:.10e} | {x['gnorm']:.1e} | "
+                         f"{x['paper_gsum']:.2e} |")
+        lines.append("")
     return lines
 
 
@@ -107,6 +148,11 @@ def write_reports(results_dir):
             blocks += ["### Against scipy's L-BFGS-B", "",
                        "Same energy, same start, same stopping rule (gradient 2-norm below the tolerance), history 10."
                        , ""] + section_scipy(r) + [""]
+        if "solvers" in r:
+            blocks += ["### Solvers: quasi-Newton, Newton-Krylov and the hybrid", "",
+                       "Counts do not depend on the machine's load; the times are from the run's own history "
+                       "(when it first crossed each tolerance) and petsheet's log events (psEnergyGrad, psHessian).", ""]
+            blocks += section_solvers(r)
     write_doc("performance.md", blocks, "performance.md")
     write_tradeoffs(results_dir)
 
@@ -153,14 +199,43 @@ def write_tradeoffs(results_dir):
     pareto(rows, os.path.join(ROOT, "docs", "tradeoffs.png"))
 
 
+def place_labels(ax, points, fontsize=6):
+    """Annotate ``points`` [(x, y, text)] with each label at the first of a ring of offsets
+    whose box overlaps no label placed before (a greedy placement, in display space)."""
+    fig = ax.figure
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    placed = []
+    offsets = [(4, 3), (4, -9), (-4, 3), (-4, -9), (4, 12), (4, -18), (-4, 12), (-4, -18), (12, -3),
+               (-12, -3), (4, 21), (4, -27), (-4, 21), (-4, -27)]
+    for x, y, text in points:
+        if not (x == x and y == y):
+            continue
+        for dx, dy in offsets:
+            ha = "left" if dx >= 0 else "right"
+            a = ax.annotate(text, (x, y), fontsize=fontsize, xytext=(dx, dy), textcoords="offset points", ha=ha,
+                            va="bottom")
+            box = a.get_window_extent(renderer).expanded(1.05, 1.1)
+            if not any(box.overlaps(b) for b in placed):
+                placed.append(box)
+                break
+            a.remove()
+        else:  # no free place: the last candidate, with a thin leader line
+            a = ax.annotate(text, (x, y), fontsize=fontsize, xytext=offsets[-1], textcoords="offset points",
+                            arrowprops=dict(arrowstyle="-", lw=0.3))
+            placed.append(a.get_window_extent(renderer))
+
+
 def pareto(rows, path):
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(1, 2, figsize=(10, 4), dpi=120)
-    markers = {"resolution W/a": "o", "gatol": "s", "history": "^", "solver": "D", "reference": "*"}
+    fig, ax = plt.subplots(1, 2, figsize=(12, 5), dpi=120)
+    markers = {"resolution W/a": "o", "gatol": "s", "history": "^", "solver": "D", "hybrid, gatol": "P",
+               "reference": "*"}
+    labels = [[], []]
     for knob, mk in markers.items():
         sel = [x for x in rows if x["knob"] == knob]
         if not sel:
@@ -168,15 +243,16 @@ def pareto(rows, path):
         for i, key in enumerate(("err_L_over_W", "err_U_over_U_bare")):
             xs = [x["solve_s"] for x in sel]
             ys = [max(x.get(key) or 0.0, 1e-5) if x.get(key) == x.get(key) else float("nan") for x in sel]
-            ax[i].plot(xs, ys, mk, label=knob, ms=7)
-            for x, y, s in zip(xs, ys, sel):
-                ax[i].annotate(str(s["value"]), (x, y), fontsize=6, xytext=(3, 3), textcoords="offset points")
+            ax[i].plot(xs, ys, mk, label=knob, ms=7, alpha=0.8)
+            labels[i] += [(x, y, str(s["value"])) for x, y, s in zip(xs, ys, sel)]
     for i, lab in enumerate(("relative error of L/W", "relative error of U/U_bare")):
         ax[i].set_xscale("log")
         ax[i].set_yscale("log")
         ax[i].set_xlabel("wall time to solution, 2 ranks (s)")
         ax[i].set_ylabel(lab + " (floor 1e-5)")
-        ax[i].legend(fontsize=7)
+        ax[i].legend(fontsize=7, loc="lower left")
     fig.tight_layout()
+    for i in range(2):
+        place_labels(ax[i], labels[i])
     fig.savefig(path)
     plt.close(fig)

@@ -10,7 +10,11 @@ Sections, each measured side by side in one run so that ratios are meaningful:
               whole solve on 1 and 2 ranks, with the split of time per iteration;
 4. scipy      scipy's L-BFGS-B on the numpy energy and on the compiled kernel against
               petsheet (TAO BQNLS) on 1 and 2 ranks: same start, same stopping rule;
-5. tradeoffs  the speed-accuracy trade (resolution, tolerance, history, solver),
+5. solvers    BQNLS, BLMVM, the Newton variants and the hybrid on the reference scene and a
+              stamp, each run once to the paper's rule (or a wall cap): evaluations, Hessians,
+              Krylov iterations per Newton step, the trust-region radius, and the times at which
+              the run crossed gatol 1e-6, 1e-8 and the paper's rule;
+6. tradeoffs  the speed-accuracy trade (resolution, tolerance, history, solver),
               reduced in quick mode; full tables in docs/tradeoffs.md.
 
 Results go to benchmarks/results/<mode>.json and the tables to docs/performance.md
@@ -183,6 +187,45 @@ def bench_scipy(scene, sets, gatol, with_numpy=True):
     return rows
 
 
+# The solver configurations of the solvers section: label, --set items, PETSc options.
+SOLVERS = [
+    ("bqnls (default)", ["solver.type=bqnls"], []),
+    ("blmvm", ["solver.type=blmvm"], []),
+    ("newton: bntr, stcg, icc(H)", ["solver.type=newton"], []),
+    ("newton, icc(Gauss-Newton)", ["solver.type=newton", "solver.pc_matrix=gauss_newton"], []),
+    ("newton, icc(H), krylov cap 300", ["solver.type=newton"], ["-tao_bnk_ksp_max_it", "300"]),
+    ("newton as bnls, icc(H)", ["solver.type=newton"], ["-tao_type", "bnls"]),
+    ("hybrid (bqnls to 1e-6, then newton)", ["solver.type=hybrid"], []),
+]
+
+
+def bench_solvers(mode):
+    """Each solver once per scene, to the paper's rule (gatol off) or the wall cap; the times
+    to gatol 1e-6 and 1e-8 are read from the run's history (so BQNLS keeps the scaling
+    ``auto`` picks for the scene's gatol 1e-6, diagonal, all the way)."""
+    if mode == "full":
+        scenes = [("reference W = 100a", os.path.join(ROOT, "runs", "winkler_w100.toml"), [], 900),
+                  ("stamp W = 40a", os.path.join(ROOT, "runs", "stamp.toml"), [], 300)]
+    else:
+        scenes = [("reference at W = 30a", os.path.join(ROOT, "runs", "winkler_w100.toml"), ["sheet.W=30"], 40),
+                  ("stamp at W = 25a", os.path.join(ROOT, "runs", "stamp.toml"), ["sheet.W=25"], 40)]
+    rows = []
+    for scene_label, path, sets, cap in scenes:
+        for label, extra, petsc in SOLVERS:
+            args = [PY, os.path.join(HERE, "probe.py"), "solve", path, "--cap", str(cap)]
+            for x in sets + extra + ["solver.paper_gtol=5e-7"]:
+                args += ["--set", x]
+            if petsc:
+                args += ["--"] + petsc
+            d = run_json(args, np_=2, timeout=cap + 600)
+            d.update(solver=label, scene_label=scene_label)
+            rows.append(d)
+            print(f"solvers [{scene_label}] {label}: {d['reason']}, {d['iterations']} it, {d['evals']} evals, "
+                  f"{d['hessians']} Hessians, {d['krylov']} Krylov, {d['solve_s']:.1f} s; t(1e-6) {d['t_gatol_1e-6']}, "
+                  f"t(1e-8) {d['t_gatol_1e-8']}, t(paper) {d['t_paper']}", flush=True)
+    return rows
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
@@ -203,7 +246,7 @@ def main():
     stamp = {k: res["machine"][k] for k in ("date", "commit")}
 
     def save():  # after every section: a crash later loses nothing
-        for k in ("kernel", "memory", "scaling", "scipy", "tradeoffs"):
+        for k in ("kernel", "memory", "scaling", "scipy", "solvers", "tradeoffs"):
             if k in res and want(k):
                 res.setdefault("measured", {})[k] = stamp  # when and at which commit each section ran
         with open(path, "w") as fh:
@@ -225,6 +268,9 @@ def main():
     if want("scipy"):
         sets = [] if mode == "full" else ["sheet.W=40", "physics.R=400"]
         res["scipy"] = bench_scipy(ref, sets, 1e-6 if mode == "full" else 1e-5)
+        save()
+    if want("solvers"):
+        res["solvers"] = bench_solvers(mode)
         save()
     if want("tradeoffs"):
         from tradeoffs import run_tradeoffs

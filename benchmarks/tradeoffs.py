@@ -27,13 +27,17 @@ monitor_seconds = 1e9
 
 
 def plan(mode):
+    """The reference is finer than every resolution point (none is its own reference) and is
+    solved by the hybrid to gatol 1e-9 (BQNLS's end phase is the slow part there)."""
     if mode == "full":
-        return dict(W_base=60, W_list=[30, 40, 60, 80], W_ref=80, eps=2e-5, chi_inv=20,
+        return dict(W_base=60, W_list=[30, 40, 60, 80], W_ref=100, eps=2e-5, chi_inv=20,
                     tols=[1e-3, 1e-4, 1e-5, 1e-6, 1e-7], hist=[3, 5, 10, 20, 40],
-                    solvers=["bqnls", "blmvm", "lmvm", "bncg", "bqnls-scalar", "bqnls-diagonal"])
-    return dict(W_base=30, W_list=[20, 30, 40], W_ref=40, eps=5e-5, chi_inv=10,
+                    solvers=["bqnls", "blmvm", "lmvm", "bncg", "bqnls-scalar", "bqnls-diagonal", "newton"],
+                    hybrid_tols=[1e-7, 1e-8, 1e-9])
+    return dict(W_base=30, W_list=[20, 30, 40], W_ref=50, eps=5e-5, chi_inv=10,
                 tols=[1e-3, 1e-4, 1e-5, 1e-6], hist=[3, 10, 30],
-                solvers=["bqnls", "blmvm", "lmvm", "bncg", "bqnls-scalar", "bqnls-diagonal"])
+                solvers=["bqnls", "blmvm", "lmvm", "bncg", "bqnls-scalar", "bqnls-diagonal", "newton"],
+                hybrid_tols=[1e-7, 1e-8, 1e-9])
 
 
 def solve(scene_path, out, sets, petsc=()):
@@ -73,7 +77,8 @@ def run_tradeoffs(mode, outdir):
               flush=True)
         return d
 
-    ref = variant("reference", f"W{p['W_ref']}-gatol1e-9", [f"sheet.W={p['W_ref']}", "solver.gatol=1e-9"])
+    ref = variant("reference", f"W{p['W_ref']}-gatol1e-9", [f"sheet.W={p['W_ref']}", "solver.gatol=1e-9",
+                                                             "solver.type=hybrid"])
     for W in p["W_list"]:
         variant("resolution W/a", W, [f"sheet.W={W}"])
     for t in p["tols"]:
@@ -85,6 +90,8 @@ def run_tradeoffs(mode, outdir):
             variant("solver", s, ["solver.type=bqnls", f"solver.scale_type={s[6:]}", "solver.max_funcs=200000"])
         else:
             variant("solver", s, [f"solver.type={s}"])
+    for t in p.get("hybrid_tols", []):
+        variant("hybrid, gatol", t, ["solver.type=hybrid", f"solver.gatol={t}"])
     for r in rows:
         for k in ("L_over_W", "lambda_over_W", "U_over_U_bare"):
             rv, v = ref[k], r[k]

@@ -63,12 +63,15 @@ ghosted local-to-global map, and PETSc moves the ghost rows to their owners.
 """
 from __future__ import annotations
 
+import functools
 import math
 import time
 
 import numpy as np
 import scipy.sparse as sp
 from petsc4py import PETSc
+
+from ..profiling import event
 
 
 # --- the chart ------------------------------------------------------------------
@@ -382,6 +385,7 @@ class Hessian:
         """A second matrix of the same pattern, for :meth:`assemble` with ``gauss_newton``."""
         return self.mat.duplicate(copy=False)
 
+    @event("psHessian")
     def assemble(self, q: PETSc.Vec, mat: PETSc.Mat | None = None, gauss_newton: bool = False) -> PETSc.Mat:
         """Fill ``mat`` (default :attr:`mat`) with the Hessian at ``q``, or with its
         Gauss-Newton part (a positive semi-definite preconditioner)."""
@@ -470,8 +474,10 @@ class Hessian:
 
 
 # --- writing a fixed pattern's values in place ------------------------------------
-def _libpetsc():
-    """The PETSc library petsc4py runs on, for ctypes (None where it cannot be found)."""
+@functools.lru_cache(maxsize=1)
+def libpetsc():
+    """The PETSc library petsc4py runs on, for ctypes (None where it cannot be found): for
+    the calls petsc4py 3.18 does not wrap (the AIJ arrays, the trust-region radius)."""
     import ctypes
     import os
 
@@ -504,7 +510,7 @@ class _DirectWriter:
 
     @classmethod
     def create(cls, hess, mat):
-        lib = _libpetsc()
+        lib = libpetsc()
         if lib is None or mat.getType() not in ("seqaij", "mpiaij"):
             return None
         try:

@@ -78,6 +78,13 @@ NEWTON_OPTIONS = {
 }
 
 
+def _lib():
+    """libpetsc through ctypes (None where it cannot be found)."""
+    from ..energy.hessian import libpetsc
+
+    return libpetsc()
+
+
 def reason_name(code: int) -> str:
     """TAO's converged reason as text (``CONVERGED_GATOL`` ...)."""
     return _REASONS.get(int(code), str(int(code)))
@@ -301,6 +308,11 @@ class Minimizer:
         self.lb, self.ub = b if b is not None else (None, None)
         self.hessian = None
         self.n_krylov = self.n_hessians = 0
+        # Newton types: one row per Krylov solve [iterations, KSP reason, step norm |d|]
+        # (|d| equals the trust-region radius when the reason is CONVERGED_STEP_LENGTH),
+        # and the trust-region radius at every iteration (iteration, radius).
+        self.krylov_solves = []
+        self.radius_history = []
         self._late_keys = {}
         if settings.type == HYBRID:
             # Quasi-Newton down to switch_gatol, then Newton: each stage is its own TAO.
@@ -389,6 +401,8 @@ class Minimizer:
                 opts.setValue(key, previous)
 
     def _objgrad(self, tao, x, g):
+        if self.krylov_solves and not self.krylov_solves[-1][1]:
+            self._close_krylov(tao.getKSP())  # a Newton step's trial point: its solve is done
         return self.problem.evaluate(x, g)
 
     def _hessian(self, tao, x, H, P):
@@ -402,6 +416,37 @@ class Minimizer:
     def _count_krylov(self, ksp, it, rnorm):
         if it > 0:
             self.n_krylov += 1
+            self.krylov_solves[-1][0] += 1
+        else:  # a new solve: close the previous one's row
+            self._close_krylov(ksp)
+            self.krylov_solves.append([0, "", math.nan])
+
+    def _close_krylov(self, ksp):
+        """The last Krylov solve's reason and step norm (``KSPCGGetNormD``, trust-region CG types)."""
+        if not self.krylov_solves or self.krylov_solves[-1][1]:
+            return
+        row = self.krylov_solves[-1]
+        code = int(ksp.getConvergedReason())
+        row[1] = next((n for n in dir(PETSc.KSP.ConvergedReason) if n.isupper()
+                       and getattr(PETSc.KSP.ConvergedReason, n) == code), str(code))
+        lib = _lib()
+        if lib is not None and ksp.getType() in ("stcg", "gltr", "nash"):
+            import ctypes
+
+            d = ctypes.c_double(math.nan)
+            lib.KSPCGGetNormD(ctypes.c_void_p(ksp.handle), ctypes.byref(d))
+            row[2] = d.value
+
+    def _trust_radius(self, tao) -> float:
+        """TAO's current trust-region radius (``TaoGetCurrentTrustRegionRadius``), NaN if unknown."""
+        lib = _lib()
+        if lib is None:
+            return math.nan
+        import ctypes
+
+        r = ctypes.c_double(math.nan)
+        lib.TaoGetCurrentTrustRegionRadius(ctypes.c_void_p(tao.handle), ctypes.byref(r))
+        return r.value
 
     def paper_gradient_sum(self, x: PETSc.Vec, g: PETSc.Vec) -> float:
         """The paper's measure, sum over vertices of the Cartesian |dE/dx| (projected on a stamp).
@@ -444,6 +489,8 @@ class Minimizer:
         x.copy(self._last_good)
         self.problem.f_ref = f
         self.history.append((it, f, gnorm, t))
+        if self.hessian is not None and tao.getType() in NEWTON_TYPES:
+            self.radius_history.append((it, self._trust_radius(tao)))
         sg = math.nan
         if self.paper_tol > 0:
             # TAO's gradient at the accepted point (projected by TAO on a stamp).
@@ -521,6 +568,8 @@ class Minimizer:
                 signal.signal(s, h)
             self._forget(self._late_keys)
             self._late_keys = {}
+            if self.hessian is not None:
+                self._close_krylov(self.tao.getKSP())
         wall = self.problem.ds.mpi.bcast(time.perf_counter() - self._t0, root=0)
         code = int(self.tao.getConvergedReason())
         f, gnorm, _ = self.tao.getSolutionNorm()
