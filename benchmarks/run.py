@@ -146,6 +146,12 @@ MEMORY_CONFIGS = [
     ("blmvm, history 10, diagonal scaling", ["solver.type=blmvm"]),
     ("blmvm, history 5, scalar scaling", ["solver.type=blmvm", "solver.history=5", "solver.scale_type=scalar"]),
     ("bncg", ["solver.type=bncg"]),
+    # The Newton configurations: two iterations are enough to allocate the Hessian, its
+    # preconditioner and TAO's BNK vectors; the default at two iterations is their baseline.
+    ("default, 2 iterations (baseline of the Newton rows)", ["solver.max_it=2"]),
+    ("newton: bntr + stcg + block Jacobi/ICC(0) of H, 2 iterations", ["solver.type=newton", "solver.max_it=2"]),
+    ("newton with ICC(0) of the Gauss-Newton matrix (H and GN kept), 2 iterations",
+     ["solver.type=newton", "solver.pc_matrix=gauss_newton", "solver.max_it=2"]),
 ]
 
 
