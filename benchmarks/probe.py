@@ -1,6 +1,7 @@
 """MPI probes for the benchmarks; run under mpirun by benchmarks/run.py.
 
     probe.py eval  W REPS          time one energy+gradient evaluation, split in parts
+    probe.py assembly W REPS       one Hessian assembly: in place against MatSetValues, and the blocks
     probe.py solve SCENE [--set k=v ...] [--cap S] [-o OUT] [-- PETSc options]   one solve, timed, with
                                    peak memory, petsheet's log events and the Newton records
 
@@ -64,6 +65,57 @@ def eval_probe(W, reps):
     if comm.rank == 0:
         print(json.dumps({"W": W, "n_vertices": ds.n_global, "nprocs": comm.size, "eval_s": best,
                           "ns_per_vertex": best / ds.n_global * 1e9, "split_s": parts}))
+
+
+def assembly_probe(W, reps, rounds=3):
+    """One Hessian assembly of the reference physics at W: values written in place against
+    MatSetValuesBlockedLocal, alternated ``rounds`` times (best of ``reps`` kept), and the
+    blocks alone; also the matrices' and ICC(0)'s stored entries per vertex."""
+    from mpi4py import MPI
+    from petsc4py import PETSc
+
+    from petsheet.discretize.dmesh import DistributedSheet
+    from petsheet.energy.hessian import Hessian
+    from petsheet.model.scene import parse_scene
+    from petsheet.model.sheet import build_lattice
+    from petsheet.solve.problem import Problem
+
+    comm = MPI.COMM_WORLD
+    s = parse_scene(f"[sheet]\nW = {W}\nperturbation = 0.1\n[physics]\nW_over_R = 0.1\n"
+                    "epsilon = 2e-6\nchi_inv = 78\n")
+    ds = DistributedSheet(build_lattice(s.W), PETSc.COMM_WORLD)
+    P = Problem(s, ds, backend="c")
+    q = P.initial_state()
+    H = Hessian(P)
+    direct = H.mat
+    slow = H.mat.duplicate(copy=False)
+    H._writers[slow.handle] = None  # this one through MatSetValuesBlockedLocal
+    best = {"in_place_s": float("inf"), "matsetvalues_s": float("inf"), "blocks_s": float("inf")}
+    qv = P._ghosted(q, "q")
+    ds.update_ghosts(qv)
+    with qv.localForm() as ql:
+        qloc = ql.getArray(readonly=True).reshape(-1, 3).copy()
+    for _ in range(rounds):
+        for key, f in (("in_place_s", lambda: H.assemble(q, direct)), ("matsetvalues_s", lambda: H.assemble(q, slow)),
+                       ("blocks_s", lambda: H.pair_blocks(qloc))):
+            for _ in range(reps):
+                comm.Barrier()
+                t0 = time.perf_counter()
+                f()
+                comm.Barrier()
+                best[key] = min(best[key], time.perf_counter() - t0)
+    # Stored entries (values + column indices, AIJ) of the Hessian and of ICC(0) of it, as
+    # block Jacobi makes it: one factor of each rank's diagonal block.
+    local = direct.getDiagonalBlock() if comm.size > 1 else direct
+    pc = PETSc.PC().create(comm=PETSc.COMM_SELF)
+    pc.setOperators(local)
+    pc.setType("icc")
+    pc.setUp()
+    nnz_icc = comm.allreduce(pc.getFactorMatrix().getInfo()["nz_used"])
+    nnz_h = direct.getInfo(PETSc.Mat.InfoType.GLOBAL_SUM)["nz_used"]
+    if comm.rank == 0:
+        print(json.dumps({"W": W, "n_vertices": ds.n_global, "nprocs": comm.size, **best,
+                          "hessian_nnz_per_vertex": nnz_h / ds.n_global, "icc0_nnz_per_vertex": nnz_icc / ds.n_global}))
 
 
 def _rss() -> int:
@@ -178,5 +230,7 @@ def solve_probe(argv):
 if __name__ == "__main__":
     if sys.argv[1] == "eval":
         eval_probe(float(sys.argv[2]), int(sys.argv[3]))
+    elif sys.argv[1] == "assembly":
+        assembly_probe(float(sys.argv[2]), int(sys.argv[3]))
     else:
         solve_probe(sys.argv[2:])

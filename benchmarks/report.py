@@ -148,6 +148,18 @@ def write_reports(results_dir):
             blocks += ["### Against scipy's L-BFGS-B", "",
                        "Same energy, same start, same stopping rule (gradient 2-norm below the tolerance), history 10."
                        , ""] + section_scipy(r) + [""]
+        if "hessian" in r:
+            blocks += ["### Hessian assembly and the preconditioner's memory (1 rank)", "",
+                       "Best of 5 in 3 alternated rounds.  Memory: AIJ stores 8 bytes of value and 4 of column "
+                       "index per entry (plus a row pointer per row), so kB/vertex ≈ 12 × entries/vertex / 1000.", "",
+                       "| W/a | vertices | assembly, values in place (s) | assembly, MatSetValuesBlockedLocal (s) | "
+                       "the blocks alone (s) | Hessian entries/vertex (kB) | ICC(0) entries/vertex (kB) |",
+                       "|---|---|---|---|---|---|---|"]
+            for h in r["hessian"]:
+                blocks.append(f"| {h['W']:g} | {h['n_vertices']:,} | {h['in_place_s']:.3f} | {h['matsetvalues_s']:.3f} | "
+                              f"{h['blocks_s']:.3f} | {h['hessian_nnz_per_vertex']:.1f} ({h['hessian_nnz_per_vertex'] * 12e-3:.2f}) | "
+                              f"{h['icc0_nnz_per_vertex']:.1f} ({h['icc0_nnz_per_vertex'] * 12e-3:.2f}) |")
+            blocks.append("")
         if "solvers" in r:
             blocks += ["### Solvers: quasi-Newton, Newton-Krylov and the hybrid", "",
                        "Counts do not depend on the machine's load; the times are from the run's own history "

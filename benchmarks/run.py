@@ -10,11 +10,14 @@ Sections, each measured side by side in one run so that ratios are meaningful:
               whole solve on 1 and 2 ranks, with the split of time per iteration;
 4. scipy      scipy's L-BFGS-B on the numpy energy and on the compiled kernel against
               petsheet (TAO BQNLS) on 1 and 2 ranks: same start, same stopping rule;
-5. solvers    BQNLS, BLMVM, the Newton variants and the hybrid on the reference scene and a
+5. hessian    one Hessian assembly (W = 100a, 1 rank; W = 300a in full mode): the values written
+              in place against MatSetValuesBlockedLocal, and the stored entries per vertex of the
+              Hessian and of its ICC(0) (the preconditioner's memory);
+6. solvers    BQNLS, BLMVM, the Newton variants and the hybrid on the reference scene and a
               stamp, each run once to the paper's rule (or a wall cap): evaluations, Hessians,
               Krylov iterations per Newton step, the trust-region radius, and the times at which
               the run crossed gatol 1e-6, 1e-8 and the paper's rule;
-6. tradeoffs  the speed-accuracy trade (resolution, tolerance, history, solver),
+7. tradeoffs  the speed-accuracy trade (resolution, tolerance, history, solver),
               reduced in quick mode; full tables in docs/tradeoffs.md.
 
 Results go to benchmarks/results/<mode>.json and the tables to docs/performance.md
@@ -252,7 +255,7 @@ def main():
     stamp = {k: res["machine"][k] for k in ("date", "commit")}
 
     def save():  # after every section: a crash later loses nothing
-        for k in ("kernel", "memory", "scaling", "scipy", "solvers", "tradeoffs"):
+        for k in ("kernel", "memory", "scaling", "scipy", "hessian", "solvers", "tradeoffs"):
             if k in res and want(k):
                 res.setdefault("measured", {})[k] = stamp  # when and at which commit each section ran
         with open(path, "w") as fh:
@@ -274,6 +277,11 @@ def main():
     if want("scipy"):
         sets = [] if mode == "full" else ["sheet.W=40", "physics.R=400"]
         res["scipy"] = bench_scipy(ref, sets, 1e-6 if mode == "full" else 1e-5)
+        save()
+    if want("hessian"):
+        res["hessian"] = [run_json([PY, os.path.join(HERE, "probe.py"), "assembly", str(W), "5"], np_=1)
+                          for W in ([100, 300] if mode == "full" else [100])]
+        print(f"hessian: {res['hessian']}", flush=True)
         save()
     if want("solvers"):
         res["solvers"] = bench_solvers(mode)
