@@ -9,6 +9,9 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 PY = sys.executable
+# Ranks of the solver and trade-off runs (run.py --ranks; 2 unless the machine is too loaded
+# for two oversubscribed ranks to be in step).
+RANKS = 2
 
 
 def env():

@@ -82,7 +82,7 @@ def section_solvers(r):
         rows = [x for x in r["solvers"] if x["scene_label"] == scene]
         x0 = rows[0]
         lines += [f"**{scene}** ({x0['n_vertices']:,} vertices, `{os.path.basename(x0['scene'])}` "
-                  f"{' '.join(s for s in x0['sets'] if not s.startswith('solver.'))}; 2 ranks; each run to the paper's "
+                  f"{' '.join(s for s in x0['sets'] if not s.startswith('solver.'))}; {x0['nprocs']} rank{'s' if x0['nprocs'] > 1 else ''}; each run to the paper's "
                   f"rule Σ_α \|∇_α E\| < 5e-7 k a or the {x0['cap_s']:g} s cap):", "",
                   "| solver | stop | iterations | evaluations | Hessians | Krylov its per Newton step (mean / max) | "
                   "trust-region radius (first → last; min–max) | energy evals (s) | Hessians (s) | to gatol 1e-6 (s) | "
@@ -195,7 +195,8 @@ def write_tradeoffs(results_dir):
     m = r["machine"]
     lines = ["# The speed–accuracy trade", "",
              f"Measured by `benchmarks/run.py --{mode}` (`make bench{'-full' if mode == 'full' else ''}`) on {m['cpu']}, "
-             f"{m['date']}, commit {m['commit']}; every solve on 2 ranks.", "",
+             f"{m['date']}, commit {m['commit']}; every solve on {rows[0].get('nprocs', 2)} rank"
+             f"{'s' if rows[0].get('nprocs', 2) > 1 else ''}.", "",
              f"Physics fixed: W/R = 0.1, ε = {plan['eps']:g}, χ⁻¹ = {plan['chi_inv']:g}; base W = {plan['W_base']}a, "
              f"gatol 1e-6, BQNLS, history 10, `auto` scaling (diagonal at this tolerance; the defaults).  Errors are relative to the reference run "
              f"(W = {plan['W_ref']}a, gatol 1e-9), in L/W, λ/W (edge) and U/U_bare.", "",
@@ -260,7 +261,8 @@ def pareto(rows, path):
     for i, lab in enumerate(("relative error of L/W", "relative error of U/U_bare")):
         ax[i].set_xscale("log")
         ax[i].set_yscale("log")
-        ax[i].set_xlabel("wall time to solution, 2 ranks (s)")
+        n = rows[0].get("nprocs", 2)
+        ax[i].set_xlabel(f"wall time to solution, {n} rank{'s' if n > 1 else ''} (s)")
         ax[i].set_ylabel(lab + " (floor 1e-5)")
         ax[i].legend(fontsize=7, loc="lower left")
     fig.tight_layout()

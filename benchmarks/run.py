@@ -33,6 +33,7 @@ import time
 
 import numpy as np
 
+import common
 from common import HERE, PY, ROOT, run_json
 
 RESULTS = os.path.join(HERE, "results")
@@ -216,8 +217,8 @@ def bench_solvers(mode):
         scenes = [("reference W = 100a", os.path.join(ROOT, "runs", "winkler_w100.toml"), [], 900),
                   ("stamp W = 40a", os.path.join(ROOT, "runs", "stamp.toml"), [], 300)]
     else:
-        scenes = [("reference at W = 30a", os.path.join(ROOT, "runs", "winkler_w100.toml"), ["sheet.W=30"], 40),
-                  ("stamp at W = 25a", os.path.join(ROOT, "runs", "stamp.toml"), ["sheet.W=25"], 40)]
+        scenes = [("reference at W = 30a", os.path.join(ROOT, "runs", "winkler_w100.toml"), ["sheet.W=30"], 60),
+                  ("stamp at W = 25a", os.path.join(ROOT, "runs", "stamp.toml"), ["sheet.W=25"], 60)]
     rows = []
     for scene_label, path, sets, cap in scenes:
         for label, extra, petsc in SOLVERS:
@@ -226,7 +227,7 @@ def bench_solvers(mode):
                 args += ["--set", x]
             if petsc:
                 args += ["--"] + petsc
-            d = run_json(args, np_=2, timeout=cap + 600)
+            d = run_json(args, np_=common.RANKS, timeout=cap + 600)
             d.update(solver=label, scene_label=scene_label)
             rows.append(d)
             print(f"solvers [{scene_label}] {label}: {d['reason']}, {d['iterations']} it, {d['evals']} evals, "
@@ -240,7 +241,9 @@ def main():
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--full", action="store_true")
     ap.add_argument("--only", nargs="*", default=None)
+    ap.add_argument("--ranks", type=int, default=2, help="ranks of the solvers and tradeoffs sections")
     a = ap.parse_args()
+    common.RANKS = a.ranks
     mode = "full" if a.full else "quick"
     os.makedirs(RESULTS, exist_ok=True)
     os.makedirs(OUT, exist_ok=True)

@@ -8,6 +8,7 @@ tolerance).  Quick mode uses a smaller sheet than full mode.
 import math
 import os
 
+import common
 from common import HERE, PY, ROOT, run_json
 
 BASE = """
@@ -46,7 +47,7 @@ def solve(scene_path, out, sets, petsc=()):
         args += ["--set", s]
     if petsc:
         args += ["--"] + list(petsc)
-    d = run_json(args, np_=2)
+    d = run_json(args, np_=common.RANKS)
     from petsheet.post.analysis import analyze, load
 
     a = analyze(load(out))
