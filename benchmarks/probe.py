@@ -31,22 +31,30 @@ def event_totals() -> dict:
     return out
 
 
-def eval_probe(W, reps):
+def reference_problem(W):
+    """The reference physics (W/R = 0.1, epsilon = 2e-6, chi^-1 = 78) at W on COMM_WORLD, perturbed:
+    ``(comm, ds, problem, q)``."""
     from mpi4py import MPI
     from petsc4py import PETSc
 
     from petsheet.discretize.dmesh import DistributedSheet
-    from petsheet.solve.problem import Problem
     from petsheet.model.scene import parse_scene
     from petsheet.model.sheet import build_lattice
+    from petsheet.solve.problem import Problem
 
-    PETSc.Log.begin()
-    comm = MPI.COMM_WORLD
     s = parse_scene(f"[sheet]\nW = {W}\nperturbation = 0.1\n[physics]\nW_over_R = 0.1\n"
                     "epsilon = 2e-6\nchi_inv = 78\n")
     ds = DistributedSheet(build_lattice(s.W), PETSc.COMM_WORLD)
     P = Problem(s, ds, backend="c")
-    q = P.initial_state()
+    return MPI.COMM_WORLD, ds, P, P.initial_state()
+
+
+def eval_probe(W, reps):
+    from mpi4py import MPI
+    from petsc4py import PETSc
+
+    PETSc.Log.begin()
+    comm, ds, P, q = reference_problem(W)
     g = q.duplicate()
     P.evaluate(q, g)
     best = float("inf")
@@ -71,21 +79,11 @@ def assembly_probe(W, reps, rounds=3):
     """One Hessian assembly of the reference physics at W: values written in place against
     MatSetValuesBlockedLocal, alternated ``rounds`` times (best of ``reps`` kept), and the
     blocks alone; also the matrices' and ICC(0)'s stored entries per vertex."""
-    from mpi4py import MPI
     from petsc4py import PETSc
 
-    from petsheet.discretize.dmesh import DistributedSheet
     from petsheet.energy.hessian import Hessian
-    from petsheet.model.scene import parse_scene
-    from petsheet.model.sheet import build_lattice
-    from petsheet.solve.problem import Problem
 
-    comm = MPI.COMM_WORLD
-    s = parse_scene(f"[sheet]\nW = {W}\nperturbation = 0.1\n[physics]\nW_over_R = 0.1\n"
-                    "epsilon = 2e-6\nchi_inv = 78\n")
-    ds = DistributedSheet(build_lattice(s.W), PETSc.COMM_WORLD)
-    P = Problem(s, ds, backend="c")
-    q = P.initial_state()
+    comm, ds, P, q = reference_problem(W)
     H = Hessian(P)
     direct = H.mat
     slow = H.mat.duplicate(copy=False)

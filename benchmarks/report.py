@@ -26,28 +26,22 @@ def section_kernel(r):
 def section_scaling(r):
     s = r["scaling"]
     e1, e2 = s["eval"]
-    split = e1["split_s"]
-    if "compute" in split:  # from petsheet's log events (psEnergyGrad, psGhostFwd + psGhostRev)
-        lines = [f"One evaluation at W = {e1['W']:g}a ({e1['n_vertices']:,} vertices), ghost exchange included: the time is "
-                 "the best of 20 (in the best of three alternated 1-/2-rank rounds); the split is the mean per call of "
-                 "petsheet's log events on the slowest rank (the exchange, psGhostFwd + psGhostRev, includes waiting "
-                 "for the other rank; compute is psEnergyGrad without it):",
-                 "", "| ranks | time (ms) | ns/vertex | compute (ms) | ghost exchange (ms) | speed-up |",
-                 "|---|---|---|---|---|---|"]
-        for e in (e1, e2):
-            sp = e["split_s"]
-            lines.append(f"| {e['nprocs']} | {e['eval_s'] * 1e3:.2f} | {e['ns_per_vertex']:.1f} | {sp['compute'] * 1e3:.2f} | "
-                         f"{sp['exchange'] * 1e3:.2f} | {e1['eval_s'] / e['eval_s']:.2f}× |")
-    else:
-        lines = [f"One evaluation at W = {e1['W']:g}a ({e1['n_vertices']:,} vertices), ghost exchange included: the time is "
-                 "the best of 20 (in the best of three alternated 1-/2-rank rounds); the split is the mean of the steps "
-                 "timed one by one on the slowest rank (the exchange includes waiting for the other rank):",
-                 "", "| ranks | time (ms) | ns/vertex | kernel (ms) | ghost exchange (ms) | chart (ms) | speed-up |",
-                 "|---|---|---|---|---|---|---|"]
-        for e in (e1, e2):
-            sp = e["split_s"]
-            lines.append(f"| {e['nprocs']} | {e['eval_s'] * 1e3:.2f} | {e['ns_per_vertex']:.1f} | {sp['terms'] * 1e3:.2f} | "
-                         f"{sp['exchange'] * 1e3:.2f} | {sp['chart'] * 1e3:.2f} | {e1['eval_s'] / e['eval_s']:.2f}× |")
+    # The split: from petsheet's log events (compute = psEnergyGrad without the exchange,
+    # psGhostFwd + psGhostRev), or, in older results, the steps timed one by one.
+    events = "compute" in e1["split_s"]
+    cols = [("compute", "compute")] if events else [("terms", "kernel"), ("chart", "chart")]
+    cols.insert(1, ("exchange", "ghost exchange"))
+    how = ("the mean per call of petsheet's log events on the slowest rank (the exchange, psGhostFwd + psGhostRev, "
+           "includes waiting for the other rank; compute is psEnergyGrad without it)" if events else
+           "the mean of the steps timed one by one on the slowest rank (the exchange includes waiting for the other rank)")
+    lines = [f"One evaluation at W = {e1['W']:g}a ({e1['n_vertices']:,} vertices), ghost exchange included: the time is "
+             f"the best of 20 (in the best of three alternated 1-/2-rank rounds); the split is {how}:",
+             "", "| ranks | time (ms) | ns/vertex | " + " | ".join(f"{lab} (ms)" for _, lab in cols) + " | speed-up |",
+             "|---|---|---|" + "---|" * len(cols) + "---|"]
+    for e in (e1, e2):
+        sp = e["split_s"]
+        lines.append(f"| {e['nprocs']} | {e['eval_s'] * 1e3:.2f} | {e['ns_per_vertex']:.1f} | "
+                     + " | ".join(f"{sp[k] * 1e3:.2f}" for k, _ in cols) + f" | {e1['eval_s'] / e['eval_s']:.2f}× |")
     s1, s2 = s["solve"]
     lines += ["", f"Whole solve ({s1['n_vertices']:,} vertices, `{os.path.basename(s1['scene'])}` {' '.join(s1['sets'])}):", "",
               "| ranks | iterations | evaluations | solve (s) | per iteration (ms) | in the energy (ms/it) | "

@@ -9,25 +9,14 @@ import pytest
 from petsc4py import PETSc
 
 from conftest import CURVED, STAMP, scene_from
+from test_newton import WINKLER as NEWTON_WINKLER
 from petsheet.discretize.dmesh import DistributedSheet
 from petsheet.model.sheet import build_lattice
 from petsheet.solve.minimizer import Minimizer
 from petsheet.solve.problem import Problem
 
-WINKLER = """
-[sheet]
-W = 9
-perturbation = 0.05
-seed = 2
-[physics]
-R = 40
-kappa = 0.3
-K = 0.2
-[solver]
-gatol = 1e-12
-paper_gtol = {tol}
-{extra}
-"""
+# test_newton's small Winkler scene, with the paper's rule on (format tol and extra).
+WINKLER = NEWTON_WINKLER.replace("gatol = 1e-9", "gatol = 1e-12\npaper_gtol = {tol}\n{extra}")
 
 
 def problem(text):
