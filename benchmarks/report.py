@@ -213,6 +213,7 @@ def place_labels(ax, points, fontsize=6):
     fig.canvas.draw()
     renderer = fig.canvas.get_renderer()
     placed = []
+    frame = ax.get_window_extent(renderer)
     offsets = [(4, 3), (4, -9), (-4, 3), (-4, -9), (4, 12), (4, -18), (-4, 12), (-4, -18), (12, -3),
                (-12, -3), (4, 21), (4, -27), (-4, 21), (-4, -27)]
     for x, y, text in points:
@@ -222,8 +223,9 @@ def place_labels(ax, points, fontsize=6):
             ha = "left" if dx >= 0 else "right"
             a = ax.annotate(text, (x, y), fontsize=fontsize, xytext=(dx, dy), textcoords="offset points", ha=ha,
                             va="bottom")
-            box = a.get_window_extent(renderer).expanded(1.05, 1.1)
-            if not any(box.overlaps(b) for b in placed):
+            box = a.get_window_extent(renderer).expanded(1.2, 1.3)
+            inside = frame.x0 <= box.x0 and box.x1 <= frame.x1 and frame.y0 <= box.y0 and box.y1 <= frame.y1
+            if inside and not any(box.overlaps(b) for b in placed):
                 placed.append(box)
                 break
             a.remove()
