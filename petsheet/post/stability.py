@@ -24,16 +24,39 @@ the sheet may move in, and a saddle otherwise:
   :math:`|\sum_\alpha \delta h_\alpha e^{-i m\theta_\alpha}|`, with :math:`\theta` the
   reference azimuth (-1 for the rigid modes, which move no vertex off its sphere).
 
-The eigensolver is SLEPc's (Krylov--Schur, smallest real part, by default).  The
-lattice's symmetry makes many eigenvalues degenerate (the pairs :math:`\pm m`), and a
-Krylov method sees one vector of each eigenspace, so it may list a degenerate
-eigenvalue once; a block method (``-stability_eps_type lobpcg``) lists every copy.  Every
-EPS option can be given under the prefix ``stability_`` (``-stability_eps_type
-lobpcg``, ``-stability_st_type sinvert -stability_eps_target 0``).
+The eigensolver is SLEPc's.  By default (when PETSc has MUMPS) it is **shift and
+invert**: Krylov--Schur on :math:`(H - \sigma I)^{-1}`, factored once by MUMPS
+(Cholesky, :math:`LDL^\mathsf{T}` for an indefinite matrix), with a target
+:math:`\sigma = -10^{-4}\|H\|_\infty` below the spectrum's low end.  The eigenvalues
+nearest :math:`\sigma` are the lowest ones exactly when none lies below :math:`\sigma`
+unfound; Sylvester's law of inertia settles it: the factor's inertia counts the
+eigenvalues below :math:`\sigma`, and while they are more than the eigensolver found
+:math:`\sigma` is moved ten times further down and the solve repeated.  (Krylov--Schur
+on :math:`H` itself, ``-stability_st_type shift -stability_eps_smallest_real``, needs
+~20,000 restarts on these clustered spectra: docs/stability.md.)
+
+The lattice's symmetry makes many eigenvalues degenerate (the pairs :math:`\pm m` of
+the hexagonal group's two-dimensional representations), and a Krylov method sees one
+vector of each eigenspace, so it may list a degenerate eigenvalue once; a block method
+(``-stability_eps_type lobpcg -stability_st_type precond``) lists every copy.  Every
+EPS option can be given under the prefix ``stability_``.
+
+**Escape** (``petsheet run --restart SADDLE.h5 --escape``): the state is pushed along
+the lowest non-rigid mode :math:`v` of a negative eigenvalue, :math:`q \to q + \alpha v`,
+with :math:`\alpha` the largest of :math:`\alpha_0 2^{-j}` (:math:`\alpha_0` a radial
+amplitude of :math:`0.1a`) that lowers the energy, and solved again; the energy then
+stays below the saddle's, so the solve cannot return to it.
+
+**Threshold** (``petsheet stability --threshold SCENE --param epsilon``): the bare
+state (``perturbation = 0``: the solver keeps the lattice's symmetry) is followed along
+the parameter by continuation, and :math:`f(p)`, the lowest non-rigid eigenvalue of a
+mode with :math:`m \ne 0`, is bracketed where it changes sign and refined by regula
+falsi (Illinois) in :math:`\ln p`.
 """
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,6 +69,8 @@ log = get_logger(__name__)
 
 #: How far below zero a non-rigid eigenvalue must be, relative to ||H||_inf, for a saddle.
 NEGATIVE_TOL = 1e-8
+#: The shift-and-invert target, -SHIFT ||H||_inf: below the wrinkling eigenvalues (|lambda| ~ 1e-5 ||H||).
+SHIFT = 1e-4
 
 
 def slepc():
@@ -76,6 +101,11 @@ class Stability:
     n_held: int  # coordinates held at an active bound
     iterations: int
     n_converged: int
+    method: str = ""  # EPS type / ST type
+    shift: float = math.nan  # the shift-and-invert target (nan without one)
+    below_shift: int = -1  # eigenvalues below the target, from the factor's inertia (-1: not known)
+    attempts: int = 1  # eigensolves (the target moved down while the inertia found more below it)
+    wall: float = 0.0  # seconds, assembly included
 
 
 def free_coordinates(problem, q: PETSc.Vec) -> np.ndarray:
@@ -117,16 +147,57 @@ def azimuthal_number(X: np.ndarray, dh: np.ndarray, comm, m_max: int = 200) -> i
     return int(ms[np.argmax(np.abs(c))])
 
 
+def _mumps() -> bool:
+    return bool(PETSc.Sys.hasExternalPackage("mumps"))
+
+
+def _configure(eps, SLEPc, sigma: float | None):
+    """Shift and invert about ``sigma`` with a MUMPS Cholesky factor (None: smallest real on H)."""
+    opts = PETSc.Options()
+    if sigma is None:
+        eps.setWhichEigenpairs(SLEPc.EPS.Which.SMALLEST_REAL)
+        return
+    st = eps.getST()
+    st.setType(SLEPc.ST.Type.SINVERT)
+    eps.setTarget(sigma)
+    eps.setWhichEigenpairs(SLEPc.EPS.Which.TARGET_REAL)
+    ksp = st.getKSP()
+    ksp.setType(PETSc.KSP.Type.PREONLY)
+    pc = ksp.getPC()
+    pc.setType(PETSc.PC.Type.CHOLESKY)
+    pc.setFactorSolverType("mumps")
+    # The factor's inertia needs MUMPS's null-pivot detection (24) and, in parallel, no
+    # ScaLAPACK root (13): both set unless given.
+    for icntl in ("24", "13"):
+        name = f"stability_st_mat_mumps_icntl_{icntl}"
+        if not opts.hasName(name):
+            opts.setValue(name, 1)
+
+
+def _inertia(eps) -> int | None:
+    """The number of eigenvalues below the shift, from the factor of ``H - sigma I`` (or None)."""
+    try:
+        st = eps.getST()
+        if st.getType() != "sinvert":
+            return None
+        nneg, _, _ = st.getKSP().getPC().getFactorMatrix().getInertia()
+        return int(nneg)
+    except PETSc.Error:
+        return None
+
+
 def analyse(problem, q: PETSc.Vec, k: int = 6, tol: float = 1e-9, max_it: int = 100_000,
             hessian=None) -> Stability:
     """The ``k`` lowest non-rigid eigenpairs of the Hessian at ``q`` and the rigid modes (collective)."""
     SLEPc = slepc()
     from ..energy.hessian import Hessian
 
+    t0 = time.perf_counter()
     ds = problem.ds
     comm = ds.mpi
     H = hessian if hessian is not None else Hessian(problem)
     A = H.assemble(q)
+    norm = A.norm(PETSc.NormType.INFINITY)
     free = free_coordinates(problem, q)
     is_free = PETSc.IS().createGeneral(free, comm=ds.comm)
     Af = A.createSubMatrix(is_free, is_free)
@@ -134,30 +205,39 @@ def analyse(problem, q: PETSc.Vec, k: int = 6, tol: float = 1e-9, max_it: int = 
     n_held = 3 * ds.n_global - n_free
     rigid = rigid_modes(H, q, is_free)
     k = int(min(k, max(n_free - len(rigid) - 1, 1)))
-
-    eps = SLEPc.EPS().create(comm=ds.comm)
-    eps.setOperators(Af)
-    eps.setProblemType(SLEPc.EPS.ProblemType.HEP)
-    eps.setWhichEigenpairs(SLEPc.EPS.Which.SMALLEST_REAL)
-    eps.setDimensions(nev=k)
-    eps.setTolerances(tol=tol, max_it=max_it)
-    if rigid:
-        eps.setDeflationSpace(rigid)
-    eps.setOptionsPrefix("stability_")
-    eps.setFromOptions()
-    eps.solve()
-    nconv = eps.getConverged()
+    sigma = -SHIFT * norm if _mumps() else None
+    for attempt in range(8):
+        eps = SLEPc.EPS().create(comm=ds.comm)
+        eps.setOperators(Af)
+        eps.setProblemType(SLEPc.EPS.ProblemType.HEP)
+        eps.setDimensions(nev=k)
+        eps.setTolerances(tol=tol, max_it=max_it)
+        if rigid:
+            eps.setDeflationSpace(rigid)
+        eps.setOptionsPrefix("stability_")
+        _configure(eps, SLEPc, sigma)
+        eps.setFromOptions()
+        eps.solve()
+        nconv = eps.getConverged()
+        vals, vecs = [], []
+        vr = Af.createVecRight()
+        for i in range(min(nconv, k)):
+            lam = eps.getEigenpair(i, vr)
+            vals.append(float(lam.real))
+            vecs.append(vr.copy())
+        its = eps.getIterationNumber()
+        method = f"{eps.getType()}/{eps.getST().getType()}"
+        below = _inertia(eps)
+        target = eps.getTarget() if eps.getST().getType() == "sinvert" else None
+        eps.destroy()
+        # Every eigenvalue below the target found: the ones nearest it are the lowest.
+        if below is None or below <= sum(v < target for v in vals) or sigma is None:
+            break
+        log.info("stability: %d eigenvalues below the target %.3g, %d found: target moved to %.3g",
+                 below, target, sum(v < target for v in vals), 10 * sigma)
+        sigma *= 10.0
     if nconv < k:
-        log.warning("stability: %d of %d eigenpairs converged (raise -stability_eps_max_it, or try "
-                    "-stability_st_type sinvert -stability_eps_target 0)", nconv, k)
-    vals, vecs = [], []
-    vr = Af.createVecRight()
-    for i in range(min(nconv, k)):
-        lam = eps.getEigenpair(i, vr)
-        vals.append(float(lam.real))
-        vecs.append(vr.copy())
-    its = eps.getIterationNumber()
-    eps.destroy()
+        log.warning("stability: %d of %d eigenpairs converged (raise -stability_eps_max_it)", nconv, k)
     # The rigid modes, with their Rayleigh quotients.
     w = Af.createVecRight()
     rigid_vals = []
@@ -180,14 +260,16 @@ def analyse(problem, q: PETSc.Vec, k: int = 6, tol: float = 1e-9, max_it: int = 
     # A rigid rotation keeps every |x| (no h): its m is meaningless and reported as -1.
     m = np.array([-1 if rg else azimuthal_number(ds.X_owned, md[:, 2], comm)
                   for md, rg in zip(modes, is_rigid)], dtype=int)
-    tau = NEGATIVE_TOL * A.norm(PETSc.NormType.INFINITY)
+    tau = NEGATIVE_TOL * norm
     lowest = float(eig[~is_rigid].min()) if (~is_rigid).any() else math.nan
     verdict = "saddle" if lowest < -tau else "minimum"
-    for v in (is_free, Af, w, vr):
+    for v in [is_free, Af, w, vr] + vecs:
         v.destroy()
     return Stability(eigenvalues=eig, modes=modes, rigid=is_rigid, m=m, verdict=verdict, lowest=lowest,
                      tolerance=float(tau), n_free=int(n_free), n_held=int(n_held), iterations=int(its),
-                     n_converged=int(nconv))
+                     n_converged=int(nconv), method=method, shift=math.nan if target is None else float(target),
+                     below_shift=-1 if below is None else below, attempts=attempt + 1,
+                     wall=time.perf_counter() - t0)
 
 
 def to_group(st: Stability, ds) -> dict:
@@ -198,7 +280,8 @@ def to_group(st: Stability, ds) -> dict:
     return {"eigenvalues": st.eigenvalues, "modes": np.array([np.concatenate(p) for p in modes]),
             "rigid": st.rigid.astype(np.int8), "m": st.m, "verdict": st.verdict, "lowest": st.lowest,
             "tolerance": st.tolerance, "n_free": st.n_free, "n_held": st.n_held,
-            "iterations": st.iterations, "n_converged": st.n_converged}
+            "iterations": st.iterations, "n_converged": st.n_converged, "method": st.method,
+            "shift": st.shift, "below_shift": st.below_shift, "wall_time": st.wall}
 
 
 def load_state(path: str, comm):
