@@ -139,12 +139,14 @@ def check_memory(scene, ttype: str, nprocs: int, force: bool = False):
     log.warning("%s: --force given, trying anyway", msg)
 
 
-def solve_scene(scene, comm=None, output=None, restart=None, backend=None, write=True, force=False):
+def solve_scene(scene, comm=None, output=None, restart=None, backend=None, write=True, force=False,
+                escape=False):
     """Minimise a scene and write its result.
 
     Everything that can be checked is checked before the sheet is built: the TAO
     type, the output path (a file is created there) and the memory the run needs
-    (refused above the available memory unless ``force``).
+    (refused above the available memory unless ``force``).  With ``escape`` the restart
+    state is pushed along its lowest negative Hessian mode first (``run --escape``).
 
     Returns ``(result, totals, problem, q)``.
     """
@@ -164,6 +166,8 @@ def solve_scene(scene, comm=None, output=None, restart=None, backend=None, write
     mpi = comm.tompi4py()
     output = scene.output if output is None else output
     ttype, _ = resolve_tao_type(scene.solver, scene.confinement == "stamp")
+    if escape and not (restart or scene.restart):
+        raise PetsheetError("--escape pushes a saddle off: give it with --restart SADDLE.h5")
     if write:
         check_writable(output, mpi, protect=(scene.file, scene.mesh), xdmf=scene.xdmf)
     root_call(mpi, check_memory, scene, ttype, mpi.size, force)
@@ -186,6 +190,10 @@ def solve_scene(scene, comm=None, output=None, restart=None, backend=None, write
         problem = Problem(scene, ds, backend=backend)
         log.info("kernel: %s", "c (compiled)" if problem.kernel == "c" else "numpy (the reference, ~19x slower)")
         q = problem.initial_state(q_restart)
+        if escape:
+            from .post.stability import escape as push_off
+
+            push_off(problem, q, restart)
 
     def checkpoint(x, iteration):
         partial = Result(status="running", reason="CHECKPOINT", iterations=iteration,

@@ -13,16 +13,19 @@ import sys
 
 from .errors import PetsheetError, root_call
 
-USAGE = """petsheet [run] [SCENE.toml] [-o OUT.h5] [--set key=value ...] [--restart OUT.h5] [--force] [PETSc options]
+USAGE = """petsheet [run] [SCENE.toml] [-o OUT.h5] [--set key=value ...] [--restart OUT.h5 [--escape]] [--check-stability] [--force] [PETSc options]
        petsheet info SCENE.toml [--set key=value ...]
        petsheet analyze OUT.h5 [--plots DIR] [--json]
        petsheet sweep SCENE.toml --param kappa --values V1 V2 ... [--continuation] [-o DIR]
        petsheet export OUT.h5 [-o mesh.vtu]
-       petsheet stability OUT.h5 [-k K] [--plots DIR]"""
+       petsheet stability OUT.h5 [-k K] [--plots DIR]
+       petsheet stability --threshold SCENE.toml --param epsilon|delta [--values V1 V2 ...] [-o DIR] [--set key=value ...]"""
 COMMANDS = ("run", "info", "analyze", "sweep", "export", "stability")
 
-_OWN_WITH_VALUE = {"-o", "--output", "--set", "--restart", "--kernel", "--backend", "--plots", "--param", "-k"}
-_OWN_FLAGS = {"-h", "--help", "-q", "--quiet", "--version", "--json", "--continuation", "--force"}
+_OWN_WITH_VALUE = {"-o", "--output", "--set", "--restart", "--kernel", "--backend", "--plots", "--param", "-k",
+                   "--threshold"}
+_OWN_FLAGS = {"-h", "--help", "-q", "--quiet", "--version", "--json", "--continuation", "--force",
+              "--escape", "--check-stability"}
 # PETSc options that name a file PETSc reads at start-up (it reports a missing one at length).
 _PETSC_FILE_OPTIONS = ("-options_file", "-options_file_yaml")
 _OWN_LISTS = {"--values"}
@@ -93,6 +96,10 @@ def _parser():
     r.add_argument("target", nargs="?", metavar="SCENE")
     r.add_argument("-o", "--output")
     r.add_argument("--restart", metavar="OUT.h5")
+    r.add_argument("--escape", action="store_true",
+                   help="push the restart state along its lowest negative Hessian mode, then solve")
+    r.add_argument("--check-stability", action="store_true",
+                   help="after the solve, the lowest Hessian modes -> /stability (minimum or saddle)")
     i = sub.add_parser("info", parents=[common, scene], help="counts, moduli, groups, ITFT, memory")
     i.add_argument("target", nargs="?", metavar="SCENE")
     a = sub.add_parser("analyze", parents=[common], help="observables against theory -> /analysis")
@@ -105,10 +112,15 @@ def _parser():
     w.add_argument("--values", nargs="+", type=float, default=[])
     w.add_argument("--continuation", action="store_true")
     w.add_argument("-o", "--output", metavar="DIR")
-    s = sub.add_parser("stability", parents=[common], help="the lowest Hessian modes: minimum or saddle")
+    s = sub.add_parser("stability", parents=[common, scene], help="the lowest Hessian modes: minimum or saddle")
     s.add_argument("target", nargs="?", metavar="OUT.h5")
     s.add_argument("-k", type=int, default=6, help="non-rigid eigenpairs (default 6)")
     s.add_argument("--plots", metavar="DIR")
+    s.add_argument("--threshold", metavar="SCENE", help="where the bare state's lowest m != 0 eigenvalue crosses 0")
+    s.add_argument("--param", help="the parameter the threshold is followed along (epsilon, delta)")
+    s.add_argument("--values", nargs="+", type=float, default=[], help="the scan, stable side first")
+    s.add_argument("-o", "--output", metavar="DIR", help="the threshold's point files (default: threshold)")
+    s.add_argument("--force", action="store_true")
     e = sub.add_parser("export", parents=[common], help="a result as any mesh format meshio writes")
     e.add_argument("target", nargs="?", metavar="OUT.h5")
     e.add_argument("-o", "--output")
@@ -126,7 +138,8 @@ class _Parser(argparse.ArgumentParser):
 
 # Every attribute a command may read, with its value when the command has no such option.
 _DEFAULTS = {"target": None, "output": None, "set": [], "restart": None, "backend": None, "force": False, "k": 6,
-             "plots": None, "json": False, "param": None, "values": [], "continuation": False}
+             "plots": None, "json": False, "param": None, "values": [], "continuation": False,
+             "escape": False, "check_stability": False, "threshold": None}
 
 
 def parse_args(argv):
@@ -215,16 +228,7 @@ def _dispatch(args, comm) -> int:
     if args.command == "analyze":
         return _analyze(args, comm)
     if args.command == "stability":
-        from petsc4py import PETSc
-
-        from .post.stability import run as stability
-
-        if not args.target:
-            raise PetsheetError("stability needs a result file: petsheet stability OUT.h5 [-k K]")
-        if args.k < 1:
-            raise PetsheetError(f"-k {args.k}: must be >= 1")
-        stability(args.target, args.k, PETSc.COMM_WORLD, args.plots)
-        return 0
+        return _stability(args)
     if args.command == "sweep":
         from .sweep import run_sweep
 
@@ -250,9 +254,44 @@ def _dispatch(args, comm) -> int:
         return 0
     from .app import solve_scene
 
-    result, *_ = solve_scene(scene, output=args.output, restart=args.restart, backend=args.backend,
-                             force=args.force)
+    result, _, problem, q = solve_scene(scene, output=args.output, restart=args.restart, backend=args.backend,
+                                        force=args.force, escape=args.escape)
+    if args.check_stability or args.escape:
+        _check_stability(result, problem, q, args.output or scene.output, args.k)
     return exit_status(result)
+
+
+def _stability(args) -> int:
+    """``petsheet stability OUT.h5`` and ``petsheet stability --threshold SCENE``."""
+    from petsc4py import PETSc
+
+    from .post import stability
+
+    if args.k < 1:
+        raise PetsheetError(f"-k {args.k}: must be >= 1")
+    if args.threshold:
+        if not args.param:
+            raise PetsheetError("--threshold needs --param (epsilon, or delta for a stamp)")
+        stability.threshold(args.threshold, args.param, args.values, args.output or "threshold", args.set,
+                            PETSc.COMM_WORLD, k=args.k, force=args.force)
+        return 0
+    if not args.target:
+        raise PetsheetError("stability needs a result file: petsheet stability OUT.h5 [-k K]")
+    stability.run(args.target, args.k, PETSc.COMM_WORLD, args.plots)
+    return 0
+
+
+def _check_stability(result, problem, q, output, k):
+    """``run --check-stability`` (and ``--escape``): /stability of the solved state."""
+    from .log import get_logger
+    from .post.stability import check
+
+    if result.status not in ("converged", "stopped"):
+        get_logger(__name__).warning("stability not checked: the solve ended %s", result.status)
+        return
+    if result.status == "stopped":
+        get_logger(__name__).warning("stability of a state that did not converge: not a stationary point")
+    check(problem, q, output, k)
 
 
 # converged and stopped (a limit, a line-search halt) succeed; the rest do not.
@@ -297,6 +336,12 @@ def _analyze_on_root(args):
     text = to_json(out) if args.json else table(out)
     why = store_analysis(args.target, out)
     print(text)
+    if not args.json:
+        from .post.stability import summary_line
+
+        line = summary_line(args.target)
+        if line:
+            print(line)
     if why:
         get_logger(__name__).warning("/analysis was not stored in %s: %s (the analysis above is complete)",
                                      args.target, why)

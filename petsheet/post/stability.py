@@ -56,6 +56,7 @@ falsi (Illinois) in :math:`\ln p`.
 from __future__ import annotations
 
 import math
+import os
 import time
 from dataclasses import dataclass
 
@@ -138,13 +139,31 @@ def rigid_modes(hessian, q: PETSc.Vec, is_free: PETSc.IS) -> list:
     return out
 
 
+def _fourier(X: np.ndarray, f: np.ndarray, comm, ms: np.ndarray) -> np.ndarray:
+    """``sum_alpha f_alpha exp(-i m theta_alpha)`` over the whole sheet, the centre left out (its
+    azimuth is undefined: it would add its value to every m) (collective)."""
+    off = np.hypot(X[:, 0], X[:, 1]) > 1e-9 * max(float(np.abs(X).max(initial=0.0)), 1.0)
+    th = np.arctan2(X[off, 1], X[off, 0])
+    c = np.exp(-1j * np.outer(ms, th)) @ f[off] if off.any() else np.zeros(len(ms), dtype=complex)
+    return comm.allreduce(c)
+
+
 def azimuthal_number(X: np.ndarray, dh: np.ndarray, comm, m_max: int = 200) -> int:
     """The m >= 0 maximising |sum dh exp(-i m theta)| over the whole sheet (collective)."""
-    th = np.arctan2(X[:, 1], X[:, 0])
     ms = np.arange(m_max + 1)
-    c = np.exp(-1j * np.outer(ms, th)) @ dh if len(dh) else np.zeros(len(ms), dtype=complex)
-    c = comm.allreduce(c)
-    return int(ms[np.argmax(np.abs(c))])
+    return int(ms[np.argmax(np.abs(_fourier(X, dh, comm, ms)))])
+
+
+#: A bare state's largest azimuthal component the hexagonal lattice forbids, relative to sum |h|.
+BARE_TOL = 1e-6
+
+
+def asymmetry(X: np.ndarray, h: np.ndarray, comm, m_max: int = 200) -> float:
+    """The largest ``|sum h exp(-i m theta)|`` over the m the hexagonal lattice forbids a
+    symmetric state (m not a multiple of 6), over ``sum |h|``: 0 for the bare state (collective)."""
+    ms = np.array([m for m in range(1, m_max + 1) if m % 6])
+    total = comm.allreduce(float(np.abs(h).sum()))
+    return float(np.abs(_fourier(X, h, comm, ms)).max() / total) if total > 0 else 0.0
 
 
 def _mumps() -> bool:
@@ -315,8 +334,6 @@ def load_state(path: str, comm):
 
 def top_views(st: Stability, modes: np.ndarray, X: np.ndarray, outdir: str, count: int = 4) -> list:
     """PNG top views of the radial component of the lowest non-rigid modes (rank 0, whole sheet)."""
-    import os
-
     from .plots import _plt, _save
 
     plt = _plt()
@@ -335,19 +352,18 @@ def top_views(st: Stability, modes: np.ndarray, X: np.ndarray, outdir: str, coun
     return paths
 
 
-def run(path: str, k: int, comm, plots: str | None = None) -> Stability:
-    """``petsheet stability OUT.h5``: analyse, store ``/stability``, draw, give the verdict."""
+def check(problem, q: PETSc.Vec, path: str | None, k: int = 6, plots: str | None = None) -> Stability:
+    """Analyse the state ``q``, store ``/stability`` in ``path`` (when given), draw and log the verdict."""
     from ..errors import root_call
     from ..io.groups import store_group
 
-    scene, problem, q = load_state(path, comm)
     st = analyse(problem, q, k=k)
     ds = problem.ds
     group = to_group(st, ds)  # the modes in global vertex order, on rank 0
-    X = ds.mpi.gather(ds.X_owned, root=0)
+    X = ds.mpi.gather(ds.X_owned, root=0) if plots else None
 
     def on_root():
-        why = store_group(path, "stability", group)
+        why = store_group(path, "stability", group) if path else None
         figs = top_views(st, group["modes"], np.concatenate(X), plots) if plots else []
         return why, figs
 
@@ -356,6 +372,8 @@ def run(path: str, k: int, comm, plots: str | None = None) -> Stability:
     log.info("stability: %d rigid modes (Rayleigh quotients %s); lowest non-rigid eigenvalues %s",
              int(st.rigid.sum()), ", ".join(f"{v:.2e}" for v in st.eigenvalues[st.rigid]),
              ", ".join(f"{lam:.4g} (m = {m})" for lam, m in nonrigid))
+    log.info("stability: %s, %d iterations, %.2f s%s", st.method, st.iterations, st.wall,
+             "" if st.below_shift < 0 else f"; {st.below_shift} eigenvalue(s) below the target {st.shift:.3g}")
     for p in figs:
         log.info("wrote %s", p)
     if why:
@@ -363,3 +381,277 @@ def run(path: str, k: int, comm, plots: str | None = None) -> Stability:
     log.info("verdict: %s (lowest non-rigid eigenvalue %.4g, tolerance %.2g; %d free coordinates, %d held "
              "at a bound)", st.verdict, st.lowest, st.tolerance, st.n_free, st.n_held)
     return st
+
+
+def run(path: str, k: int, comm, plots: str | None = None) -> Stability:
+    """``petsheet stability OUT.h5``: analyse, store ``/stability``, draw, give the verdict."""
+    scene, problem, q = load_state(path, comm)
+    return check(problem, q, path, k, plots)
+
+
+def summary_line(path: str) -> str | None:
+    """One line on the ``/stability`` a result file holds, None when it holds none (rank 0)."""
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            if "stability" not in f:
+                return None
+            a = f["stability"].attrs
+            return (f"stability: {a['verdict']} (lowest non-rigid eigenvalue {float(a['lowest']):.4g}, "
+                    f"tolerance {float(a['tolerance']):.2g})")
+    except (OSError, KeyError):
+        return None
+
+
+# --------------------------------------------------------------------------- escape
+#: The escape push's first radial amplitude, in units of a (halved until the energy falls).
+ESCAPE_AMPLITUDE = 0.1
+
+
+def negative_mode(problem, q: PETSc.Vec, path: str | None, k: int = 2):
+    """The lowest non-rigid mode of a negative eigenvalue, owned rows (n_owned, 3), and its eigenvalue.
+
+    From ``/stability`` of ``path`` when it holds one (computed at this very state: a
+    restart continues exactly), computed otherwise.  ``(None, lowest)`` at a minimum.
+    """
+    import h5py
+
+    ds = problem.ds
+    stored = None
+    if path:
+        try:
+            with h5py.File(path, "r") as f:
+                if "stability" in f and "modes" in f["stability"]:
+                    g = f["stability"]
+                    lam, rigid = g["eigenvalues"][...], g["rigid"][...].astype(bool)
+                    tau = float(g.attrs["tolerance"])
+                    neg = [i for i in np.argsort(lam) if not rigid[i] and lam[i] < -tau]
+                    stored = (g["modes"][neg[0], ds.lo:ds.hi, :], float(lam[neg[0]])) if neg else \
+                        (None, float(g.attrs["lowest"]))
+        except (OSError, KeyError) as exc:
+            raise PetsheetError(f"--escape: cannot read /stability of {path!r}: {exc}") from None
+    if stored is not None:
+        log.info("escape: the mode from /stability of %s", path)
+        return stored
+    st = analyse(problem, q, k=k)
+    if st.verdict != "saddle":
+        return None, st.lowest
+    i = int(np.flatnonzero(~st.rigid)[0])
+    return st.modes[i], float(st.eigenvalues[i])
+
+
+def escape(problem, q: PETSc.Vec, path: str | None, k: int = 2) -> bool:
+    """Push ``q`` (in place) along the lowest negative non-rigid mode; False at a minimum (collective)."""
+    mode, lam = negative_mode(problem, q, path, k)
+    if mode is None:
+        log.warning("escape: the state is a minimum (lowest non-rigid eigenvalue %.4g): solving from it as it is",
+                    lam)
+        return False
+    v = q.duplicate()
+    v.getArray()[:] = mode.ravel()
+    peak = ds_max(problem.ds.mpi, np.abs(mode[:, 2]))
+    alpha = ESCAPE_AMPLITUDE * problem.scene.a / max(peak, 1e-300)
+    g = q.duplicate()
+    e0 = problem.evaluate(q, g)
+    trial = q.duplicate()
+    bounds = problem.bounds()
+
+    def pushed(step):  # q + step v, inside the stamp's gap
+        q.copy(trial)
+        trial.axpy(step, v)
+        if bounds:
+            trial.pointwiseMax(trial, bounds[0])
+            trial.pointwiseMin(trial, bounds[1])
+        return trial
+
+    for _ in range(40):
+        best = None
+        for sign in (1.0, -1.0):  # the mode's sign is arbitrary: the side that falls further
+            e = problem.evaluate(pushed(sign * alpha), g)
+            if e < e0 and (best is None or e < best[0]):
+                best = (e, sign)
+        if best is not None:
+            pushed(best[1] * alpha).copy(q)
+            log.info("escape: pushed along the mode of eigenvalue %.4g by %.3g (peak radial %.3g a): "
+                     "energy %.10g -> %.10g", lam, alpha, alpha * peak / problem.scene.a, e0, best[0])
+            break
+        alpha *= 0.5
+    else:
+        log.warning("escape: no push along the mode lowers the energy (eigenvalue %.4g): solving as it is", lam)
+        return False
+    for w in [v, g, trial] + list(bounds or ()):
+        w.destroy()
+    return True
+
+
+def ds_max(comm, a: np.ndarray) -> float:
+    from mpi4py import MPI
+
+    return float(comm.allreduce(float(a.max()) if len(a) else 0.0, op=MPI.MAX))
+
+
+# --------------------------------------------------------------------------- threshold
+THRESHOLD_COLUMNS = ["index", "value", "epsilon_over_chi", "delta_over_t", "lowest", "m", "status", "iterations",
+                     "asymmetry", "file"]
+
+
+def lowest_nonaxisymmetric(st: Stability):
+    """The lowest non-rigid eigenvalue of a mode with m != 0, and its m (nan, -1 when none was found)."""
+    idx = [i for i in np.argsort(st.eigenvalues) if not st.rigid[i] and st.m[i] != 0]
+    return (float(st.eigenvalues[idx[0]]), int(st.m[idx[0]])) if idx else (math.nan, -1)
+
+
+def threshold(scene_path: str, param: str, values=(), outdir: str = "threshold", overrides=(), comm=None,
+              k: int = 4, rtol: float = 1e-3, max_refine: int = 16, force: bool = False) -> dict:
+    """Where the bare state's lowest non-axisymmetric eigenvalue crosses zero along ``param`` (collective).
+
+    Parameters
+    ----------
+    scene_path : str
+        The scene; its ``sheet.perturbation`` is set to 0 (the bare state).
+    param : str
+        The scene key to follow (``epsilon``, ``delta``, or any, dotted or not).
+    values : sequence of float
+        The scan, from the stable side towards the unstable one; by default the
+        scene's value times 2^-j, j = 0..11.
+    outdir : str
+        One result file per point (with its ``/stability``) and ``threshold.csv``.
+    k : int
+        Non-rigid eigenpairs per point.
+    rtol : float
+        The bracket's relative width at which the refinement stops.
+
+    Returns
+    -------
+    dict
+        ``value`` (the crossing, linear in ln p between the last bracket), ``bracket``,
+        ``m``, ``epsilon_over_chi``, ``delta_over_t``, ``points`` (every row).
+    """
+    from ..app import solve_scene
+    from ..errors import root_call
+    from ..model.scene import load_scene
+    from ..sweep import _make_outdir, param_key, point_path
+
+    comm = comm if comm is not None else PETSc.COMM_WORLD
+    mpi = comm.tompi4py()
+    key = param_key(param)
+    name = key.split(".")[-1]
+    over = list(overrides) + ["sheet.perturbation=0"]
+    base = load_scene(scene_path, over)
+    if not values:
+        p0 = base.groups().get(name)
+        if p0 is None or not p0 > 0:
+            raise PetsheetError(f"--threshold: the scene has no positive {name!r}: give --values")
+        values = [p0 * 2.0**-j for j in range(12)]
+    values = [float(v) for v in values]
+    if any(not v > 0 for v in values):
+        raise PetsheetError("--threshold: the values must be positive (the refinement is in ln p)")
+    root_call(mpi, _make_outdir, outdir)
+    rows = []
+
+    def solve_bare(scene, path, restart):
+        res, _, problem, q = solve_scene(scene, comm=comm, output=path, restart=restart, force=force)
+        if res.status == "interrupted":
+            raise KeyboardInterrupt
+        ds = problem.ds
+        asym = math.nan if scene.mesh else asymmetry(ds.X_owned, q.getArray(readonly=True)[2::3], ds.mpi)
+        return res, problem, q, asym
+
+    def point(v, restart):
+        scene = load_scene(scene_path, over + [f"{key}={v!r}"])
+        path = point_path(outdir, len(rows), key, v)
+        log.info("threshold point %d: %s = %.6g%s", len(rows), key, v, f" (from {restart})" if restart else "")
+        res, problem, q, asym = solve_bare(scene, path, restart)
+        if restart and asym > BARE_TOL:
+            # Past the threshold the bare state is a saddle, and the rounding of a state started
+            # near it can grow into wrinkles; the flat sheet keeps the lattice's symmetry longer.
+            log.info("threshold point %d left the bare state (asymmetry %.2g): solving again from the flat sheet",
+                     len(rows), asym)
+            res, problem, q, asym = solve_bare(scene, path, None)
+        if asym > BARE_TOL:
+            raise PetsheetError(f"--threshold: the solve at {key} = {v:g} left the bare state (asymmetry "
+                                f"{asym:.2g} > {BARE_TOL:g}, {path}): its eigenvalues are not the bare state's")
+        if res.status != "converged":
+            log.warning("threshold point %d did not converge (%s): its eigenvalues are not those of a "
+                        "stationary state", len(rows), res.status)
+        st = check(problem, q, path, k)
+        lam, m = lowest_nonaxisymmetric(st)
+        g = scene.groups()
+        row = {"index": len(rows), "value": v, "lowest": lam, "m": m, "status": res.status,
+               "iterations": res.iterations, "asymmetry": asym, "file": os.path.basename(path),
+               "epsilon_over_chi": g["epsilon"] / g["chi"] if 0 < g["chi"] < math.inf else math.nan,
+               "delta_over_t": g["delta"] / g["thickness"] if "delta" in g and g["thickness"] > 0 else math.nan}
+        rows.append(row)
+        root_call(mpi, _write_rows, rows, outdir)
+        log.info("threshold point %d: %s = %.6g, lowest non-axisymmetric eigenvalue %.4g (m = %d)",
+                 row["index"], key, v, lam, m)
+        return row, path
+
+    stable = None
+    unstable = None
+    for v in values:
+        row, path = point(v, stable[1] if stable else None)
+        if math.isnan(row["lowest"]):
+            raise PetsheetError(f"--threshold: no mode with m != 0 among the {k} lowest at {key} = {v:g} "
+                                "(raise -k)")
+        if row["lowest"] >= 0:
+            stable = (row, path)
+            continue
+        unstable = (row, path)
+        break
+    if stable is None:
+        raise PetsheetError(f"--threshold: the bare state is unstable already at {key} = {values[0]:g}: "
+                            "start the values on the stable side")
+    if unstable is None:
+        raise PetsheetError(f"--threshold: the bare state stays stable over {values[0]:g} .. {values[-1]:g}")
+
+    def crossing(a, b):  # the zero of f, linear in ln p, between rows a (f >= 0) and b (f < 0)
+        xa, xb = math.log(a["value"]), math.log(b["value"])
+        fa, fb = a["lowest"] * a.get("_w", 1.0), b["lowest"] * b.get("_w", 1.0)
+        return math.exp(xa + fa / (fa - fb) * (xb - xa))
+
+    side = None
+    for _ in range(max_refine):
+        a, b = stable[0], unstable[0]
+        if abs(math.log(a["value"] / b["value"])) < rtol:
+            break
+        v = crossing(a, b)
+        row, path = point(v, stable[1])
+        if row["lowest"] >= 0:
+            stable = (row, path)
+            if side == "stable":  # Illinois: the end that stayed keeps half its weight
+                unstable[0]["_w"] = 0.5 * unstable[0].get("_w", 1.0)
+            side = "stable"
+        else:
+            unstable = (row, path)
+            if side == "unstable":
+                stable[0]["_w"] = 0.5 * stable[0].get("_w", 1.0)
+            side = "unstable"
+    for r in (stable[0], unstable[0]):
+        r.pop("_w", None)
+    a, b = stable[0], unstable[0]
+    value = crossing(a, b)
+    scene = load_scene(scene_path, over + [f"{key}={value!r}"])
+    g = scene.groups()
+    out = {"parameter": key, "value": value, "bracket": (a["value"], b["value"]), "m": b["m"], "m_stable": a["m"],
+           "epsilon_over_chi": g["epsilon"] / g["chi"] if 0 < g["chi"] < math.inf else math.nan,
+           "delta_over_t": g["delta"] / g["thickness"] if "delta" in g and g["thickness"] > 0 else math.nan,
+           "points": rows}
+    log.info("threshold: %s = %.6g (bracket %.6g .. %.6g, %d solves), epsilon/chi = %.4g (ITFT 2^-8 = %.4g), "
+             "delta/t = %.4g, m = %d", key, value, a["value"], b["value"], len(rows), out["epsilon_over_chi"],
+             2.0**-8, out["delta_over_t"], out["m"])
+    return out
+
+
+def _write_rows(rows, outdir):
+    import csv
+
+    path = os.path.join(outdir, "threshold.csv")
+    tmp = path + ".tmp"
+    with open(tmp, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=THRESHOLD_COLUMNS, extrasaction="ignore")
+        w.writeheader()
+        for r in rows:
+            w.writerow(r)
+    os.replace(tmp, path)
