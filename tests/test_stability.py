@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from petsc4py import PETSc
 
-from conftest import run_cli, solve
+from conftest import run_cli, scene_from, solve
 
 os.environ.setdefault("SLEPC_DIR", "/usr/lib/slepcdir/slepc3.18/x86_64-linux-gnu-real")
 
@@ -62,8 +62,9 @@ def test_axisymmetric_state_past_the_threshold_is_a_saddle_and_the_wrinkled_one_
     assert analyse(P, q, k=2).verdict == "minimum"
 
 
-@pytest.mark.parallel(nprocs=2)
-def test_the_same_eigenvalues_on_two_ranks():
+@pytest.mark.parametrize("nprocs", [pytest.param(2, marks=pytest.mark.parallel(nprocs=2)),
+                                    pytest.param(3, marks=pytest.mark.parallel(nprocs=3))])
+def test_the_same_eigenvalues_on_several_ranks(nprocs):
     from petsheet.discretize.dmesh import DistributedSheet
     from petsheet.model.scene import parse_scene
     from petsheet.model.sheet import build_lattice
@@ -99,3 +100,170 @@ def test_the_command_line_writes_stability(tmp_path):
     assert (tmp_path / "figs" / "stability_mode1.png").exists()
     r = run_cli("stability", str(tmp_path / "nothing.h5"))
     assert r.returncode == 2 and "Traceback" not in r.stderr
+
+
+# ---------------------------------------------------------------- rigid modes
+def rotation_tangents(P, q, theta=1e-5):
+    """The three rotations about the sphere's centre, by finite rotation of the positions and
+    central differences in the chart (no Hessian code): (n, 3) arrays, and the energy change."""
+    from scipy.spatial.transform import Rotation
+
+    ch, R = P.chart, P.scene.R
+    qa = q.getArray(readonly=True).reshape(-1, 3)
+    y = ch.to_cartesian(qa) + np.array([0.0, 0.0, R])  # from the centre
+    g = q.duplicate()
+    e0 = P.evaluate(q, g)
+    out, de = [], []
+    for axis in np.eye(3):
+        qs = []
+        for t in (theta, -theta):
+            yr = Rotation.from_rotvec(t * axis).apply(y)
+            qs.append(ch.from_cartesian(yr - np.array([0.0, 0.0, R])))
+        out.append((qs[0] - qs[1]) / (2 * theta))
+        qr = q.duplicate()
+        qr.getArray()[:] = qs[0].ravel()
+        de.append(P.evaluate(qr, g) - e0)
+    return out, np.array(de), e0
+
+
+@pytest.mark.parametrize("text", [WINKLER, STAMP], ids=["winkler", "stamp"])
+def test_the_rigid_modes_are_the_rotations_about_the_centre(text):
+    from petsheet.post.stability import analyse, free_coordinates
+
+    res, P, q, _ = solve(text)
+    st = analyse(P, q, k=2)
+    tangents, de, e0 = rotation_tangents(P, q)
+    # The energy is invariant under a finite rotation (rounding only) ...
+    assert np.all(np.abs(de) < 1e-12 * abs(e0))
+    # ... and the three reported rigid modes span its tangents, restricted to the free coordinates.
+    free = np.zeros(q.getSize(), dtype=bool)
+    free[free_coordinates(P, q)] = True
+    B = np.array([md.ravel() for md, rg in zip(st.modes, st.rigid) if rg]).T
+    assert B.shape[1] == 3 and np.allclose(B.T @ B, np.eye(3), atol=1e-10)
+    for t in tangents:
+        t = t.ravel() * free
+        assert np.linalg.norm(t - B @ (B.T @ t)) < 1e-6 * np.linalg.norm(t)
+    # No non-rigid mode lies in that span (they are orthogonal to it).
+    M = np.array([md.ravel() for md, rg in zip(st.modes, st.rigid) if not rg]).T
+    assert np.abs(B.T @ M).max() < 1e-8
+
+
+# ---------------------------------------------------------------- saddle flagged, escaped
+SADDLE = ("[sheet]\nW = 18\nperturbation = 0\n[physics]\nW_over_R = 0.1\nchi_inv = 10\nepsilon = 1.5e-4\n"
+          "[solver]\ngatol = 1e-9\nmax_it = 30000\n")
+
+
+def asymmetry_of(path):
+    """How far the state of a result file breaks the lattice's symmetry (0 for the bare state)."""
+    from mpi4py import MPI
+
+    from petsheet.post.stability import asymmetry
+
+    with h5py.File(path) as f:
+        return asymmetry(f["sheet/reference_positions"][...], f["state/q"][:, 2], MPI.COMM_SELF)
+
+
+def test_a_saddle_is_flagged_and_escapes_to_a_lower_minimum(tmp_path):
+    # epsilon/chi = 1.5e-3, past this sheet's threshold (1.63e-3): the bare state, which the
+    # solver keeps from the flat sheet, is a saddle; --escape leaves it for a wrinkled minimum.
+    scene = tmp_path / "s.toml"
+    scene.write_text(SADDLE)
+    s, e = str(tmp_path / "s.h5"), str(tmp_path / "e.h5")
+    r = run_cli("run", str(scene), "-o", s, "--check-stability")
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "verdict: saddle" in r.stderr
+    with h5py.File(s) as f:
+        assert f["stability"].attrs["verdict"] == "saddle" and f["stability"].attrs["lowest"] < 0
+        e_saddle = f["energy"].attrs["total"]
+    assert asymmetry_of(s) < 1e-6  # the bare state, not a wrinkled one
+    r = run_cli("analyze", s)
+    assert r.returncode == 0 and "stability: saddle" in r.stdout
+    r = run_cli("run", str(scene), "--restart", s, "--escape", "-o", e, np_=2)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "escape: the mode from /stability" in r.stderr
+    with h5py.File(e) as f:
+        assert f.attrs["status"] == "converged"
+        assert f["stability"].attrs["verdict"] == "minimum" and f["stability"].attrs["lowest"] > 0
+        e_min = f["energy"].attrs["total"]
+    assert e_min < e_saddle - 1e-4 * abs(e_saddle)  # well below the saddle, far above rounding
+    assert asymmetry_of(e) > 1e-2  # wrinkled
+    r = run_cli("run", str(scene), "--escape", "-o", str(tmp_path / "x.h5"))
+    assert r.returncode == 2 and "--restart" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_escape_from_a_minimum_solves_from_it_as_it_is(tmp_path):
+    out = tmp_path / "w.h5"
+    scene = tmp_path / "w.toml"
+    scene.write_text(WINKLER)
+    assert run_cli("run", str(scene), "-o", str(out)).returncode == 0
+    r = run_cli("run", str(scene), "--restart", str(out), "--escape", "-o", str(tmp_path / "w2.h5"))
+    assert r.returncode == 0 and "the state is a minimum" in r.stderr
+    with h5py.File(out) as f0, h5py.File(tmp_path / "w2.h5") as f1:
+        assert f1["stability"].attrs["verdict"] == "minimum"
+        assert abs(f1["energy"].attrs["total"] - f0["energy"].attrs["total"]) < 1e-10 * f0["energy"].attrs["total"]
+
+
+# ---------------------------------------------------------------- the wrinkling threshold
+THRESHOLD = SADDLE.replace("W = 18", "W = 12")
+
+
+def dense_lowest(epsilon):
+    """The lowest eigenvalue of the bare state's Hessian off the rotations, and its mode's m: a fresh
+    solve from the flat sheet, the rotations by finite differences (lifted to the top of the
+    spectrum), LAPACK's dense eigensolver."""
+    from scipy.linalg import eigh
+
+    from petsheet.energy.hessian import Hessian
+
+    text = THRESHOLD.replace("epsilon = 1.5e-4", f"epsilon = {epsilon!r}")
+    res, P, q, _ = solve(text)
+    assert res.status == "converged"
+    T, _ = np.linalg.qr(np.array([t.ravel() for t in rotation_tangents(P, q)[0]]).T)
+    D = Hessian(P).assemble(q).convert("dense").getDenseArray()
+    D = 0.5 * (D + D.T)
+    D += 10 * np.abs(D).sum(axis=1).max() * (T @ T.T)
+    w, V = eigh(D, subset_by_index=[0, 0])
+    dh = V[:, 0].reshape(-1, 3)[:, 2]
+    X = P.ds.X_owned
+    off = np.hypot(X[:, 0], X[:, 1]) > 1e-9
+    th = np.arctan2(X[off, 1], X[off, 0])
+    m = int(np.argmax([abs(np.exp(-1j * m * th) @ dh[off]) for m in range(200)]))
+    return w[0], m
+
+
+def test_the_threshold_against_a_dense_root_finder(tmp_path):
+    from scipy.optimize import brentq
+
+    from petsc4py import PETSc
+
+    from petsheet.post.stability import threshold
+
+    scene = tmp_path / "t.toml"
+    scene.write_text(THRESHOLD)
+    out = tmp_path / "thr"
+    res = threshold(str(scene), "epsilon", [1e-4, 5e-5], str(out), comm=PETSc.COMM_SELF, k=4)
+    found, m = res["value"], res["m"]
+    # The reference: Brent's method on LAPACK's lowest eigenvalue, each a fresh solve.
+    seen = {}
+
+    def f(e):
+        seen[e] = dense_lowest(e)
+        return seen[e][0]
+
+    ref = brentq(f, 5e-5, 1e-4, xtol=1e-12, rtol=1e-4)
+    assert abs(found / ref - 1) < 2e-3  # the finder stops at a relative bracket of 1e-3
+    nearest = min(seen, key=lambda e: abs(e - ref))
+    assert m == seen[nearest][1] and m > 6
+    rows = (out / "threshold.csv").read_text().splitlines()
+    assert len(rows) == len(res["points"]) + 1 and rows[0].startswith("index,value")
+    assert res["bracket"][0] > found > res["bracket"][1]
+
+
+def test_the_threshold_command_line_refuses_bad_input(tmp_path):
+    scene = tmp_path / "t.toml"
+    scene.write_text(THRESHOLD)
+    for args, why in ((["--threshold", str(scene)], "--param"),
+                      (["--threshold", str(scene), "--param", "nonsense"], "unknown parameter"),
+                      (["--threshold", str(scene), "--param", "epsilon", "--values", "-1"], "positive")):
+        r = run_cli("stability", *args, "-o", str(tmp_path / "thr"), np_=2)
+        assert r.returncode == 2 and why in r.stderr and "Traceback" not in r.stderr, r.stderr[-1500:]

@@ -154,16 +154,25 @@ def azimuthal_number(X: np.ndarray, dh: np.ndarray, comm, m_max: int = 200) -> i
     return int(ms[np.argmax(np.abs(_fourier(X, dh, comm, ms)))])
 
 
-#: A bare state's largest azimuthal component the hexagonal lattice forbids, relative to sum |h|.
+#: A bare state's largest azimuthal component the lattice's symmetry forbids, relative to sum |h|.
 BARE_TOL = 1e-6
 
 
 def asymmetry(X: np.ndarray, h: np.ndarray, comm, m_max: int = 200) -> float:
-    """The largest ``|sum h exp(-i m theta)|`` over the m the hexagonal lattice forbids a
-    symmetric state (m not a multiple of 6), over ``sum |h|``: 0 for the bare state (collective)."""
-    ms = np.array([m for m in range(1, m_max + 1) if m % 6])
+    r"""How far ``h`` breaks the hexagonal lattice's symmetry (C6v): 0 for the bare state (collective).
+
+    A function invariant under the rotations by 60 degrees has azimuthal components
+    :math:`c_m = \sum h\,e^{-im\theta}` only at multiples of 6, and one invariant under the
+    reflection :math:`y \to -y` has them real.  Returned: the largest :math:`|c_m|` (m not a
+    multiple of 6) or :math:`|\mathrm{Im}\,c_m|` (a multiple), over :math:`\sum |h|`.  On
+    the lattice the *bare* state is the symmetric one, not an axisymmetric one: the cut
+    disk's six-fold edge forces the multiples of 6 (strongly near a threshold).
+    """
+    ms = np.arange(1, m_max + 1)
+    c = _fourier(X, h, comm, ms)
     total = comm.allreduce(float(np.abs(h).sum()))
-    return float(np.abs(_fourier(X, h, comm, ms)).max() / total) if total > 0 else 0.0
+    broken = np.where(ms % 6 == 0, np.abs(c.imag), np.abs(c))
+    return float(broken.max() / total) if total > 0 else 0.0
 
 
 def _mumps() -> bool:
