@@ -523,7 +523,8 @@ def threshold(scene_path: str, param: str, values=(), outdir: str = "threshold",
         The scene key to follow (``epsilon``, ``delta``, or any, dotted or not).
     values : sequence of float
         The scan, from the stable side towards the unstable one; by default the
-        scene's value times 2^-j, j = 0..11.
+        scene's value times 2^-j, j = 0..11 (2^j for ``delta``: a wider gap frees the
+        sheet, a narrower one holds it on the shells).
     outdir : str
         One result file per point (with its ``/stability``) and ``threshold.csv``.
     k : int
@@ -552,7 +553,8 @@ def threshold(scene_path: str, param: str, values=(), outdir: str = "threshold",
         p0 = base.groups().get(name)
         if p0 is None or not p0 > 0:
             raise PetsheetError(f"--threshold: the scene has no positive {name!r}: give --values")
-        values = [p0 * 2.0**-j for j in range(12)]
+        step = 2.0 if name == "delta" else 0.5
+        values = [p0 * step**j for j in range(12)]
     values = [float(v) for v in values]
     if any(not v > 0 for v in values):
         raise PetsheetError("--threshold: the values must be positive (the refinement is in ln p)")
