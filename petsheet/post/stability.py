@@ -27,11 +27,11 @@ the sheet may move in, and a saddle otherwise:
 The eigensolver is SLEPc's.  By default (when PETSc has MUMPS) it is **shift and
 invert**: Krylov--Schur on :math:`(H - \sigma I)^{-1}`, factored once by MUMPS
 (Cholesky, :math:`LDL^\mathsf{T}` for an indefinite matrix), with a target
-:math:`\sigma = -10^{-4}\|H\|_\infty` below the spectrum's low end.  The eigenvalues
+:math:`\sigma = -10^{-6}\|H\|_\infty` just below zero.  The eigenvalues
 nearest :math:`\sigma` are the lowest ones exactly when none lies below :math:`\sigma`
 unfound; Sylvester's law of inertia settles it: the factor's inertia counts the
 eigenvalues below :math:`\sigma`, and while they are more than the eigensolver found
-:math:`\sigma` is moved ten times further down and the solve repeated.  (Krylov--Schur
+:math:`\sigma` is moved down (ten times, or to twice the lowest found) and the solve repeated.  (Krylov--Schur
 on :math:`H` itself, ``-stability_st_type shift -stability_eps_smallest_real``, needs
 ~20,000 restarts on these clustered spectra: docs/stability.md.)
 
@@ -70,8 +70,10 @@ log = get_logger(__name__)
 
 #: How far below zero a non-rigid eigenvalue must be, relative to ||H||_inf, for a saddle.
 NEGATIVE_TOL = 1e-8
-#: The shift-and-invert target, -SHIFT ||H||_inf: below the wrinkling eigenvalues (|lambda| ~ 1e-5 ||H||).
-SHIFT = 1e-4
+#: The shift-and-invert target, -SHIFT ||H||_inf: just below zero, near the wrinkling eigenvalues
+#: (|lambda| ~ 1e-6 .. 1e-5 ||H||), which a farther target would crowd together (60 restarts
+#: at 1e-4 against 15 at 1e-6, W = 100a); the inertia check moves it down at a saddle.
+SHIFT = 1e-6
 
 
 def slepc():
@@ -261,9 +263,9 @@ def analyse(problem, q: PETSc.Vec, k: int = 6, tol: float = 1e-9, max_it: int = 
         # Every eigenvalue below the target found: the ones nearest it are the lowest.
         if below is None or below <= sum(v < target for v in vals) or sigma is None:
             break
+        sigma = min(10.0 * sigma, 2.0 * min(vals, default=sigma))
         log.info("stability: %d eigenvalues below the target %.3g, %d found: target moved to %.3g",
-                 below, target, sum(v < target for v in vals), 10 * sigma)
-        sigma *= 10.0
+                 below, target, sum(v < target for v in vals), sigma)
     if nconv < k:
         log.warning("stability: %d of %d eigenpairs converged (raise -stability_eps_max_it)", nconv, k)
     # The rigid modes, with their Rayleigh quotients.
