@@ -19,11 +19,11 @@ USAGE = """petsheet [run] [SCENE.toml] [-o OUT.h5] [--set key=value ...] [--rest
        petsheet sweep SCENE.toml --param kappa --values V1 V2 ... [--continuation] [-o DIR]
        petsheet export OUT.h5 [-o mesh.vtu]
        petsheet stability OUT.h5 [-k K] [--plots DIR]
-       petsheet stability --threshold SCENE.toml --param epsilon|delta [--values V1 V2 ...] [-o DIR] [--set key=value ...]"""
+       petsheet stability --threshold SCENE.toml --param epsilon|delta [--values V1 V2 ...] [--rtol R] [-o DIR] [--set key=value ...]"""
 COMMANDS = ("run", "info", "analyze", "sweep", "export", "stability")
 
 _OWN_WITH_VALUE = {"-o", "--output", "--set", "--restart", "--kernel", "--backend", "--plots", "--param", "-k",
-                   "--threshold"}
+                   "--threshold", "--rtol"}
 _OWN_FLAGS = {"-h", "--help", "-q", "--quiet", "--version", "--json", "--continuation", "--force",
               "--escape", "--check-stability"}
 # PETSc options that name a file PETSc reads at start-up (it reports a missing one at length).
@@ -120,6 +120,7 @@ def _parser():
     s.add_argument("--param", help="the parameter the threshold is followed along (epsilon, delta)")
     s.add_argument("--values", nargs="+", type=float, default=[], help="the scan, stable side first")
     s.add_argument("-o", "--output", metavar="DIR", help="the threshold's point files (default: threshold)")
+    s.add_argument("--rtol", type=float, default=1e-3, help="the threshold bracket's relative width (1e-3)")
     s.add_argument("--force", action="store_true")
     e = sub.add_parser("export", parents=[common], help="a result as any mesh format meshio writes")
     e.add_argument("target", nargs="?", metavar="OUT.h5")
@@ -139,7 +140,7 @@ class _Parser(argparse.ArgumentParser):
 # Every attribute a command may read, with its value when the command has no such option.
 _DEFAULTS = {"target": None, "output": None, "set": [], "restart": None, "backend": None, "force": False, "k": 6,
              "plots": None, "json": False, "param": None, "values": [], "continuation": False,
-             "escape": False, "check_stability": False, "threshold": None}
+             "escape": False, "check_stability": False, "threshold": None, "rtol": 1e-3}
 
 
 def parse_args(argv):
@@ -273,7 +274,7 @@ def _stability(args) -> int:
         if not args.param:
             raise PetsheetError("--threshold needs --param (epsilon, or delta for a stamp)")
         stability.threshold(args.threshold, args.param, args.values, args.output or "threshold", args.set,
-                            PETSc.COMM_WORLD, k=args.k, force=args.force)
+                            PETSc.COMM_WORLD, k=args.k, rtol=args.rtol, force=args.force)
         return 0
     if not args.target:
         raise PetsheetError("stability needs a result file: petsheet stability OUT.h5 [-k K]")

@@ -177,6 +177,29 @@ def asymmetry(X: np.ndarray, h: np.ndarray, comm, m_max: int = 200) -> float:
     return float(broken.max() / total) if total > 0 else 0.0
 
 
+#: Edge wrinkles (:func:`edge_wrinkles`) count as a departure from the bare branch above
+#: max(WRINKLE_GROWTH x those of the last bare point, WRINKLE_TOL).  On small sheets the
+#: lattice's own six-fold edge keeps them at 0.35-0.8 on the bare branch, and the test is inert.
+WRINKLE_TOL = 0.1
+WRINKLE_GROWTH = 3.0
+
+
+def edge_wrinkles(X: np.ndarray, h: np.ndarray, comm, m_max: int = 200) -> float:
+    """The largest ``|sum h exp(-i m theta)|`` over m = 7..m_max at the edge (r > 0.8 r_max), over
+    ``sum |h|`` there (collective): wrinkles the symmetry allows (m a multiple of 6, the cosine)
+    show here and not in :func:`asymmetry` (0.68 at m = 42 for such a state at W = 100a, against
+    <= 0.014 on the bare branch)."""
+    from mpi4py import MPI
+
+    r = np.hypot(X[:, 0], X[:, 1])
+    r_max = comm.allreduce(float(r.max(initial=0.0)), op=MPI.MAX)
+    edge = r > 0.8 * r_max
+    ms = np.arange(7, m_max + 1)
+    c = _fourier(X[edge], h[edge], comm, ms)
+    total = comm.allreduce(float(np.abs(h[edge]).sum()))
+    return float(np.abs(c).max() / total) if total > 0 else 0.0
+
+
 def _mumps() -> bool:
     return bool(PETSc.Sys.hasExternalPackage("mumps"))
 
@@ -504,7 +527,7 @@ def ds_max(comm, a: np.ndarray) -> float:
 
 # --------------------------------------------------------------------------- threshold
 THRESHOLD_COLUMNS = ["index", "value", "epsilon_over_chi", "delta_over_t", "lowest", "m", "status", "iterations",
-                     "asymmetry", "file"]
+                     "asymmetry", "edge_wrinkles", "bare", "file"]
 
 
 def lowest_nonaxisymmetric(st: Stability):
@@ -562,29 +585,37 @@ def threshold(scene_path: str, param: str, values=(), outdir: str = "threshold",
         raise PetsheetError("--threshold: the values must be positive (the refinement is in ln p)")
     root_call(mpi, _make_outdir, outdir)
     rows = []
+    stable = None  # (row, path) of the last point on the stable bare branch
 
     def solve_bare(scene, path, restart):
         res, _, problem, q = solve_scene(scene, comm=comm, output=path, restart=restart, force=force)
         if res.status == "interrupted":
             raise KeyboardInterrupt
         ds = problem.ds
-        asym = math.nan if scene.mesh else asymmetry(ds.X_owned, q.getArray(readonly=True)[2::3], ds.mpi)
-        return res, problem, q, asym
+        h = q.getArray(readonly=True)[2::3]
+        asym = math.nan if scene.mesh else asymmetry(ds.X_owned, h, ds.mpi)
+        wr = math.nan if scene.mesh else edge_wrinkles(ds.X_owned, h, ds.mpi)
+        return res, problem, q, asym, wr
 
     def point(v, restart):
         scene = load_scene(scene_path, over + [f"{key}={v!r}"])
         path = point_path(outdir, len(rows), key, v)
         log.info("threshold point %d: %s = %.6g%s", len(rows), key, v, f" (from {restart})" if restart else "")
-        res, problem, q, asym = solve_bare(scene, path, restart)
-        if restart and asym > BARE_TOL:
+        res, problem, q, asym, wr = solve_bare(scene, path, restart)
+        ref = stable[0]["edge_wrinkles"] if stable else math.inf
+        held = lambda asym, wr: asym <= BARE_TOL and wr <= max(WRINKLE_GROWTH * ref, WRINKLE_TOL)  # noqa: E731
+        if restart and not held(asym, wr):
             # Past the threshold the bare state is a saddle, and the rounding of a state started
             # near it can grow into wrinkles; the flat sheet keeps the lattice's symmetry longer.
-            log.info("threshold point %d left the bare state (asymmetry %.2g): solving again from the flat sheet",
-                     len(rows), asym)
-            res, problem, q, asym = solve_bare(scene, path, None)
-        if asym > BARE_TOL:
-            raise PetsheetError(f"--threshold: the solve at {key} = {v:g} left the bare state (asymmetry "
-                                f"{asym:.2g} > {BARE_TOL:g}, {path}): its eigenvalues are not the bare state's")
+            log.info("threshold point %d left the bare state (asymmetry %.2g, edge wrinkles %.2g): solving "
+                     "again from the flat sheet", len(rows), asym, wr)
+            res, problem, q, asym, wr = solve_bare(scene, path, None)
+        bare = scene.mesh is not None or held(asym, wr)
+        if not bare:
+            # Not even from the flat sheet: the bare state cannot be held here (it is unstable
+            # within the symmetric states, to a wrinkle of m a multiple of 6): past the threshold.
+            log.warning("threshold point %d: the bare state cannot be held at %s = %g (asymmetry %.2g, edge "
+                        "wrinkles %.2g): counted as past the threshold", len(rows), key, v, asym, wr)
         if res.status != "converged":
             log.warning("threshold point %d did not converge (%s): its eigenvalues are not those of a "
                         "stationary state", len(rows), res.status)
@@ -592,7 +623,8 @@ def threshold(scene_path: str, param: str, values=(), outdir: str = "threshold",
         lam, m = lowest_nonaxisymmetric(st)
         g = scene.groups()
         row = {"index": len(rows), "value": v, "lowest": lam, "m": m, "status": res.status,
-               "iterations": res.iterations, "asymmetry": asym, "file": os.path.basename(path),
+               "iterations": res.iterations, "asymmetry": asym, "edge_wrinkles": wr, "bare": bare,
+               "file": os.path.basename(path),
                "epsilon_over_chi": g["epsilon"] / g["chi"] if 0 < g["chi"] < math.inf else math.nan,
                "delta_over_t": g["delta"] / g["thickness"] if "delta" in g and g["thickness"] > 0 else math.nan}
         rows.append(row)
@@ -601,14 +633,13 @@ def threshold(scene_path: str, param: str, values=(), outdir: str = "threshold",
                  row["index"], key, v, lam, m)
         return row, path
 
-    stable = None
     unstable = None
     for v in values:
         row, path = point(v, stable[1] if stable else None)
-        if math.isnan(row["lowest"]):
+        if math.isnan(row["lowest"]) and row["bare"]:
             raise PetsheetError(f"--threshold: no mode with m != 0 among the {k} lowest at {key} = {v:g} "
                                 "(raise -k)")
-        if row["lowest"] >= 0:
+        if row["bare"] and row["lowest"] >= 0:
             stable = (row, path)
             continue
         unstable = (row, path)
@@ -621,6 +652,8 @@ def threshold(scene_path: str, param: str, values=(), outdir: str = "threshold",
 
     def crossing(a, b):  # the zero of f, linear in ln p, between rows a (f >= 0) and b (f < 0)
         xa, xb = math.log(a["value"]), math.log(b["value"])
+        if not b["bare"]:  # no bare-state eigenvalue at b: bisection
+            return math.exp(0.5 * (xa + xb))
         fa, fb = a["lowest"] * a.get("_w", 1.0), b["lowest"] * b.get("_w", 1.0)
         return math.exp(xa + fa / (fa - fb) * (xb - xa))
 
@@ -631,7 +664,7 @@ def threshold(scene_path: str, param: str, values=(), outdir: str = "threshold",
             break
         v = crossing(a, b)
         row, path = point(v, stable[1])
-        if row["lowest"] >= 0:
+        if row["bare"] and row["lowest"] >= 0:
             stable = (row, path)
             if side == "stable":  # Illinois: the end that stayed keeps half its weight
                 unstable[0]["_w"] = 0.5 * unstable[0].get("_w", 1.0)
