@@ -315,7 +315,8 @@ def analyse(problem, q: PETSc.Vec, k: int = 6, tol: float = 1e-9, max_it: int = 
                   for md, rg in zip(modes, is_rigid)], dtype=int)
     tau = NEGATIVE_TOL * norm
     lowest = float(eig[~is_rigid].min()) if (~is_rigid).any() else math.nan
-    verdict = "saddle" if lowest < -tau else "minimum"
+    # Nothing converged: no verdict (never a minimum by default).
+    verdict = "saddle" if lowest < -tau else ("minimum" if math.isfinite(lowest) else "unknown")
     for v in [is_free, Af, w, vr] + vecs:
         v.destroy()
     return Stability(eigenvalues=eig, modes=modes, rigid=is_rigid, m=m, verdict=verdict, lowest=lowest,
