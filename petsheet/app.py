@@ -15,17 +15,39 @@ from .log import get_logger
 log = get_logger(__name__)
 
 
+def _check_mesh(scene, sheet):
+    if not math.isinf(scene.R) and sheet.W >= scene.R:
+        raise PetsheetError(f"mesh {scene.mesh!r}: radius {sheet.W:g} must be < R = {scene.R:g}")
+    return sheet
+
+
 @event("psSheet")
 def build_sheet(scene):
-    """The scene's sheet: the lattice, or the meshio file it names."""
+    """The scene's whole sheet: the lattice, or the meshio file it names (one process)."""
     from .model.sheet import build_lattice, read_mesh
 
     if scene.mesh:
-        sheet = read_mesh(scene.mesh)
-        if not math.isinf(scene.R) and sheet.W >= scene.R:
-            raise PetsheetError(f"mesh {scene.mesh!r}: radius {sheet.W:g} must be < R = {scene.R:g}")
-        return sheet
+        return _check_mesh(scene, read_mesh(scene.mesh))
     return build_lattice(scene.W, scene.a)
+
+
+def distribute_scene(scene, comm):
+    """The scene's distributed sheet, without any rank holding the whole lattice.
+
+    The lattice: every rank generates its own rows and their ghosts
+    (:meth:`~petsheet.discretize.dmesh.DistributedSheet.from_lattice`).  A mesh file is
+    read once, on rank 0, which sends every rank its part
+    (:meth:`~petsheet.discretize.dmesh.DistributedSheet.from_root`).
+    """
+    from .discretize.dmesh import DistributedSheet
+    from .io.reader import agree
+    from .model.sheet import read_mesh
+
+    if not scene.mesh:
+        return DistributedSheet.from_lattice(scene.W, scene.a, comm)
+    mpi = comm.tompi4py()
+    sheet = agree(mpi, lambda: _check_mesh(scene, read_mesh(scene.mesh)) if mpi.rank == 0 else None)
+    return DistributedSheet.from_root(sheet, comm)
 
 
 def describe(scene) -> list:
@@ -152,7 +174,6 @@ def solve_scene(scene, comm=None, output=None, restart=None, backend=None, write
 
     import numpy as np
 
-    from .discretize.dmesh import DistributedSheet
     from .errors import root_call
     from .solve.minimizer import Minimizer, Result, resolve_tao_type
     from .solve.observables import observe
@@ -174,14 +195,14 @@ def solve_scene(scene, comm=None, output=None, restart=None, backend=None, write
         log.warning("%s", warn)
     t0 = time.perf_counter()
     with stage("petsheet: set-up"):
-        sheet = build_sheet(scene)
+        ds = distribute_scene(scene, comm)
         restart = restart or scene.restart
-        q_restart = read_state(restart, sheet.X, scene.R, scene.a) if restart else None
-        ds = DistributedSheet(sheet, comm)
+        q_restart = (read_state(restart, ds.X_owned, scene.R, scene.a, lo=ds.lo, n=ds.n_global, comm=mpi)
+                     if restart else None)
+        counts = mpi.allreduce(np.array([len(ds.bonds), len(ds.hinges)]))
         log.info("sheet: %d vertices, %d triangles, %d bonds, %d hinges on %d ranks (balance %.4f); "
-                 "set-up %.2f s", sheet.n_vertices, len(sheet.triangles), len(sheet.bonds),
-                 len(sheet.hinges), mpi.size, ds.balance(), time.perf_counter() - t0)
-        del sheet  # each rank keeps only its own part from here on
+                 "set-up %.2f s", ds.n_global, ds.n_triangles, counts[0], counts[1], mpi.size, ds.balance(),
+                 time.perf_counter() - t0)
         _release_heap()
         problem = Problem(scene, ds, backend=backend)
         log.info("kernel: %s", "c (compiled)" if problem.kernel == "c" else "numpy (the reference, ~19x slower)")

@@ -26,7 +26,26 @@ import numpy as np
 from petsc4py import PETSc
 
 from ..profiling import event
-from ..model.sheet import Sheet
+from ..errors import PetsheetError
+from ..model.sheet import LatticeRows, Sheet, SheetPart, lattice_part, sheet_part
+
+INT32_MAX = 2**31 - 1
+
+
+def check_petsc_size(n: int):
+    """Refuse a global size that PETSc's index type cannot number (32-bit PetscInt)."""
+    if n > np.iinfo(PETSc.IntType).max:
+        raise PetsheetError(f"the sheet needs {n} global unknowns, more than this PETSc's "
+                            f"{np.dtype(PETSc.IntType).itemsize * 8}-bit indices number "
+                            "(a PETSc configured --with-64-bit-indices)")
+
+
+def local_index_type(n: int):
+    """int32 for the local tables (the compiled kernel's type) while ``n`` allows, else int64.
+
+    The compiled kernel takes int32 and says so when handed more (:mod:`petsheet.energy.kernel`).
+    """
+    return np.int32 if n <= INT32_MAX else np.int64
 
 
 def ownership_ranges(n: int, size: int) -> np.ndarray:
@@ -34,8 +53,22 @@ def ownership_ranges(n: int, size: int) -> np.ndarray:
     return (np.arange(size + 1, dtype=np.int64) * n) // size
 
 
+def _locate(sorted_ids: np.ndarray, ids: np.ndarray):
+    """Positions of ``ids`` in ``sorted_ids`` and whether each is there."""
+    pos = np.searchsorted(sorted_ids, ids)
+    found = pos < len(sorted_ids)
+    found[found] = sorted_ids[pos[found]] == ids[found]
+    return pos, found
+
+
 class DistributedSheet:
     """The sheet split across the ranks of ``comm``, with ghosts and a DMShell.
+
+    Three ways to make one, all giving the same local tables: from a sheet every rank
+    holds (``DistributedSheet(sheet, comm)``, for tests and small sheets), from the
+    lattice's analytic numbering, each rank generating only its own rows and the ghost
+    layer (:meth:`from_lattice`), or from a sheet that rank 0 alone read and scatters
+    (:meth:`from_root`, imported meshes).
 
     Attributes
     ----------
@@ -43,101 +76,137 @@ class DistributedSheet:
         Owned block ``[lo, hi)`` of the global vertex order.
     n_owned, n_local : int
         Owned vertices; owned plus ghost vertices.
-    local_to_global : (n_local,) int array
+    local_to_global : (n_local,) int64 array
         Global index of each local vertex (owned first, then ghosts, sorted).
     bonds, rest : local bond table and rest lengths (owned bonds only).
     triangles : (T, 3) local vertex triples: ``n_tri_owned`` owned triangles, then ghost ones.
     hinges : (H, 2) indices into ``triangles`` of owned hinges.
     tri_neighbors : (n_tri_owned, 3) edge-neighbours of owned triangles, -1 at the boundary.
     X_owned : reference positions of the owned vertices.
-    tri_range, tri_slab : this rank's even share of the global triangle list (for output).
+    tri_range, tri_slab : this rank's contiguous share of the global triangle list (for output).
     dm : PETSc.DMShell
 
     The global sheet is not kept: after set-up a rank holds only its own part.
+    Global indices are int64; the local tables are int32 while the local sizes allow.
     """
 
     @event("psDistribute")
     def __init__(self, sheet: Sheet, comm=None):
+        self._init_comm(comm)
+        N, T = sheet.n_vertices, len(sheet.triangles)
+        lo, hi = self._own(N)
+        t0, t1 = (T * self.mpi.rank) // self.mpi.size, (T * (self.mpi.rank + 1)) // self.mpi.size
+        self._setup(sheet_part(sheet, lo, hi), N, T, (t0, t1), np.array(sheet.triangles[t0:t1]),
+                    sheet.W, sheet.a)
+
+    @classmethod
+    @event("psDistribute")
+    def from_lattice(cls, W: float, a: float = 1.0, comm=None) -> "DistributedSheet":
+        """Each rank generates its own rows of the lattice and their ghost layer (O(N/p) memory).
+
+        The row counts are analytic (:class:`~petsheet.model.sheet.LatticeRows`), so the
+        global indices, and the global order, are those of :func:`~petsheet.model.sheet.build_lattice`.
+        """
+        self = cls.__new__(cls)
+        self._init_comm(comm)
+        rows = LatticeRows(W, a)
+        N = rows.n_vertices
+        lo, hi = self._own(N)
+        part = lattice_part(rows, np.arange(lo, hi, dtype=np.int64), lambda g: (g >= lo) & (g < hi))
+        t0, t1 = rows.triangle_range(lo, hi)  # the owned triangles are contiguous: they are the slab
+        self._setup(part, N, rows.n_triangles, (t0, t1), part.tri_own, float(W), float(a))
+        return self
+
+    @classmethod
+    @event("psDistribute")
+    def from_root(cls, sheet, comm=None) -> "DistributedSheet":
+        """Rank 0 holds the whole ``sheet`` (None elsewhere) and sends each rank its part.
+
+        For imported meshes: the file is read once, and only rank 0 ever holds it all.
+        """
+        self = cls.__new__(cls)
+        self._init_comm(comm)
+        mpi = self.mpi
+        head = (sheet.n_vertices, len(sheet.triangles), sheet.W, sheet.a) if mpi.rank == 0 else None
+        N, T, W, a = mpi.bcast(head, root=0)
+        ranges = ownership_ranges(N, mpi.size)
+        mine = None
+        if mpi.rank == 0:
+            for r in range(mpi.size - 1, -1, -1):
+                t0, t1 = (T * r) // mpi.size, (T * (r + 1)) // mpi.size
+                msg = (sheet_part(sheet, int(ranges[r]), int(ranges[r + 1])), (t0, t1),
+                       np.array(sheet.triangles[t0:t1]))
+                if r:
+                    mpi.send(msg, dest=r, tag=16)
+                else:
+                    mine = msg
+        else:
+            mine = mpi.recv(source=0, tag=16)
+        self._own(N)
+        self._setup(mine[0], N, T, mine[1], mine[2], W, a)
+        return self
+
+    def _init_comm(self, comm):
         self.comm = comm if comm is not None else PETSc.COMM_WORLD
         self.mpi = self.comm.tompi4py()
-        size, rank = self.mpi.size, self.mpi.rank
-        N = sheet.n_vertices
-        self.n_global = N
-        self.ranges = ownership_ranges(N, size)
-        lo, hi = int(self.ranges[rank]), int(self.ranges[rank + 1])
-        self.lo, self.hi, self.n_owned = lo, hi, hi - lo
 
-        own_b = (sheet.bonds[:, 0] >= lo) & (sheet.bonds[:, 0] < hi)
-        gbonds = sheet.bonds[own_b]
-        # Triangles belong to the owner of their lowest vertex; the local triangles are
-        # the owned ones followed by their edge-neighbours owned elsewhere (ghosts).
-        # Masks over the global index ranges, not sorts: O(N) bytes of temporaries.
-        tmin = sheet.triangles.min(axis=1)
-        own_t = (tmin >= lo) & (tmin < hi)
-        del tmin
-        tri_own = np.flatnonzero(own_t)
-        H = sheet.hinges
-        touch = own_t[H[:, 0]] | own_t[H[:, 1]]
-        Ht_global = H[touch]
-        mark = np.zeros(len(sheet.triangles), dtype=bool)
-        mark[Ht_global.ravel()] = True
-        tri_ghost = np.flatnonzero(mark & ~own_t)
-        del mark
-        self.n_tri_owned = len(tri_own)
-        it = np.int32 if max(N, len(sheet.triangles)) < 2**31 else np.int64
-        tri_map = np.full(len(sheet.triangles), -1, dtype=it)
-        tri_map[tri_own] = np.arange(len(tri_own))
-        tri_map[tri_ghost] = len(tri_own) + np.arange(len(tri_ghost))
+    def _own(self, N: int):
+        """Row bands: rank r owns the block ``[rN/p, (r+1)N/p)`` of the global order."""
+        self.n_global = N
+        self.ranges = ownership_ranges(N, self.mpi.size)
+        lo, hi = int(self.ranges[self.mpi.rank]), int(self.ranges[self.mpi.rank + 1])
+        self.lo, self.hi, self.n_owned = lo, hi, hi - lo
+        return lo, hi
+
+    def _setup(self, part: SheetPart, N: int, T: int, tri_range, tri_slab, W: float, a: float):
+        """Local tables from this rank's part (global indices), then the PETSc layout."""
+        if N >= 2**31 // 3:  # 32-bit PetscInt numbers the 3N coordinates
+            check_petsc_size(3 * N)
+        self.n_tri_owned = len(part.tid_own)
+        tids = (part.tid_own, part.tid_ghost)
 
         def tri_local(t):
-            return tri_map[t]
+            pos, own = _locate(tids[0], t)
+            return np.where(own, pos, self.n_tri_owned + np.searchsorted(tids[1], t))
 
-        gtri = sheet.triangles[np.concatenate([tri_own, tri_ghost])]
-        vmark = np.zeros(N, dtype=bool)
-        vmark[gbonds.ravel()] = True
-        vmark[gtri.ravel()] = True
-        vmark[lo:hi] = False
-        ghosts = np.flatnonzero(vmark)
-        del vmark
-        self.ghosts = ghosts
-        self.local_to_global = np.concatenate([np.arange(lo, hi), ghosts]).astype(np.int64)
+        gtri = np.concatenate([part.tri_own, part.tri_ghost])
+        refs = np.unique(np.concatenate([part.bonds.ravel(), gtri.ravel()]))
+        _, own = _locate(part.owned, refs)
+        self.ghosts = refs[~own]
+        del refs, own
+        self.local_to_global = np.concatenate([part.owned, self.ghosts]).astype(np.int64)
         self.n_local = len(self.local_to_global)
-        vmap = np.full(N, -1, dtype=it)
-        vmap[self.local_to_global] = np.arange(self.n_local)
 
-        def to_local(gidx):
-            return vmap[gidx]
+        def to_local(g):
+            pos, own = _locate(part.owned, g)
+            return np.where(own, pos, self.n_owned + np.searchsorted(self.ghosts, g))
 
-        idx = np.int32 if self.n_local < 2**31 else np.int64
-        self.bonds = to_local(gbonds).astype(idx)
-        self.rest = np.ascontiguousarray(sheet.rest[own_b])
+        idx = local_index_type(max(self.n_local, len(gtri)))
+        self.bonds = to_local(part.bonds).astype(idx)
+        self.rest = np.ascontiguousarray(part.rest)
         self.triangles = to_local(gtri).astype(idx)
+        del gtri
+        Ht = tri_local(part.pairs)
         # Hinges: each is evaluated by the owner of its lower triangle (hinge-wise reference).
-        self.hinges = tri_local(H[own_t[H[:, 0]]]).astype(idx)
-        # Edge-neighbours of each owned triangle (-1: boundary), for the triangle-wise kernel.
-        Ht = tri_local(Ht_global)
-        del Ht_global
-        # Each owned triangle's neighbours fill its slots 0, 1, 2 in hinge order.
-        a = np.concatenate([Ht[:, 0], Ht[:, 1]])
-        b = np.concatenate([Ht[:, 1], Ht[:, 0]])
+        self.hinges = Ht[Ht[:, 0] < self.n_tri_owned].astype(idx)
+        # Each owned triangle's edge-neighbours fill its slots 0, 1, 2 in hinge order.
+        a_ = np.concatenate([Ht[:, 0], Ht[:, 1]])
+        b_ = np.concatenate([Ht[:, 1], Ht[:, 0]])
         del Ht
-        sel = a < self.n_tri_owned
-        a, b = a[sel], b[sel]
-        order = np.argsort(a, kind="stable")
-        a, b = a[order], b[order]
+        sel = a_ < self.n_tri_owned
+        a_, b_ = a_[sel], b_[sel]
+        order = np.argsort(a_, kind="stable")
+        a_, b_ = a_[order], b_[order]
         del order, sel
-        first = np.searchsorted(a, a)
+        first = np.searchsorted(a_, a_)
         nbr = np.full((self.n_tri_owned, 3), -1, dtype=idx)
-        nbr[a, np.arange(len(a)) - first] = b
-        del a, b, first
+        nbr[a_, np.arange(len(a_)) - first] = b_
         self.tri_neighbors = nbr
-        # Keep only this rank's slices of the global sheet: what output and restarts need.
-        self.X_owned = np.ascontiguousarray(sheet.X[lo:hi])
-        T = len(sheet.triangles)
+        self.X_owned = np.ascontiguousarray(part.X_owned)
         self.n_triangles = T
-        self.tri_range = ((T * rank) // size, (T * (rank + 1)) // size)
-        self.tri_slab = np.array(sheet.triangles[self.tri_range[0]:self.tri_range[1]])
-        self.W, self.a = sheet.W, sheet.a
+        self.tri_range = (int(tri_range[0]), int(tri_range[1]))
+        self.tri_slab = np.ascontiguousarray(tri_slab, dtype=np.int64)
+        self.W, self.a = W, a
         self._build_petsc()
 
     def _build_petsc(self):

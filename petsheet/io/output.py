@@ -335,47 +335,54 @@ def check_schema(f, path: str, what: str = "") -> None:
                             f"this petsheet reads version {SCHEMA_VERSION}")
 
 
-def read_state(path: str, X: np.ndarray, R: float, a: float):
-    """Solver coordinates ``q`` (N, 3) stored in an earlier result (for restarts).
+def read_state(path: str, X: np.ndarray, R: float, a: float, lo: int = 0, n: int | None = None, comm=None):
+    """Solver coordinates ``q`` stored in an earlier result, rows ``[lo, lo + len(X))`` (for restarts).
 
-    The file must hold the scene's sheet: the same vertex count, the same
-    reference positions (which fixes the lattice spacing too) and the same R.
+    Each rank reads only its own slab (:class:`~petsheet.io.reader.ResultFile`): the
+    file must hold the scene's sheet, the same vertex count ``n``, the same reference
+    positions (checked on each rank's slab; they fix the lattice spacing too) and the same R.
 
     Parameters
     ----------
     path : str
-    X : (N, 2) array
-        The scene's reference positions, in global vertex order.
+    X : (n_rows, 2) array
+        The scene's reference positions of the rows read, in global vertex order.
     R, a : float
         The scene's sphere radius and lattice spacing.
+    lo, n : int
+        The first row read and the scene's vertex count (default: all of ``X``).
+    comm : mpi4py communicator, optional
+        The ranks reading together; a failure on any rank is raised on all.
     """
-    import h5py
+    from .reader import ResultFile, agree
 
     where = f"restart {path!r}"
+    n = len(X) if n is None else n
+    hi = lo + len(X)
+    f = agree(comm, ResultFile, path, comm, "restart ")
+
+    def check():
+        f.require("state/q", "sheet/reference_positions", "parameters")
+        shape = f.shape("state/q")
+        if len(shape) != 2 or shape[0] != n:
+            raise PetsheetError(f"{where}: has {shape[0] if shape else 0} vertices, the scene has {n}")
+        if shape != (n, 3):
+            raise PetsheetError(f"{where}: state/q has shape {shape}, expected ({n}, 3) (u, v, h per vertex)")
+        p = f.params
+        old_R, old_a = (p.get(k, math.nan) for k in ("R", "a"))
+        if old_R != R:
+            raise PetsheetError(f"{where}: was solved at R = {old_R}, the scene has R = {R}")
+        if old_a != a:
+            raise PetsheetError(f"{where}: was solved with lattice spacing a = {old_a}, the scene has a = {a}")
+        q, X_old = f.slab("state/q", lo, hi), f.slab("sheet/reference_positions", lo, hi)
+        scale = max(1.0, float(np.abs(X).max())) if len(X) else 1.0
+        if X_old.shape != X.shape or not np.allclose(X_old, X, rtol=0.0, atol=1e-9 * scale):
+            raise PetsheetError(f"{where}: its reference sheet differs from the scene's (another mesh or lattice)")
+        if not np.all(np.isfinite(q)):
+            raise PetsheetError(f"{where}: state/q holds NaN or Inf")
+        return q
+
     try:
-        with h5py.File(path, "r") as f:
-            check_schema(f, path, "restart ")
-            missing = [d for d in ("state/q", "sheet/reference_positions", "parameters") if d not in f]
-            if missing:
-                raise PetsheetError(f"{where}: incomplete petsheet file (missing /{missing[0]})")
-            q = f["state/q"][...]
-            X_old = f["sheet/reference_positions"][...]
-            p = f["parameters"].attrs
-            old_R, old_a = (float(p[k]) if k in p else math.nan for k in ("R", "a"))
-    except OSError as exc:
-        raise PetsheetError(f"{where}: cannot read HDF5: {exc}") from None
-    n = len(X)
-    if q.ndim != 2 or q.shape[0] != n:
-        raise PetsheetError(f"{where}: has {q.shape[0] if q.ndim else 0} vertices, the scene has {n}")
-    if q.shape != (n, 3):
-        raise PetsheetError(f"{where}: state/q has shape {q.shape}, expected ({n}, 3) (u, v, h per vertex)")
-    if old_R != R:
-        raise PetsheetError(f"{where}: was solved at R = {old_R}, the scene has R = {R}")
-    if old_a != a:
-        raise PetsheetError(f"{where}: was solved with lattice spacing a = {old_a}, the scene has a = {a}")
-    scale = max(1.0, float(np.abs(X).max())) if n else 1.0
-    if X_old.shape != X.shape or not np.allclose(X_old, X, rtol=0.0, atol=1e-9 * scale):
-        raise PetsheetError(f"{where}: its reference sheet differs from the scene's (another mesh or lattice)")
-    if not np.all(np.isfinite(q)):
-        raise PetsheetError(f"{where}: state/q holds NaN or Inf")
-    return q
+        return agree(comm, check)
+    finally:
+        f.close()

@@ -276,29 +276,232 @@ def read_mesh(path: str) -> Sheet:
 
 
 def count_lattice_vertices(W: float, a: float = 1.0) -> int:
-    """The number of vertices :func:`lattice_vertices` gives, counted row by row in O(W/a).
+    """The number of vertices :func:`lattice_vertices` gives, counted row by row in O(W/a)."""
+    return LatticeRows(W, a).n_vertices
 
-    Each row's range of ``i`` comes from the circle, then its ends are settled with
-    the very comparison :func:`lattice_vertices` makes (rounding on the circle).
+
+class LatticeRows:
+    r"""The analytic numbering of the disk lattice, in O(W/a) memory.
+
+    Row :math:`j \in [-J, J]` of the disk holds the interval :math:`i \in [i_{lo}(j), i_{hi}(j)]`
+    (the disk is convex).  Each row's range comes from the circle, then its ends are
+    settled with the very comparison :func:`lattice_vertices` makes (rounding on the
+    circle).  Prefix sums of the row counts give the global index of any vertex,
+    and prefix sums of the per-row triangle counts the global index of any triangle,
+    in the order of :func:`build_lattice` (vertex order; at each vertex its up
+    triangle, then its down triangle).  Indices are int64: W = 3,000a has 3.3e7 vertices.
     """
-    h = a * math.sqrt(3.0) / 2.0
-    J = int(math.floor(W / h + 1e-9))
-    j = np.arange(-J, J + 1, dtype=np.int64)
-    r2 = W * W * (1.0 + 1e-12)
 
-    def inside(i):
-        x, y = a * (i + 0.5 * j), h * j
-        return x * x + y * y <= r2
+    def __init__(self, W: float, a: float = 1.0):
+        if not (W > 0 and a > 0):
+            raise PetsheetError(f"lattice: need W > 0 and a > 0, got W={W}, a={a}")
+        self.W, self.a = float(W), float(a)
+        h = a * math.sqrt(3.0) / 2.0
+        J = int(math.floor(W / h + 1e-9))
+        j = np.arange(-J, J + 1, dtype=np.int64)
+        r2 = W * W * (1.0 + 1e-12)
 
-    xm = np.sqrt(np.maximum(r2 - (h * j) ** 2, 0.0)) / a
-    lo = np.ceil(-xm - 0.5 * j).astype(np.int64)
-    hi = np.floor(xm - 0.5 * j).astype(np.int64)
-    for _ in range(2):  # a rounding step at each end, in either direction
-        lo = np.where(inside(lo - 1), lo - 1, lo)
-        lo = np.where(~inside(lo) & (lo <= hi), lo + 1, lo)
-        hi = np.where(inside(hi + 1), hi + 1, hi)
-        hi = np.where(~inside(hi) & (hi >= lo), hi - 1, hi)
-    return int(np.maximum(hi - lo + 1, 0).sum())
+        def inside(i):
+            x, y = a * (i + 0.5 * j), h * j
+            return x * x + y * y <= r2
+
+        xm = np.sqrt(np.maximum(r2 - (h * j) ** 2, 0.0)) / a
+        lo = np.ceil(-xm - 0.5 * j).astype(np.int64)
+        hi = np.floor(xm - 0.5 * j).astype(np.int64)
+        for _ in range(2):  # a rounding step at each end, in either direction
+            lo = np.where(inside(lo - 1), lo - 1, lo)
+            lo = np.where(~inside(lo) & (lo <= hi), lo + 1, lo)
+            hi = np.where(inside(hi + 1), hi + 1, hi)
+            hi = np.where(~inside(hi) & (hi >= lo), hi - 1, hi)
+        # One empty row beyond each end, so that row j + 1 and j - 1 always exist.
+        self.J = J
+        self.lo = np.concatenate([[1], lo, [1]])
+        self.hi = np.concatenate([[0], np.maximum(hi, lo - 1), [0]])
+        count = self.hi - self.lo + 1
+        self.vstart = np.concatenate([[0], np.cumsum(count)]).astype(np.int64)
+        self.n_vertices = int(self.vstart[-1])
+        # Up triangle at (i, j): i, i+1 in row j and i in row j+1; down: i in row j and
+        # i, i-1 in row j+1.  Both sets are intervals of i per row.
+        nxt = np.arange(1, len(count) + 1).clip(max=len(count) - 1)
+        nxt[-1] = 0  # the empty row
+        self.up_lo = np.maximum(self.lo, self.lo[nxt])
+        self.up_hi = np.minimum(self.hi - 1, self.hi[nxt])
+        self.dn_lo = np.maximum(self.lo, self.lo[nxt] + 1)
+        self.dn_hi = np.minimum(self.hi, self.hi[nxt])
+        n_tri = (np.maximum(self.up_hi - self.up_lo + 1, 0) + np.maximum(self.dn_hi - self.dn_lo + 1, 0))
+        self.tstart = np.concatenate([[0], np.cumsum(n_tri)]).astype(np.int64)
+        self.n_triangles = int(self.tstart[-1])
+
+    def _row(self, j):
+        return np.asarray(j, dtype=np.int64) + self.J + 1
+
+    def vid(self, i, j):
+        """Global index of vertex ``(i, j)``, -1 where it is not in the disk (vectorised)."""
+        i = np.asarray(i, dtype=np.int64)
+        r = np.clip(self._row(j), 0, len(self.lo) - 1)
+        ok = (i >= self.lo[r]) & (i <= self.hi[r])
+        return np.where(ok, self.vstart[r] + i - self.lo[r], -1)
+
+    def ij(self, g):
+        """Axial indices ``(i, j)`` of global vertex indices ``g``."""
+        g = np.asarray(g, dtype=np.int64)
+        r = np.searchsorted(self.vstart, g, side="right") - 1
+        return self.lo[r] + g - self.vstart[r], r - self.J - 1
+
+    def positions(self, i, j):
+        """Reference positions of vertices ``(i, j)``, with the arithmetic of :func:`lattice_vertices`."""
+        h = self.a * math.sqrt(3.0) / 2.0
+        return np.stack([self.a * (i + 0.5 * j), h * j], axis=1)
+
+    def _tri_before(self, i, r):
+        """Triangles anchored at the vertices of row ``r`` left of ``i``."""
+        n_up = np.clip(i - self.up_lo[r], 0, np.maximum(self.up_hi[r] - self.up_lo[r] + 1, 0))
+        n_dn = np.clip(i - self.dn_lo[r], 0, np.maximum(self.dn_hi[r] - self.dn_lo[r] + 1, 0))
+        return self.tstart[r] + n_up + n_dn
+
+    def has_up(self, i, j):
+        """Whether the up triangle ``(i,j),(i+1,j),(i,j+1)`` is in the disk."""
+        i = np.asarray(i, dtype=np.int64)
+        r = np.clip(self._row(j), 0, len(self.lo) - 1)
+        return (i >= self.up_lo[r]) & (i <= self.up_hi[r])
+
+    def has_dn(self, i, j):
+        """Whether the down triangle ``(i,j),(i,j+1),(i-1,j+1)`` is in the disk."""
+        i = np.asarray(i, dtype=np.int64)
+        r = np.clip(self._row(j), 0, len(self.lo) - 1)
+        return (i >= self.dn_lo[r]) & (i <= self.dn_hi[r])
+
+    def tid_up(self, i, j):
+        """Global index of the up triangle anchored at ``(i, j)``, -1 if there is none."""
+        i = np.asarray(i, dtype=np.int64)
+        r = np.clip(self._row(j), 0, len(self.lo) - 1)
+        return np.where(self.has_up(i, j), self._tri_before(i, r), -1)
+
+    def tid_dn(self, i, j):
+        """Global index of the down triangle anchored at ``(i, j)``, -1 if there is none."""
+        i = np.asarray(i, dtype=np.int64)
+        r = np.clip(self._row(j), 0, len(self.lo) - 1)
+        return np.where(self.has_dn(i, j), self._tri_before(i, r) + self.has_up(i, j), -1)
+
+    def triangle_range(self, lo: int, hi: int):
+        """Global indices ``[t0, t1)`` of the triangles anchored at vertices ``[lo, hi)``."""
+        def first(g):
+            if g >= self.n_vertices:
+                return self.n_triangles
+            i, j = self.ij(g)
+            return int(self._tri_before(i, np.clip(self._row(j), 0, len(self.lo) - 1)))
+        return first(lo), first(hi)
+
+
+@dataclass
+class SheetPart:
+    """One rank's share of a sheet, in global indices (int64): what it evaluates.
+
+    Attributes
+    ----------
+    owned : (n,) int array
+        Owned vertices, sorted.
+    X_owned : (n, 2) float array
+    bonds, rest : owned bonds (owner of the lower vertex) and their rest lengths.
+    tid_own, tri_own : owned triangles (owner of the lowest vertex): global indices, sorted, and vertex triples.
+    tid_ghost, tri_ghost : edge-neighbours of owned triangles owned elsewhere.
+    pairs : (P, 2) int array
+        Every hinge (lower, higher triangle) that touches an owned triangle.
+    """
+
+    owned: np.ndarray
+    X_owned: np.ndarray
+    bonds: np.ndarray
+    rest: np.ndarray
+    tid_own: np.ndarray
+    tri_own: np.ndarray
+    tid_ghost: np.ndarray
+    tri_ghost: np.ndarray
+    pairs: np.ndarray
+
+
+def lattice_part(rows: LatticeRows, owned: np.ndarray, is_owned) -> SheetPart:
+    """The share of the lattice anchored at the vertices ``owned``, from the analytic numbering.
+
+    The same elements as :func:`build_lattice` builds, found from the axial indices of
+    the owned vertices alone (O(len(owned)) memory): bonds to the right, up-left and up
+    neighbour, kept when a triangle of the disk holds them; the up and down triangle of
+    each vertex; the edge-neighbours of an up triangle ``(i,j)`` are the down triangles
+    at ``(i+1,j-1)``, ``(i,j)``, ``(i+1,j)``, those of a down triangle the up triangles at
+    ``(i,j)``, ``(i-1,j+1)``, ``(i-1,j)``.
+
+    Parameters
+    ----------
+    rows : LatticeRows
+    owned : (n,) int array
+        Global indices of the owned vertices, sorted.
+    is_owned : callable
+        ``is_owned(g)`` is True where global vertex ``g`` is owned (the partition).
+    """
+    owned = np.asarray(owned, dtype=np.int64)
+    i, j = rows.ij(owned)
+    vid = rows.vid
+    right, up, upleft = vid(i + 1, j), vid(i, j + 1), vid(i - 1, j + 1)
+    has_up, has_dn = rows.has_up(i, j), rows.has_dn(i, j)
+    b = np.stack([right, upleft, up], axis=1)
+    keep = np.stack([has_up | rows.has_dn(i + 1, j - 1), has_dn | rows.has_up(i - 1, j), has_up | has_dn], axis=1)
+    bonds = np.empty((int(keep.sum()), 2), dtype=np.int64)
+    bonds[:, 0] = np.broadcast_to(owned[:, None], keep.shape)[keep]
+    bonds[:, 1] = b[keep]
+    del b, keep
+    t_up, t_dn = rows.tid_up(i, j), rows.tid_dn(i, j)
+    tri = np.stack([np.stack([owned, right, up], axis=1), np.stack([owned, up, upleft], axis=1)], axis=1)
+    tid = np.stack([t_up, t_dn], axis=1)
+    ok = tid >= 0
+    tid_own, tri_own = tid[ok], tri[ok]
+    # Edge-neighbours: (anchor di, dj) of the three down triangles beside an up one, and back.
+    # Each hinge once: from its up triangle when that is owned, else from its (owned) down one.
+    pa, pb, ghost = [], [], []
+    for (di, dj) in ((1, -1), (0, 0), (1, 0)):
+        t = rows.tid_dn(i + di, j + dj)
+        sel = has_up & (t >= 0)
+        pa.append(t_up[sel]), pb.append(t[sel])
+        far = sel & ~is_owned(vid(i + di, j + dj))
+        ghost.append((i[far] + di, j[far] + dj, 0, t[far]))  # 0: a down triangle
+    for (di, dj) in ((0, 0), (-1, 1), (-1, 0)):
+        t = rows.tid_up(i + di, j + dj)
+        sel = has_dn & (t >= 0)
+        far = sel & ~is_owned(vid(i + di, j + dj))
+        pa.append(t_dn[far]), pb.append(t[far])
+        ghost.append((i[far] + di, j[far] + dj, 1, t[far]))  # 1: an up triangle
+    pa, pb = np.concatenate(pa), np.concatenate(pb)
+    pairs = np.stack([np.minimum(pa, pb), np.maximum(pa, pb)], axis=1)
+    del pa, pb
+    # Ghost triangles: the neighbours whose anchor vertex is owned elsewhere, once each.
+    gi, gj, gk, gt = (np.concatenate([np.broadcast_to(np.asarray(a[c]), a[0].shape) for a in ghost])
+                      for c in range(4))
+    gt, first = np.unique(gt, return_index=True)
+    gi, gj, gk = gi[first], gj[first], gk[first]
+    av, r_, u_, ul_ = vid(gi, gj), vid(gi + 1, gj), vid(gi, gj + 1), vid(gi - 1, gj + 1)
+    tri_ghost = np.where((gk == 1)[:, None], np.stack([av, r_, u_], axis=1), np.stack([av, u_, ul_], axis=1))
+    return SheetPart(owned=owned, X_owned=rows.positions(i, j), bonds=bonds,
+                     rest=np.broadcast_to(float(rows.a), (len(bonds),)), tid_own=tid_own, tri_own=tri_own,
+                     tid_ghost=gt, tri_ghost=tri_ghost, pairs=pairs)
+
+
+def sheet_part(sheet: Sheet, lo: int, hi: int) -> SheetPart:
+    """The share of a whole sheet owned by the vertex block ``[lo, hi)`` (masks, O(N) bytes)."""
+    own_b = (sheet.bonds[:, 0] >= lo) & (sheet.bonds[:, 0] < hi)
+    tmin = sheet.triangles.min(axis=1)
+    own_t = (tmin >= lo) & (tmin < hi)
+    del tmin
+    H = sheet.hinges
+    touch = own_t[H[:, 0]] | own_t[H[:, 1]]
+    pairs = np.sort(H[touch], axis=1).astype(np.int64)
+    mark = np.zeros(len(sheet.triangles), dtype=bool)
+    mark[pairs.ravel()] = True
+    tid_ghost = np.flatnonzero(mark & ~own_t)
+    del mark
+    tid_own = np.flatnonzero(own_t)
+    return SheetPart(owned=np.arange(lo, hi, dtype=np.int64), X_owned=np.ascontiguousarray(sheet.X[lo:hi]),
+                     bonds=sheet.bonds[own_b].astype(np.int64), rest=np.ascontiguousarray(sheet.rest[own_b]),
+                     tid_own=tid_own, tri_own=sheet.triangles[tid_own].astype(np.int64),
+                     tid_ghost=tid_ghost, tri_ghost=sheet.triangles[tid_ghost].astype(np.int64), pairs=pairs)
 
 
 def check_orientation(sheet: Sheet) -> np.ndarray:

@@ -223,12 +223,14 @@ class Problem:
         A seeded perturbation of amplitude ``scene.perturbation`` (uniform in
         ``[-1, 1]`` per coordinate, drawn in global vertex order so that it does
         not depend on the rank count) is added; ``restart_q``, the solver
-        coordinates of an earlier run, replaces both (a restart continues exactly).
+        coordinates of an earlier run (all N rows, or the owned rows), replaces both
+        (a restart continues exactly).
         """
         ds, s = self.ds, self.scene
         X = ds.X_owned
         if restart_q is not None:
-            q = np.array(restart_q[ds.lo:ds.hi])  # continue exactly: no new perturbation
+            rows = restart_q[ds.lo:ds.hi] if len(restart_q) == ds.n_global else restart_q
+            q = np.array(rows)  # continue exactly: no new perturbation
         else:
             q = self.chart.project_plane(X)
             if s.perturbation > 0:
