@@ -140,3 +140,46 @@ def test_counts_at_the_papers_size():
         assert (s.n_vertices, len(s.bonds), len(s.triangles), len(s.hinges)) == counts
         assert s.n_vertices - len(s.bonds) + len(s.triangles) == 1
         assert 3 * len(s.triangles) == 2 * len(s.hinges) + (len(s.bonds) - len(s.hinges))
+
+
+# --- Distributed generation: each rank's part from the analytic numbering alone.
+@pytest.mark.parametrize("W", [1.0, 2.5, 7.3, 17.85, 40.0])
+@pytest.mark.parametrize("p", [1, 2, 3, 7])
+def test_lattice_part_is_the_block_of_the_whole_sheet(W, p):
+    # Every rank's generated part equals the same block cut from the whole sheet:
+    # the same vertices, bonds, triangles (with their global indices), ghosts and hinges.
+    from petsheet.model.sheet import LatticeRows, lattice_part, sheet_part
+
+    s, rows = build_lattice(W), LatticeRows(W)
+    assert (rows.n_vertices, rows.n_triangles) == (s.n_vertices, len(s.triangles))
+    cuts = (np.arange(p + 1) * s.n_vertices) // p
+    for lo, hi in zip(cuts[:-1], cuts[1:]):
+        want = sheet_part(s, lo, hi)
+        got = lattice_part(rows, np.arange(lo, hi), lambda g: (g >= lo) & (g < hi))
+        for f in ("owned", "X_owned", "bonds", "rest", "tid_own", "tri_own", "tid_ghost", "tri_ghost"):
+            assert np.array_equal(getattr(got, f), getattr(want, f)), f
+        assert len(got.pairs) == len(want.pairs)
+        assert np.array_equal(np.unique(got.pairs, axis=0), np.unique(want.pairs, axis=0))
+        t0, t1 = rows.triangle_range(lo, hi)
+        assert np.array_equal(got.tid_own, np.arange(t0, t1))  # owned triangles: a contiguous slab
+
+
+def test_global_numbering_is_64_bit():
+    # W = 30,000a has 3.3e9 vertices, past int32: the last rows' ids, triangles and bonds
+    # are still exact (unit bonds, equilateral counter-clockwise triangles, ids round-trip).
+    from petsheet.model.sheet import LatticeRows, lattice_part
+
+    rows = LatticeRows(30_000.0)
+    N = rows.n_vertices
+    assert N > 2**31 and rows.n_triangles > 2**31
+    assert N == pytest.approx(math.pi * 30_000.0**2 / (math.sqrt(3) / 2), rel=1e-4)  # area / cell
+    own = np.arange(N - 5000, N)
+    part = lattice_part(rows, own, lambda g: g >= N - 5000)
+    i, j = rows.ij(own)
+    assert np.array_equal(rows.vid(i, j), own)
+    x = rows.positions(*rows.ij(part.bonds.ravel())).reshape(-1, 2, 2)
+    assert np.allclose(np.hypot(*(x[:, 1] - x[:, 0]).T), 1.0)
+    t = rows.positions(*rows.ij(part.tri_own.ravel())).reshape(-1, 3, 2)
+    e1, e2 = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
+    assert np.allclose(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0], math.sqrt(3) / 2)
+    assert part.tid_own[-1] == rows.n_triangles - 1 and part.bonds.max() == N - 1

@@ -152,6 +152,7 @@ class DistributedSheet:
 
     def _own(self, N: int):
         """Row bands: rank r owns the block ``[rN/p, (r+1)N/p)`` of the global order."""
+        check_petsc_size(3 * N)  # before anything is allocated
         self.n_global = N
         self.ranges = ownership_ranges(N, self.mpi.size)
         lo, hi = int(self.ranges[self.mpi.rank]), int(self.ranges[self.mpi.rank + 1])
@@ -160,8 +161,6 @@ class DistributedSheet:
 
     def _setup(self, part: SheetPart, N: int, T: int, tri_range, tri_slab, W: float, a: float):
         """Local tables from this rank's part (global indices), then the PETSc layout."""
-        if N >= 2**31 // 3:  # 32-bit PetscInt numbers the 3N coordinates
-            check_petsc_size(3 * N)
         self.n_tri_owned = len(part.tid_own)
         tids = (part.tid_own, part.tid_ghost)
 

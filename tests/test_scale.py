@@ -1,0 +1,31 @@
+"""Beyond one machine: the distributed set-up, slab restarts and the parallel analysis.
+
+Each check is its own item on 1, 2 and 3 ranks (the parallel marker of conftest.py)
+and compares against an independent one-rank construction (tests/mpi/check_scale.py).
+"""
+import os
+import sys
+
+import pytest
+
+from conftest import ROOT
+
+RANKS = [pytest.param(n, marks=pytest.mark.parallel(nprocs=n), id=f"np{n}") for n in (1, 2, 3)]
+
+
+def _checks():
+    sys.path.insert(0, os.path.join(ROOT, "tests", "mpi"))
+    import check_scale
+
+    return check_scale
+
+
+@pytest.mark.parametrize("how", ["lattice", "root"])
+@pytest.mark.parametrize("nprocs", RANKS)
+def test_generated_sheet_equals_the_whole_one(nprocs, how):
+    # Energy and gradient of every test scene (numpy and C), with each rank generating its
+    # own rows (or rank 0 scattering a sheet it read), equal to 1e-12 to the whole sheet's.
+    from mpi4py import MPI
+
+    assert MPI.COMM_WORLD.size == nprocs
+    _checks().check_generation(MPI.COMM_WORLD, how)
