@@ -1,0 +1,19 @@
+#!/bin/sh
+# The measurements of docs/scale.md (targets of issue 16), one JSON line each into
+# benchmarks/results/scale_*.jsonl:  sh benchmarks/scale_runs.sh [memory|setup]
+# Run niced, on a machine whose load is noted beside the numbers.
+set -e
+cd "$(dirname "$0")/.."
+PY=${PY:-python}
+MPI="mpirun --oversubscribe"
+case "$1" in
+memory)  # peak above the process base at W = 1,000a, -tao_max_it 0 (set-up, problem, TAO set-up)
+  for p in 1 8; do
+    $MPI -n $p $PY benchmarks/probe.py solve petsheet/data/default.toml --set sheet.W=1000 -- -tao_max_it 0 \
+      | tail -1 >> benchmarks/results/scale_memory.jsonl
+  done ;;
+setup)  # set-up wall and CPU time per rank at W = 1,000a
+  for p in 1 2 4 8; do
+    $MPI -n $p $PY benchmarks/scale_setup.py 1000 | tail -1 >> benchmarks/results/scale_setup.jsonl
+  done ;;
+esac
