@@ -271,32 +271,10 @@ def exit_status(result) -> int:
 
 
 def _analyze(args, comm) -> int:
-    """``petsheet analyze``: rank 0 reads the file, analyses it and writes /analysis."""
+    """``petsheet analyze``: every rank reads and analyses its own slab; rank 0 writes /analysis."""
+    from .post.analysis import run
+
     if not args.target:
         raise PetsheetError("analyze needs a result file: petsheet analyze OUT.h5")
-    root_call(comm, _analyze_on_root, args)
+    run(args.target, comm, args.plots, args.json)
     return 0
-
-
-def _analyze_on_root(args):
-    """Analyse, plot and print first, then store ``/analysis``: nothing shown is lost to a failed write."""
-    from .post.analysis import analyze, load, store_analysis, table, to_json
-    from .log import get_logger
-
-    if args.plots and os.path.exists(args.plots) and not os.path.isdir(args.plots):
-        raise PetsheetError(f"--plots {args.plots!r}: is a file, not a directory")
-    res = load(args.target)
-    out = analyze(res)
-    if args.plots:
-        from .post.plots import analysis_plots
-
-        try:
-            out["plots"] = analysis_plots(res, out, args.plots)
-        except OSError as exc:
-            raise PetsheetError(f"--plots {args.plots!r}: {exc.strerror or exc}") from None
-    text = to_json(out) if args.json else table(out)
-    why = store_analysis(args.target, out)
-    print(text)
-    if why:
-        get_logger(__name__).warning("/analysis was not stored in %s: %s (the analysis above is complete)",
-                                     args.target, why)

@@ -91,39 +91,31 @@ def point_status(path, scene):
     petsheet result, solved for another scene, or finished but incomplete.  Such a
     file is never overwritten: the message says what to do.
     """
-    import h5py
-
-    from .post.analysis import load
-    from .io.output import check_schema
+    from .io.reader import ResultFile
+    from .post.analysis import NEEDS
 
     if not os.path.exists(path):
         return None
     fix = "remove it to solve the point again, or sweep into another directory (-o)"
     try:
-        with h5py.File(path, "r") as f:
-            check_schema(f, path, "sweep point ")
-            status = str(f.attrs.get("status", ""))
-            recorded = f.attrs.get("scene", "")
-    except OSError as exc:
-        raise PetsheetError(f"sweep point {path!r}: cannot read HDF5 ({exc}): {fix}") from None
+        with ResultFile(path, what="sweep point ") as f:
+            attrs = f.attrs
+            status, recorded = str(attrs.get("status", "")), attrs.get("scene", "")
+            if status in DONE:
+                f.require(*NEEDS)  # a finished point must hold everything its summary row reads
     except PetsheetError as exc:
         raise PetsheetError(f"{exc}: {fix}") from None
-    diff = scene_difference(recorded.decode() if isinstance(recorded, bytes) else str(recorded), scene)
+    diff = scene_difference(str(recorded), scene)
     if diff:
         raise PetsheetError(f"sweep point {path!r} was solved for another scene ({diff}): {fix}")
-    if status in DONE:
-        try:
-            load(path)  # a finished point must hold everything its summary row reads
-        except PetsheetError as exc:
-            raise PetsheetError(f"sweep point {exc}: {fix}") from None
     return status
 
 
-def summary_row(path, i, value):
-    """One summary row from a result file (its analysis)."""
+def summary_row(path, i, value, comm=None):
+    """One summary row from a result file (its analysis; collective over ``comm``, each rank its slab)."""
     from .post.analysis import analyze, load
 
-    res = load(path)
+    res = load(path, comm)
     out = analyze(res)
     p, th, en = res.params, out["theory"], out["energies"]
     W = p["W"]
@@ -214,6 +206,7 @@ def run_sweep(scene_path, param, values, outdir, continuation=False, overrides=(
     from petsc4py import PETSc
 
     from .app import solve_scene
+    from .io.reader import agree
     from .model.scene import default_scene_text, load_scene, parse_scene
 
     comm = comm if comm is not None else PETSc.COMM_WORLD
@@ -241,7 +234,7 @@ def run_sweep(scene_path, param, values, outdir, continuation=False, overrides=(
             res, *_ = solve_scene(scene, comm=comm, output=path, restart=restart, force=force)
             if res.status == "interrupted":
                 raise KeyboardInterrupt
-        rows.append(root_call(mpi, summary_row, path, i, v))
+        rows.append(agree(mpi, summary_row, path, i, v, mpi if mpi.size > 1 else None))
         root_call(mpi, write_summary, rows, outdir, key)
         previous = path
     if plots:

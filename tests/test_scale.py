@@ -29,3 +29,14 @@ def test_generated_sheet_equals_the_whole_one(nprocs, how):
 
     assert MPI.COMM_WORLD.size == nprocs
     _checks().check_generation(MPI.COMM_WORLD, how)
+
+
+@pytest.mark.parametrize("check", ["restart", "analysis"])
+@pytest.mark.parametrize("nprocs", RANKS)
+def test_slab_reads_equal_whole_reads(nprocs, check, tmp_path):
+    # A restart reads each rank's slab and equals the file's rows; the analysis on P ranks
+    # (slabs, reductions) equals the one-rank analysis of the same file.
+    from mpi4py import MPI
+
+    comm = MPI.COMM_WORLD
+    getattr(_checks(), f"check_{check}")(comm, comm.bcast(str(tmp_path), root=0))

@@ -25,26 +25,19 @@ def export(path: str, out: str | None = None) -> str:
         written under a temporary name and renamed, so an existing file is either
         kept or replaced whole.
     """
-    import h5py
     import meshio
 
-    from .output import check_schema, target_problem, write_xdmf
+    from .output import target_problem, write_xdmf
+    from .reader import ResultFile
 
     out = out if out is not None else os.path.splitext(path)[0] + ".vtu"
-    try:
-        with h5py.File(path, "r") as f:
-            check_schema(f, path)
-            pts = f["state/positions"][...]
-            tri = f["sheet/triangles"][...]
-            data = {"deflection": f["state/deflection"][...]}
-            for k in ("strain", "bend", "substrate", "wall"):
-                data[k] = f[f"vertex/{k}"][...]
-            if "vertex/reaction" in f:
-                data["reaction"] = f["vertex/reaction"][...]
-    except OSError as exc:
-        raise PetsheetError(f"{path!r}: cannot read HDF5: {exc}") from None
-    except KeyError as exc:
-        raise PetsheetError(f"{path!r}: missing dataset {exc}") from None
+    with ResultFile(path) as f:
+        pts, tri = f.full("state/positions"), f.full("sheet/triangles")
+        data = {"deflection": f.full("state/deflection")}
+        for k in ("strain", "bend", "substrate", "wall"):
+            data[k] = f.full(f"vertex/{k}")
+        if f.has("vertex/reaction"):
+            data["reaction"] = f.full("vertex/reaction")
     err = target_problem(out, protect=(path,), what="export")
     if err:
         raise PetsheetError(err + " (name another target with -o)")

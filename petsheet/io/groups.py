@@ -1,13 +1,15 @@
-"""Adding a group to a finished result file, atomically: ``/analysis``, ``/stability``.
+"""Adding a group to a finished result file: ``/analysis``, ``/stability``.
 
-The file is copied, the group is written into the copy (replacing one of the same
-name) and the copy is renamed over the original: a reader sees the old file or the
-new one, never a half-written group.  A file without write permission is left alone.
+The group is written in place, under a temporary name beside the old one, and only
+when it is complete is the old group unlinked and the new one renamed over it (two
+link operations): a reader sees the old group or the new one, never a half-written
+one, and the file is never copied (it may hold 10^8 vertices).  A file without write
+permission is left alone.  (HDF5 does not reclaim the old group's few kilobytes;
+``h5repack`` does.)
 """
 from __future__ import annotations
 
 import os
-import shutil
 
 import numpy as np
 
@@ -30,24 +32,22 @@ def _store(g, d: dict):
 
 
 def write_group(path: str, name: str, data: dict):
-    """Put ``data`` in the group ``/name`` of ``path`` (copy, modify, rename).
+    """Put ``data`` in the group ``/name`` of ``path`` (write beside, then relink; one process).
 
-    Raises OSError when the copy cannot be written or renamed; no copy is left then.
+    Raises OSError when the file cannot be opened for writing; a group left half
+    written by a crash has the temporary name and is replaced by the next write.
     """
     import h5py
 
-    tmp = f"{path}.{name}.tmp"
-    try:
-        shutil.copyfile(path, tmp)
-        shutil.copymode(path, tmp)
-        with h5py.File(tmp, "a") as f:
-            if name in f:
-                del f[name]
-            _store(f.create_group(name), data)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+    tmp = f"{name}.tmp"
+    with h5py.File(path, "a") as f:
+        if tmp in f:
+            del f[tmp]
+        _store(f.create_group(tmp), data)
+        f.flush()
+        if name in f:
+            del f[name]
+        f.move(tmp, name)
 
 
 def store_group(path: str, name: str, data: dict):

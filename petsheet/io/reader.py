@@ -115,15 +115,20 @@ class ResultFile:
     def n_vertices(self) -> int:
         return self.shape("sheet/reference_positions")[0]
 
+    def _read(self, name, sel):
+        self.require(name)
+        try:
+            return self.f[name][sel]
+        except (OSError, ValueError, TypeError) as exc:  # a damaged or foreign dataset
+            raise PetsheetError(f"{self.what}{self.path!r}: cannot read /{name} ({exc})") from None
+
     def full(self, name: str) -> np.ndarray:
         """A whole dataset (for small files and serial tools)."""
-        self.require(name)
-        return self.f[name][...]
+        return self._read(name, ...)
 
     def slab(self, name: str, lo: int, hi: int) -> np.ndarray:
         """Rows ``[lo, hi)`` of a dataset: one rank's own part."""
-        self.require(name)
-        return self.f[name][lo:hi]
+        return self._read(name, slice(lo, hi))
 
     def rows(self, name: str, idx: np.ndarray) -> np.ndarray:
         """The rows ``idx`` (any order, repeats allowed) of a dataset."""
@@ -134,5 +139,5 @@ class ResultFile:
         u, inv = np.unique(idx, return_inverse=True)
         lo, hi = int(u[0]), int(u[-1]) + 1
         if hi - lo <= 4 * len(u) + 1024:  # nearly contiguous: one slab is cheapest
-            return self.f[name][lo:hi][u - lo][inv]
-        return self.f[name][u][inv]  # h5py's point selection wants increasing indices
+            return self._read(name, slice(lo, hi))[u - lo][inv]
+        return self._read(name, u)[inv]  # h5py's point selection wants increasing indices

@@ -20,6 +20,14 @@ Following the appendix *Simulation analysis*:
   area per vertex :math:`A_\alpha`, projected on the local radial and hoop directions
   and binned, normalised by :math:`Y(W/R)^2`.
 * **Theory.** ITFT and bare-state predictions beside each measured value.
+
+Under mpirun every rank reads its own slab of the file (:mod:`petsheet.io.reader`)
+and works in O(N/p) memory: the annuli's sums, spectra and order statistics are
+reduced over the ranks, each bond's virial contributions are summed into the
+owners of its two ends, and nothing of size N (nor the (N, 3, 3) tensors) is built.
+On one rank it is the same code.  The azimuthal spectrum of an annulus is the FFT
+of :math:`\Delta\zeta` averaged in equal azimuthal bins (four bins per shortest
+resolvable wavelength, so the average attenuates the highest mode by at most 10 %).
 """
 from __future__ import annotations
 
@@ -35,11 +43,62 @@ from ..errors import PetsheetError
 from ..io.groups import store_group, write_group
 
 ANNULUS = 0.04  # annulus width in units of W (the paper's)
+# What the analysis reads from a result file.
+NEEDS = ("sheet/reference_positions", "state/positions", "state/deflection", "sheet/triangles", "vertex/bend",
+         "energy", "parameters")
+
+
+def _comm(comm):
+    if comm is None:
+        from mpi4py import MPI
+
+        return MPI.COMM_SELF
+    return comm
+
+
+def _reduce(mpi, a, op="sum"):
+    """Elementwise sum (min, max) of the array ``a`` over the ranks."""
+    from mpi4py import MPI
+
+    a = np.ascontiguousarray(a, dtype=float)
+    if mpi.size == 1:
+        return a
+    out = np.empty_like(a)
+    mpi.Allreduce(a, out, op={"sum": MPI.SUM, "min": MPI.MIN, "max": MPI.MAX}[op])
+    return out
+
+
+def _owner(ranges, g):
+    return np.searchsorted(ranges, g, side="right") - 1
+
+
+def _exchange(comm, dest, *arrays):
+    """Send row ``i`` of every array to rank ``dest[i]``; the rows received, in rank order."""
+    if comm.size == 1:
+        return arrays
+    order = np.argsort(dest, kind="stable")
+    splits = np.cumsum(np.bincount(dest, minlength=comm.size))[:-1]
+    return tuple(np.concatenate(comm.alltoall(np.split(a[order], splits))) for a in arrays)
+
+
+def _add_to_owners(comm, ranges, lo, n_own, idx, values):
+    """Sum ``values`` at global vertices ``idx`` into their owners: the owned sums (n_own, ...)."""
+    idx, values = _exchange(comm, _owner(ranges, idx), np.asarray(idx), np.asarray(values))
+    if values.ndim == 1:
+        return np.bincount(idx - lo, weights=values, minlength=n_own)
+    return np.column_stack([np.bincount(idx - lo, weights=values[:, c], minlength=n_own)
+                            for c in range(values.shape[1])])
 
 
 @dataclass
 class Result:
-    """What the analyser reads from a result file."""
+    """What the analyser reads from a result file: this rank's slab of it.
+
+    ``X, x, dz, e_bend, active, reaction`` are the rows ``[lo, lo + n_owned)``; the
+    owned triangles (lowest vertex owned) and bonds (lower vertex owned) are in global
+    indices, and ``far, X_far, x_far`` are the other vertices they touch.  On one
+    rank (``comm`` None) the slab is the whole file.
+    """
 
     path: str
     X: np.ndarray
@@ -52,98 +111,108 @@ class Result:
     attrs: dict
     active: np.ndarray = field(default=None, repr=False)
     reaction: np.ndarray = field(default=None, repr=False)
+    comm: object = field(default=None, repr=False)
+    lo: int = 0
+    n: int = 0
+    ranges: np.ndarray = field(default=None, repr=False)
+    bonds: np.ndarray = field(default=None, repr=False)
+    far: np.ndarray = field(default=None, repr=False)
+    X_far: np.ndarray = field(default=None, repr=False)
+    x_far: np.ndarray = field(default=None, repr=False)
 
 
-def load(path: str) -> Result:
-    """Read a petsheet result; a clear error for anything else."""
-    import h5py
+def load(path: str, comm=None) -> Result:
+    """Read a petsheet result, each rank its own slab; a clear error for anything else (collective).
 
-    from ..io.output import check_schema
+    Triangles go to the owner of their lowest vertex and bonds (their edges) to the
+    owner of their lower vertex; the positions of the few other vertices they touch
+    are read as rows.
+    """
+    from ..discretize.dmesh import ownership_ranges
+    from ..io.reader import ResultFile, agree
+
+    mpi = _comm(comm)
+    f = agree(mpi, ResultFile, path, mpi if mpi.size > 1 else None)
+
+    def read():
+        f.require(*NEEDS)
+        N, T = f.n_vertices, f.shape("sheet/triangles")[0]
+        if N >= 3_000_000_000:  # bond keys lo * N + hi must stay within int64
+            raise PetsheetError(f"{path!r}: {N} vertices: more than the analysis numbers")
+        ranges = ownership_ranges(N, mpi.size)
+        lo, hi = int(ranges[mpi.rank]), int(ranges[mpi.rank + 1])
+        t0, t1 = (T * mpi.rank) // mpi.size, (T * (mpi.rank + 1)) // mpi.size
+        r = Result(path=path, X=f.slab("sheet/reference_positions", lo, hi), x=f.slab("state/positions", lo, hi),
+                   dz=f.slab("state/deflection", lo, hi), triangles=f.slab("sheet/triangles", t0, t1).astype(np.int64),
+                   e_bend=f.slab("vertex/bend", lo, hi), energy=f.energy, params=f.params, attrs=f.attrs,
+                   comm=comm, lo=lo, n=N, ranges=ranges)
+        if f.has("vertex/active"):
+            r.active, r.reaction = f.slab("vertex/active", lo, hi), f.slab("vertex/reaction", lo, hi)
+        return r
 
     try:
-        f = h5py.File(path, "r")
-    except (OSError, ValueError) as exc:
-        raise PetsheetError(f"{path!r}: cannot read HDF5 ({exc})") from None
-    with f:
-        check_schema(f, path)
-        try:
-            r = Result(path=path, X=f["sheet/reference_positions"][...], x=f["state/positions"][...],
-                       dz=f["state/deflection"][...], triangles=f["sheet/triangles"][...],
-                       e_bend=f["vertex/bend"][...], energy=dict(f["energy"].attrs),
-                       params={k: float(v) for k, v in f["parameters"].attrs.items()},
-                       attrs={k: (v.item() if hasattr(v, "item") else v) for k, v in f.attrs.items()})
-            if "vertex/active" in f:
-                r.active = f["vertex/active"][...]
-                r.reaction = f["vertex/reaction"][...]
-        except KeyError as exc:
-            raise PetsheetError(f"{path!r}: incomplete petsheet file (missing {exc})") from None
+        r = agree(mpi, read)
+        (r.triangles,) = _exchange(mpi, _owner(r.ranges, r.triangles.min(axis=1)), r.triangles)
+        e = np.sort(np.concatenate([r.triangles[:, [0, 1]], r.triangles[:, [1, 2]], r.triangles[:, [2, 0]]]), axis=1)
+        (e,) = _exchange(mpi, _owner(r.ranges, e[:, 0]), e)
+        key = np.unique(e[:, 0] * r.n + e[:, 1])
+        r.bonds = np.stack([key // r.n, key % r.n], axis=1)
+        refs = np.unique(np.concatenate([r.triangles.ravel(), r.bonds[:, 1]]))
+        r.far = refs[(refs < r.lo) | (refs >= r.lo + len(r.X))]
+        r.X_far = agree(mpi, f.rows, "sheet/reference_positions", r.far)
+        r.x_far = agree(mpi, f.rows, "state/positions", r.far)
+    finally:
+        f.close()
     return r
 
 
+def _gather_rows(res: Result, idx, own, far):
+    """Rows of an owned array ``own`` (or its far counterpart ``far``) at global vertices ``idx``."""
+    inside = (idx >= res.lo) & (idx < res.lo + len(own))
+    out = np.empty((len(idx),) + own.shape[1:])
+    out[inside] = own[idx[inside] - res.lo]
+    out[~inside] = far[np.searchsorted(res.far, idx[~inside])]
+    return out
+
+
 # ---------------------------------------------------------------------------------------
-def polar_coordinates(x: np.ndarray, R: float):
-    """Arc radius and azimuth of positions ``x`` (sphere centre at the origin).
+def pole_frame(x: np.ndarray, R: float, comm=None):
+    """The map to the sheet's own frame (collective): positions in, positions out.
+
+    On the sphere, the rotation taking the sheet's mean direction to the pole (the
+    Winkler energy leaves rigid rotations free); flat, the identity.  Returns
+    ``(to_pole, centre)``, ``centre`` the in-plane centroid (flat) or zero.
+    """
+    mpi = _comm(comm)
+    tot = _reduce(mpi, np.append(x.sum(axis=0), len(x)))
+    mean = tot[:3] / max(tot[3], 1.0)
+    if math.isinf(R):
+        return (lambda y: y), mean[:2]
+    d = mean / np.linalg.norm(mean)
+    z = np.array([0.0, 0.0, 1.0])
+    v = np.cross(d, z)
+    s, c = np.linalg.norm(v), float(d @ z)
+    Rm = np.eye(3)
+    if s > 1e-15:  # Rodrigues rotation taking d onto z
+        K = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]]) / s
+        Rm = np.eye(3) + s * K + (1 - c) * K @ K
+    return (lambda y: y @ Rm.T), np.zeros(2)
+
+
+def polar_coordinates(x: np.ndarray, R: float, comm=None):
+    """Arc radius, azimuth and pole-frame positions of ``x`` (sphere centre at the origin; collective).
 
     The sheet's mean direction is rotated to the pole first.  Flat: plain polar
     coordinates about the centroid.
     """
+    to_pole, centre = pole_frame(x, R, comm)
+    xr = to_pole(x)
     if math.isinf(R):
-        c = x[:, :2] - x[:, :2].mean(axis=0)
-        return np.hypot(c[:, 0], c[:, 1]), np.arctan2(c[:, 1], c[:, 0]), x
-    d = x.mean(axis=0)
-    d /= np.linalg.norm(d)
-    z = np.array([0.0, 0.0, 1.0])
-    v = np.cross(d, z)
-    s, c = np.linalg.norm(v), float(d @ z)
-    if s > 1e-15:  # Rodrigues rotation taking d onto z
-        K = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]]) / s
-        Rm = np.eye(3) + s * K + (1 - c) * K @ K
-        x = x @ Rm.T
-    rho = np.linalg.norm(x, axis=1)
-    r = R * np.arccos(np.clip(x[:, 2] / rho, -1.0, 1.0))
-    return r, np.arctan2(x[:, 1], x[:, 0]), x
-
-
-def count_wrinkles(theta, dz, m_max=None, snr=6.0, min_amp=1e-3, r=None):
-    """Number of wrinkles around one annulus, from the azimuthal spectrum of ``dz``.
-
-    ``dz`` is detrended first: its mean, or with ``r`` its quadratic trend across the
-    annulus (the cap's own shape, which the lattice would alias into 6-fold modes).
-    Returns ``(m, amplitude, m_zero_crossings)``; ``m = 0`` when no mode stands out
-    (peak below ``snr`` times the median spectral amplitude, or below ``min_amp``).
-    """
-    n = len(theta)
-    m_max = m_max or n // 2
-    if n < 16 or m_max < 6:  # too few points or modes to tell a peak from noise
-        return 0, 0.0, 0
-    d = detrend(r, dz) if r is not None else dz - dz.mean()
-    modes = np.arange(1, m_max + 1)
-    amp = np.abs(np.exp(-1j * np.outer(modes, theta)) @ d) * 2.0 / n
-    # Modes 1-2 are tilt and ovality of the whole sheet, not wrinkles.
-    amp_w = amp.copy()
-    amp_w[:2] = 0.0
-    k = int(np.argmax(amp_w))
-    peak = amp_w[k]
-    noise = float(np.median(amp_w[2:]))
-    # Zero crossings of the signal with the low modes removed.
-    o = np.argsort(theta)
-    low = sum(amp[j] * np.cos(modes[j] * theta - np.angle(np.exp(-1j * modes[j] * theta) @ d))
-              for j in range(min(2, len(modes))))
-    s = np.sign((d - low)[o])
-    s = s[s != 0]
-    zc = int(np.count_nonzero(s != np.roll(s, 1)) // 2)
-    if peak < min_amp or peak < snr * max(noise, 1e-300):
-        return 0, float(peak), zc
-    return int(modes[k]), float(peak), zc
-
-
-def detrend(r, dz):
-    """``dz`` less its quadratic trend in ``r`` (fewer distinct radii: a lower degree)."""
-    deg = min(2, len(np.unique(np.round(r, 9))) - 1)
-    if deg < 1:
-        return dz - dz.mean()
-    t = (r - r.mean()) / np.ptp(r)
-    return dz - np.polyval(np.polyfit(t, dz, deg), t)
+        c = xr[:, :2] - centre
+        return np.hypot(c[:, 0], c[:, 1]), np.arctan2(c[:, 1], c[:, 0]), xr
+    rho = np.linalg.norm(xr, axis=1)
+    r = R * np.arccos(np.clip(xr[:, 2] / rho, -1.0, 1.0))
+    return r, np.arctan2(xr[:, 1], xr[:, 0]), xr
 
 
 def annuli(W, width=ANNULUS):
@@ -152,32 +221,177 @@ def annuli(W, width=ANNULUS):
     return np.linspace(0.0, W, n + 1)
 
 
-def wrinkle_profile(r, theta, dz, W, a=1.0, width=ANNULUS, min_amp=None):
-    """Per annulus: centre radius, m, lambda, amplitude, zero-crossing count."""
+def annulus_index(r, edges):
+    """The annulus of each radius (``lo <= r < hi``), -1 outside them all."""
+    k = np.searchsorted(edges, r, side="right") - 1
+    return np.where((k >= 0) & (k < len(edges) - 1), k, -1)
+
+
+def _sum_by(k, n, weights=None):
+    ok = k >= 0
+    return np.bincount(k[ok], weights=None if weights is None else weights[ok], minlength=n)
+
+
+def detrend(k, r, dz, n, comm=None):
+    """``dz`` less its quadratic trend in ``r`` over each annulus ``k`` (least squares, collective).
+
+    The normal equations are summed over the ranks; their pseudo-inverse gives the
+    least-squares fit whatever its rank (an annulus of one or two radii gets the
+    fit of lower degree, the projection being unique).
+    """
+    mpi = _comm(comm)
+    cnt = _reduce(mpi, _sum_by(k, n).astype(float))
+    rsum = _reduce(mpi, _sum_by(k, n, r))
+    rmin, rmax = _range_by(k, r, n, mpi)
+    mean = rsum / np.maximum(cnt, 1)
+    ptp = np.where(rmax > rmin, rmax - rmin, 1.0)
+    kk = np.maximum(k, 0)
+    t = (r - mean[kk]) / ptp[kk]
+    P = np.stack([t**p for p in range(5)])
+    M = _reduce(mpi, np.stack([_sum_by(k, n, P[p]) for p in range(5)], axis=1))
+    A = M[:, [[0, 1, 2], [1, 2, 3], [2, 3, 4]]]
+    Ainv = [np.linalg.pinv(A[j], rcond=1e-12) for j in range(n)]
+    d = np.where(k >= 0, dz, 0.0)
+    for _ in range(2):  # the second pass refines the first (the residual is ~1e-8 of dz)
+        b = _reduce(mpi, np.stack([_sum_by(k, n, P[p] * d) for p in range(3)], axis=1))
+        coef = np.stack([Ainv[j] @ b[j] for j in range(n)]) if n else np.zeros((0, 3))
+        d = np.where(k >= 0, d - (coef[kk, 0] + coef[kk, 1] * t + coef[kk, 2] * t * t), 0.0)
+    return d, cnt
+
+
+def _range_by(k, v, n, mpi):
+    """Minimum and maximum of ``v`` per group ``k`` over all ranks (+-inf for empty groups)."""
+    lo, hi = np.full(n, np.inf), np.full(n, -np.inf)
+    ok = k >= 0
+    np.minimum.at(lo, k[ok], v[ok])
+    np.maximum.at(hi, k[ok], v[ok])
+    return _reduce(mpi, lo, "min"), _reduce(mpi, hi, "max")
+
+
+def order_statistics(k, v, n, ranks, comm=None, steps=80):
+    """The ``ranks[j, c]``-th smallest (0-based) ``v`` of group ``j``, exactly (collective).
+
+    A bisection on the value counts, over all ranks, the elements at or below the
+    trial value; once the bracket is two neighbouring floats, the answer is the
+    smallest element above its lower end.  O(len(v)) memory, ``steps`` passes.
+    """
+    mpi = _comm(comm)
+    ranks = np.asarray(ranks, dtype=float)
+    vmin, vmax = _range_by(k, v, n, mpi)
+    lo = np.repeat(np.where(np.isfinite(vmin), vmin, 0.0)[:, None], ranks.shape[1], axis=1)
+    hi = np.repeat(np.where(np.isfinite(vmax), vmax, 0.0)[:, None], ranks.shape[1], axis=1)
+    lo = np.nextafter(lo, -np.inf)  # count(<= lo) <= rank < count(<= hi)
+    ok = k >= 0
+    kk, vv = k[ok], v[ok]
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        below = np.stack([np.bincount(kk, weights=(vv <= mid[kk, c]), minlength=n)
+                          for c in range(ranks.shape[1])], axis=1)
+        below = _reduce(mpi, below)
+        up = below > ranks
+        hi, lo = np.where(up, mid, hi), np.where(up, lo, mid)
+    ans = np.full(lo.shape, np.inf)
+    for c in range(ranks.shape[1]):
+        above = vv > lo[kk, c]
+        np.minimum.at(ans[:, c], kk[above], vv[above])
+    return _reduce(mpi, ans, "min")
+
+
+def percentiles(k, v, n, cnt, qs, comm=None):
+    """``np.percentile(v[k == j], q)`` (linear) for every group ``j`` and every ``q`` in ``qs`` (collective)."""
+    h = (np.maximum(cnt, 1) - 1)[:, None] * (np.asarray(qs, dtype=float)[None, :] / 100.0)
+    f = np.floor(h)
+    stats = order_statistics(k, v, n, np.concatenate([f, np.minimum(f + 1, np.maximum(cnt, 1)[:, None] - 1)],
+                                                     axis=1), comm)
+    a, b = stats[:, :len(qs)], stats[:, len(qs):]
+    t = h - f
+    with np.errstate(invalid="ignore"):  # empty groups: inf - inf
+        return np.where(t >= 0.5, b - (b - a) * (1 - t), a + (b - a) * t)  # numpy's lerp
+
+
+def azimuthal_spectrum(k, theta, d, n_bins, comm=None):
+    """Per annulus: ``d`` averaged in ``n_bins[j]`` equal azimuthal bins, then its Fourier amplitudes.
+
+    Empty bins take the periodic linear interpolation of their neighbours.  Returns
+    ``(binned, amplitudes)``, lists over the annuli; ``amplitudes[j][m] = 2 |c_m| / n_bins[j]``
+    (the amplitude ``f`` of ``f cos(m theta)``, attenuated by the bin average).
+    """
+    mpi = _comm(comm)
+    n_bins = np.asarray(n_bins, dtype=np.int64)
+    offset = np.concatenate([[0], np.cumsum(n_bins)])
+    kk = np.maximum(k, 0)
+    b = np.clip(np.floor((theta + math.pi) / (2 * math.pi) * n_bins[kk]).astype(np.int64), 0, n_bins[kk] - 1)
+    slot = np.where(k >= 0, offset[kk] + b, -1)
+    sums = _reduce(mpi, _sum_by(slot, int(offset[-1]), d))
+    cnts = _reduce(mpi, _sum_by(slot, int(offset[-1])).astype(float))
+    binned, amps = [], []
+    for j in range(len(n_bins)):
+        s_, c_ = sums[offset[j]:offset[j + 1]], cnts[offset[j]:offset[j + 1]]
+        full = c_ > 0
+        if not full.any():
+            binned.append(np.zeros(n_bins[j]))
+            amps.append(np.zeros(n_bins[j] // 2 + 1))
+            continue
+        centres = -math.pi + (np.arange(n_bins[j]) + 0.5) * (2 * math.pi / n_bins[j])
+        mean = np.interp(centres, centres[full], s_[full] / c_[full], period=2 * math.pi)
+        binned.append(mean)
+        amps.append(np.abs(np.fft.rfft(mean)) * 2.0 / n_bins[j])
+    return binned, amps
+
+
+def wrinkle_profile(r, theta, dz, W, a=1.0, width=ANNULUS, min_amp=None, snr=6.0, comm=None):
+    """Per annulus: centre radius, m, lambda, amplitude, zero-crossing count, points, half height (collective).
+
+    In each annulus ``dz`` less its quadratic trend across the annulus (the cap's own
+    shape, which the lattice would alias into 6-fold modes) is binned in azimuth and
+    Fourier transformed.  ``m`` is the peak over modes 3 ... m_max (modes 1-2 are tilt
+    and ovality of the whole sheet, not wrinkles; m_max = pi r / a, the lattice's
+    Nyquist limit lambda >= 2a, and at most half the annulus's points); 0 when the peak
+    is below ``snr`` times the median amplitude (noise) or below ``min_amp``.  The zero
+    crossings are those of the binned signal with modes 1-2 removed; the half height
+    is half the 2-98 percentile spread of the detrended points.
+    """
     edges = annuli(W, width)
-    rows = []
+    n = len(edges) - 1
     min_amp = 1e-3 * a if min_amp is None else min_amp
-    for lo, hi in zip(edges[:-1], edges[1:]):
-        sel = (r >= lo) & (r < hi)
-        rc = 0.5 * (lo + hi)
-        m_max = max(3, int(math.pi * rc / a))  # lambda >= 2a: the lattice's Nyquist limit
-        m, amp, zc = count_wrinkles(theta[sel], dz[sel], m_max=min(m_max, sel.sum() // 2), min_amp=min_amp,
-                                    r=r[sel])
-        lam = 2 * math.pi * rc / m if m else math.nan
-        half = 0.0
-        if sel.sum() > 3:
-            d = detrend(r[sel], dz[sel])
-            half = 0.5 * float(np.percentile(d, 98) - np.percentile(d, 2))
-        rows.append((rc, m, lam, amp, zc, int(sel.sum()), half))
+    k = annulus_index(r, edges)
+    d, cnt = detrend(k, r, dz, n, comm)
+    rc = 0.5 * (edges[:-1] + edges[1:])
+    m_max = np.minimum(np.maximum(3, (math.pi * rc / a).astype(np.int64)), (cnt // 2).astype(np.int64))
+    n_bins = 2 ** np.ceil(np.log2(np.maximum(4 * m_max, 16))).astype(np.int64)
+    binned, amps = azimuthal_spectrum(k, theta, d, n_bins, comm)
+    q = percentiles(k, d, n, cnt, [2.0, 98.0], comm)
+    rows = []
+    for j in range(n):
+        m = zc = 0
+        peak = 0.0
+        if cnt[j] >= 16 and m_max[j] >= 6:  # else too few points or modes to tell a peak from noise
+            amp = amps[j][1:m_max[j] + 1]
+            amp_w = amp.copy()
+            amp_w[:2] = 0.0
+            i = int(np.argmax(amp_w))
+            peak, noise = float(amp_w[i]), float(np.median(amp_w[2:]))
+            th = -math.pi + (np.arange(n_bins[j]) + 0.5) * (2 * math.pi / n_bins[j])  # bin centres
+            low = sum(np.real((binned[j] @ np.exp(-1j * mm * th)) * 2.0 / n_bins[j] * np.exp(1j * mm * th))
+                      for mm in (1, 2))
+            sgn = np.sign(binned[j] - low)
+            sgn = sgn[sgn != 0]
+            zc = int(np.count_nonzero(sgn != np.roll(sgn, 1)) // 2)
+            if peak >= min_amp and peak >= snr * max(noise, 1e-300):
+                m = i + 1
+        lam = 2 * math.pi * rc[j] / m if m else math.nan
+        half = 0.5 * float(q[j, 1] - q[j, 0]) if cnt[j] > 3 else 0.0
+        rows.append((rc[j], m, lam, peak, zc, int(cnt[j]), half))
     return np.array(rows, dtype=float).reshape(-1, 7)
 
 
-def radial_profile(r, values, W, nbins=50, weights=None):
-    """Mean of ``values`` in ``nbins`` equal annuli; returns centres and means."""
+def radial_profile(r, values, W, nbins=50, weights=None, comm=None):
+    """Mean of ``values`` in ``nbins`` equal annuli; returns centres and means (collective)."""
+    mpi = _comm(comm)
     edges = np.linspace(0.0, W, nbins + 1)
     idx = np.clip(np.digitize(r, edges) - 1, 0, nbins - 1)
-    cnt = np.bincount(idx, minlength=nbins)
-    tot = np.bincount(idx, weights=values, minlength=nbins)
+    cnt = _reduce(mpi, np.bincount(idx, minlength=nbins).astype(float))
+    tot = _reduce(mpi, np.bincount(idx, weights=values, minlength=nbins))
     with np.errstate(invalid="ignore", divide="ignore"):
         mean = tot / cnt
     return 0.5 * (edges[1:] + edges[:-1]), mean
@@ -238,60 +452,86 @@ def core_radius_from_envelope(profile, W):
 
 
 # ---------------------------------------------------------------------------------------
-def lattice_bonds(triangles):
-    """Unique bonds of a triangulation (sorted pairs)."""
-    e = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
-    return np.unique(np.sort(e, axis=1), axis=0)
+def triangle_areas(P):
+    """Areas of triangles given as (T, 3, 2) reference corner positions."""
+    e1, e2 = P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]
+    return 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
 
 
 def vertex_areas(X, triangles):
     """Reference area per vertex: a third of the adjacent triangles' areas."""
-    e1 = X[triangles[:, 1]] - X[triangles[:, 0]]
-    e2 = X[triangles[:, 2]] - X[triangles[:, 0]]
-    A = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+    A = triangle_areas(X[triangles])
     return np.bincount(triangles.ravel(), weights=np.repeat(A / 3.0, 3), minlength=len(X))
 
 
-def virial_stress(x, X, triangles, k, rest=None, area=None):
-    r"""Per-vertex virial stress tensors (N, 3, 3).
+def bond_tension(x0, x1, X0, X1, k):
+    r"""Bond vectors :math:`d = x_a - x_b` and :math:`t` with :math:`f = t\,d = k(|d| - \ell)\hat d`, :math:`\ell = |X_a - X_b|`."""
+    d = x0 - x1
+    length = np.linalg.norm(d, axis=1)
+    rest = np.linalg.norm(X0 - X1, axis=1)
+    return d, k * (length - rest) / length
+
+
+def virial_stress(x, X, triangles, k, area=None):
+    r"""Per-vertex virial stress tensors (N, 3, 3), for small sheets and tests.
 
     :math:`\sigma_{ij}(\alpha) = \frac{1}{2A_\alpha}\sum_\beta [x_i(\alpha) - x_i(\beta)]
-    f_j(\alpha,\beta)`, with :math:`f = k(|x_\alpha - x_\beta| - \ell)\hat x_{\alpha\beta}`.
-    ``rest`` defaults to the reference bond lengths; ``area`` to the reference area per vertex.
+    f_j(\alpha,\beta)`, with :math:`f = k(|x_\alpha - x_\beta| - \ell)\hat x_{\alpha\beta}` and
+    the reference bond lengths; ``area`` defaults to the reference area per vertex.
+    The analysis itself projects per bond (:func:`stress_profiles`) and never builds these.
     """
-    b = lattice_bonds(triangles)
-    d = x[b[:, 0]] - x[b[:, 1]]
-    length = np.linalg.norm(d, axis=1)
-    if rest is None:
-        rest = np.linalg.norm(X[b[:, 0]] - X[b[:, 1]], axis=1)
-    t = k * (length - rest) / length  # f = t d
-    outer = t[:, None, None] * d[:, :, None] * d[:, None, :]  # (x_a - x_b)_i f_j, same for both ends
+    e = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
+    b = np.unique(np.sort(e, axis=1), axis=0)
+    d, t = bond_tension(x[b[:, 0]], x[b[:, 1]], X[b[:, 0]], X[b[:, 1]], k)
+    o = (t[:, None, None] * d[:, :, None] * d[:, None, :]).reshape(-1, 9)  # the same for both ends
     n = len(x)
-    s = np.zeros((n, 9))
-    o = outer.reshape(-1, 9)
-    for c in range(9):
-        s[:, c] = np.bincount(b[:, 0], o[:, c], n) + np.bincount(b[:, 1], o[:, c], n)
-    if area is None:
-        area = vertex_areas(X, triangles)
+    s = np.stack([np.bincount(b[:, 0], o[:, c], n) + np.bincount(b[:, 1], o[:, c], n) for c in range(9)], axis=1)
+    area = vertex_areas(X, triangles) if area is None else area
     return (s / (2.0 * area[:, None])).reshape(n, 3, 3)
 
 
-def project_stress(sigma, x, R):
-    """Radial and hoop components of stress tensors at positions ``x`` (pole frame)."""
+def radial_hoop(x, R, centre=None):
+    """Unit radial and hoop directions at pole-frame positions ``x`` (flat: about ``centre``)."""
     if math.isinf(R):
-        c = x[:, :2] - x[:, :2].mean(axis=0)
+        c = x[:, :2] - (x[:, :2].mean(axis=0) if centre is None else centre)
         phi = np.arctan2(c[:, 1], c[:, 0])
         er = np.stack([np.cos(phi), np.sin(phi), np.zeros_like(phi)], axis=1)
-        et = np.stack([-np.sin(phi), np.cos(phi), np.zeros_like(phi)], axis=1)
     else:
         p = x / np.linalg.norm(x, axis=1)[:, None]
         phi = np.arctan2(p[:, 1], p[:, 0])
         th = np.arccos(np.clip(p[:, 2], -1, 1))
         er = np.stack([np.cos(phi) * np.cos(th), np.sin(phi) * np.cos(th), -np.sin(th)], axis=1)
-        et = np.stack([-np.sin(phi), np.cos(phi), np.zeros_like(phi)], axis=1)
-    srr = np.einsum("ni,nij,nj->n", er, sigma, er)
-    stt = np.einsum("ni,nij,nj->n", et, sigma, et)
-    return srr, stt
+    et = np.stack([-np.sin(phi), np.cos(phi), np.zeros_like(phi)], axis=1)
+    return er, et
+
+
+def project_stress(sigma, x, R):
+    """Radial and hoop components of stress tensors at positions ``x`` (pole frame)."""
+    er, et = radial_hoop(x, R)
+    return np.einsum("ni,nij,nj->n", er, sigma, er), np.einsum("ni,nij,nj->n", et, sigma, et)
+
+
+def stress_components(res: Result, to_pole, centre, k, R):
+    r"""Radial and hoop virial stress of the owned vertices, and their reference areas (collective).
+
+    Per bond, :math:`t\,(d\cdot e)^2` at each end, :math:`e` that end's radial (hoop)
+    direction, is the projection :math:`e\cdot\sigma\cdot e` of the bond's term; each sum
+    lands on the owner of its vertex.  Memory O(bonds per rank), no tensors.
+    """
+    mpi, lo, n_own = _comm(res.comm), res.lo, len(res.X)
+    tri = res.triangles
+    A = triangle_areas(_gather_rows(res, tri.ravel(), res.X, res.X_far).reshape(-1, 3, 2))
+    area = _add_to_owners(mpi, res.ranges, lo, n_own, tri.ravel(), np.repeat(A / 3.0, 3))
+    b0, b1 = res.bonds[:, 0], res.bonds[:, 1]
+    x0 = to_pole(_gather_rows(res, b0, res.x, res.x_far))
+    x1 = to_pole(_gather_rows(res, b1, res.x, res.x_far))
+    d, t = bond_tension(x0, x1, _gather_rows(res, b0, res.X, res.X_far), _gather_rows(res, b1, res.X, res.X_far), k)
+    parts = []
+    for xe in (x0, x1):
+        er, et = radial_hoop(xe, R, centre)
+        parts.append(np.stack([t * np.einsum("ij,ij->i", d, er) ** 2, t * np.einsum("ij,ij->i", d, et) ** 2], axis=1))
+    s = _add_to_owners(mpi, res.ranges, lo, n_own, np.concatenate([b0, b1]), np.concatenate(parts))
+    return s[:, 0] / (2.0 * area), s[:, 1] / (2.0 * area), area
 
 
 # ---------------------------------------------------------------------------------------
@@ -305,9 +545,11 @@ def analyze(res: Result) -> dict:
     """All observables of one result, with the theory beside them."""
     p = res.params
     R, W, a, k = p["R"], p["W"], p["a"], p["k"]
-    r, theta, xr = polar_coordinates(res.x, R)
+    comm = res.comm
+    to_pole, centre = pole_frame(res.x, R, comm)
+    r, theta, xr = polar_coordinates(res.x, R, comm)
     dz = res.dz
-    prof = wrinkle_profile(r, theta, dz, W, a)
+    prof = wrinkle_profile(r, theta, dz, W, a, comm=comm)
     m = prof[:, 1]
     wrinkled = m > 0
     # Wrinkled only if the outer annuli carry them (a stray mode deep inside is not a pattern).
@@ -323,8 +565,8 @@ def analyze(res: Result) -> dict:
     else:
         out["m_edge"], out["wavelength_edge"] = 0, math.nan
     # Core radius.
-    area = vertex_areas(res.X, res.triangles)
-    rc_b, dens = radial_profile(r, res.e_bend / area, W, nbins=int(min(50, max(10, W / a))))
+    srr, stt, area = stress_components(res, to_pole, centre, k, R)
+    rc_b, dens = radial_profile(r, res.e_bend / area, W, nbins=int(min(50, max(10, W / a))), comm=comm)
     out["bending_profile"] = {"r": rc_b.tolist(), "density": dens.tolist()}
     L_b, L_err = core_radius_from_bending(rc_b, dens, W) if has_wrinkles else (math.nan, math.nan)
     L_env = core_radius_from_envelope(prof, W) if has_wrinkles else math.nan
@@ -336,12 +578,10 @@ def analyze(res: Result) -> dict:
         out["core_radius"], out["core_radius_error"], out["core_radius_method"] = L_env, math.nan, "envelope"
     out["core_radius_bending"], out["core_radius_envelope"] = L_b, L_env
     # Stresses.
-    sigma = virial_stress(xr, res.X, res.triangles, k, area=area)
-    srr, stt = project_stress(sigma, xr, R)
     scale = p["Y"] * (W / R) ** 2 if math.isfinite(R) else 1.0
     nb = int(round(1 / ANNULUS))
-    rc_s, srr_p = radial_profile(r, srr / scale, W, nbins=nb)
-    _, stt_p = radial_profile(r, stt / scale, W, nbins=nb)
+    rc_s, srr_p = radial_profile(r, srr / scale, W, nbins=nb, comm=comm)
+    _, stt_p = radial_profile(r, stt / scale, W, nbins=nb, comm=comm)
     out["stress_profile"] = {"r": rc_s.tolist(), "sigma_rr": srr_p.tolist(), "sigma_tt": stt_p.tolist(),
                              "normalisation": "Y (W/R)^2"}
     out["wrinkle_profile"] = {"r": prof[:, 0].tolist(), "m": prof[:, 1].astype(int).tolist(),
@@ -360,7 +600,7 @@ def analyze(res: Result) -> dict:
     out["parameters"] = {k2: p[k2] for k2 in ("epsilon", "chi", "W_over_R", "Y", "B", "K_sub", "U_bare")}
     out["wrinkle_profile"]["half_height"] = prof[:, 6].tolist()
     if res.active is not None:
-        z = stamp_zones(r, res.active, prof, W)
+        z = stamp_zones(r, res.active, prof, W, comm=comm)
         th_s = theory_stamp(p)
         # Axisymmetric pressure (sigma_rr + sigma_tt)/R of the membrane, per annulus.
         press = (np.array(srr_p) + np.array(stt_p)) * scale / R if math.isfinite(R) else np.zeros(len(srr_p))
@@ -380,8 +620,8 @@ def analyze(res: Result) -> dict:
     return out
 
 
-def stamp_zones(r, active, profile, W, frac=0.01):
-    """Zones of a stamped sheet per annulus, and the radii L1 and L2.
+def stamp_zones(r, active, profile, W, frac=0.01, comm=None):
+    """Zones of a stamped sheet per annulus, and the radii L1 and L2 (collective).
 
     An annulus is *gap-limited* when it touches both shells (at least ``frac`` of its
     vertices on each), *curvature-limited* when it is wrinkled but touches only the
@@ -390,11 +630,14 @@ def stamp_zones(r, active, profile, W, frac=0.01):
     run of wrinkled annuli (W if none).
     """
     edges = annuli(W)
+    na = len(edges) - 1
+    k = annulus_index(r, edges)
+    counts = _reduce(_comm(comm), np.stack([_sum_by(k, na), _sum_by(k, na, (active == 1).astype(float)),
+                                             _sum_by(k, na, (active == -1).astype(float))]))
     zones, top, bot = [], [], []
-    for j, (lo, hi) in enumerate(zip(edges[:-1], edges[1:])):
-        sel = (r >= lo) & (r < hi)
-        n = max(int(sel.sum()), 1)
-        ft, fb = float((active[sel] == 1).sum()) / n, float((active[sel] == -1).sum()) / n
+    for j in range(na):
+        n = max(int(counts[0, j]), 1)
+        ft, fb = float(counts[1, j]) / n, float(counts[2, j]) / n
         top.append(ft)
         bot.append(fb)
         wrinkled = profile[j, 1] > 0
@@ -430,6 +673,45 @@ def write_analysis(path: str, out: dict):
 def store_analysis(path: str, out: dict):
     """Store ``/analysis`` in ``path`` unless the file is read-only (None, or why not)."""
     return store_group(path, "analysis", out)
+
+
+def run(path: str, comm=None, plots: str | None = None, as_json: bool = False) -> dict:
+    """``petsheet analyze``: every rank analyses its slab; rank 0 plots, prints and stores ``/analysis``.
+
+    Analysed, plotted and printed first, then stored: nothing shown is lost to a failed
+    write.  The figures need the whole sheet: with ``plots``, rank 0 reads the file whole.
+    """
+    from ..errors import root_call
+    from ..io.reader import agree
+    from ..log import get_logger
+
+    mpi = _comm(comm)
+
+    def check_plots():
+        if plots and os.path.exists(plots) and not os.path.isdir(plots):
+            raise PetsheetError(f"--plots {plots!r}: is a file, not a directory")
+
+    agree(mpi, check_plots)
+    res = load(path, mpi if mpi.size > 1 else None)
+    out = analyze(res)
+
+    def on_root():
+        if plots:
+            from .plots import analysis_plots
+
+            try:
+                out["plots"] = analysis_plots(res if mpi.size == 1 else load(path), out, plots)
+            except OSError as exc:
+                raise PetsheetError(f"--plots {plots!r}: {exc.strerror or exc}") from None
+        text = to_json(out) if as_json else table(out)
+        why = store_analysis(path, out)
+        print(text)
+        if why:
+            get_logger(__name__).warning("/analysis was not stored in %s: %s (the analysis above is complete)",
+                                         path, why)
+
+    root_call(mpi, on_root)
+    return out
 
 
 def _ratio(a: float, b: float) -> float:

@@ -58,3 +58,81 @@ def check_generation(comm, how="lattice"):
                 assert err <= 1e-12, (name, backend, err)
                 print(f"ok generation ({how}) {name}/{backend} on {comm.size} ranks: "
                       f"dE/E = {abs(E - E1) / abs(E1):.1e}, |dg|/|g| = {err:.1e}", flush=True)
+
+
+def _solved_file(comm, tmpdir, text, name):
+    """A short solve of ``text`` written by all ranks of ``comm`` (10 iterations)."""
+    from petsc4py import PETSc
+
+    from petsheet.app import solve_scene
+    from petsheet.model.scene import parse_scene
+
+    path = f"{tmpdir}/{name}"
+    s = parse_scene(text + "[solver]\nmax_it = 10\n", [])
+    solve_scene(s, comm=PETSc.COMM_WORLD, output=path)
+    comm.Barrier()
+    return s, path
+
+
+def check_restart(comm, tmpdir):
+    """Each rank's restart slab equals the file's rows; a mismatch on one rank fails all ranks."""
+    import h5py
+
+    from petsheet.discretize.dmesh import DistributedSheet
+    from petsheet.errors import PetsheetError
+    from petsheet.io.output import read_state
+    from petsc4py import PETSc
+
+    s, path = _solved_file(comm, tmpdir, SCENES["winkler"], "r.h5")
+    ds = DistributedSheet.from_lattice(s.W, s.a, PETSc.COMM_WORLD)
+    q = read_state(path, ds.X_owned, s.R, s.a, lo=ds.lo, n=ds.n_global, comm=comm)
+    with h5py.File(path, "r") as f:  # the independent whole read
+        assert np.array_equal(q, f["state/q"][...][ds.lo:ds.hi])
+    X = ds.X_owned.copy()
+    if comm.rank == comm.size - 1:
+        X[-1] += 0.5  # only the last rank's slab differs
+    try:
+        read_state(path, X, s.R, s.a, lo=ds.lo, n=ds.n_global, comm=comm)
+    except PetsheetError as exc:
+        assert "reference sheet differs" in str(exc)
+    else:
+        raise AssertionError("a differing slab on one rank was accepted")
+    if comm.rank == 0:
+        print(f"ok restart slabs on {comm.size} ranks", flush=True)
+
+
+def check_analysis(comm, tmpdir):
+    """The analysis on P ranks, each reading its slab, equals the one-rank analysis of the file."""
+    import math
+
+    from mpi4py import MPI
+
+    from petsheet.post.analysis import analyze, load
+
+    for name in ("winkler", "flat", "stamp"):
+        text = SCENES[name].replace("W = 9", "W = 14")
+        _, path = _solved_file(comm, tmpdir, text, f"a_{name}.h5")
+        par = analyze(load(path, comm))
+        if comm.rank == 0:
+            ser = analyze(load(path))
+
+            def same(a, b, where):
+                if isinstance(a, dict):
+                    assert set(a) == set(b), where
+                    for k in a:
+                        same(a[k], b[k], f"{where}/{k}")
+                elif isinstance(a, (list, tuple)):
+                    assert len(a) == len(b), where
+                    for i, (x, y) in enumerate(zip(a, b)):
+                        same(x, y, f"{where}[{i}]")
+                elif isinstance(a, float):
+                    # Round-off of sums taken in another order: 1e-10 relative, or 1e-11 absolute
+                    # (lengths in units of a: noise-level amplitudes of ~1e-8 a after detrending).
+                    assert a == b or (math.isnan(a) and math.isnan(b)) or abs(a - b) <= 1e-10 * abs(b) \
+                        or abs(a - b) <= 1e-11, (where, a, b)
+                else:
+                    assert a == b, (where, a, b)
+
+            same(par, ser, name)
+            print(f"ok analysis {name} on {comm.size} ranks", flush=True)
+        comm.Barrier()
