@@ -22,6 +22,8 @@ their owners.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from petsc4py import PETSc
 
@@ -59,6 +61,44 @@ def _locate(sorted_ids: np.ndarray, ids: np.ndarray):
     found = pos < len(sorted_ids)
     found[found] = sorted_ids[pos[found]] == ids[found]
     return pos, found
+
+
+def hilbert_key(x: np.ndarray, y: np.ndarray, order: int) -> np.ndarray:
+    """Index along the Hilbert curve of the integer points ``(x, y)`` in ``[0, 2**order)^2`` (vectorised)."""
+    x, y = np.array(x, dtype=np.int64), np.array(y, dtype=np.int64)
+    n = np.int64(1) << order
+    d = np.zeros(len(x), dtype=np.int64)
+    s = n >> 1
+    while s > 0:
+        rx, ry = (x & s) > 0, (y & s) > 0
+        d += s * s * ((3 * rx.astype(np.int64)) ^ ry.astype(np.int64))
+        flip = ~ry & rx  # rotate the quadrant so that the curve stays continuous
+        x, y = np.where(flip, n - 1 - x, x), np.where(flip, n - 1 - y, y)
+        x, y = np.where(~ry, y, x), np.where(~ry, x, y)
+        s >>= 1
+    return d
+
+
+def lattice_curve_key(rows: LatticeRows, g: np.ndarray) -> np.ndarray:
+    """Hilbert keys of lattice vertices ``g``: the curve through the cells ``(floor(i + j/2), j)``.
+
+    The cells are a x (sqrt3/2) a, nearly square, and hold one vertex each, so a
+    contiguous run of the curve is a compact patch of the sheet.
+    """
+    i, j = rows.ij(g)
+    x = (2 * i + j) // 2 + rows.J + 2  # floor(i + j/2), shifted to >= 0
+    y = j + rows.J
+    order = int(max(math.ceil(rows.W / rows.a) + 2 * rows.J + 4, 2 * rows.J + 1)).bit_length()  # the whole sheet's
+    return hilbert_key(x, y, order)
+
+
+def curve_owner(rows: LatticeRows, size: int) -> np.ndarray:
+    """Owner of every vertex when contiguous blocks of the Hilbert order go to the ranks (O(N); tools)."""
+    N = rows.n_vertices
+    order = np.argsort(lattice_curve_key(rows, np.arange(N, dtype=np.int64)), kind="stable")
+    owner = np.empty(N, dtype=np.int32)
+    owner[order] = (np.arange(N, dtype=np.int64) * size) // N
+    return owner
 
 
 class DistributedSheet:
