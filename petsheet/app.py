@@ -197,8 +197,8 @@ def solve_scene(scene, comm=None, output=None, restart=None, backend=None, write
     with stage("petsheet: set-up"):
         ds = distribute_scene(scene, comm)
         restart = restart or scene.restart
-        q_restart = (read_state(restart, ds.X_owned, scene.R, scene.a, lo=ds.lo, n=ds.n_global, comm=mpi)
-                     if restart else None)
+        q_restart = (ds.from_file_block(read_state(restart, ds.to_file_block(ds.X_owned), scene.R, scene.a,
+                                                   lo=ds.lo, n=ds.n_global, comm=mpi)) if restart else None)
         counts = mpi.allreduce(np.array([len(ds.bonds), len(ds.hinges)]))
         log.info("sheet: %d vertices, %d triangles, %d bonds, %d hinges on %d ranks (balance %.4f); "
                  "set-up %.2f s", ds.n_global, ds.n_triangles, counts[0], counts[1], mpi.size, ds.balance(),

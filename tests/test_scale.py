@@ -11,6 +11,7 @@ import pytest
 from conftest import ROOT
 
 RANKS = [pytest.param(n, marks=pytest.mark.parallel(nprocs=n), id=f"np{n}") for n in (1, 2, 3)]
+CURVE_RANKS = [pytest.param(n, marks=pytest.mark.parallel(nprocs=n), id=f"np{n}") for n in (2, 3, 8)]
 
 
 def _checks():
@@ -31,6 +32,15 @@ def test_generated_sheet_equals_the_whole_one(nprocs, how):
     _checks().check_generation(MPI.COMM_WORLD, how)
 
 
+@pytest.mark.parametrize("nprocs", CURVE_RANKS)
+def test_curve_partition_equals_the_whole_sheet(nprocs):
+    # Blocks of the Hilbert order (compact patches, not row bands), 8 ranks oversubscribed:
+    # energy and gradient equal to 1e-12 to the whole sheet's, files' slabs in today's order.
+    from mpi4py import MPI
+
+    _checks().check_generation(MPI.COMM_WORLD, "curve")
+
+
 @pytest.mark.parametrize("check", ["restart", "analysis"])
 @pytest.mark.parametrize("nprocs", RANKS)
 def test_slab_reads_equal_whole_reads(nprocs, check, tmp_path):
@@ -40,3 +50,13 @@ def test_slab_reads_equal_whole_reads(nprocs, check, tmp_path):
 
     comm = MPI.COMM_WORLD
     getattr(_checks(), f"check_{check}")(comm, comm.bcast(str(tmp_path), root=0))
+
+
+@pytest.mark.parametrize("nprocs", CURVE_RANKS)
+def test_curve_partition_files_and_restarts(nprocs, tmp_path):
+    # A solve on curve blocks writes the file a one-rank solve writes (the global order),
+    # and a restart from it on curve blocks reads its state back exactly.
+    from mpi4py import MPI
+
+    comm = MPI.COMM_WORLD
+    _checks().check_curve_files(comm, comm.bcast(str(tmp_path), root=0))

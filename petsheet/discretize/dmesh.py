@@ -92,6 +92,18 @@ def lattice_curve_key(rows: LatticeRows, g: np.ndarray) -> np.ndarray:
     return hilbert_key(x, y, order)
 
 
+def _MAX():
+    from mpi4py import MPI
+
+    return MPI.MAX
+
+
+def _MIN():
+    from mpi4py import MPI
+
+    return MPI.MIN
+
+
 def curve_owner(rows: LatticeRows, size: int) -> np.ndarray:
     """Owner of every vertex when contiguous blocks of the Hilbert order go to the ranks (O(N); tools)."""
     N = rows.n_vertices
@@ -141,21 +153,72 @@ class DistributedSheet:
 
     @classmethod
     @event("psDistribute")
-    def from_lattice(cls, W: float, a: float = 1.0, comm=None) -> "DistributedSheet":
-        """Each rank generates its own rows of the lattice and their ghost layer (O(N/p) memory).
+    def from_lattice(cls, W: float, a: float = 1.0, comm=None, partition: str | None = None) -> "DistributedSheet":
+        """Each rank generates its own part of the lattice and its ghost layer (O(N/p) memory).
 
         The row counts are analytic (:class:`~petsheet.model.sheet.LatticeRows`), so the
         global indices, and the global order, are those of :func:`~petsheet.model.sheet.build_lattice`.
+
+        Parameters
+        ----------
+        partition : {"rows", "curve"}, optional
+            ``rows``: blocks of the global order (bands of rows; the ghosts are about two
+            rows, ~4W/a, whatever p).  ``curve``: blocks of the lattice's Hilbert order,
+            compact patches whose ghosts are ~ their perimeter, ~sqrt(N/p).  Default: the
+            PETSc option ``-petsheet_partition``, else ``rows``.
         """
         self = cls.__new__(cls)
         self._init_comm(comm)
+        partition = partition or PETSc.Options().getString("petsheet_partition", "rows")
+        if partition not in ("rows", "curve"):
+            raise PetsheetError(f"-petsheet_partition {partition!r}: choose rows or curve")
         rows = LatticeRows(W, a)
         N = rows.n_vertices
-        lo, hi = self._own(N)
-        part = lattice_part(rows, np.arange(lo, hi, dtype=np.int64), lambda g: (g >= lo) & (g < hi))
-        t0, t1 = rows.triangle_range(lo, hi)  # the owned triangles are contiguous: they are the slab
-        self._setup(part, N, rows.n_triangles, (t0, t1), part.tri_own, float(W), float(a))
+        lo, hi = self._own(N)  # the file block; with "rows" also the owned set
+        if partition == "rows":
+            owned, is_owned = np.arange(lo, hi, dtype=np.int64), (lambda g: (g >= lo) & (g < hi))
+        else:
+            owned, is_owned = self._curve_blocks(rows, lo, hi)
+        part = lattice_part(rows, owned, is_owned)
+        t0, t1 = rows.triangle_range(lo, hi)  # the triangles anchored in the file block: its slab
+        tri_slab = part.tri_own if partition == "rows" else rows.triangles_at(np.arange(lo, hi))[1]
+        self._setup(part, N, rows.n_triangles, (t0, t1), tri_slab, float(W), float(a))
         return self
+
+    def _curve_blocks(self, rows: LatticeRows, lo: int, hi: int):
+        """Owned vertices (global indices) and the ownership test of the Hilbert-order blocks.
+
+        Rank r owns the vertices of ranks ``[rN/p, (r+1)N/p)`` in the curve's order: the
+        cut keys are found by bisection over the key range with global counts (keys are
+        unique), then each rank sends the vertices of its file block to their owners.
+        """
+        mpi = self.mpi
+        keys = np.sort(lattice_curve_key(rows, np.arange(lo, hi, dtype=np.int64)))
+        target = self.ranges[1:-1]
+        a_ = np.zeros(len(target), dtype=np.int64)
+        b_ = np.full(len(target), int(mpi.allreduce(int(keys[-1]) if len(keys) else 0, op=_MAX())) + 1,
+                     dtype=np.int64)
+        while True:  # smallest c with #(keys < c) >= target: then exactly target
+            if mpi.allreduce(int(np.any(a_ < b_)), op=_MAX()) == 0:
+                break
+            mid = (a_ + b_) // 2
+            below = mpi.allreduce(np.searchsorted(keys, mid, side="left"))
+            ok = below >= target
+            b_, a_ = np.where(ok, mid, b_), np.where(ok, a_, mid + 1)
+        cuts = a_
+        rank = mpi.rank
+
+        def owner(g):
+            return np.searchsorted(cuts, lattice_curve_key(rows, g), side="right")
+
+        block = np.arange(lo, hi, dtype=np.int64)
+        dest = owner(block)
+        self._file_dest = dest
+        order = np.argsort(dest, kind="stable")
+        parts = np.split(block[order], np.cumsum(np.bincount(dest, minlength=mpi.size))[:-1])
+        owned = np.sort(np.concatenate(mpi.alltoall(parts)))
+        self._owner_of = owner
+        return owned, (lambda g: owner(g) == rank)
 
     @classmethod
     @event("psDistribute")
@@ -213,6 +276,10 @@ class DistributedSheet:
         _, own = _locate(part.owned, refs)
         self.ghosts = refs[~own]
         del refs, own
+        self.file_ids = part.owned
+        self.contiguous = len(part.owned) == self.n_owned and (
+            self.n_owned == 0 or (part.owned[0] == self.lo and part.owned[-1] == self.hi - 1))
+        self.contiguous = bool(self.mpi.allreduce(int(self.contiguous), op=_MIN()))
         self.local_to_global = np.concatenate([part.owned, self.ghosts]).astype(np.int64)
         self.n_local = len(self.local_to_global)
 
@@ -246,7 +313,46 @@ class DistributedSheet:
         self.tri_range = (int(tri_range[0]), int(tri_range[1]))
         self.tri_slab = np.ascontiguousarray(tri_slab, dtype=np.int64)
         self.W, self.a = W, a
+        if not self.contiguous:  # from here on the global (PETSc) indices are the curve's
+            self.ghosts = self._petsc_index(self.ghosts)
+            self.local_to_global = np.concatenate([np.arange(self.lo, self.hi, dtype=np.int64), self.ghosts])
         self._build_petsc()
+
+    def _route(self, dest, ids, rows):
+        """Send ``(ids[i], rows[i])`` to rank ``dest[i]``; what this rank receives, and from whom."""
+        order = np.argsort(dest, kind="stable")
+        cut = np.cumsum(np.bincount(dest, minlength=self.mpi.size))[:-1]
+        got = self.mpi.alltoall(list(zip(np.split(ids[order], cut), np.split(rows[order], cut))))
+        src = np.repeat(np.arange(self.mpi.size), [len(g[0]) for g in got])
+        return np.concatenate([g[0] for g in got]), np.concatenate([g[1] for g in got]), src
+
+    def _petsc_index(self, g):
+        """Global (PETSc) index of the distinct vertices ``g``: their owner's offset plus their place there."""
+        ids, _, src = self._route(self._owner_of(g), g, np.zeros(len(g)))
+        ans_ids, ans, _ = self._route(src, ids, self.lo + np.searchsorted(self.file_ids, ids))
+        order = np.argsort(ans_ids)
+        return ans[order][np.searchsorted(ans_ids[order], g)].astype(np.int64)
+
+    def to_file_block(self, owned_rows: np.ndarray) -> np.ndarray:
+        """Rows of the owned vertices rearranged as this rank's block ``[lo, hi)`` of the global order (for files)."""
+        if self.contiguous:
+            return owned_rows
+        owned_rows = np.asarray(owned_rows)
+        ids, rows, _ = self._route(np.searchsorted(self.ranges, self.file_ids, side="right") - 1, self.file_ids,
+                                   owned_rows)
+        out = np.empty((self.n_owned,) + owned_rows.shape[1:], dtype=owned_rows.dtype)
+        out[ids - self.lo] = rows
+        return out
+
+    def from_file_block(self, block_rows: np.ndarray) -> np.ndarray:
+        """The inverse of :meth:`to_file_block`: rows of the global block ``[lo, hi)`` to the owned vertices."""
+        if self.contiguous:
+            return block_rows
+        block_rows = np.asarray(block_rows)
+        ids, rows, _ = self._route(self._file_dest, np.arange(self.lo, self.hi, dtype=np.int64), block_rows)
+        out = np.empty((self.n_owned,) + block_rows.shape[1:], dtype=block_rows.dtype)
+        out[np.searchsorted(self.file_ids, ids)] = rows
+        return out
 
     def _build_petsc(self):
         bs = 3
@@ -285,13 +391,18 @@ class DistributedSheet:
     def from_global_array(self, full: np.ndarray) -> PETSc.Vec:
         """A global vector holding the owned rows of a full (N, 3) array."""
         v = self.create_global()
-        v.getArray()[:] = np.asarray(full[self.lo:self.hi], dtype=float).ravel()
+        v.getArray()[:] = np.asarray(full[self.file_ids], dtype=float).ravel()
         return v
 
     def gather(self, v: PETSc.Vec, root: int = 0):
         """The whole (N, 3) array on ``root`` (None elsewhere); for tests and small sheets."""
-        parts = self.mpi.gather(v.getArray(readonly=True).reshape(-1, 3).copy(), root=root)
-        return np.concatenate(parts) if parts is not None else None
+        parts = self.mpi.gather((self.file_ids, v.getArray(readonly=True).reshape(-1, 3).copy()), root=root)
+        if parts is None:
+            return None
+        out = np.empty((self.n_global, 3))
+        for ids, rows in parts:
+            out[ids] = rows
+        return out
 
     def balance(self) -> float:
         """Max over mean of owned vertices per rank."""

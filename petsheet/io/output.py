@@ -242,25 +242,29 @@ def write_result(path, scene, problem, q, result, obs, extra_attrs=None, xdmf=Tr
     root.update(extra_attrs or {})
     w.attrs("/", root)
     w.attrs("parameters", {k: float(v) for k, v in scene.groups().items()})
-    w.slab("sheet/reference_positions", ds.X_owned, lo, N)
+
+    def rows(name, owned, attrs=None):  # the owned rows, as this rank's block [lo, hi) of the global order
+        w.slab(name, ds.to_file_block(np.ascontiguousarray(owned)), lo, N, attrs)
+
+    rows("sheet/reference_positions", ds.X_owned)
     T = ds.n_triangles
     w.slab("sheet/triangles", ds.tri_slab.astype(np.int64), ds.tri_range[0], T)
-    w.slab("state/q", qa, lo, N, {"columns": "u, v, h (gnomonic coordinates, radial offset)"})
-    w.slab("state/positions", obs.positions, lo, N, {"frame": "sphere centre at the origin" if not problem.chart.flat
-                                                     else "substrate plane z = 0"})
-    w.slab("state/deflection", qa[:, 2].copy(), lo, N, {"definition": "|x| - R (flat: z)"})
+    rows("state/q", qa, {"columns": "u, v, h (gnomonic coordinates, radial offset)"})
+    rows("state/positions", obs.positions, {"frame": "sphere centre at the origin" if not problem.chart.flat
+                                            else "substrate plane z = 0"})
+    rows("state/deflection", qa[:, 2].copy(), {"definition": "|x| - R (flat: z)"})
     for name in ("strain", "bend", "substrate", "wall"):
-        w.slab(f"vertex/{name}", obs.vertex[name], lo, N, {"unit": "k a^2"})
+        rows(f"vertex/{name}", obs.vertex[name], {"unit": "k a^2"})
     if obs.confined:
         reaction = obs.reaction
-        w.slab("vertex/active", obs.active, lo, N, {"values": "-1 bottom shell, 0 free, +1 top shell"})
-        w.slab("vertex/reaction", reaction, lo, N,
-               {"unit": "k a", "definition": "radial force of the shells on the vertex: > 0 from the bottom shell"})
-        w.slab("vertex/reaction_bottom", np.where(reaction > 0, reaction, 0.0), lo, N, {"unit": "k a"})
-        w.slab("vertex/reaction_top", np.where(reaction < 0, -reaction, 0.0), lo, N, {"unit": "k a"})
-        w.slab("vertex/reaction_vector", reaction[:, None] * obs.normal, lo, N,
-               {"unit": "k a", "definition": "force of the shells on the vertex: reaction times the radial unit vector"})
-    w.slab("vertex/gradient", obs.gradient, lo, N, {"columns": "dE/du, dE/dv, dE/dh"})
+        rows("vertex/active", obs.active, {"values": "-1 bottom shell, 0 free, +1 top shell"})
+        rows("vertex/reaction", reaction,
+             {"unit": "k a", "definition": "radial force of the shells on the vertex: > 0 from the bottom shell"})
+        rows("vertex/reaction_bottom", np.where(reaction > 0, reaction, 0.0), {"unit": "k a"})
+        rows("vertex/reaction_top", np.where(reaction < 0, -reaction, 0.0), {"unit": "k a"})
+        rows("vertex/reaction_vector", reaction[:, None] * obs.normal,
+             {"unit": "k a", "definition": "force of the shells on the vertex: reaction times the radial unit vector"})
+    rows("vertex/gradient", obs.gradient, {"columns": "dE/du, dE/dv, dE/dh"})
     w.attrs("energy", obs.totals)
     w.whole("ranks", obs.ranks, {"columns": ", ".join(RANK_COLUMNS), "units": ", ".join(RANK_UNITS)})
     hist = result.history if result is not None else np.zeros((0, 4))

@@ -383,6 +383,16 @@ class LatticeRows:
         r = np.clip(self._row(j), 0, len(self.lo) - 1)
         return np.where(self.has_dn(i, j), self._tri_before(i, r) + self.has_up(i, j), -1)
 
+    def triangles_at(self, g):
+        """Global indices and vertex triples of the triangles anchored at vertices ``g``, in global order."""
+        g = np.asarray(g, dtype=np.int64)
+        i, j = self.ij(g)
+        right, up, upleft = self.vid(i + 1, j), self.vid(i, j + 1), self.vid(i - 1, j + 1)
+        tri = np.stack([np.stack([g, right, up], axis=1), np.stack([g, up, upleft], axis=1)], axis=1)
+        tid = np.stack([self.tid_up(i, j), self.tid_dn(i, j)], axis=1)
+        ok = tid >= 0
+        return tid[ok], tri[ok]
+
     def triangle_range(self, lo: int, hi: int):
         """Global indices ``[t0, t1)`` of the triangles anchored at vertices ``[lo, hi)``."""
         def first(g):
@@ -450,10 +460,7 @@ def lattice_part(rows: LatticeRows, owned: np.ndarray, is_owned) -> SheetPart:
     bonds[:, 1] = b[keep]
     del b, keep
     t_up, t_dn = rows.tid_up(i, j), rows.tid_dn(i, j)
-    tri = np.stack([np.stack([owned, right, up], axis=1), np.stack([owned, up, upleft], axis=1)], axis=1)
-    tid = np.stack([t_up, t_dn], axis=1)
-    ok = tid >= 0
-    tid_own, tri_own = tid[ok], tri[ok]
+    tid_own, tri_own = rows.triangles_at(owned)
     # Edge-neighbours: (anchor di, dj) of the three down triangles beside an up one, and back.
     # Each hinge once: from its up triangle when that is owned, else from its (owned) down one.
     pa, pb, ghost = [], [], []

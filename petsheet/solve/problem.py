@@ -229,12 +229,12 @@ class Problem:
         ds, s = self.ds, self.scene
         X = ds.X_owned
         if restart_q is not None:
-            rows = restart_q[ds.lo:ds.hi] if len(restart_q) == ds.n_global else restart_q
+            rows = restart_q[ds.file_ids] if len(restart_q) == ds.n_global else restart_q
             q = np.array(rows)  # continue exactly: no new perturbation
         else:
             q = self.chart.project_plane(X)
             if s.perturbation > 0:
-                q += s.perturbation * _global_uniform(s.seed, ds.lo, ds.hi)
+                q += s.perturbation * ds.from_file_block(_global_uniform(s.seed, ds.lo, ds.hi))
         if self.bounded:
             q[:, 2] = np.clip(q[:, 2], -s.delta, s.delta)
         v = ds.create_global()

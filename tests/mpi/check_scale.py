@@ -40,12 +40,15 @@ def check_generation(comm, how="lattice"):
             qfull = Chart(s.R).project_plane(sheet.X) + rng.normal(scale=0.1, size=(sheet.n_vertices, 3))
             if s.confinement == "stamp":
                 qfull[:, 2] = np.clip(qfull[:, 2], -s.delta, s.delta)
-            if how == "lattice":
-                ds = DistributedSheet.from_lattice(s.W, s.a, PETSc.COMM_WORLD)
+            if how in ("lattice", "curve"):
+                ds = DistributedSheet.from_lattice(s.W, s.a, PETSc.COMM_WORLD,
+                                                   partition="rows" if how == "lattice" else "curve")
             else:
                 ds = DistributedSheet.from_root(sheet if comm.rank == 0 else None, PETSc.COMM_WORLD)
-            assert np.array_equal(ds.X_owned, sheet.X[ds.lo:ds.hi])  # the global order is today's
+            assert np.array_equal(ds.X_owned, sheet.X[ds.file_ids])  # the global order is today's
+            assert np.array_equal(ds.to_file_block(ds.X_owned), sheet.X[ds.lo:ds.hi])  # the file's slab
             assert ds.n_owned > 0 and (len(ds.ghosts) > 0 or comm.size == 1)
+            assert comm.allreduce(ds.n_owned) == sheet.n_vertices
             P = Problem(s, ds, backend=backend)
             q = ds.from_global_array(qfull)
             g = q.duplicate()
@@ -136,3 +139,46 @@ def check_analysis(comm, tmpdir):
             same(par, ser, name)
             print(f"ok analysis {name} on {comm.size} ranks", flush=True)
         comm.Barrier()
+
+
+def check_curve_files(comm, tmpdir):
+    """A curve-partitioned solve writes the file a one-rank row-band solve writes; it restarts from it."""
+    import h5py
+    from petsc4py import PETSc
+
+    from petsheet.app import solve_scene
+    from petsheet.discretize.dmesh import DistributedSheet
+    from petsheet.io.output import read_state
+    from petsheet.model.scene import parse_scene
+
+    text = SCENES["winkler"] + "[solver]\nmax_it = 5\n"
+    opts = PETSc.Options()
+    opts.setValue("petsheet_partition", "curve")
+    try:
+        s = parse_scene(text)
+        solve_scene(s, comm=PETSc.COMM_WORLD, output=f"{tmpdir}/curve.h5")
+        comm.Barrier()
+        # The restart's path (app.solve_scene): the file block read, then routed to the owners.
+        ds = DistributedSheet.from_lattice(s.W, s.a, PETSc.COMM_WORLD)
+        q = ds.from_file_block(read_state(f"{tmpdir}/curve.h5", ds.to_file_block(ds.X_owned), s.R, s.a,
+                                          lo=ds.lo, n=ds.n_global, comm=comm))
+        assert not ds.contiguous or comm.size == 1
+        v = ds.create_global()
+        v.getArray()[:] = q.ravel()
+        q_all = ds.gather(v)
+    finally:
+        opts.delValue("petsheet_partition")
+    comm.Barrier()
+    if comm.rank == 0:
+        solve_scene(parse_scene(text), comm=PETSc.COMM_SELF, output=f"{tmpdir}/rows.h5")
+        with h5py.File(f"{tmpdir}/curve.h5") as a, h5py.File(f"{tmpdir}/rows.h5") as b:
+            for name in ("sheet/reference_positions", "sheet/triangles"):
+                assert np.array_equal(a[name][...], b[name][...]), name
+            for name in ("state/q", "state/positions", "vertex/strain", "vertex/bend", "vertex/gradient"):
+                x, y = a[name][...], b[name][...]
+                assert np.abs(x - y).max() <= 1e-10 * max(np.abs(y).max(), 1e-300), name
+            assert a.attrs["iterations"] == b.attrs["iterations"] == 5
+            assert abs(a["energy"].attrs["total"] - b["energy"].attrs["total"]) <= 1e-12 * abs(b["energy"].attrs["total"])
+            assert np.array_equal(q_all, a["state/q"][...])  # the restart reads the state back exactly
+        print(f"ok curve partition files on {comm.size} ranks", flush=True)
+    comm.Barrier()
