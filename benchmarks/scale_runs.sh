@@ -16,4 +16,8 @@ setup)  # set-up wall and CPU time per rank at W = 1,000a
   for p in 1 2 4 8; do
     $MPI -n $p $PY benchmarks/scale_setup.py 1000 | tail -1 >> benchmarks/results/scale_setup.jsonl
   done ;;
+whole)  # the old set-up (the whole lattice on every rank), for comparison
+  for p in 1 8; do
+    $MPI -n $p $PY benchmarks/scale_setup.py 1000 --whole | tail -1 >> benchmarks/results/scale_setup.jsonl
+  done ;;
 esac

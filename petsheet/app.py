@@ -91,10 +91,11 @@ def vertex_count(scene) -> int:
 # Peak resident memory per vertex, measured (docs/performance.md, W = 300a on 2 ranks,
 # 2026-12-12) less the 72 MiB each process holds before any data: blmvm 1612 B at
 # history 10 and 992 B at history 5 (so 124 B per history pair), bqnls 145 B more,
-# bncg 1015 B.  The set-up builds the whole sheet on every rank: 520 B per vertex
-# per rank (measured, W = 300a).
+# bncg 1015 B.  The set-up: each rank generates its own part of the lattice, 577 B per
+# vertex in all (measured at W = 1,000a on 1 rank, docs/scale.md); an imported mesh is
+# held whole by rank 0 (520 B per vertex, measured with the whole lattice, W = 300a).
 PROCESS_BYTES = 72 * 2**20
-SETUP_BYTES = 520
+SETUP_BYTES, WHOLE_SHEET_BYTES = 577, 520
 _LMVM_BASE, _LMVM_PER_HISTORY, _BQNLS_EXTRA, _CG_BYTES = 372, 124, 145, 1015
 
 
@@ -116,7 +117,8 @@ def solver_bytes_per_vertex(ttype: str, history: int, n_vertices: int) -> float:
 def memory_estimate(scene, ttype: str, nprocs: int) -> float:
     """Estimated peak bytes (summed over ``nprocs`` ranks) of solving ``scene`` with ``ttype``."""
     n = vertex_count(scene)
-    per_vertex = max(solver_bytes_per_vertex(ttype, scene.solver.history, n), nprocs * SETUP_BYTES)
+    setup = SETUP_BYTES + (WHOLE_SHEET_BYTES if scene.mesh else 0)
+    per_vertex = max(solver_bytes_per_vertex(ttype, scene.solver.history, n), setup)
     return nprocs * PROCESS_BYTES + n * per_vertex
 
 
