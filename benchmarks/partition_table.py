@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-from petsheet.discretize.dmesh import curve_owner
+from petsheet.discretize.dmesh import curve_positions
 from petsheet.model.sheet import LatticeRows
 
 # Triangles holding vertex (i, j): up triangles anchored at (0,0), (-1,0), (0,-1);
@@ -51,50 +51,60 @@ def anchors(rows, i, j):
     return np.stack(cols, axis=1)
 
 
+def _ghosts_in_chunk(a, owner_of_anchor, mine, p):
+    o = np.where(a >= 0, owner_of_anchor, -1)
+    o = np.where(o == mine[:, None], -1, o)
+    o.sort(axis=1)
+    new = (o >= 0) & np.concatenate([np.ones((len(o), 1), bool), o[:, 1:] != o[:, :-1]], axis=1)
+    return np.bincount(o[new], minlength=p)
+
+
 def ghost_counts(rows, owner, p, chunk=1_000_000):
+    """Ghosts of every rank under ``owner`` (one owner array)."""
+    return table_counts(rows, {p: owner}, chunk)[p][0]
+
+
+def table_counts(rows, owners, chunk=1_000_000):
+    """``{key: (ghosts per rank, owned triangles per rank)}`` for several owner arrays in one pass.
+
+    The stencil of a chunk of vertices is computed once and read under every partition.
+    """
     N = rows.n_vertices
-    ghosts = np.zeros(p, dtype=np.int64)
+    out = {key: (np.zeros(int(o.max()) + 1, dtype=np.int64), np.zeros(int(o.max()) + 1)) for key, o in owners.items()}
     for g0 in range(0, N, chunk):
         g = np.arange(g0, min(N, g0 + chunk), dtype=np.int64)
         i, j = rows.ij(g)
         a = anchors(rows, i, j)
-        o = np.where(a >= 0, owner[np.maximum(a, 0)], -1)
-        mine = owner[g][:, None]
-        o = np.where(o == mine, -1, o)
-        o.sort(axis=1)
-        new = (o >= 0) & np.concatenate([np.ones((len(o), 1), bool), o[:, 1:] != o[:, :-1]], axis=1)
-        ghosts += np.bincount(o[new], minlength=p)
-    return ghosts
-
-
-def triangle_counts(rows, owner, p, chunk=1_000_000):
-    tri = np.zeros(p)
-    for g0 in range(0, rows.n_vertices, chunk):
-        g = np.arange(g0, min(rows.n_vertices, g0 + chunk), dtype=np.int64)
-        i, j = rows.ij(g)
-        tri += np.bincount(owner[g], weights=rows.has_up(i, j).astype(float) + rows.has_dn(i, j), minlength=p)
-    return tri
+        a0 = np.maximum(a, 0)
+        ntri = rows.has_up(i, j).astype(float) + rows.has_dn(i, j)
+        for key, owner in owners.items():
+            gh, tri = out[key]
+            gh += _ghosts_in_chunk(a, owner[a0], owner[g], len(gh))
+            tri += np.bincount(owner[g], weights=ntri, minlength=len(tri))
+    return out
 
 
 def main(Ws, ps=tuple(2**k for k in range(1, 11))):
     for W in Ws:
+        t0 = time.perf_counter()
         rows = LatticeRows(W)
         N = rows.n_vertices
-        for name in ("rows", "curve"):
-            for p in ps:
-                t0 = time.perf_counter()
-                owner = ((np.arange(N, dtype=np.int64) * p) // N).astype(np.int32) if name == "rows" \
-                    else curve_owner(rows, p)
-                owned = np.bincount(owner, minlength=p)
-                gh = ghost_counts(rows, owner, p)
-                tri = triangle_counts(rows, owner, p)
-                print(json.dumps({"W": W, "n_vertices": N, "order": name, "p": p,
-                                  "ghost_over_owned_max": float((gh / owned).max()),
-                                  "ghost_over_owned_mean": float(gh.sum() / owned.sum()),
-                                  "ghost_max": int(gh.max()), "owned_mean": float(owned.mean()),
-                                  "vertex_balance": float(owned.max() / owned.mean()),
-                                  "triangle_balance": float(tri.max() / tri.mean()),
-                                  "seconds": round(time.perf_counter() - t0, 1)}), flush=True)
+        pos = curve_positions(rows)
+        owners = {}
+        for p in ps:
+            owners[("rows", p)] = ((np.arange(N, dtype=np.int64) * p) // N).astype(np.int16)
+            owners[("curve", p)] = ((pos * p) // N).astype(np.int16)
+        del pos
+        counts = table_counts(rows, owners)
+        for (name, p), (gh, tri) in counts.items():
+            owned = np.bincount(owners[(name, p)], minlength=p)
+            print(json.dumps({"W": W, "n_vertices": N, "order": name, "p": p,
+                              "ghost_over_owned_max": float((gh / owned).max()),
+                              "ghost_over_owned_mean": float(gh.sum() / owned.sum()),
+                              "ghost_max": int(gh.max()), "owned_mean": float(owned.mean()),
+                              "vertex_balance": float(owned.max() / owned.mean()),
+                              "triangle_balance": float(tri.max() / tri.mean()),
+                              "seconds_for_W": round(time.perf_counter() - t0, 1)}), flush=True)
 
 
 if __name__ == "__main__":

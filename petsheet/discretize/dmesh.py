@@ -104,13 +104,17 @@ def _MIN():
     return MPI.MIN
 
 
+def curve_positions(rows: LatticeRows) -> np.ndarray:
+    """Every vertex's place along the lattice's Hilbert curve (O(N); tools and tests)."""
+    N = rows.n_vertices
+    pos = np.empty(N, dtype=np.int64)
+    pos[np.argsort(lattice_curve_key(rows, np.arange(N, dtype=np.int64)), kind="stable")] = np.arange(N)
+    return pos
+
+
 def curve_owner(rows: LatticeRows, size: int) -> np.ndarray:
     """Owner of every vertex when contiguous blocks of the Hilbert order go to the ranks (O(N); tools)."""
-    N = rows.n_vertices
-    order = np.argsort(lattice_curve_key(rows, np.arange(N, dtype=np.int64)), kind="stable")
-    owner = np.empty(N, dtype=np.int32)
-    owner[order] = (np.arange(N, dtype=np.int64) * size) // N
-    return owner
+    return ((curve_positions(rows) * size) // rows.n_vertices).astype(np.int32)
 
 
 class DistributedSheet:
