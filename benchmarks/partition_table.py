@@ -54,6 +54,7 @@ def anchors(rows, i, j):
 def _ghosts_in_chunk(a, owner_of_anchor, mine, p):
     o = np.where(a >= 0, owner_of_anchor, -1)
     o = np.where(o == mine[:, None], -1, o)
+    o = o[(o >= 0).any(axis=1)]  # most vertices are needed by their owner alone
     o.sort(axis=1)
     new = (o >= 0) & np.concatenate([np.ones((len(o), 1), bool), o[:, 1:] != o[:, :-1]], axis=1)
     return np.bincount(o[new], minlength=p)

@@ -60,3 +60,31 @@ def test_curve_partition_files_and_restarts(nprocs, tmp_path):
 
     comm = MPI.COMM_WORLD
     _checks().check_curve_files(comm, comm.bcast(str(tmp_path), root=0))
+
+
+def test_analyze_command_under_mpirun(tmp_path):
+    # `petsheet analyze` on 2 ranks (each its slab) prints and stores what one rank does.
+    import json
+    import math
+
+    import h5py
+
+    from conftest import run_cli
+
+    out = tmp_path / "a.h5"
+    r = run_cli("-o", str(out), "--set", "sheet.W=16", "--set", "solver.max_it=40", timeout=300)
+    assert r.returncode == 0, r.stderr[-1000:]
+    par = run_cli("analyze", str(out), "--json", np_=2, timeout=300)
+    assert par.returncode == 0, par.stderr[-2000:]
+    with h5py.File(out) as f:
+        stored = f["analysis/stress_profile/sigma_rr"][...]
+    ser = run_cli("analyze", str(out), "--json", timeout=300)
+    assert ser.returncode == 0, ser.stderr[-2000:]
+    a, b = json.loads(par.stdout), json.loads(ser.stdout)
+    assert a["m_edge"] == b["m_edge"] and a["has_wrinkles"] == b["has_wrinkles"]
+    assert a["wrinkle_profile"]["m"] == b["wrinkle_profile"]["m"]
+    for x, y in zip(a["stress_profile"]["sigma_rr"] + [a["energies"]["total"]],
+                    b["stress_profile"]["sigma_rr"] + [b["energies"]["total"]]):
+        assert (x is None and y is None) or math.isclose(x, y, rel_tol=1e-10, abs_tol=1e-13)
+    assert [x if x is not None else math.nan for x in a["stress_profile"]["sigma_rr"]] == \
+        pytest.approx(stored, rel=1e-10, abs=1e-13, nan_ok=True)
