@@ -31,8 +31,9 @@ def build_sheet(scene):
     return build_lattice(scene.W, scene.a)
 
 
+@event("psSheet")
 def distribute_scene(scene, comm):
-    """The scene's distributed sheet, without any rank holding the whole lattice.
+    """The scene's distributed sheet, without any rank holding the whole lattice (``psSheet`` in -log_view).
 
     The lattice: every rank generates its own rows and their ghosts
     (:meth:`~petsheet.discretize.dmesh.DistributedSheet.from_lattice`).  A mesh file is
