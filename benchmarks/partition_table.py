@@ -1,4 +1,4 @@
-"""Ghost fraction and balance of the partitions themselves, no solve: ``python benchmarks/partition_table.py W [W ...]``.
+"""Ghost fraction and balance of the partitions themselves, no solve: ``python benchmarks/partition_table.py W [W ...] [--p=2,4,...]``.
 
 For each W and p = 2, 4, ..., 1024 and both orders (row bands: contiguous blocks of
 the global row-major order; curve: contiguous blocks of the Hilbert order,
@@ -109,4 +109,6 @@ def main(Ws, ps=tuple(2**k for k in range(1, 11))):
 
 
 if __name__ == "__main__":
-    main([float(w) for w in sys.argv[1:]])
+    args = [a for a in sys.argv[1:] if not a.startswith("--p=")]
+    ps = [a for a in sys.argv[1:] if a.startswith("--p=")]
+    main([float(w) for w in args], *([tuple(int(p) for p in ps[0][4:].split(","))] if ps else []))
