@@ -57,5 +57,46 @@ def partition():
                   f"| {c['triangle_balance']:.4f} |")
 
 
+def bigrun(d):
+    """The phase table of benchmarks/scale_bigrun.sh's directory ``d``: wall time and memory per phase."""
+    def log(name):
+        t0 = float(open(os.path.join(d, f"{name}.log.start")).read().split()[0])
+        lines = [(float(ln.split(" ", 1)[0]), ln.split(" ", 1)[1].strip()) for ln in open(os.path.join(d, f"{name}.log"))
+                 if ln[:1].isdigit()]
+        return t0, lines
+
+    def first(lines, needle):
+        return next(t for t, ln in lines if needle in ln)
+
+    def last(lines):
+        return lines[-1][0]
+
+    def rss(name):
+        return [json.loads(ln) for ln in open(os.path.join(d, f"{name}_rss.jsonl"))]
+
+    t0, run = log("run")
+    phases = [("set-up (start to the sheet's log line: imports, generation, distribution)", t0, first(run, "petsheet: sheet:")),
+              ("problem (kernel, initial state)", first(run, "petsheet: sheet:"), first(run, "petsheet: kernel:")),
+              ("solve (TAO set-up and 100 iterations)", first(run, "petsheet: kernel:"), first(run, "petsheet: TAO ")),
+              ("output (observables, write)", first(run, "petsheet: TAO "), first(run, "petsheet: wrote "))]
+    a0, ana = log("analyze")
+    phases.append(("analyze (2 ranks: read slabs, analyse, store /analysis)", a0, last(ana)))
+    samples = {"run": rss("run"), "analyze": rss("analyze")}
+    print("| phase | wall (s) | peak RSS, largest rank (MiB) | peak RSS, sum of ranks (MiB) |")
+    print("|---|---|---|---|")
+    for label, a, b in phases:
+        pool = samples["analyze" if label.startswith("analyze") else "run"]
+        sel = [s_ for s_ in pool if a - 1 <= s_["t"] <= b + 1 and s_["rss"]]
+        big = max((max(s_["rss"].values()) for s_ in sel), default=0) / MiB
+        tot = max((sum(s_["rss"].values()) for s_ in sel), default=0) / MiB
+        print(f"| {label} | {b - a:.0f} | {big:.0f} | {tot:.0f} |")
+    for t, ln in run:
+        if ln.startswith(("petsheet: sheet:", "petsheet: TAO ", "petsheet: energies:")):
+            print(f"    {ln}")
+
+
 if __name__ == "__main__":
-    {"memory": memory, "setup": setup, "partition": partition}[sys.argv[1]]()
+    if sys.argv[1] == "bigrun":
+        bigrun(sys.argv[2])
+    else:
+        {"memory": memory, "setup": setup, "partition": partition}[sys.argv[1]]()
