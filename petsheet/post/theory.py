@@ -30,14 +30,26 @@ units of :math:`\pi Y W^6/R^4`, with :math:`e = \epsilon/\chi`:
   and the core's excluded area, Appendix Eqs. limit-energy and UReg);
 * :math:`U_\mathrm{strain} = \tfrac23 e\,[-\ln e + 1 - 8\ln 2] + \tfrac1{12}\sqrt{\epsilon\chi}`
   (Appendix Eq. Ustrain-2, both terms);
-* its leading asymptote :math:`\tfrac23 e\,(-\ln e)` is kept as ``U_strain_leading``.
+* its leading asymptote :math:`\tfrac23 e\,(-\ln e)` is kept as ``U_strain_leading``;
+* ``U_strain_numeric``: the same strain energy evaluated numerically, without the
+  closed form's truncations (:math:`L \ll W`, :math:`T_L \approx 2Y\sqrt e\,W/L`,
+  Poisson ratio 0): :math:`\int u\,dA` with the plane-stress density
+  :math:`u = (\sigma_{rr}^2 + \sigma_{\theta\theta}^2 - 2\nu\sigma_{rr}\sigma_{\theta\theta})/(2Y)`
+  of the ITFT stress field (Appendix *Summary*: the core polynomials for :math:`r < L`,
+  :math:`2\sqrt e(W/r - 1)` and :math:`-2\sqrt e` outside), plus the oscillatory radial
+  stress :math:`Y (2/m) r\sqrt{\Delta}\cos m\theta/R`, :math:`\Delta = r^2/(6R^2)`,
+  :math:`m = 2\pi r/\lambda`, over the wrinkled zone only:
+  :math:`\tfrac1{12}\sqrt{\epsilon\chi}\,[1 - (L/W)^4]`.
 
 **Stamping** (main text): :math:`\bar\delta = W^{3/5} R^{-3/10} t^{7/10}`,
 :math:`\delta_c = W\sqrt{t/R}`, the curvature-limited wavelength :math:`\sqrt{Rt}`,
 :math:`L_1 = \sqrt6\,\delta\sqrt{R/t}`, :math:`L_2 \sim W (t/\delta)^{2/3}` and the
 bare pressure's sign change at :math:`W/\sqrt2`; prefactors of order one as stated
 there.  The gap-limited wavelength is :math:`\pi\delta/\sqrt{\Delta(r)}` with
-:math:`\Delta = r^2/(6R^2)`.
+:math:`\Delta = r^2/(6R^2)`.  The curvature-limited wavelength with its prefactor is
+Eq. 14 with :math:`K_\mathrm{eff} = Y/R^2` (no substrate):
+:math:`2\pi(BR^2/Y)^{1/4}`, i.e. :math:`2\pi(12(1-\nu^2))^{-1/4}\sqrt{Rt} = 3.48\sqrt{Rt}`
+at :math:`\nu = 1/3`.
 """
 from __future__ import annotations
 
@@ -126,6 +138,38 @@ def energies(epsilon: float, chi: float, Y: float, W: float, R: float) -> dict:
     }
 
 
+def _gauss(lo: float, hi: float, n: int = 64):
+    """Gauss-Legendre nodes and weights on [lo, hi]."""
+    x, w = np.polynomial.legendre.leggauss(n)
+    return 0.5 * (hi - lo) * x + 0.5 * (hi + lo), 0.5 * (hi - lo) * w
+
+
+def U_strain_numeric(epsilon: float, chi: float, Y: float, W: float, R: float, nu: float = 1.0 / 3.0) -> float:
+    """ITFT strain energy by quadrature of the ITFT stress field (module docstring); nan above the threshold.
+
+    Parameters
+    ----------
+    epsilon, chi : float
+        Bendability and confinement groups.
+    Y, W, R : float
+        Stretching modulus, sheet radius, sphere radius.
+    nu : float
+        Poisson ratio of the plane-stress energy density (the lattice's: 1/3).
+    """
+    e = epsilon / chi
+    if not e < WRINKLING_THRESHOLD:
+        return math.nan
+    L = core_radius(epsilon, chi, W)
+    total = 0.0
+    for lo, hi in ((0.0, L), (L, W)):  # the field is smooth on each side of L
+        r, w = _gauss(lo, hi)
+        srr, stt = stress(r, W, epsilon, chi)
+        total += float(np.sum(w * 2 * math.pi * r * (srr**2 + stt**2 - 2 * nu * srr * stt) / 2.0))
+    # Units: stresses of Y W^2/R^2, so u carries Y W^4/R^4; the oscillatory part is pi Y W^6/R^4 units.
+    scale = math.pi * Y * W**6 / R**4
+    return Y * W**4 / R**4 * total + scale * math.sqrt(epsilon * chi) / 12.0 * (1.0 - (L / W) ** 4)
+
+
 def winkler(Y, B, K_sub, R, W) -> dict:
     """Every Winkler prediction for one parameter set (empty without B, K_sub or curvature)."""
     if not (B > 0 and K_sub > 0 and math.isfinite(R)):
@@ -135,6 +179,7 @@ def winkler(Y, B, K_sub, R, W) -> dict:
            "core_radius": core_radius(epsilon, chi, W), "epsilon_over_chi": epsilon / chi,
            "wrinkling_threshold_eps_over_chi": WRINKLING_THRESHOLD, "U_bare": U_bare(Y, W, R)}
     out.update(energies(epsilon, chi, Y, W, R))
+    out["U_strain_numeric"] = U_strain_numeric(epsilon, chi, Y, W, R)
     return out
 
 
@@ -146,6 +191,11 @@ def stamp(W: float, R: float, delta: float, t: float) -> dict:
             "L2_scaling": W * (t / delta) ** (2 / 3), "L1": math.sqrt(6) * delta * math.sqrt(R / t),
             "delta_bar": W ** 0.6 * R ** -0.3 * t ** 0.7, "delta_c": W * math.sqrt(t / R),
             "wavelength_curvature": math.sqrt(R * t), "pressure_sign_change": W / math.sqrt(2)}
+
+
+def wavelength_curvature(B: float, Y: float, R: float) -> float:
+    """Curvature-limited wavelength ``2 pi (B R^2 / Y)^(1/4)`` (Eq. 14 with ``K_eff = Y/R^2``)."""
+    return 2.0 * math.pi * (B * R**2 / Y) ** 0.25
 
 
 def wavelength_gap(r, delta: float, R: float):

@@ -1,14 +1,35 @@
 #!/usr/bin/env python3
-"""The tables of docs/stamping.md from the study's results (runs/stamping/study.py).
+"""The tables and the figure of docs/stamping.md from the committed summaries (runs/stamping/study.py).
 
-    .venv/bin/python runs/stamping/report.py [out/stamping/study.json]
+    /work/main/.venv/bin/python runs/stamping/report.py
 
-Prints the three Markdown tables (the δ sweep, the phase grid, exact bounds against
-penalty walls), the date and the wall time of each part.
+Reads docs/stamping/{sweep,phase,penalty}.csv, replaces the blocks
+``<!-- report:NAME -->`` ... ``<!-- /report:NAME -->`` of docs/stamping.md (sweep, phase,
+penalty) and redraws docs/stamping_U_F.png (petsheet.post.plots.stamp_sweep_plots).
 """
-import json
+import csv
 import math
+import os
+import shutil
 import sys
+import tempfile
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(os.path.dirname(HERE))
+sys.path.insert(0, os.path.join(ROOT, "runs", "campaign"))
+sys.path.insert(0, ROOT)
+import common as C  # noqa: E402
+
+CSV = os.path.join(ROOT, "docs", "stamping")
+DOC = os.path.join(ROOT, "docs", "stamping.md")
+
+
+def read(part):
+    path = os.path.join(CSV, part + ".csv")
+    if not os.path.exists(path):
+        return []
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
 
 
 def f(x, fmt="{:.3g}"):
@@ -19,52 +40,89 @@ def f(x, fmt="{:.3g}"):
     return "—" if not math.isfinite(x) else fmt.format(x)
 
 
-def sweep(d):
-    out = [f"δ sweep: W = {d['W']}a, R = {d['R']}a, κ = {d['kappa']}; {d['wall_s']:.0f} s; {d.get('date', '')}", "",
+def rel(a, b):
+    """|a/b - 1| in per cent."""
+    try:
+        return f"{100 * abs(float(a) / float(b) - 1):.0f} %"
+    except (TypeError, ValueError, ZeroDivisionError):
+        return "—"
+
+
+def sweep(rows):
+    out = [f"W = {rows[0]['W']}a, R = {rows[0]['R']}a, κ = {rows[0]['kappa']}; {float(rows[0]['sweep_wall_s']):.0f} s "
+           f"on {rows[0]['nprocs']} rank(s), load {rows[0]['load']}; {rows[0]['date']}", "",
            "| δ/a | δ/t | iterations | (U_strain+U_bend)/U_bare | U_strain/U_bare | F top shell | F = −½dU/dδ "
-           "| top contact | bottom contact | L1/a | L2/a | √6 δ√(R/t) |", "|" + "---|" * 12]
-    for r in sorted(d["rows"], key=lambda r: -float(r["delta"])):
+           "| difference | top contact | bottom contact | L1/a | L2/a | √6 δ√(R/t) |", "|" + "---|" * 13]
+    for r in sorted(rows, key=lambda r: -float(r["delta"])):
         out.append("| " + " | ".join([f(r["delta"], "{:g}"), f(r["delta_over_t"], "{:.1f}"), str(r["iterations"]),
                                       f(r["U_elastic_over_U_bare"]), f(r["U_strain_over_U_bare"]),
                                       f(r["reaction_top"]), f(r.get("force_virtual_work")),
+                                      rel(r.get("force_virtual_work"), r["reaction_top"]),
                                       f(r["contact_fraction_top"], "{:.3f}"), f(r["contact_fraction_bottom"], "{:.3f}"),
                                       f(r["L1"], "{:.1f}"), f(r["L2"], "{:.1f}"), f(r["L1_theory"], "{:.1f}")]) + " |")
     return out
 
 
-def phase(d):
-    out = [f"phase grid: W = {d['W']}a, R = {d['R']}a; {d.get('date', '')}", "",
-           "| κ | t/a | δ/a | regime | m at edge | L1/a | L2/a | top contact | δ̄ = W^{3/5}R^{-3/10}t^{7/10} "
-           "| δ_c = W√(t/R) |", "|" + "---|" * 10]
-    for g in d["grid"]:
-        out.append("| " + " | ".join([f(g["kappa"], "{:g}"), f(g["t"], "{:.2g}"), f(g["delta"], "{:g}"), g["regime"],
-                                      str(g["m_edge"]), f(g["L1"], "{:.1f}"), f(g["L2"], "{:.1f}"),
-                                      f(g["contact_top"], "{:.3f}"), f(g["delta_bar"], "{:.2f}"),
-                                      f(g["delta_c"], "{:.2f}")]) + " |")
+def phase(rows):
+    out = [f"W = {rows[0]['W']}a, R = {rows[0]['R']}a; {rows[0]['date']}", "",
+           "| κ | t/a | δ/a | zones by contact | zones by contact and λ | regime | m at edge | m₀ of fit | λ_edge/a "
+           "| λ_curv/a | λ_gap(W)/a | f_edge/δ | top contact | δ̄ | δ_c |", "|" + "---|" * 15]
+    for g in rows:
+        out.append("| " + " | ".join([f(g["kappa"], "{:g}"), f(g["t"], "{:.2g}"), f(g["delta"], "{:g}"),
+                                      g["zones_contact"], g["zones"], g["regime"], str(g["m_edge"]),
+                                      f(g["m0_fit"], "{:.1f}"), f(g["lambda_edge"], "{:.1f}"),
+                                      f(g["lambda_curv"], "{:.1f}"), f(g["lambda_gap_edge"], "{:.1f}"),
+                                      f(g["half_height_edge_over_delta"], "{:.2f}"), f(g["contact_top"], "{:.3f}"),
+                                      f(g["delta_bar"], "{:.2f}"), f(g["delta_c"], "{:.2f}")]) + " |")
     return out
 
 
-def penalty(d):
-    out = [f"exact bounds against penalty walls: W = {d['W']}a, δ = {d['delta']}a; {d.get('date', '')}", "",
+def penalty(rows):
+    out = [f"W = {rows[0]['W']}a, δ = {rows[0]['delta']}a, gatol 1e-7; {rows[0]['nprocs']} rank(s), load "
+           f"{rows[0]['load']}; {rows[0]['date']}", "",
            "| walls | K_w | U/U_bare error | F error | max penetration (a) | L1/a | L2/a | iterations | evaluations "
-           "| wall (s) |", "|" + "---|" * 10]
-    for r in d["rows"]:
+           "| solve (s) |", "|" + "---|" * 10]
+    for r in rows:
         ex = r["mode"] == "exact"
         out.append("| " + " | ".join(["exact bounds" if ex else "penalty", "—" if ex else f(r["K_w"], "{:g}"),
-                                      "—" if ex else f(100 * r["err_U"], "{:.2g} %"),
-                                      "—" if ex else f(100 * r["err_F"], "{:.2g} %"),
+                                      "—" if ex else f(100 * float(r["err_U"]), "{:.2g} %"),
+                                      "—" if ex else f(100 * float(r["err_F"]), "{:.2g} %"),
                                       "0" if ex else f(r["penetration"], "{:.1e}"), f(r["L1"], "{:.1f}"),
                                       f(r["L2"], "{:.1f}"), str(r["iterations"]), str(r["evals"]),
                                       f(r["solve_s"], "{:.1f}")]) + " |")
     return out
 
 
+def figure(rows):
+    """docs/stamping_U_F.png from the sweep rows (the sweep's own plotting function)."""
+    from petsheet.post.plots import stamp_sweep_plots
+
+    def num(v):
+        try:
+            return float(v)
+        except (TypeError, ValueError):
+            return math.nan
+
+    rs = [{k: num(v) for k, v in r.items()} for r in rows]
+    with tempfile.TemporaryDirectory() as tmp:
+        for p in stamp_sweep_plots(rs, tmp):
+            shutil.copy(p, os.path.join(ROOT, "docs", "stamping_U_F.png"))
+    return os.path.join(ROOT, "docs", "stamping_U_F.png")
+
+
 def main():
-    path = sys.argv[1] if len(sys.argv) > 1 else "out/stamping/study.json"
-    d = json.load(open(path))
+    blocks = {}
     for part, fn in (("sweep", sweep), ("phase", phase), ("penalty", penalty)):
-        if part in d:
-            print("\n".join(fn(d[part])) + "\n")
+        rows = read(part)
+        if rows:
+            blocks[part] = fn(rows)
+    with open(DOC) as fh:
+        text = fh.read()
+    with open(DOC, "w") as fh:
+        fh.write(C.replace_blocks(text, blocks, DOC))
+    print(f"rebuilt {DOC}")
+    if read("sweep"):
+        print("wrote", figure(read("sweep")))
 
 
 if __name__ == "__main__":

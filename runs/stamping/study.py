@@ -1,11 +1,14 @@
-#!/usr/bin/env -S .venv/bin/python
-"""The stamping study of docs/stamping.md: F(delta) and U(delta), zones, phase diagram, penalty walls.
+#!/usr/bin/env python3
+"""The stamping study of docs/stamping.md: F(delta) and U(delta), zones, a small phase grid, penalty walls.
 
-    .venv/bin/python runs/stamping/study.py [OUTDIR] [--part sweep|phase|penalty ...]
+    /work/main/.venv/bin/python runs/stamping/study.py [OUTDIR] [--part sweep|phase|penalty ...]
     (PETSHEET_NP=1 for one rank per solve)
 
-Every solve runs on 2 ranks through the petsheet command line; results (JSON) and
-figures (PNG) go to OUTDIR (default out/stamping) and the figures also to docs/.
+Every solve runs on PETSHEET_NP ranks (default 2) through the petsheet command line;
+result files go to OUTDIR (default out/stamping, not committed) and each part's
+summary to docs/stamping/<part>.csv (committed), from which runs/stamping/report.py
+rebuilds the tables and the figure of docs/stamping.md.  The sheet is small (W = 40a):
+this study checks the machinery; the resolved sweeps are runs/campaign/fig4.py.
 """
 import argparse
 import csv
@@ -18,7 +21,8 @@ import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
-PS = [os.path.join(ROOT, ".venv", "bin", "petsheet")]
+PS = [os.environ.get("PETSHEET_PYTHON", sys.executable), "-m", "petsheet"]
+CSV = os.path.join(ROOT, "docs", "stamping")
 
 BASE = """
 terms = ["strain", "bend"]
@@ -39,12 +43,12 @@ monitor_seconds = 1e9
 
 def env():
     e = {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_COMM", "PMIX_"))}
-    e.update(OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1", OMP_NUM_THREADS="1")
+    e.update(OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1", OMP_NUM_THREADS="1", PYTHONPATH=ROOT)
     return e
 
 
 def petsheet(*args, np_=int(os.environ.get("PETSHEET_NP", "2"))):
-    cmd = ["mpirun", "-n", str(np_)] + PS + list(args)
+    cmd = ["mpirun", "--oversubscribe", "-n", str(np_)] + PS + list(args)
     t = time.time()
     r = subprocess.run(cmd, capture_output=True, text=True, env=env(), cwd=ROOT)
     if r.returncode != 0:
@@ -52,8 +56,11 @@ def petsheet(*args, np_=int(os.environ.get("PETSHEET_NP", "2"))):
     return time.time() - t
 
 
+sys.path.insert(0, ROOT)
+from petsheet.post import profile, theory  # noqa: E402
+
+
 def analyze(path):
-    sys.path.insert(0, ROOT)
     from petsheet.post.analysis import analyze as an, load
 
     return an(load(path))
@@ -69,6 +76,8 @@ def part_sweep(out, W=40, R=200, kappa=0.00125):
                     "-o", os.path.join(out, "sweep"), "-q")
     with open(os.path.join(out, "sweep", "summary.csv")) as fh:
         rows = list(csv.DictReader(fh))
+    for r in rows:
+        r.update(W=W, R=R, kappa=kappa, sweep_wall_s=wall)
     return {"W": W, "R": R, "kappa": kappa, "wall_s": wall, "rows": rows}
 
 
@@ -86,58 +95,19 @@ def part_phase(out, W=40, R=200):
                 petsheet("run", scene, "-o", path, "-q")
             a = analyze(path)
             st = a["stamp"]
-            zones = st["zones"]
-            top = st["contact_fraction_top"]
-            regime = classify(a["has_wrinkles"], top, zones)
+            sp = profile.stamp_profile(a)
+            fit = profile.fit_m(a["wrinkle_profile"]["r"], a["wrinkle_profile"]["m"])
             t = st["theory"]["thickness"]
-            grid.append({"kappa": kappa, "delta": delta, "t": t, "regime": regime, "L1": st["L1"], "L2": st["L2"],
-                         "contact_top": top, "has_wrinkles": a["has_wrinkles"], "m_edge": a["m_edge"],
+            grid.append({"W": W, "R": R, "kappa": kappa, "delta": delta, "t": t, "regime": sp["regime"],
+                         "zones": sp["sequence"], "zones_contact": "|".join(z for z, _, _ in profile.runs(st["zones"])),
+                         "L1": sp["L1"], "L2": sp["L2"], "L1_contact": st["L1"], "L2_contact": st["L2"],
+                         "contact_top": st["contact_fraction_top"], "has_wrinkles": a["has_wrinkles"],
+                         "m_edge": a["m_edge"], "m0_fit": fit["m0"], "lambda_edge": a["wavelength_edge"],
+                         "lambda_curv": sp["lambda_curv"], "lambda_gap_edge": float(theory.wavelength_gap(W, delta, R)),
+                         "half_height_edge_over_delta": a["wrinkle_profile"]["half_height"][-2] / delta,
                          "delta_bar": st["theory"]["delta_bar"], "delta_c": st["theory"]["delta_c"]})
             print(grid[-1], flush=True)
-    plot_phase(grid, W, R, os.path.join(ROOT, "docs", "stamping_phase.png"))
     return {"W": W, "R": R, "grid": grid}
-
-
-def classify(has_wrinkles, top, zones):
-    """The regime of one stamped sheet, from its analysis."""
-    if not has_wrinkles:
-        return "near-bare"
-    if top == 0:
-        return "no top contact"
-    if "gap" in zones and "curvature" in zones:
-        return "3-zone"
-    if "gap" in zones:
-        return "2-zone"
-    return "curvature-limited"
-
-
-def plot_phase(grid, W, R, path):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    colors = {"no top contact": "tab:purple", "2-zone": "tab:orange", "3-zone": "gold", "near-bare": "tab:gray",
-              "curvature-limited": "tab:cyan"}
-    fig, ax = plt.subplots(figsize=(6, 4.5), dpi=130)
-    for reg, c in colors.items():
-        sel = [g for g in grid if g["regime"] == reg]
-        ax.scatter([1 / g["t"] for g in sel], [g["delta"] for g in sel], c=c, s=80, label=reg, edgecolors="k")
-    tinv = np.geomspace(min(1 / g["t"] for g in grid) / 1.5, max(1 / g["t"] for g in grid) * 1.5, 100)
-    t = 1 / tinv
-    ax.plot(tinv, t, "k-", lw=1, label=r"$\delta = t$")
-    ax.plot(tinv, W ** 0.6 * R ** -0.3 * t ** 0.7, "k--", lw=1, label=r"$\bar\delta = W^{3/5}R^{-3/10}t^{7/10}$")
-    ax.plot(tinv, W * np.sqrt(t / R), "k:", lw=1.5, label=r"$\delta_c = W\sqrt{t/R}$")
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlabel(r"$a/t$ (inverse thickness)")
-    ax.set_ylabel(r"$\delta/a$ (half gap)")
-    ax.set_title(f"stamping regimes, W = {W:g}a, R = {R:g}a")
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
 
 
 def part_penalty(out, W=40, R=200, kappa=0.00125, delta=0.3):
@@ -162,13 +132,13 @@ def part_penalty(out, W=40, R=200, kappa=0.00125, delta=0.3):
             h = f["state/deflection"][...]
             it, nf, ws = int(f.attrs["iterations"]), int(f.attrs["function_evaluations"]), float(f.attrs["wall_time"])
         a = analyze(path)
-        rows.append({"mode": mode, "K_w": K_w, "U": e["strain"] + e["bend"], "F_top": e["reaction_top"],
+        rows.append({"W": W, "R": R, "kappa": kappa, "delta": delta, "mode": mode, "K_w": K_w, "U": e["strain"] + e["bend"], "F_top": e["reaction_top"],
                      "penetration": float(max(h.max() - delta, -delta - h.min(), 0.0)),
                      "L1": a["stamp"]["L1"], "L2": a["stamp"]["L2"], "iterations": it, "evals": nf,
-                     "solve_s": ws})
+                     "solve_s": ws, "wall_s": wall})
         print(rows[-1], flush=True)
     ex = rows[0]
-    for r in rows[1:]:
+    for r in rows:
         r["err_U"] = abs(r["U"] - ex["U"]) / ex["U"]
         r["err_F"] = abs(r["F_top"] - ex["F_top"]) / ex["F_top"] if ex["F_top"] else math.nan
     return {"W": W, "R": R, "kappa": kappa, "delta": delta, "rows": rows}
@@ -180,14 +150,24 @@ def main():
     ap.add_argument("--part", nargs="*", default=["sweep", "phase", "penalty"])
     a = ap.parse_args()
     os.makedirs(a.out, exist_ok=True)
+    os.makedirs(CSV, exist_ok=True)
     res_path = os.path.join(a.out, "study.json")
     res = json.load(open(res_path)) if os.path.exists(res_path) else {}
     for part in a.part:
+        load = os.getloadavg()[0]
         res[part] = {"sweep": part_sweep, "phase": part_phase, "penalty": part_penalty}[part](a.out)
         res[part]["date"] = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
         with open(res_path, "w") as fh:
             json.dump(res, fh, indent=1)
-    print(f"wrote {res_path}")
+        rows = res[part].get("rows", res[part].get("grid"))
+        for r in rows:
+            r.update(date=res[part]["date"], load=f"{load:.2f}", nprocs=os.environ.get("PETSHEET_NP", "2"))
+        cols = list(dict.fromkeys(k for r in rows for k in r))
+        with open(os.path.join(CSV, part + ".csv"), "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=cols)
+            w.writeheader()
+            w.writerows(rows)
+        print(f"wrote {os.path.join(CSV, part + '.csv')}", flush=True)
 
 
 if __name__ == "__main__":

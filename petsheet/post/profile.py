@@ -1,0 +1,154 @@
+r"""Per-annulus profiles of an analysis: :math:`\lambda(r)`, a fitted :math:`m(r)`, and stamping zones
+classified by contact *and* by the local wavelength.
+
+* **Fitted m(r).** ITFT's dominant energy is minimised by a constant wavelength, hence
+  :math:`m(r) = 2\pi r/\lambda` in the wrinkled zone (Appendix, *Accommodating a
+  spatially-constant wavelength*).  :func:`fit_m` fits the annuli's counts by least
+  squares twice: through the origin, :math:`m = s r` (:math:`\lambda_\mathrm{fit} = 2\pi/s`),
+  and free, :math:`m = m_0 + s r` (a constant :math:`m_0 \ne 0` is a pattern that does not
+  split wrinkles as r grows, e.g. the lattice's six-fold modes).
+* **Stamping zones** (main text; Appendix *A 3-zone wrinkle pattern*).  A *gap-limited*
+  annulus fills the gap, :math:`f = \delta`, touching both shells, with
+  :math:`\lambda \approx \lambda_\mathrm{gap}(r) = \pi\delta/\sqrt{\Delta(r)}`,
+  :math:`\Delta = r^2/(6R^2)`; a *curvature-limited* one has
+  :math:`\lambda \approx \lambda_\mathrm{curv} = 2\pi(BR^2/Y)^{1/4}` and :math:`f < \delta`;
+  the *core* is unwrinkled.  Each wrinkled annulus gets a contact class (both shells:
+  gap; otherwise curvature, :func:`petsheet.post.analysis.stamp_zones`) and a wavelength
+  class (the nearer of :math:`\lambda_\mathrm{gap}(r)` and :math:`\lambda_\mathrm{curv}`
+  in :math:`\log\lambda`); the zone is ``gap`` or ``curvature`` when the two agree and
+  ``mixed`` when they do not.
+* **Regime** of the sheet, from its zones read from the edge inwards (runs of at least
+  ``min_run`` annuli count): ``2-zone`` (gap-limited rim and core), ``3-zone`` (gap-limited
+  rim, curvature-limited ring, core), ``curvature-limited`` (no gap-limited rim),
+  ``no wrinkles``.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import theory as T
+
+
+def fit_m(r, m) -> dict:
+    """Least-squares fits of wrinkle counts ``m`` at radii ``r`` (wrinkled annuli only, m > 0).
+
+    Returns ``slope0`` (m = slope0 r), ``lambda_fit = 2 pi / slope0`` with its standard
+    error ``lambda_fit_err``, the free fit's ``m0`` and ``slope``, and ``n`` annuli used;
+    nan where fewer than two annuli are wrinkled.
+    """
+    r, m = np.asarray(r, float), np.asarray(m, float)
+    ok = m > 0
+    r, m = r[ok], m[ok]
+    out = dict.fromkeys(("slope0", "lambda_fit", "lambda_fit_err", "m0", "slope"), math.nan)
+    out["n"] = int(len(r))
+    if len(r) < 2:
+        return out
+    s0 = float(r @ m / (r @ r))
+    res = m - s0 * r
+    var = float(res @ res) / (len(r) - 1) / float(r @ r) if len(r) > 1 else math.nan
+    out["slope0"] = s0
+    out["lambda_fit"] = 2 * math.pi / s0
+    out["lambda_fit_err"] = 2 * math.pi / s0**2 * math.sqrt(var)
+    slope, m0 = np.polyfit(r, m, 1)
+    out["m0"], out["slope"] = float(m0), float(slope)
+    return out
+
+
+def wavelength_class(lam, lam_gap, lam_curv):
+    """``gap``, ``curvature`` or ``none`` (no wrinkle) per annulus: the nearer wavelength in log."""
+    lam, lam_gap = np.asarray(lam, float), np.asarray(lam_gap, float)
+    out = []
+    for x, g in zip(lam, lam_gap):
+        if not (x > 0):
+            out.append("none")
+        else:
+            out.append("gap" if abs(math.log(x / g)) < abs(math.log(x / lam_curv)) else "curvature")
+    return out
+
+
+def combined_zones(contact, wl):
+    """One zone per annulus from its contact class and its wavelength class (module docstring)."""
+    out = []
+    for c, w in zip(contact, wl):
+        if c == "core" or w == "none":
+            out.append("core")
+        elif c == w:
+            out.append(c)
+        else:
+            out.append("mixed")
+    return out
+
+
+def runs(zones, min_run=2):
+    """The zones from the edge inwards as ``(zone, n_annuli, inner_index)``, runs shorter than ``min_run`` dropped."""
+    out, j = [], len(zones)
+    while j > 0:
+        i = j
+        while i > 0 and zones[i - 1] == zones[j - 1]:
+            i -= 1
+        if j - i >= min_run:
+            out.append((zones[j - 1], j - i, i))
+        j = i
+    return out
+
+
+def regime(zones, min_run=2) -> dict:
+    """The sheet's regime and the zone radii (in annulus indices) from per-annulus zones.
+
+    ``L1`` is the inner index of a gap-limited rim that starts within ``min_run`` annuli
+    of the edge (``len(zones)`` without one); ``L2`` that of the outermost wrinkled stretch
+    (gap, curvature or mixed annuli) reaching the rim.
+    """
+    n = len(zones)
+    rs = runs(zones, min_run)
+    seq = [z for z, _, _ in rs]
+    L1 = n
+    if rs and rs[0][0] == "gap" and n - (rs[0][2] + rs[0][1]) < min_run:
+        L1 = rs[0][2]
+    j = n
+    while j > 0 and zones[j - 1] != "core":
+        j -= 1
+    L2 = j if n - j >= min_run else n
+    if "gap" not in seq and "curvature" not in seq and "mixed" not in seq:
+        name = "no wrinkles"
+    elif L1 < n and "curvature" in seq[1:]:
+        name = "3-zone"
+    elif L1 < n:
+        name = "2-zone"
+    else:
+        name = "curvature-limited"
+    return {"regime": name, "sequence": "|".join(seq), "n_zones": len(set(seq)), "L1_index": L1, "L2_index": L2}
+
+
+def stamp_profile(analysis: dict) -> dict:
+    """The per-annulus stamping table of one analysis (``petsheet.post.analysis.analyze``) and its regime.
+
+    Returns ``rows`` (one dict per annulus: r, m, wavelength, half height, contact
+    fractions, lambda_gap, the contact, wavelength and combined zones), the regime
+    (:func:`regime`), L1 and L2 in units of a from the combined zones, and lambda_curv.
+    """
+    st, wp, p = analysis["stamp"], analysis["wrinkle_profile"], analysis["parameters"]
+    W, R = analysis["W"], analysis["R"]
+    lam_curv = T.wavelength_curvature(p["B"], p["Y"], R)
+    lam_gap = np.asarray(st["wavelength_gap_itft"], float)
+    wl = wavelength_class(wp["wavelength"], lam_gap, lam_curv)
+    zones = combined_zones(st["zones"], wl)
+    reg = regime(zones)
+    edges = np.linspace(0.0, W, len(zones) + 1)
+    rows = [{"r": r, "m": m, "wavelength": lam, "half_height": h, "top_fraction": tf, "bottom_fraction": bf,
+             "lambda_gap": lg, "zone_contact": zc, "zone_wavelength": zw, "zone": z}
+            for r, m, lam, h, tf, bf, lg, zc, zw, z in zip(wp["r"], wp["m"], wp["wavelength"], wp["half_height"],
+                                                        st["top_fraction"], st["bottom_fraction"], lam_gap,
+                                                        st["zones"], wl, zones)]
+    return {"rows": rows, "lambda_curv": lam_curv, "L1": float(edges[reg["L1_index"]]),
+            "L2": float(edges[reg["L2_index"]]), **reg}
+
+
+def wrinkle_rows(analysis: dict) -> list:
+    """Per annulus of a Winkler analysis: r, m, lambda, amplitude and the ITFT wavelength beside them."""
+    wp = analysis["wrinkle_profile"]
+    lam_itft = analysis["theory"].get("wavelength", math.nan)
+    return [{"r": r, "m": m, "wavelength": lam, "amplitude": amp, "lambda_itft": lam_itft}
+            for r, m, lam, amp in zip(wp["r"], wp["m"], wp["wavelength"], wp["amplitude"])]

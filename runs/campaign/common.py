@@ -1,0 +1,168 @@
+"""What the campaign's scripts share: running one petsheet point, timing it, and the CSV tables.
+
+Every point is one ``petsheet run`` on ``PETSHEET_NP`` ranks (default 2), started from
+the previous point of its series (``--restart``: the paper's continuation) or from its
+own checkpoint when it was interrupted.  A point whose row is in the table and whose
+file is finished is skipped: the scripts resume where they stopped.  Each table is
+rewritten atomically after every point, so a killed run loses only the point it was on.
+"""
+import csv
+import re
+import math
+import os
+import subprocess
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(os.path.dirname(HERE))
+DOCS = os.path.join(ROOT, "docs", "campaign")
+OUT = os.path.join(ROOT, "out", "campaign")
+PY = os.environ.get("PETSHEET_PYTHON", sys.executable)
+sys.path.insert(0, ROOT)
+
+DONE = ("converged", "stopped")
+
+
+def env():
+    e = {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_COMM", "PMIX_"))}
+    e.update(OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1", OMP_NUM_THREADS="1",
+             OPENBLAS_NUM_THREADS="1", PYTHONPATH=ROOT)
+    return e
+
+
+def nprocs():
+    return int(os.environ.get("PETSHEET_NP", "2"))
+
+
+def load_average():
+    return os.getloadavg()[0]
+
+
+def commit():
+    r = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=ROOT)
+    return r.stdout.strip()
+
+
+def file_status(path):
+    """The ``status`` attribute of a result file, None when there is none."""
+    import h5py
+
+    if not os.path.exists(path):
+        return None
+    try:
+        with h5py.File(path, "r") as f:
+            return str(f.attrs.get("status", ""))
+    except OSError:
+        return None
+
+
+def solve(scene_text, path, restart=None, sets=(), timeout=None, log=None):
+    """Solve one point into ``path``; returns the elapsed seconds of the command.
+
+    ``restart``: the file to start from (the previous point); an interrupted or
+    checkpointed ``path`` resumes from itself instead.
+    """
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    scene = path[:-3] + ".toml"
+    with open(scene, "w") as fh:
+        fh.write(scene_text)
+    st = file_status(path)
+    if st in ("running", "interrupted"):
+        restart = path
+    cmd = ["mpirun", "--oversubscribe", "-n", str(nprocs()), PY, "-m", "petsheet", "run", scene, "-o", path]
+    if restart:
+        cmd += ["--restart", restart]
+    for s in sets:
+        cmd += ["--set", s]
+    t = time.time()
+    with open(log or path[:-3] + ".log", "a") as fh:
+        fh.write(f"\n# {time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime())} load {load_average():.2f}: "
+                 f"{' '.join(cmd)}\n")
+        fh.flush()
+        r = subprocess.run(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env(), cwd=ROOT, timeout=timeout)
+    wall = time.time() - t
+    if r.returncode != 0 or file_status(path) not in DONE:
+        raise RuntimeError(f"{path}: exit status {r.returncode}, file status {file_status(path)} "
+                           f"(log {log or path[:-3] + '.log'})")
+    return wall
+
+
+def file_counts(path):
+    """Iterations, evaluations, TaoSolve seconds, status, reason, ranks and solver of a result file."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        a = f.attrs
+        return {"iterations": int(a["iterations"]), "evaluations": int(a["function_evaluations"]),
+                "solve_s": float(a["wall_time"]), "status": str(a["status"]), "reason": str(a["reason"]),
+                "nprocs": int(a["nprocs"]), "solver": str(a["tao_type"])}
+
+
+class Table:
+    """A CSV table with fixed columns, keyed rows, rewritten atomically."""
+
+    def __init__(self, path, columns, key):
+        self.path, self.columns, self.key = path, list(columns), list(key)
+        self.rows = []
+        if os.path.exists(path):
+            with open(path, newline="") as fh:
+                self.rows = list(csv.DictReader(fh))
+
+    def _k(self, row):
+        return tuple(_norm(row.get(c)) for c in self.key)
+
+    def find(self, **key):
+        k = tuple(_norm(key[c]) for c in self.key)
+        for r in self.rows:
+            if self._k(r) == k:
+                return r
+        return None
+
+    def put(self, row):
+        k = self._k(row)
+        self.rows = [r for r in self.rows if self._k(r) != k] + [row]
+        self.write()
+
+    def replace(self, rows, by):
+        """Replace every row that matches ``rows[0]`` on the columns ``by`` by ``rows`` (a point's annuli)."""
+        k = tuple(_norm(rows[0].get(c)) for c in by)
+        self.rows = [r for r in self.rows if tuple(_norm(r.get(c)) for c in by) != k] + list(rows)
+        self.write()
+
+    def write(self):
+        os.makedirs(os.path.dirname(self.path), exist_ok=True)
+        tmp = self.path + ".tmp"
+        with open(tmp, "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=self.columns, extrasaction="ignore")
+            w.writeheader()
+            for r in self.rows:
+                w.writerow({c: fmt(r.get(c)) for c in self.columns})
+        os.replace(tmp, self.path)
+
+
+def _norm(v):
+    try:
+        return f"{float(v):.6g}"
+    except (TypeError, ValueError):
+        return str(v)
+
+
+def fmt(v):
+    """A CSV cell: floats to 6 significant digits, nan as empty."""
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return "" if not math.isfinite(v) else f"{v:.6g}"
+    return v
+
+
+def replace_blocks(text, blocks, doc):
+    """``text`` with every block ``<!-- report:NAME -->`` ... ``<!-- /report:NAME -->`` replaced by ``blocks[NAME]``."""
+    for name, lines in blocks.items():
+        pat = re.compile(rf"(<!-- report:{name} -->\n).*?(<!-- /report:{name} -->)", re.S)
+        if not pat.search(text):
+            print(f"report.py: no block {name!r} in {doc}", file=sys.stderr)
+            continue
+        text = pat.sub(lambda m: m.group(1) + "\n".join(lines) + "\n" + m.group(2), text)
+    return text

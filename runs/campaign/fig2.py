@@ -1,0 +1,212 @@
+#!/usr/bin/env python3
+"""Fig. 2G/H at the paper's size and the spread of the results (docs/campaign.md).
+
+    nice -n 5 /work/main/.venv/bin/python runs/campaign/fig2.py STUDY [--chi-inv 78 ...] [--only N] [--dry-run]
+    nice -n 5 /work/main/.venv/bin/python runs/campaign/fig2.py import SWEEPDIR [--study NAME]
+
+Studies (each a list of continuation chains: a chain's points start from the previous one):
+
+* ``series``: W = 300a, R = 3000a, chi^-1 = 39, 78, 156, 340; epsilon from 1.6x the
+  wrinkling threshold (epsilon/chi = 2^-8) down to the resolution limit (ITFT lambda = 10a),
+  geometric, at least 6 points.
+* ``seeds``: W = 100a, chi^-1 = 78, the chain 1.6e-4 ... 5e-6 of docs/validation.md with
+  seeds 2 and 3 (seed 1 is the validation sweep, brought in by ``import``).
+* ``wconv``: epsilon = 1e-5, chi^-1 = 78 (fixed epsilon/chi) at W = 100, 200, 300a (R = 10W),
+  each the chain 2e-5, 1e-5 from a flat start.
+* ``rule``: the paper's stopping rule (sum over vertices of |dE/dx| < 5e-7 ka) at
+  W = 100a, chi^-1 = 78, epsilon = 2e-5, 1e-5, 5e-6, each restarted from the gatol 1e-6
+  state of the seed-1 chain, with the hybrid solver (BQNLS, then Newton).
+* ``import SWEEPDIR``: rows from a finished ``petsheet sweep`` directory (read-only).
+
+Rows go to docs/campaign/fig2.csv (one per point, timed: wall_s is the command's elapsed
+time, solve_s TAO's) and the annuli of every point to docs/campaign/fig2_annuli.csv;
+result files to out/campaign/fig2/.  Finished points are skipped.  PETSHEET_NP ranks.
+"""
+import argparse
+import glob
+import math
+import os
+import re
+import time
+
+import common as C
+
+COLUMNS = ["study", "W", "R", "chi_inv", "epsilon", "eps_over_chi", "seed", "gtol_rule", "lambda_over_a",
+           "L_over_W", "L_err_over_W", "L_over_W_itft", "L_method", "lambda_edge_over_W", "lambda_itft_over_W",
+           "lambda_fit_over_a", "lambda_fit_err_over_a", "m0_fit", "m_slope_fit", "m_edge", "has_wrinkles",
+           "U_strain", "U_bend", "U_sub", "U_bare", "U_strain_itft", "U_strain_numeric", "U_bend_sub_itft",
+           "grad_norm", "iterations", "evaluations", "status", "reason", "solver", "nprocs", "solve_s", "wall_s",
+           "load", "date", "commit", "file"]
+KEY = ["study", "W", "chi_inv", "epsilon", "seed", "gtol_rule"]
+ANNULI = ["study", "W", "chi_inv", "epsilon", "seed", "gtol_rule", "r_over_W", "m", "lambda", "amplitude",
+          "lambda_itft"]
+PAPER_GTOL = 5e-7
+VALIDATION = "/work/snap-val/out/validation/w100_chi78"  # the lead's seed-1 chain (read-only)
+
+SCENE = """# runs/campaign/fig2.py: Winkler, W = {W}a, R = {R}a, chi^-1 = {chi_inv}, epsilon = {epsilon}
+name = "campaign-fig2"
+terms = ["strain", "bend", "substrate"]
+[sheet]
+W = {W}
+perturbation = 0.01
+seed = {seed}
+[physics]
+R = {R}
+epsilon = {epsilon}
+chi_inv = {chi_inv}
+[solver]
+gatol = {gatol}
+monitor_seconds = 60.0
+{extra}
+[output]
+checkpoint_minutes = 5.0
+"""
+
+
+def series_epsilons(chi_inv, W=300.0, R=3000.0, n_min=6):
+    """From 1.6x the threshold down to the ITFT lambda = 10a, geometric, >= n_min points (3 digits)."""
+    from petsheet.post import theory as T
+
+    chi = 1.0 / chi_inv
+    top = 1.6 * chi * T.WRINKLING_THRESHOLD
+    # lambda = 2 pi (B/K_eff)^(1/4) with B = eps Y W^4/R^2, K_sub = Y/(chi R^2): (B/K_eff) = eps chi W^4/(1+chi).
+    low = (10.0 / (2 * math.pi)) ** 4 * (1 + chi) / (chi * W**4)
+    n = max(n_min, int(math.ceil(math.log10(top / low) / 0.5)) + 1)
+    return [float(f"{top * (low / top) ** (k / (n - 1)):.3g}") for k in range(n)]
+
+
+def chains(study, chi_invs=None):
+    """(W, R, chi_inv, seed, gtol_rule, [epsilon...], restart_of_first) per chain."""
+    if study == "series":
+        return [(300.0, 3000.0, c, 1, "gatol1e-06", series_epsilons(c), None) for c in (chi_invs or (39, 78, 156, 340))]
+    if study == "seeds":
+        return [(100.0, 1000.0, 78.0, s, "gatol1e-06", [1.6e-4, 8e-5, 4e-5, 2e-5, 1e-5, 5e-6], None) for s in (2, 3)]
+    if study == "wconv":
+        return [(W, 10 * W, 78.0, 1, "gatol1e-06", [2e-5, 1e-5], None) for W in (100.0, 200.0, 300.0)]
+    if study == "rule":
+        out = []
+        for eps in (2e-5, 1e-5, 5e-6):
+            src = sorted(glob.glob(os.path.join(VALIDATION, f"*_epsilon_{eps:.6g}.h5")))
+            out.append((100.0, 1000.0, 78.0, 1, "paper", [eps], src[0] if src else None))
+        return out
+    raise SystemExit(f"fig2.py: unknown study {study!r} (series, seeds, wconv, rule, import)")
+
+
+def row_of(path, study, seed, gtol_rule):
+    from petsheet.post.analysis import analyze, load
+    from petsheet.post import profile as P
+
+    import h5py
+
+    res = load(path)
+    a = analyze(res)
+    p, th, en = res.params, a["theory"], a["energies"]
+    W = p["W"]
+    fit = P.fit_m(a["wrinkle_profile"]["r"], a["wrinkle_profile"]["m"])
+    counts = C.file_counts(path)
+    with h5py.File(path, "r") as f:
+        gnorm = float(f["history"][-1, 2]) if "history" in f and len(f["history"]) else math.nan
+    if gtol_rule == "paper" and counts["reason"] != "CONVERGED_PAPER_GTOL":
+        gtol_rule = "paper-not-reached"
+    row = {"study": study, "W": W, "R": p["R"], "chi_inv": round(1.0 / p["chi"], 6), "epsilon": p["epsilon"],
+           "eps_over_chi": p["epsilon"] / p["chi"], "seed": seed, "gtol_rule": gtol_rule,
+           "lambda_over_a": a["wavelength_edge"] / p["a"], "L_over_W": a["core_radius"] / W,
+           "L_err_over_W": a["core_radius_error"] / W, "L_over_W_itft": th.get("core_radius", math.nan) / W,
+           "L_method": a["core_radius_method"], "lambda_edge_over_W": a["wavelength_edge"] / W,
+           "lambda_itft_over_W": th.get("wavelength", math.nan) / W, "lambda_fit_over_a": fit["lambda_fit"],
+           "lambda_fit_err_over_a": fit["lambda_fit_err"], "m0_fit": fit["m0"], "m_slope_fit": fit["slope"],
+           "m_edge": a["m_edge"], "has_wrinkles": a["has_wrinkles"], "U_strain": en["strain"], "U_bend": en["bend"],
+           "U_sub": en["substrate"], "U_bare": p["U_bare"], "U_strain_itft": th.get("U_strain", math.nan),
+           "U_strain_numeric": th.get("U_strain_numeric", math.nan),
+           "U_bend_sub_itft": th.get("U_bend_plus_sub", math.nan), "grad_norm": gnorm,
+           "file": os.path.relpath(path, C.ROOT) if path.startswith(C.ROOT) else path}
+    row.update(counts)
+    ann = [{**{k: row[k] for k in KEY}, "r_over_W": r["r"] / W, "m": r["m"], "lambda": r["wavelength"],
+            "amplitude": r["amplitude"], "lambda_itft": r["lambda_itft"]} for r in P.wrinkle_rows(a)]
+    return row, ann
+
+
+def tables():
+    return (C.Table(os.path.join(C.DOCS, "fig2.csv"), COLUMNS, KEY),
+            C.Table(os.path.join(C.DOCS, "fig2_annuli.csv"), ANNULI, KEY + ["r_over_W"]))
+
+
+def import_sweep(directory, study):
+    """Rows from a finished sweep directory (the wall time is TAO's: the sweep's own overhead is not known)."""
+    table, annuli = tables()
+    for path in sorted(glob.glob(os.path.join(directory, "[0-9][0-9][0-9]_*.h5"))):
+        if C.file_status(path) not in C.DONE:
+            print("  skipped (not finished):", path)
+            continue
+        seed = int(re.search(r"seed = (\d+)", _scene(path)).group(1))
+        row, ann = row_of(path, study, seed, "gatol1e-06")
+        row.update(wall_s=row["solve_s"], date="", commit=C.commit(), load="")
+        table.put(row)
+        annuli.replace(ann, by=KEY)
+        print(f"  {os.path.basename(path)}: L/W = {row['L_over_W']:.3g}, lambda = {row['lambda_over_a']:.3g}a")
+
+
+def _scene(path):
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        s = f.attrs["scene"]
+    return s.decode() if isinstance(s, bytes) else str(s)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("study")
+    ap.add_argument("source", nargs="?", help="import: the sweep directory")
+    ap.add_argument("--study-name", default="validation", help="import: the study column")
+    ap.add_argument("--chi-inv", type=float, nargs="*", help="series: these chi^-1 only")
+    ap.add_argument("--only", type=int, default=None, help="the first N points of each chain (a cost estimate)")
+    ap.add_argument("--solver", default=None, help="solver.type (default: the scene default, bqnls; rule: hybrid)")
+    ap.add_argument("--timeout", type=float, default=None, help="seconds per point")
+    ap.add_argument("--dry-run", action="store_true")
+    a = ap.parse_args()
+    if a.study == "import":
+        return import_sweep(a.source, a.study_name)
+    table, annuli = tables()
+    for W, R, chi_inv, seed, rule, epss, restart in chains(a.study, a.chi_inv):
+        epss = epss[:a.only] if a.only else epss
+        print(f"{a.study}: W = {W:g}a, chi^-1 = {chi_inv:g}, seed {seed}, {rule}: epsilon = {epss}", flush=True)
+        prev = restart
+        for eps in epss:
+            name = f"W{W:g}_chi{chi_inv:g}_seed{seed}_{rule}"
+            path = os.path.join(C.OUT, "fig2", a.study, name, f"eps_{eps:.3g}.h5")
+            done = table.find(study=a.study, W=W, chi_inv=chi_inv, epsilon=eps, seed=seed, gtol_rule=rule)
+            if done is None and rule == "paper":
+                done = table.find(study=a.study, W=W, chi_inv=chi_inv, epsilon=eps, seed=seed,
+                                  gtol_rule="paper-not-reached")
+            if done and C.file_status(path) in C.DONE:
+                prev = path
+                continue
+            if a.dry_run:
+                print("  to run:", path, "from", prev)
+                prev = path
+                continue
+            extra, sets = "", []
+            if rule == "paper":
+                # Only the paper's rule stops the solve; gatol far below what it implies.
+                extra = f"paper_gtol = {PAPER_GTOL}\ntype = \"{a.solver or 'hybrid'}\""
+                gatol = 1e-13
+            else:
+                gatol = 1e-6
+                if a.solver:
+                    extra = f'type = "{a.solver}"'
+            load, date = C.load_average(), time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+            text = SCENE.format(W=W, R=R, chi_inv=chi_inv, epsilon=eps, seed=seed, gatol=gatol, extra=extra)
+            wall = C.solve(text, path, restart=prev, sets=sets, timeout=a.timeout)
+            row, ann = row_of(path, a.study, seed, rule)
+            row.update(wall_s=wall, load=load, date=date, commit=C.commit())
+            table.put(row)
+            annuli.replace(ann, by=KEY)
+            print(f"  epsilon = {eps:.3g}: {row['iterations']} iterations, {wall:.0f} s, L/W = {row['L_over_W']:.3g}"
+                  f" (ITFT {row['L_over_W_itft']:.3g}), lambda = {row['lambda_over_a']:.3g}a, {row['reason']}",
+                  flush=True)
+            prev = path
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,162 @@
+#!/usr/bin/env python3
+"""Fig. 4A/B: stamping sweeps, closing the gap, for 3-4 thicknesses (docs/campaign.md).
+
+    nice -n 5 /work/main/.venv/bin/python runs/campaign/fig4.py [--W 100] [--t 0.2 0.3 ...]
+        [--points 8] [--only-first] [--dry-run]
+
+A sheet of radius W between shells at R -+ delta, R = 5W (W/R = 0.2), no substrate.
+The thicknesses default to t_min x (1, 1.5, 2.25, 3.375) with t_min = 100a^2/R, so that
+sqrt(R t) >= 10a (the curvature-limited wavelength 2 pi (B R^2/Y)^(1/4) = 3.48 sqrt(R t)
+>= 35a), keeping those whose delta_c lies below the flat-fit limit W^2/(4R) (thicknesses()).  Each thickness is one series: delta from 1.3 delta_c = 1.3 W sqrt(t/R) down to
+the pinched limit delta = t, geometrically, each point restarted from the previous one.
+Rows go to docs/campaign/fig4.csv (one per point, timed) and the annuli of every point
+to docs/campaign/fig4_annuli.csv; result files to out/campaign/fig4/.  Resumable:
+finished points are skipped.  PETSHEET_NP ranks per solve (default 2).
+"""
+import argparse
+import math
+import os
+import time
+
+import common as C
+
+COLUMNS = ["W", "R", "t", "kappa", "delta", "delta_over_t", "U", "U_over_U_bare", "U_strain", "U_bend", "U_bare",
+           "F_reaction", "F_reaction_bottom", "F_virtual", "top_fraction", "bottom_fraction", "zones", "regime",
+           "n_zones", "L1", "L2", "L1_contact", "L2_contact", "L1_theory", "L2_scaling", "lambda_gap",
+           "lambda_curv", "lambda_edge", "m_edge", "m0_fit", "m_slope_fit", "half_height_edge_over_delta",
+           "delta_bar", "delta_c", "sqrt_Rt", "gatol", "iterations", "evaluations", "status", "reason", "solver",
+           "nprocs", "solve_s", "wall_s", "load", "date", "commit", "file"]
+KEY = ["W", "t", "delta"]
+ANNULI = ["W", "t", "delta", "r_over_W", "m", "lambda", "half_height_over_delta", "top_fraction", "bottom_fraction",
+          "lambda_gap", "zone_contact", "zone_wavelength", "zone"]
+
+SCENE = """# runs/campaign/fig4.py: stamping, W = {W}a, R = {R}a, t = {t}a, delta = {delta}a
+name = "campaign-fig4"
+terms = ["strain", "bend"]
+confinement = "stamp"
+[sheet]
+W = {W}
+perturbation = 0.01
+seed = 1
+[physics]
+R = {R}
+kappa = {kappa}
+delta = {delta}
+[solver]
+gatol = {gatol}
+monitor_seconds = 60.0
+[output]
+checkpoint_minutes = 5.0
+"""
+
+
+def deltas(W, R, t, n):
+    """n gap half-widths from 1.3 delta_c down to t, geometric, widest first (3 digits)."""
+    top = 1.3 * W * math.sqrt(t / R)
+    q = (top / t) ** (1.0 / (n - 1))
+    return [float(f"{t * q ** k:.3g}") for k in range(n - 1, -1, -1)]
+
+
+def thicknesses(W):
+    """t_min x (1, 1.5, 2.25, 3.375), t_min = 100a^2/R, keeping those with delta_c <= 0.85 W^2/(4R).
+
+    A flat disk fits in the gap once 2 delta >= W^2/(2R) (the sag of the cap): beyond
+    delta = W^2/(4R) the sheet is free and U = 0, so delta_c must lie well below it for
+    the wrinkled regimes to exist.
+    """
+    R = 5.0 * W
+    ts = [float(f"{100.0 / R * k:.3g}") for k in (1.0, 1.5, 2.25, 3.375)]
+    return [t for t in ts if W * math.sqrt(t / R) <= 0.85 * W**2 / (4 * R)]
+
+
+def row_of(path, W, R, t, kappa, delta, gatol):
+    from petsheet.post.analysis import analyze, load
+    from petsheet.post import profile as P
+    from petsheet.post import theory as T
+
+    res = load(path)
+    a = analyze(res)
+    p, st, en = res.params, a["stamp"], a["energies"]
+    sp = P.stamp_profile(a)
+    fit = P.fit_m(a["wrinkle_profile"]["r"], a["wrinkle_profile"]["m"])
+    th = T.stamp(W, R, delta, p["thickness"])
+    hh = a["wrinkle_profile"]["half_height"]
+    row = {"W": W, "R": R, "t": t, "kappa": kappa, "delta": delta, "delta_over_t": delta / p["thickness"],
+           "U": en["strain"] + en["bend"], "U_over_U_bare": (en["strain"] + en["bend"]) / p["U_bare"],
+           "U_strain": en["strain"], "U_bend": en["bend"], "U_bare": p["U_bare"],
+           "F_reaction": st["reaction_top"], "F_reaction_bottom": st["reaction_bottom"],
+           "top_fraction": st["contact_fraction_top"], "bottom_fraction": st["contact_fraction_bottom"],
+           "zones": sp["sequence"], "regime": sp["regime"], "n_zones": sp["n_zones"], "L1": sp["L1"],
+           "L2": sp["L2"], "L1_contact": st["L1"], "L2_contact": st["L2"], "L1_theory": th["L1"],
+           "L2_scaling": th["L2_scaling"], "lambda_gap": float(T.wavelength_gap(W, delta, R)),
+           "lambda_curv": sp["lambda_curv"], "lambda_edge": a["wavelength_edge"], "m_edge": a["m_edge"],
+           "m0_fit": fit["m0"], "m_slope_fit": fit["slope"], "half_height_edge_over_delta": hh[-2] / delta,
+           "delta_bar": th["delta_bar"], "delta_c": th["delta_c"], "sqrt_Rt": math.sqrt(R * p["thickness"]),
+           "gatol": gatol, "file": os.path.relpath(path, C.ROOT)}
+    row.update(C.file_counts(path))
+    ann = [{"W": W, "t": t, "delta": delta, "r_over_W": r["r"] / W, "m": r["m"], "lambda": r["wavelength"],
+            "half_height_over_delta": r["half_height"] / delta, "top_fraction": r["top_fraction"],
+            "bottom_fraction": r["bottom_fraction"], "lambda_gap": r["lambda_gap"], "zone_contact": r["zone_contact"],
+            "zone_wavelength": r["zone_wavelength"], "zone": r["zone"]} for r in sp["rows"]]
+    return row, ann
+
+
+def virtual_work(table, W, t):
+    """F = -1/2 dU/d(delta) along one series, from its rows (petsheet.sweep.virtual_work_force)."""
+    from petsheet.sweep import virtual_work_force
+
+    rows = sorted([r for r in table.rows if C._norm(r["W"]) == C._norm(W) and C._norm(r["t"]) == C._norm(t)],
+                  key=lambda r: -float(r["delta"]))
+    tmp = [{"delta": float(r["delta"]), "U_elastic": float(r["U"])} for r in rows]
+    for r, f in zip(rows, virtual_work_force(tmp)):
+        r["F_virtual"] = f
+    table.write()
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--W", type=float, default=100.0)
+    ap.add_argument("--t", type=float, nargs="*")
+    ap.add_argument("--points", type=int, default=8)
+    ap.add_argument("--gatol", type=float, default=1e-6)
+    ap.add_argument("--only-first", action="store_true", help="one point per series (a cost estimate)")
+    ap.add_argument("--timeout", type=float, default=None, help="seconds per point")
+    ap.add_argument("--dry-run", action="store_true")
+    a = ap.parse_args()
+    W = a.W
+    R = 5.0 * W
+    tmin = 100.0 / R
+    ts = a.t or thicknesses(W)
+    table = C.Table(os.path.join(C.DOCS, "fig4.csv"), COLUMNS, KEY)
+    annuli = C.Table(os.path.join(C.DOCS, "fig4_annuli.csv"), ANNULI, KEY + ["r_over_W"])
+    for t in ts:
+        kappa = t * t / 8.0  # t = sqrt(12 (1 - nu^2) B / Y) = sqrt(8 kappa) at nu = 1/3
+        ds = deltas(W, R, t, a.points)
+        if a.only_first:
+            ds = ds[:1]
+        print(f"W = {W:g}a, R = {R:g}a, t = {t:g}a (kappa = {kappa:g}): delta = {ds}", flush=True)
+        prev = None
+        for d in ds:
+            path = os.path.join(C.OUT, "fig4", f"W{W:g}_t{t:g}", f"delta_{d:g}.h5")
+            if table.find(W=W, t=t, delta=d) and C.file_status(path) in C.DONE:
+                prev = path
+                continue
+            if a.dry_run:
+                print("  to run:", path)
+                prev = path
+                continue
+            load, date = C.load_average(), time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+            wall = C.solve(SCENE.format(W=W, R=R, t=t, kappa=kappa, delta=d, gatol=a.gatol), path,
+                           restart=prev, timeout=a.timeout)
+            row, ann = row_of(path, W, R, t, kappa, d, a.gatol)
+            row.update(wall_s=wall, load=load, date=date, commit=C.commit())
+            table.put(row)
+            annuli.replace(ann, by=KEY)
+            virtual_work(table, W, t)
+            print(f"  delta = {d:g}: {row['iterations']} iterations, {wall:.0f} s, regime {row['regime']} "
+                  f"({row['zones']}), F = {row['F_reaction']:.3g}", flush=True)
+            prev = path
+
+
+if __name__ == "__main__":
+    main()

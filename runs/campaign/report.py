@@ -1,0 +1,364 @@
+#!/usr/bin/env python3
+"""Rebuild docs/campaign.md's tables and figures from the committed CSV summaries.
+
+    /work/main/.venv/bin/python runs/campaign/report.py
+
+Reads docs/campaign/fig2.csv, fig2_annuli.csv, fig4.csv, fig4_annuli.csv; writes the
+figures to docs/campaign/*.png and replaces every block
+``<!-- report:NAME -->`` ... ``<!-- /report:NAME -->`` of docs/campaign.md by the
+table NAME.  No solve, no result file: everything comes from the CSVs.
+"""
+import csv
+import math
+import os
+import sys
+from collections import defaultdict
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+import common as C  # noqa: E402
+import fig2  # noqa: E402
+import fig4  # noqa: E402
+
+DOC = os.path.join(C.ROOT, "docs", "campaign.md")
+FONT = 8  # legends and labels (the issue: no font size 6)
+
+
+def read(name):
+    path = os.path.join(C.DOCS, name)
+    if not os.path.exists(path):
+        return []
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def num(v):
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def f(x, spec="{:.3g}"):
+    x = num(x) if not isinstance(x, (int, float)) else x
+    return "—" if not math.isfinite(x) else spec.format(x)
+
+
+def pct(a, b):
+    a, b = num(a), num(b)
+    return "—" if not (math.isfinite(a) and math.isfinite(b) and b) else f"{100 * (a / b - 1):+.1f} %"
+
+
+def table(head, rows):
+    return ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)] + ["| " + " | ".join(map(str, r)) + " |"
+                                                                        for r in rows]
+
+
+# ---------------------------------------------------------------------------------------------- Fig. 2
+def fig2_points(rows):
+    out = []
+    for r in sorted(rows, key=lambda r: (r["study"], num(r["W"]), num(r["chi_inv"]), num(r["seed"]), r["gtol_rule"],
+                                         -num(r["epsilon"]))):
+        ub = num(r["U_bare"])
+        out.append([r["study"], f(r["W"], "{:g}"), f(r["chi_inv"], "{:g}"), f(r["epsilon"]), f(r["eps_over_chi"]),
+                    r["seed"], r["gtol_rule"],
+                    f"{f(r['L_over_W'])} ± {f(num(r['L_err_over_W']) / 2)}" if math.isfinite(num(r["L_err_over_W"]))
+                    else f(r["L_over_W"]), f(r["L_over_W_itft"]), pct(r["L_over_W"], r["L_over_W_itft"]),
+                    f(r["lambda_over_a"]), f"{f(r['lambda_fit_over_a'])} ± {f(r['lambda_fit_err_over_a'], '{:.1g}')}",
+                    f"{f(r['m0_fit'], '{:.0f}')} + {f(r['m_slope_fit'], '{:.2f}')} r/a",
+                    f(num(r["lambda_itft_over_W"]) * num(r["W"])), pct(r["lambda_over_a"],
+                                                                       num(r["lambda_itft_over_W"]) * num(r["W"])),
+                    f(num(r["U_strain"]) / ub), f(num(r["U_strain_itft"]) / ub), f(num(r["U_strain_numeric"]) / ub),
+                    f((num(r["U_bend"]) + num(r["U_sub"])) / ub), f(num(r["U_bend_sub_itft"]) / ub),
+                    r["iterations"], f(r["wall_s"], "{:.0f}"), r["reason"].replace("CONVERGED_", "")])
+    return table(["study", "W/a", "χ⁻¹", "ε", "ε/χ", "seed", "rule", "L/W ± ½FWHM", "L/W ITFT", "ΔL", "λ/a (edge)",
+                  "λ_fit/a (m = s r)", "free fit m(r)", "λ/a ITFT", "Δλ", "U_s/U_bare", "ITFT 2-term", "ITFT numeric",
+                  "(U_b+U_sub)/U_bare", "ITFT", "iterations", "wall (s)", "stop"], out)
+
+
+def agreement(rows):
+    """Points within 10 % of ITFT in L and in lambda, by series (W, chi^-1, study)."""
+    g = defaultdict(list)
+    for r in rows:
+        g[(r["study"], num(r["W"]), num(r["chi_inv"]), r["gtol_rule"])].append(r)
+    out = []
+    for (study, W, ci, rule), rs in sorted(g.items()):
+        wr = [r for r in rs if math.isfinite(num(r["L_over_W"])) and math.isfinite(num(r["L_over_W_itft"]))]
+        okL = sum(abs(num(r["L_over_W"]) / num(r["L_over_W_itft"]) - 1) < 0.1 for r in wr)
+        lw = [r for r in rs if math.isfinite(num(r["lambda_over_a"]))]
+        okl = sum(abs(num(r["lambda_over_a"]) / (num(r["lambda_itft_over_W"]) * W) - 1) < 0.1 for r in lw)
+        itft = [r for r in rs if math.isfinite(num(r["U_strain_itft"]))]
+        okU = sum(abs(num(r["U_strain"]) / num(r["U_strain_itft"]) - 1) < 0.1 for r in itft)
+        out.append([study, f"{W:g}", f"{ci:g}", rule, len(rs), f"{okL} of {len(wr)}", f"{okl} of {len(lw)}",
+                    f"{okU} of {len(itft)}"])
+    return table(["study", "W/a", "χ⁻¹", "rule", "points", "L within 10 %", "λ within 10 %",
+                  "U_strain within 10 % (2-term)"], out)
+
+
+def spread(rows):
+    """Seeds, W-convergence and stopping rule, side by side at the same (chi^-1, epsilon)."""
+    g = defaultdict(list)
+    for r in rows:
+        if num(r["chi_inv"]) == 78 and r["study"] in ("validation", "seeds", "wconv", "rule", "series"):
+            g[f(r["epsilon"])].append(r)
+    out = []
+    for eps, rs in sorted(g.items(), key=lambda kv: -num(kv[0])):
+        if len(rs) < 2:
+            continue
+        for r in sorted(rs, key=lambda r: (num(r["W"]), r["study"], r["seed"], r["gtol_rule"])):
+            out.append([eps, f(r["W"], "{:g}"), r["study"], r["seed"], r["gtol_rule"], f(r["L_over_W"]),
+                        f(r["lambda_over_a"]), f(num(r["lambda_over_a"]) / num(r["W"])), f(r["lambda_fit_over_a"]),
+                        f(num(r["U_strain"]) / num(r["U_bare"])), f(r["grad_norm"], "{:.1e}"), r["iterations"],
+                        f(r["wall_s"], "{:.0f}")])
+    return table(["ε (χ⁻¹ = 78)", "W/a", "study", "seed", "rule", "L/W", "λ/a", "λ/W", "λ_fit/a", "U_s/U_bare",
+                  "final |g|", "iterations", "wall (s)"], out)
+
+
+def plot_fig2(rows, annuli):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from petsheet.post import theory as T
+
+    if not rows:
+        return []
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(9, 3.8), dpi=130)
+    groups = defaultdict(list)
+    for r in rows:
+        groups[(r["study"], num(r["W"]), num(r["chi_inv"]), r["gtol_rule"])].append(r)
+    e = np.geomspace(1e-6, T.WRINKLING_THRESHOLD, 100)
+    ax.plot(e, [T.core_radius(x, 1.0, 1.0) for x in e], "k-", lw=1, label=r"ITFT $2^{4/3}(\epsilon/\chi)^{1/6}$")
+    for (study, W, ci, rule), rs in sorted(groups.items()):
+        rs = [r for r in rs if math.isfinite(num(r["L_over_W"]))]
+        if not rs:
+            continue
+        lab = f"{study}, W = {W:g}a, χ⁻¹ = {ci:g}" + ("" if rule.startswith("gatol") else f", {rule}")
+        err = [num(r["L_err_over_W"]) / 2 if math.isfinite(num(r["L_err_over_W"])) else 0.0 for r in rs]
+        ax.errorbar([num(r["eps_over_chi"]) for r in rs], [num(r["L_over_W"]) for r in rs], yerr=err, fmt="o",
+                    ms=4, capsize=2, label=lab)
+        bx.plot([num(r["eps_over_chi"]) for r in rs],
+                [num(r["lambda_over_a"]) / (num(r["lambda_itft_over_W"]) * W) for r in rs], "o", ms=4, label=lab)
+    ax.set_xscale("log")
+    ax.set_xlabel(r"$\epsilon/\chi$", fontsize=FONT)
+    ax.set_ylabel(r"$L/W$ (error bar: half the FWHM)", fontsize=FONT)
+    ax.legend(fontsize=FONT)
+    bx.axhline(1, color="k", lw=1)
+    bx.axhspan(0.9, 1.1, color="0.9")
+    bx.set_xscale("log")
+    bx.set_xlabel(r"$\epsilon/\chi$", fontsize=FONT)
+    bx.set_ylabel(r"$\lambda_\mathrm{edge}/\lambda_\mathrm{ITFT}$ (Eq. 14)", fontsize=FONT)
+    bx.legend(fontsize=FONT)
+    fig.tight_layout()
+    p1 = os.path.join(C.DOCS, "fig2_L_lambda.png")
+    fig.savefig(p1)
+    plt.close(fig)
+    # lambda(r) per annulus and the fitted m(r), for the deepest point of each group.
+    fig, ax = plt.subplots(figsize=(6, 4), dpi=130)
+    for (study, W, ci, rule), rs in sorted(groups.items()):
+        r = min(rs, key=lambda r: num(r["epsilon"]))
+        k = tuple(C._norm(r[c]) for c in fig2.KEY)
+        ann = [a for a in annuli if tuple(C._norm(a[c]) for c in fig2.KEY) == k and num(a["m"]) > 0]
+        if not ann:
+            continue
+        x = np.array([num(a["r_over_W"]) for a in ann])
+        lam = np.array([num(a["lambda"]) for a in ann])
+        line, = ax.plot(x, lam / num(ann[0]["lambda_itft"]), "o", ms=3,
+                        label=f"{study}, W = {W:g}a, χ⁻¹ = {ci:g}, ε = {f(r['epsilon'])}")
+        if math.isfinite(num(r["lambda_fit_over_a"])):
+            ax.axhline(num(r["lambda_fit_over_a"]) / num(ann[0]["lambda_itft"]), color=line.get_color(), lw=0.8,
+                       ls="--")
+    ax.axhline(1, color="k", lw=1)
+    ax.set_xlabel("r/W", fontsize=FONT)
+    ax.set_ylabel(r"$\lambda(r)/\lambda_\mathrm{ITFT}$; dashed: $2\pi/s$ of the fit $m = s r$", fontsize=FONT)
+    ax.legend(fontsize=FONT)
+    fig.tight_layout()
+    p2 = os.path.join(C.DOCS, "fig2_lambda_r.png")
+    fig.savefig(p2)
+    plt.close(fig)
+    return [p1, p2]
+
+
+# ---------------------------------------------------------------------------------------------- Fig. 4
+def fig4_points(rows):
+    out = []
+    for r in sorted(rows, key=lambda r: (num(r["W"]), num(r["t"]), -num(r["delta"]))):
+        out.append([f(r["W"], "{:g}"), f(r["t"], "{:g}"), f(r["delta"], "{:g}"), f(r["delta_over_t"], "{:.2g}"),
+                    f(r["U_over_U_bare"]), f(r["F_reaction"]), f(r["F_virtual"]), pct(r["F_virtual"], r["F_reaction"]),
+                    f(r["top_fraction"], "{:.3f}"), f(r["bottom_fraction"], "{:.3f}"), r["zones"], r["regime"],
+                    f(r["L1"], "{:.0f}"), f(r["L1_contact"], "{:.0f}"), f(r["L1_theory"], "{:.0f}"),
+                    f(r["L2"], "{:.0f}"), f(r["L2_scaling"], "{:.0f}"), f(r["lambda_edge"], "{:.1f}"),
+                    f(r["lambda_gap"], "{:.1f}"), f(r["lambda_curv"], "{:.1f}"), f(r["m0_fit"], "{:.1f}"),
+                    f(r["half_height_edge_over_delta"], "{:.2f}"), r["iterations"], f(r["wall_s"], "{:.0f}")])
+    return table(["W/a", "t/a", "δ/a", "δ/t", "U/U_bare", "F (reaction)", "F = −½dU/dδ", "ΔF", "top", "bottom",
+                  "zones (edge → centre)", "regime", "L1/a", "L1/a (contact)", "√6δ√(R/t)", "L2/a", "W(t/δ)^{2/3}",
+                  "λ_edge/a", "λ_gap(W)/a", "λ_curv/a", "m₀ of fit", "f_edge/δ", "iterations", "wall (s)"], out)
+
+
+def paper_regime(delta, t, dbar, dc):
+    if delta > dc:
+        return "detached (δ > δ_c)"
+    if delta > dbar:
+        return "3-zone (δ̄ < δ < δ_c)"
+    return "2-zone (t ≲ δ < δ̄)" if delta >= t else "below t"
+
+
+def phase_table(rows):
+    out = []
+    for r in sorted(rows, key=lambda r: (num(r["W"]), num(r["t"]), -num(r["delta"]))):
+        d, t, db, dc = (num(r[k]) for k in ("delta", "t", "delta_bar", "delta_c"))
+        out.append([f(r["W"], "{:g}"), f(t, "{:g}"), f(d, "{:g}"), f(db, "{:.2f}"), f(dc, "{:.2f}"),
+                    paper_regime(d, t, db, dc), r["regime"], r["zones"]])
+    return table(["W/a", "t/a", "δ/a", "δ̄/a", "δ_c/a", "paper (scalings, prefactors 1)", "measured", "zones"], out)
+
+
+COLORS = {"no wrinkles": "tab:gray", "curvature-limited": "tab:cyan", "2-zone": "tab:orange", "3-zone": "gold"}
+
+
+def plot_fig4(rows):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    if not rows:
+        return []
+    series = defaultdict(list)
+    for r in rows:
+        series[(num(r["W"]), num(r["t"]))].append(r)
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(9, 3.8), dpi=130)
+    for (W, t), rs in sorted(series.items()):
+        rs.sort(key=lambda r: num(r["delta"]))
+        x = [num(r["delta_over_t"]) for r in rs]
+        line, = ax.plot(x, [num(r["U_over_U_bare"]) for r in rs], "o-", ms=4, label=f"W = {W:g}a, t = {t:g}a")
+        bx.plot(x, [num(r["F_reaction"]) for r in rs], "o-", ms=4, color=line.get_color(), label=f"t = {t:g}a: reaction")
+        bx.plot(x, [num(r["F_virtual"]) for r in rs], "x", ms=6, color=line.get_color(), label=r"$-\frac{1}{2} dU/d\delta$")
+        dc = num(rs[0]["delta_c"]) / t
+        ax.axvline(dc, color=line.get_color(), ls=":", lw=1)
+    xs = np.geomspace(1, 20, 50)
+    ax.plot(xs, 0.5 * xs**-2.0, "k--", lw=1, label=r"$\propto (t/\delta)^2$ (ITFT $U_{bend}/U_{bare}$)")
+    for a_ in (ax, bx):
+        a_.set_xscale("log")
+        a_.set_yscale("log")
+        a_.set_xlabel(r"$\delta/t$ (dotted: $\delta_c/t$)", fontsize=FONT)
+        a_.legend(fontsize=FONT)
+    ax.set_ylabel(r"$(U_{strain}+U_{bend})/U_{bare}$", fontsize=FONT)
+    bx.set_ylabel("force on one shell (k a)", fontsize=FONT)
+    fig.tight_layout()
+    p1 = os.path.join(C.DOCS, "fig4_U_F.png")
+    fig.savefig(p1)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(6, 4.5), dpi=130)
+    for reg, c in COLORS.items():
+        sel = [r for r in rows if r["regime"] == reg]
+        ax.scatter([1 / num(r["t"]) for r in sel], [num(r["delta"]) for r in sel], c=c, s=60, label=reg,
+                   edgecolors="k", zorder=3)
+    for W in sorted({num(r["W"]) for r in rows}):
+        R = 5 * W
+        ti = np.geomspace(min(1 / num(r["t"]) for r in rows) / 1.5, max(1 / num(r["t"]) for r in rows) * 1.5, 100)
+        t = 1 / ti
+        ax.plot(ti, t, "k-", lw=1, label=r"$\delta = t$")
+        ax.plot(ti, W**0.6 * R**-0.3 * t**0.7, "k--", lw=1, label=rf"$\bar\delta$ (W = {W:g}a)")
+        ax.plot(ti, W * np.sqrt(t / R), "k:", lw=1.5, label=rf"$\delta_c$ (W = {W:g}a)")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel(r"$a/t$", fontsize=FONT)
+    ax.set_ylabel(r"$\delta/a$", fontsize=FONT)
+    ax.set_title("stamping regimes (R = 5W), classified by contact and wavelength", fontsize=FONT + 1)
+    ax.legend(fontsize=FONT)
+    fig.tight_layout()
+    p2 = os.path.join(C.DOCS, "fig4_phase.png")
+    fig.savefig(p2)
+    plt.close(fig)
+    return [p1, p2]
+
+
+# ---------------------------------------------------------------------------------------------- cost
+def cost_model(rows):
+    """Seconds per point by (study, W): the median of the measured points."""
+    g = defaultdict(list)
+    for r in rows:
+        if math.isfinite(num(r.get("wall_s"))):
+            g[num(r["W"])].append(num(r["wall_s"]))
+    return {W: sorted(v)[len(v) // 2] for W, v in g.items()}
+
+
+def estimate(model, W):
+    """A point's seconds at W: measured at W, else scaled from the nearest measured W as W^3
+    (vertices ~ W^2, iterations ~ W); nan without any measurement."""
+    if W in model:
+        return model[W]
+    if not model:
+        return math.nan
+    W0 = min(model, key=lambda x: abs(math.log(x / W)))
+    return model[W0] * (W / W0) ** 3
+
+
+def cost(f2, f4):
+    out = []
+    for name, rows in (("Fig. 2 and spread", f2), ("Fig. 4", f4)):
+        g = defaultdict(list)
+        for r in rows:
+            g[(r.get("study", "fig4"), num(r["W"]))].append(r)
+        for (study, W), rs in sorted(g.items()):
+            w = [num(r["wall_s"]) for r in rs if math.isfinite(num(r["wall_s"]))]
+            it = sum(int(num(r["iterations"])) for r in rs)
+            out.append([name, study, f"{W:g}", len(rs), it, f"{sum(w):.0f}", f"{sum(w) / 3600:.2f}",
+                        f(sum(w) / max(it, 1) * 1e3, "{:.1f}")])
+    tot = sum(num(r["wall_s"]) for r in f2 + f4 if math.isfinite(num(r["wall_s"])))
+    out.append(["**all**", "", "", len(f2) + len(f4), "", f"{tot:.0f}", f"{tot / 3600:.2f}", ""])
+    return table(["figure", "study", "W/a", "points", "iterations", "wall (s)", "wall (h)", "ms per iteration"], out)
+
+
+def remaining(f2, f4):
+    """Planned points (the scripts' own lists) without a row, with the cost model's estimate."""
+    m2, m4 = cost_model(f2), cost_model(f4)
+    out, total = [], 0.0
+    for study in ("series", "seeds", "wconv", "rule"):
+        for W, R, ci, seed, rule, epss, _ in fig2.chains(study):
+            have = {C._norm(r["epsilon"]) for r in f2 if r["study"] == study and C._norm(r["W"]) == C._norm(W)
+                    and C._norm(r["chi_inv"]) == C._norm(ci) and str(r["seed"]) == str(seed)
+                    and r["gtol_rule"].startswith(rule[:5])}
+            todo = [e for e in epss if C._norm(e) not in have]
+            if todo:
+                est = estimate(m2, W) * len(todo) * (3 if rule == "paper" else 1)
+                total += est if math.isfinite(est) else 0
+                out.append([f"fig2 {study}", f"{W:g}", f"χ⁻¹ = {ci:g}, seed {seed}, {rule}", len(todo),
+                            f(est / 3600, "{:.1f}")])
+    for W in sorted({num(r["W"]) for r in f4} | {300.0}):
+        R = 5 * W
+        for t in fig4.thicknesses(W):
+            have = {C._norm(r["delta"]) for r in f4 if C._norm(r["W"]) == C._norm(W) and C._norm(r["t"]) == C._norm(t)}
+            todo = [d for d in fig4.deltas(W, R, t, 8) if C._norm(d) not in have]
+            if todo:
+                est = estimate(m4, W) * len(todo)
+                total += est if math.isfinite(est) else 0
+                out.append(["fig4", f"{W:g}", f"t = {t:g}a", len(todo), f(est / 3600, "{:.1f}")])
+    out.append(["**all**", "", "", sum(int(r[3]) for r in out), f"{total / 3600:.1f}"])
+    return table(["study", "W/a", "series", "points to run", "estimated wall (h, 2 ranks)"], out)
+
+
+def main():
+    f2, a2, f4 = read("fig2.csv"), read("fig2_annuli.csv"), read("fig4.csv")
+    figs = plot_fig2(f2, a2) + plot_fig4(f4)
+    blocks = {"fig2-agreement": agreement(f2), "fig2-points": fig2_points(f2), "fig2-spread": spread(f2),
+              "fig4-points": fig4_points(f4), "fig4-phase": phase_table(f4), "cost": cost(f2, f4),
+              "remaining": remaining(f2, f4)}
+    if os.path.exists(DOC):
+        with open(DOC) as fh:
+            text = fh.read()
+        with open(DOC, "w") as fh:
+            fh.write(C.replace_blocks(text, blocks, DOC))
+        print(f"rebuilt {DOC}")
+    else:
+        for name, lines in blocks.items():
+            print(f"<!-- report:{name} -->\n" + "\n".join(lines) + f"\n<!-- /report:{name} -->\n")
+    for p in figs:
+        print("wrote", p)
+
+
+if __name__ == "__main__":
+    main()

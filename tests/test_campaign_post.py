@@ -1,0 +1,74 @@
+"""The campaign's post-processing (petsheet.post.profile, theory.U_strain_numeric) against
+constructions whose answer is known by hand: exact wrinkle counts, hand-integrated
+energies, synthetic zone patterns."""
+import math
+
+import numpy as np
+import pytest
+
+from petsheet.post import profile as P
+from petsheet.post import theory as T
+
+
+def test_fit_m_recovers_a_constant_wavelength():
+    lam = 12.5
+    r = np.arange(30.0, 100.0, 4.0)
+    m = 2 * math.pi * r / lam  # exact, non-integer counts
+    f = P.fit_m(r, m)
+    assert f["lambda_fit"] == pytest.approx(lam, rel=1e-12)
+    assert f["lambda_fit_err"] == pytest.approx(0.0, abs=1e-9)
+    assert f["m0"] == pytest.approx(0.0, abs=1e-9)
+    # A constant count (no splitting) shows as m0 = m and slope 0; unwrinkled annuli are ignored.
+    g = P.fit_m(np.r_[r, 5.0], np.r_[np.full(len(r), 6.0), 0.0])
+    assert g["n"] == len(r) and g["m0"] == pytest.approx(6.0) and g["slope"] == pytest.approx(0.0, abs=1e-12)
+    assert math.isnan(P.fit_m([10.0], [3.0])["lambda_fit"])
+
+
+def test_wavelength_class_and_zones():
+    wl = P.wavelength_class([10.0, 30.0, np.nan, 18.0], [9.0, 9.0, 9.0, 9.0], 40.0)
+    assert wl == ["gap", "curvature", "none", "gap"]  # 18/9 = 2 < 40/18 = 2.2: nearer the gap-limited one in log
+    z = P.combined_zones(["gap", "gap", "curvature", "core"], ["gap", "curvature", "curvature", "none"])
+    assert z == ["gap", "mixed", "curvature", "core"]
+
+
+@pytest.mark.parametrize("pattern, name, L1, L2", [
+    ("c" * 10 + "g" * 15, "2-zone", 10, 10),
+    ("c" * 6 + "k" * 8 + "g" * 11, "3-zone", 14, 6),
+    ("c" * 9 + "k" * 16, "curvature-limited", 25, 9),
+    ("c" * 25, "no wrinkles", 25, 25),
+    ("c" * 10 + "g" * 14 + "k", "2-zone", 10, 10),  # a different edge annulus does not break the rim
+])
+def test_regime_of_synthetic_zone_sequences(pattern, name, L1, L2):
+    zones = [{"c": "core", "g": "gap", "k": "curvature"}[ch] for ch in pattern]
+    reg = P.regime(zones)
+    assert (reg["regime"], reg["L1_index"], reg["L2_index"]) == (name, L1, L2)
+
+
+def test_curvature_wavelength_is_eq14_without_substrate():
+    Y, B, R = 2 / math.sqrt(3), math.sqrt(3) * 0.005 / 2, 500.0
+    # 2 pi (B/K_eff)^(1/4) with K_eff = Y/R^2; and 2 pi (12 (1 - nu^2))^(-1/4) sqrt(R t) at nu = 1/3.
+    assert T.wavelength_curvature(B, Y, R) == pytest.approx(2 * math.pi * (B / (Y / R**2)) ** 0.25, rel=1e-14)
+    t = math.sqrt(12 * (1 - 1 / 9) * B / Y)
+    assert T.wavelength_curvature(B, Y, R) == pytest.approx(2 * math.pi * (32 / 3) ** -0.25 * math.sqrt(R * t),
+                                                            rel=1e-12)
+
+
+@pytest.mark.parametrize("eps, chi_inv", [(1e-5, 78.0), (4e-6, 156.0), (2e-7, 340.0)])
+def test_numeric_strain_energy_is_the_integral_of_the_itft_field(eps, chi_inv):
+    # The field integrated by hand (units pi Y W^6/R^4, l = L/W, e = eps/chi):
+    #   core r < L: s_rr = A - rho^2/16, s_tt = A - 3 rho^2/16  ->  A^2 l^2 - A l^4/8 + 10 l^6/1536
+    #   wrinkled:   s_rr = 2 sqrt(e)(1/rho - 1), s_tt = -2 sqrt(e) ->  4 e [ln(1/l) - 2(1 - l) + (1 - l^2)]
+    #   oscillatory part over the wrinkled zone: sqrt(eps chi)/12 (1 - l^4).
+    Y, W, R = 1.1, 300.0, 3000.0
+    chi = 1 / chi_inv
+    e = eps / chi
+    l = T.core_radius(eps, chi, W) / W
+    A = 3 * e ** (1 / 3) / 16 ** (1 / 3) - 2 * math.sqrt(e)
+    hand = (A**2 * l**2 - A * l**4 / 8 + 10 * l**6 / 1536 + 4 * e * (math.log(1 / l) - 2 * (1 - l) + 1 - l**2)
+            + math.sqrt(eps * chi) / 12 * (1 - l**4))
+    scale = math.pi * Y * W**6 / R**4
+    assert T.U_strain_numeric(eps, chi, Y, W, R, nu=0.0) == pytest.approx(hand * scale, rel=1e-10)
+    # The cross term integrates to zero for any balanced axisymmetric field with a free edge
+    # (int s_rr s_tt r dr = int g g' dr = [g^2/2], g = r s_rr): no Poisson-ratio dependence.
+    assert T.U_strain_numeric(eps, chi, Y, W, R, nu=0.5) == pytest.approx(hand * scale, rel=1e-10)
+    assert math.isnan(T.U_strain_numeric(T.WRINKLING_THRESHOLD * chi, chi, Y, W, R))
