@@ -37,6 +37,7 @@ def test_wavelength_class_and_zones():
     ("c" * 9 + "k" * 16, "curvature-limited", 25, 9),
     ("c" * 25, "no wrinkles", 25, 25),
     ("c" * 10 + "g" * 14 + "k", "2-zone", 10, 10),  # a different edge annulus does not break the rim
+    ("c" * 9 + "k" * 15 + "c", "curvature-limited", 25, 9),  # nor an unwrinkled one
 ])
 def test_regime_of_synthetic_zone_sequences(pattern, name, L1, L2):
     zones = [{"c": "core", "g": "gap", "k": "curvature"}[ch] for ch in pattern]

@@ -107,10 +107,13 @@ def regime(zones, min_run=2) -> dict:
     L1 = n
     if rs and rs[0][0] == "gap" and n - (rs[0][2] + rs[0][1]) < min_run:
         L1 = rs[0][2]
-    j = n
+    top = n  # the free-edge annuli (fewer than min_run) may differ from the rim
+    while top > n - (min_run - 1) and top > 0 and zones[top - 1] == "core":
+        top -= 1
+    j = top
     while j > 0 and zones[j - 1] != "core":
         j -= 1
-    L2 = j if n - j >= min_run else n
+    L2 = j if top - j >= min_run else n
     if "gap" not in seq and "curvature" not in seq and "mixed" not in seq:
         name = "no wrinkles"
     elif L1 < n and "curvature" in seq[1:]:

@@ -22,6 +22,7 @@ PY = os.environ.get("PETSHEET_PYTHON", sys.executable)
 sys.path.insert(0, ROOT)
 
 DONE = ("converged", "stopped")
+TIMING = ("wall_s", "load", "date", "commit")  # kept when a finished point is re-analysed
 
 
 def env():

@@ -164,6 +164,7 @@ def main():
     ap.add_argument("--solver", default=None, help="solver.type (default: the scene default, bqnls; rule: hybrid)")
     ap.add_argument("--timeout", type=float, default=None, help="seconds per point")
     ap.add_argument("--dry-run", action="store_true")
+    ap.add_argument("--reanalyze", action="store_true", help="recompute the rows of finished points (no solve)")
     a = ap.parse_args()
     if a.study == "import":
         return import_sweep(a.source, a.study_name)
@@ -180,6 +181,11 @@ def main():
                 done = table.find(study=a.study, W=W, chi_inv=chi_inv, epsilon=eps, seed=seed,
                                   gtol_rule="paper-not-reached")
             if done and C.file_status(path) in C.DONE:
+                if a.reanalyze:
+                    row, ann = row_of(path, a.study, seed, rule)
+                    row.update({k: done[k] for k in C.TIMING})
+                    table.put(row)
+                    annuli.replace(ann, by=KEY)
                 prev = path
                 continue
             if a.dry_run:

@@ -2,7 +2,7 @@
 """Fig. 4A/B: stamping sweeps, closing the gap, for 3-4 thicknesses (docs/campaign.md).
 
     nice -n 5 /work/main/.venv/bin/python runs/campaign/fig4.py [--W 100] [--t 0.2 0.3 ...]
-        [--points 8] [--only-first] [--dry-run]
+        [--points 8] [--only-first] [--dry-run] [--reanalyze]
 
 A sheet of radius W between shells at R -+ delta, R = 5W (W/R = 0.2), no substrate.
 The thicknesses default to t_min x (1, 1.5, 2.25, 3.375) with t_min = 100a^2/R, so that
@@ -122,6 +122,7 @@ def main():
     ap.add_argument("--only-first", action="store_true", help="one point per series (a cost estimate)")
     ap.add_argument("--timeout", type=float, default=None, help="seconds per point")
     ap.add_argument("--dry-run", action="store_true")
+    ap.add_argument("--reanalyze", action="store_true", help="recompute the rows of finished points (no solve)")
     a = ap.parse_args()
     W = a.W
     R = 5.0 * W
@@ -138,7 +139,14 @@ def main():
         prev = None
         for d in ds:
             path = os.path.join(C.OUT, "fig4", f"W{W:g}_t{t:g}", f"delta_{d:g}.h5")
-            if table.find(W=W, t=t, delta=d) and C.file_status(path) in C.DONE:
+            old = table.find(W=W, t=t, delta=d)
+            if old and C.file_status(path) in C.DONE:
+                if a.reanalyze:
+                    row, ann = row_of(path, W, R, t, kappa, d, a.gatol)
+                    row.update({k: old[k] for k in C.TIMING})
+                    table.put(row)
+                    annuli.replace(ann, by=KEY)
+                    virtual_work(table, W, t)
                 prev = path
                 continue
             if a.dry_run:

@@ -186,13 +186,16 @@ def fig4_points(rows):
     out = []
     for r in sorted(rows, key=lambda r: (num(r["W"]), num(r["t"]), -num(r["delta"]))):
         out.append([f(r["W"], "{:g}"), f(r["t"], "{:g}"), f(r["delta"], "{:g}"), f(r["delta_over_t"], "{:.2g}"),
-                    f(r["U_over_U_bare"]), f(r["F_reaction"]), f(r["F_virtual"]), pct(r["F_virtual"], r["F_reaction"]),
+                    f(r["U_over_U_bare"]), f(num(r["U_over_U_bare"]) * num(r["delta_over_t"]) ** 2),
+                    f(r["F_reaction"]), f(r["F_virtual"]), pct(r["F_virtual"], r["F_reaction"]),
+                    f(num(r["F_reaction"]) * num(r["delta"]) ** 3 / (num(r["U_bare"]) * num(r["t"]) ** 2)),
                     f(r["top_fraction"], "{:.3f}"), f(r["bottom_fraction"], "{:.3f}"), r["zones"], r["regime"],
                     f(r["L1"], "{:.0f}"), f(r["L1_contact"], "{:.0f}"), f(r["L1_theory"], "{:.0f}"),
                     f(r["L2"], "{:.0f}"), f(r["L2_scaling"], "{:.0f}"), f(r["lambda_edge"], "{:.1f}"),
                     f(r["lambda_gap"], "{:.1f}"), f(r["lambda_curv"], "{:.1f}"), f(r["m0_fit"], "{:.1f}"),
                     f(r["half_height_edge_over_delta"], "{:.2f}"), r["iterations"], f(r["wall_s"], "{:.0f}")])
-    return table(["W/a", "t/a", "δ/a", "δ/t", "U/U_bare", "F (reaction)", "F = −½dU/dδ", "ΔF", "top", "bottom",
+    return table(["W/a", "t/a", "δ/a", "δ/t", "U/U_bare", "(U/U_bare)(δ/t)²", "F (reaction)", "F = −½dU/dδ", "ΔF",
+                  "Fδ³/(U_bare t²)", "top", "bottom",
                   "zones (edge → centre)", "regime", "L1/a", "L1/a (contact)", "√6δ√(R/t)", "L2/a", "W(t/δ)^{2/3}",
                   "λ_edge/a", "λ_gap(W)/a", "λ_curv/a", "m₀ of fit", "f_edge/δ", "iterations", "wall (s)"], out)
 
@@ -238,6 +241,10 @@ def plot_fig4(rows):
         bx.plot(x, [num(r["F_virtual"]) for r in rs], "x", ms=6, color=line.get_color(), label=r"$-\frac{1}{2} dU/d\delta$")
         dc = num(rs[0]["delta_c"]) / t
         ax.axvline(dc, color=line.get_color(), ls=":", lw=1)
+        bx.axvline(dc, color=line.get_color(), ls=":", lw=1)
+        xs = np.geomspace(1, max(x), 30)
+        ub = num(rs[0]["U_bare"])
+        bx.plot(xs, ub / (t * xs**3), "--", lw=0.8, color=line.get_color())  # -1/2 d/d(delta) of U_bare (t/delta)^2
     xs = np.geomspace(1, 20, 50)
     ax.plot(xs, 0.5 * xs**-2.0, "k--", lw=1, label=r"$\propto (t/\delta)^2$ (ITFT $U_{bend}/U_{bare}$)")
     for a_ in (ax, bx):
@@ -246,7 +253,7 @@ def plot_fig4(rows):
         a_.set_xlabel(r"$\delta/t$ (dotted: $\delta_c/t$)", fontsize=FONT)
         a_.legend(fontsize=FONT)
     ax.set_ylabel(r"$(U_{strain}+U_{bend})/U_{bare}$", fontsize=FONT)
-    bx.set_ylabel("force on one shell (k a)", fontsize=FONT)
+    bx.set_ylabel(r"force on one shell (k a); dashed: $U_{bare}t^2/\delta^3$", fontsize=FONT)
     fig.tight_layout()
     p1 = os.path.join(C.DOCS, "fig4_U_F.png")
     fig.savefig(p1)
