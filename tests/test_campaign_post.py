@@ -73,3 +73,9 @@ def test_numeric_strain_energy_is_the_integral_of_the_itft_field(eps, chi_inv):
     # (int s_rr s_tt r dr = int g g' dr = [g^2/2], g = r s_rr): no Poisson-ratio dependence.
     assert T.U_strain_numeric(eps, chi, Y, W, R, nu=0.5) == pytest.approx(hand * scale, rel=1e-10)
     assert math.isnan(T.U_strain_numeric(T.WRINKLING_THRESHOLD * chi, chi, Y, W, R))
+
+
+def test_regime_merges_runs_split_by_a_dropped_short_run():
+    zones = ["core"] * 9 + ["curvature"] * 7 + ["gap"] + ["curvature"] * 8
+    reg = P.regime(zones)
+    assert reg["sequence"] == "curvature|core" and reg["regime"] == "curvature-limited" and reg["L2_index"] == 9

@@ -103,7 +103,7 @@ def regime(zones, min_run=2) -> dict:
     """
     n = len(zones)
     rs = runs(zones, min_run)
-    seq = [z for z, _, _ in rs]
+    seq = [z for i, (z, _, _) in enumerate(rs) if i == 0 or z != rs[i - 1][0]]  # short runs dropped: merge
     L1 = n
     if rs and rs[0][0] == "gap" and n - (rs[0][2] + rs[0][1]) < min_run:
         L1 = rs[0][2]

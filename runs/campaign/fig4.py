@@ -20,14 +20,14 @@ import time
 
 import common as C
 
-COLUMNS = ["W", "R", "t", "kappa", "delta", "delta_over_t", "U", "U_over_U_bare", "U_strain", "U_bend", "U_bare",
+COLUMNS = ["W", "R", "t", "kappa", "delta", "start", "delta_over_t", "U", "U_over_U_bare", "U_strain", "U_bend", "U_bare",
            "F_reaction", "F_reaction_bottom", "F_virtual", "top_fraction", "bottom_fraction", "zones", "regime",
            "n_zones", "L1", "L2", "L1_contact", "L2_contact", "L1_theory", "L2_scaling", "lambda_gap",
            "lambda_curv", "lambda_edge", "m_edge", "m0_fit", "m_slope_fit", "half_height_edge_over_delta",
            "delta_bar", "delta_c", "sqrt_Rt", "gatol", "iterations", "evaluations", "status", "reason", "solver",
            "nprocs", "solve_s", "wall_s", "load", "date", "commit", "file"]
-KEY = ["W", "t", "delta"]
-ANNULI = ["W", "t", "delta", "r_over_W", "m", "lambda", "half_height_over_delta", "top_fraction", "bottom_fraction",
+KEY = ["W", "t", "delta", "start"]
+ANNULI = ["W", "t", "delta", "start", "r_over_W", "m", "lambda", "half_height_over_delta", "top_fraction", "bottom_fraction",
           "lambda_gap", "zone_contact", "zone_wavelength", "zone"]
 
 SCENE = """# runs/campaign/fig4.py: stamping, W = {W}a, R = {R}a, t = {t}a, delta = {delta}a
@@ -69,7 +69,7 @@ def thicknesses(W):
     return [t for t in ts if W * math.sqrt(t / R) <= 0.85 * W**2 / (4 * R)]
 
 
-def row_of(path, W, R, t, kappa, delta, gatol):
+def row_of(path, W, R, t, kappa, delta, gatol, start):
     from petsheet.post.analysis import analyze, load
     from petsheet.post import profile as P
     from petsheet.post import theory as T
@@ -81,7 +81,7 @@ def row_of(path, W, R, t, kappa, delta, gatol):
     fit = P.fit_m(a["wrinkle_profile"]["r"], a["wrinkle_profile"]["m"])
     th = T.stamp(W, R, delta, p["thickness"])
     hh = a["wrinkle_profile"]["half_height"]
-    row = {"W": W, "R": R, "t": t, "kappa": kappa, "delta": delta, "delta_over_t": delta / p["thickness"],
+    row = {"W": W, "R": R, "t": t, "kappa": kappa, "delta": delta, "start": start, "delta_over_t": delta / p["thickness"],
            "U": en["strain"] + en["bend"], "U_over_U_bare": (en["strain"] + en["bend"]) / p["U_bare"],
            "U_strain": en["strain"], "U_bend": en["bend"], "U_bare": p["U_bare"],
            "F_reaction": st["reaction_top"], "F_reaction_bottom": st["reaction_bottom"],
@@ -94,18 +94,19 @@ def row_of(path, W, R, t, kappa, delta, gatol):
            "delta_bar": th["delta_bar"], "delta_c": th["delta_c"], "sqrt_Rt": math.sqrt(R * p["thickness"]),
            "gatol": gatol, "file": os.path.relpath(path, C.ROOT)}
     row.update(C.file_counts(path))
-    ann = [{"W": W, "t": t, "delta": delta, "r_over_W": r["r"] / W, "m": r["m"], "lambda": r["wavelength"],
+    ann = [{"W": W, "t": t, "delta": delta, "start": start, "r_over_W": r["r"] / W, "m": r["m"], "lambda": r["wavelength"],
             "half_height_over_delta": r["half_height"] / delta, "top_fraction": r["top_fraction"],
             "bottom_fraction": r["bottom_fraction"], "lambda_gap": r["lambda_gap"], "zone_contact": r["zone_contact"],
             "zone_wavelength": r["zone_wavelength"], "zone": r["zone"]} for r in sp["rows"]]
     return row, ann
 
 
-def virtual_work(table, W, t):
+def virtual_work(table, W, t, start):
     """F = -1/2 dU/d(delta) along one series, from its rows (petsheet.sweep.virtual_work_force)."""
     from petsheet.sweep import virtual_work_force
 
-    rows = sorted([r for r in table.rows if C._norm(r["W"]) == C._norm(W) and C._norm(r["t"]) == C._norm(t)],
+    rows = sorted([r for r in table.rows if C._norm(r["W"]) == C._norm(W) and C._norm(r["t"]) == C._norm(t)
+                   and r["start"] == start],
                   key=lambda r: -float(r["delta"]))
     tmp = [{"delta": float(r["delta"]), "U_elastic": float(r["U"])} for r in rows]
     for r, f in zip(rows, virtual_work_force(tmp)):
@@ -120,6 +121,9 @@ def main():
     ap.add_argument("--points", type=int, default=8)
     ap.add_argument("--gatol", type=float, default=1e-6)
     ap.add_argument("--only-first", action="store_true", help="one point per series (a cost estimate)")
+    ap.add_argument("--continuation", action="store_true",
+                    help="start each point from the previous (wider) one; default: every point from the flat "
+                         "sheet (closing the gap by continuation traps too few wrinkles: docs/stamping.md)")
     ap.add_argument("--timeout", type=float, default=None, help="seconds per point")
     ap.add_argument("--dry-run", action="store_true")
     ap.add_argument("--reanalyze", action="store_true", help="recompute the rows of finished points (no solve)")
@@ -136,17 +140,19 @@ def main():
         if a.only_first:
             ds = ds[:1]
         print(f"W = {W:g}a, R = {R:g}a, t = {t:g}a (kappa = {kappa:g}): delta = {ds}", flush=True)
+        start = "continuation" if a.continuation else "cold"
         prev = None
         for d in ds:
-            path = os.path.join(C.OUT, "fig4", f"W{W:g}_t{t:g}", f"delta_{d:g}.h5")
-            old = table.find(W=W, t=t, delta=d)
+            sub = f"W{W:g}_t{t:g}" + ("" if a.continuation else "_cold")
+            path = os.path.join(C.OUT, "fig4", sub, f"delta_{d:g}.h5")
+            old = table.find(W=W, t=t, delta=d, start=start)
             if old and C.file_status(path) in C.DONE:
                 if a.reanalyze:
-                    row, ann = row_of(path, W, R, t, kappa, d, a.gatol)
+                    row, ann = row_of(path, W, R, t, kappa, d, a.gatol, start)
                     row.update({k: old[k] for k in C.TIMING})
                     table.put(row)
                     annuli.replace(ann, by=KEY)
-                    virtual_work(table, W, t)
+                    virtual_work(table, W, t, start)
                 prev = path
                 continue
             if a.dry_run:
@@ -155,12 +161,12 @@ def main():
                 continue
             load, date = C.load_average(), time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
             wall = C.solve(SCENE.format(W=W, R=R, t=t, kappa=kappa, delta=d, gatol=a.gatol), path,
-                           restart=prev, timeout=a.timeout)
-            row, ann = row_of(path, W, R, t, kappa, d, a.gatol)
+                           restart=prev if a.continuation else None, timeout=a.timeout)
+            row, ann = row_of(path, W, R, t, kappa, d, a.gatol, start)
             row.update(wall_s=wall, load=load, date=date, commit=C.commit())
             table.put(row)
             annuli.replace(ann, by=KEY)
-            virtual_work(table, W, t)
+            virtual_work(table, W, t, start)
             print(f"  delta = {d:g}: {row['iterations']} iterations, {wall:.0f} s, regime {row['regime']} "
                   f"({row['zones']}), F = {row['F_reaction']:.3g}", flush=True)
             prev = path

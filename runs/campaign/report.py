@@ -184,8 +184,8 @@ def plot_fig2(rows, annuli):
 # ---------------------------------------------------------------------------------------------- Fig. 4
 def fig4_points(rows):
     out = []
-    for r in sorted(rows, key=lambda r: (num(r["W"]), num(r["t"]), -num(r["delta"]))):
-        out.append([f(r["W"], "{:g}"), f(r["t"], "{:g}"), f(r["delta"], "{:g}"), f(r["delta_over_t"], "{:.2g}"),
+    for r in sorted(rows, key=lambda r: (num(r["W"]), num(r["t"]), r["start"], -num(r["delta"]))):
+        out.append([f(r["W"], "{:g}"), f(r["t"], "{:g}"), r["start"], f(r["delta"], "{:g}"), f(r["delta_over_t"], "{:.2g}"),
                     f(r["U_over_U_bare"]), f(num(r["U_over_U_bare"]) * num(r["delta_over_t"]) ** 2),
                     f(r["F_reaction"]), f(r["F_virtual"]), pct(r["F_virtual"], r["F_reaction"]),
                     f(num(r["F_reaction"]) * num(r["delta"]) ** 3 / (num(r["U_bare"]) * num(r["t"]) ** 2)),
@@ -194,7 +194,7 @@ def fig4_points(rows):
                     f(r["L2"], "{:.0f}"), f(r["L2_scaling"], "{:.0f}"), f(r["lambda_edge"], "{:.1f}"),
                     f(r["lambda_gap"], "{:.1f}"), f(r["lambda_curv"], "{:.1f}"), f(r["m0_fit"], "{:.1f}"),
                     f(r["half_height_edge_over_delta"], "{:.2f}"), r["iterations"], f(r["wall_s"], "{:.0f}")])
-    return table(["W/a", "t/a", "δ/a", "δ/t", "U/U_bare", "(U/U_bare)(δ/t)²", "F (reaction)", "F = −½dU/dδ", "ΔF",
+    return table(["W/a", "t/a", "start", "δ/a", "δ/t", "U/U_bare", "(U/U_bare)(δ/t)²", "F (reaction)", "F = −½dU/dδ", "ΔF",
                   "Fδ³/(U_bare t²)", "top", "bottom",
                   "zones (edge → centre)", "regime", "L1/a", "L1/a (contact)", "√6δ√(R/t)", "L2/a", "W(t/δ)^{2/3}",
                   "λ_edge/a", "λ_gap(W)/a", "λ_curv/a", "m₀ of fit", "f_edge/δ", "iterations", "wall (s)"], out)
@@ -210,11 +210,11 @@ def paper_regime(delta, t, dbar, dc):
 
 def phase_table(rows):
     out = []
-    for r in sorted(rows, key=lambda r: (num(r["W"]), num(r["t"]), -num(r["delta"]))):
+    for r in sorted(rows, key=lambda r: (num(r["W"]), num(r["t"]), r["start"], -num(r["delta"]))):
         d, t, db, dc = (num(r[k]) for k in ("delta", "t", "delta_bar", "delta_c"))
-        out.append([f(r["W"], "{:g}"), f(t, "{:g}"), f(d, "{:g}"), f(db, "{:.2f}"), f(dc, "{:.2f}"),
+        out.append([f(r["W"], "{:g}"), f(t, "{:g}"), r["start"], f(d, "{:g}"), f(db, "{:.2f}"), f(dc, "{:.2f}"),
                     paper_regime(d, t, db, dc), r["regime"], r["zones"]])
-    return table(["W/a", "t/a", "δ/a", "δ̄/a", "δ_c/a", "paper (scalings, prefactors 1)", "measured", "zones"], out)
+    return table(["W/a", "t/a", "start", "δ/a", "δ̄/a", "δ_c/a", "paper (scalings, prefactors 1)", "measured", "zones"], out)
 
 
 COLORS = {"no wrinkles": "tab:gray", "curvature-limited": "tab:cyan", "2-zone": "tab:orange", "3-zone": "gold"}
@@ -231,12 +231,12 @@ def plot_fig4(rows):
         return []
     series = defaultdict(list)
     for r in rows:
-        series[(num(r["W"]), num(r["t"]))].append(r)
+        series[(num(r["W"]), num(r["t"]), r["start"])].append(r)
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(9, 3.8), dpi=130)
-    for (W, t), rs in sorted(series.items()):
+    for (W, t, start), rs in sorted(series.items()):
         rs.sort(key=lambda r: num(r["delta"]))
         x = [num(r["delta_over_t"]) for r in rs]
-        line, = ax.plot(x, [num(r["U_over_U_bare"]) for r in rs], "o-", ms=4, label=f"W = {W:g}a, t = {t:g}a")
+        line, = ax.plot(x, [num(r["U_over_U_bare"]) for r in rs], "o-", ms=4, label=f"W = {W:g}a, t = {t:g}a, {start}")
         bx.plot(x, [num(r["F_reaction"]) for r in rs], "o-", ms=4, color=line.get_color(), label=f"t = {t:g}a: reaction")
         bx.plot(x, [num(r["F_virtual"]) for r in rs], "x", ms=6, color=line.get_color(), label=r"$-\frac{1}{2} dU/d\delta$")
         dc = num(rs[0]["delta_c"]) / t
@@ -259,8 +259,9 @@ def plot_fig4(rows):
     fig.savefig(p1)
     plt.close(fig)
     fig, ax = plt.subplots(figsize=(6, 4.5), dpi=130)
+    cold = [r for r in rows if r["start"] == "cold"] or rows  # the phase diagram: cold starts where there are any
     for reg, c in COLORS.items():
-        sel = [r for r in rows if r["regime"] == reg]
+        sel = [r for r in cold if r["regime"] == reg]
         ax.scatter([1 / num(r["t"]) for r in sel], [num(r["delta"]) for r in sel], c=c, s=60, label=reg,
                    edgecolors="k", zorder=3)
     for W in sorted({num(r["W"]) for r in rows}):
@@ -338,12 +339,13 @@ def remaining(f2, f4):
     for W in sorted({num(r["W"]) for r in f4} | {300.0}):
         R = 5 * W
         for t in fig4.thicknesses(W):
-            have = {C._norm(r["delta"]) for r in f4 if C._norm(r["W"]) == C._norm(W) and C._norm(r["t"]) == C._norm(t)}
+            have = {C._norm(r["delta"]) for r in f4 if C._norm(r["W"]) == C._norm(W) and C._norm(r["t"]) == C._norm(t)
+                    and r["start"] == "cold"}
             todo = [d for d in fig4.deltas(W, R, t, 8) if C._norm(d) not in have]
             if todo:
                 est = estimate(m4, W) * len(todo)
                 total += est if math.isfinite(est) else 0
-                out.append(["fig4", f"{W:g}", f"t = {t:g}a", len(todo), f(est / 3600, "{:.1f}")])
+                out.append(["fig4 (cold starts)", f"{W:g}", f"t = {t:g}a", len(todo), f(est / 3600, "{:.1f}")])
     out.append(["**all**", "", "", sum(int(r[3]) for r in out), f"{total / 3600:.1f}"])
     return table(["study", "W/a", "series", "points to run", "estimated wall (h, 2 ranks)"], out)
 

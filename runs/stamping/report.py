@@ -43,23 +43,28 @@ def f(x, fmt="{:.3g}"):
 def rel(a, b):
     """|a/b - 1| in per cent."""
     try:
-        return f"{100 * abs(float(a) / float(b) - 1):.0f} %"
+        x = 100 * abs(float(a) / float(b) - 1)
     except (TypeError, ValueError, ZeroDivisionError):
         return "—"
+    return f"{x:.0f} %" if math.isfinite(x) else "—"
 
 
 def sweep(rows):
-    out = [f"W = {rows[0]['W']}a, R = {rows[0]['R']}a, κ = {rows[0]['kappa']}; {float(rows[0]['sweep_wall_s']):.0f} s "
-           f"on {rows[0]['nprocs']} rank(s), load {rows[0]['load']}; {rows[0]['date']}", "",
+    solve = sum(float(r["wall_time"]) for r in rows)
+    out = [f"W = {rows[0]['W']}a, R = {rows[0]['R']}a, κ = {rows[0]['kappa']}; {solve:.0f} s in TaoSolve "
+           f"on {rows[0]['nprocs']} rank(s), load {rows[0]['load']} at the last (re-)analysis; {rows[0]['date']}", "",
            "| δ/a | δ/t | iterations | (U_strain+U_bend)/U_bare | U_strain/U_bare | F top shell | F = −½dU/dδ "
-           "| difference | top contact | bottom contact | L1/a | L2/a | √6 δ√(R/t) |", "|" + "---|" * 13]
+           "| difference | top contact | bottom contact | L1/a (contact) | L2/a (contact) | √6 δ√(R/t) | W(t/δ)^{2/3} "
+           "| zones by contact and λ | regime | L1/a | L2/a |", "|" + "---|" * 18]
     for r in sorted(rows, key=lambda r: -float(r["delta"])):
         out.append("| " + " | ".join([f(r["delta"], "{:g}"), f(r["delta_over_t"], "{:.1f}"), str(r["iterations"]),
                                       f(r["U_elastic_over_U_bare"]), f(r["U_strain_over_U_bare"]),
                                       f(r["reaction_top"]), f(r.get("force_virtual_work")),
                                       rel(r.get("force_virtual_work"), r["reaction_top"]),
                                       f(r["contact_fraction_top"], "{:.3f}"), f(r["contact_fraction_bottom"], "{:.3f}"),
-                                      f(r["L1"], "{:.1f}"), f(r["L2"], "{:.1f}"), f(r["L1_theory"], "{:.1f}")]) + " |")
+                                      f(r["L1"], "{:.1f}"), f(r["L2"], "{:.1f}"), f(r["L1_theory"], "{:.1f}"),
+                                      f(r["L2_scaling"], "{:.1f}"), r.get("zones", "—"), r.get("regime", "—"),
+                                      f(r.get("L1_zones"), "{:.1f}"), f(r.get("L2_zones"), "{:.1f}")]) + " |")
     return out
 
 

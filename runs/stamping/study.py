@@ -78,6 +78,8 @@ def part_sweep(out, W=40, R=200, kappa=0.00125):
         rows = list(csv.DictReader(fh))
     for r in rows:
         r.update(W=W, R=R, kappa=kappa, sweep_wall_s=wall)
+        sp = profile.stamp_profile(analyze(os.path.join(out, "sweep", r["file"])))
+        r.update(zones=sp["sequence"], regime=sp["regime"], L1_zones=sp["L1"], L2_zones=sp["L2"])
     return {"W": W, "R": R, "kappa": kappa, "wall_s": wall, "rows": rows}
 
 
