@@ -57,6 +57,13 @@ def deltas(W, R, t, n):
     return [float(f"{t * q ** k:.3g}") for k in range(n - 1, -1, -1)]
 
 
+def spread_order(n):
+    """Indices 0..n-1 coarse to fine (bisection order): 0, 4, 2, 6, 1, 5, 3, 7 for n = 8."""
+    bits = max(1, (n - 1).bit_length())
+    rev = sorted(range(2**bits), key=lambda i: int(format(i, f"0{bits}b")[::-1], 2))
+    return [i for i in rev if i < n]
+
+
 def thicknesses(W):
     """t_min x (1, 1.5, 2.25, 3.375), t_min = 100a^2/R, keeping those with delta_c <= 0.85 W^2/(4R).
 
@@ -119,6 +126,9 @@ def main():
     ap.add_argument("--W", type=float, default=100.0)
     ap.add_argument("--t", type=float, nargs="*")
     ap.add_argument("--points", type=int, default=8)
+    ap.add_argument("--order", choices=["widest-first", "spread"], default="widest-first",
+                    help="cold starts only: 'spread' runs the points coarse to fine from the pinched end "
+                         "(0, 4, 2, 6, 1, 5, 3, 7 of 8), so that an interrupted series still spans the regimes")
     ap.add_argument("--gatol", type=float, default=1e-6)
     ap.add_argument("--only-first", action="store_true", help="one point per series (a cost estimate)")
     ap.add_argument("--continuation", action="store_true",
@@ -139,6 +149,8 @@ def main():
         ds = deltas(W, R, t, a.points)
         if a.only_first:
             ds = ds[:1]
+        elif a.order == "spread" and not a.continuation:
+            ds = [ds[::-1][i] for i in spread_order(len(ds))]  # from the pinched end
         print(f"W = {W:g}a, R = {R:g}a, t = {t:g}a (kappa = {kappa:g}): delta = {ds}", flush=True)
         start = "continuation" if a.continuation else "cold"
         prev = None

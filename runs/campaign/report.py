@@ -65,7 +65,7 @@ def fig2_points(rows):
                     f"{f(r['L_over_W'])} ± {f(num(r['L_err_over_W']) / 2)}" if math.isfinite(num(r["L_err_over_W"]))
                     else f(r["L_over_W"]), f(r["L_over_W_itft"]), pct(r["L_over_W"], r["L_over_W_itft"]),
                     f(r["lambda_over_a"]), f"{f(r['lambda_fit_over_a'])} ± {f(r['lambda_fit_err_over_a'], '{:.1g}')}",
-                    f"{f(r['m0_fit'], '{:.0f}')} + {f(r['m_slope_fit'], '{:.2f}')} r/a",
+                    f"{f(r['m0_fit'], '{:.0f}')} {f(r['m_slope_fit'], '{:+.2f}')} r/a",
                     f(num(r["lambda_itft_over_W"]) * num(r["W"])), pct(r["lambda_over_a"],
                                                                        num(r["lambda_itft_over_W"]) * num(r["W"])),
                     f(num(r["U_strain"]) / ub), f(num(r["U_strain_itft"]) / ub), f(num(r["U_strain_numeric"]) / ub),
