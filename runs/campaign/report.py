@@ -285,24 +285,32 @@ def plot_fig4(rows):
 
 
 # ---------------------------------------------------------------------------------------------- cost
-def cost_model(rows):
-    """Seconds per point by (study, W): the median of the measured points."""
-    g = defaultdict(list)
-    for r in rows:
-        if math.isfinite(num(r.get("wall_s"))):
-            g[num(r["W"])].append(num(r["wall_s"]))
-    return {W: sorted(v)[len(v) // 2] for W, v in g.items()}
+def _nearest(d, W):
+    return min(d, key=lambda x: abs(math.log(x / W))) if d else None
+
+
+def cost_model(rows, probes=()):
+    """Seconds per iteration and iterations per point, by W, from the measured rows (and probes)."""
+    spi, its = defaultdict(list), defaultdict(list)
+    for r in list(rows) + list(probes):
+        w, n = num(r.get("solve_s")), num(r.get("iterations"))
+        if math.isfinite(w) and n > 0:
+            spi[num(r["W"])].append(w / n)
+        if r in rows and n > 0:
+            its[num(r["W"])].append(n)
+    med = lambda v: sorted(v)[len(v) // 2]  # noqa: E731
+    return {W: med(v) for W, v in spi.items()}, {W: med(v) for W, v in its.items()}
 
 
 def estimate(model, W):
-    """A point's seconds at W: measured at W, else scaled from the nearest measured W as W^3
-    (vertices ~ W^2, iterations ~ W); nan without any measurement."""
-    if W in model:
-        return model[W]
-    if not model:
+    """Seconds for one point at W: (seconds per iteration) x (iterations), each measured at W if it
+    can be, else scaled from the nearest measured W, seconds per iteration as the vertex count
+    (W^2) and iterations as W; nan without any measurement."""
+    spi, its = model
+    if not spi or not its:
         return math.nan
-    W0 = min(model, key=lambda x: abs(math.log(x / W)))
-    return model[W0] * (W / W0) ** 3
+    W1, W2 = _nearest(spi, W), _nearest(its, W)
+    return spi[W1] * (W / W1) ** 2 * its[W2] * (W / W2)
 
 
 def cost(f2, f4):
@@ -321,9 +329,10 @@ def cost(f2, f4):
     return table(["figure", "study", "W/a", "points", "iterations", "wall (s)", "wall (h)", "ms per iteration"], out)
 
 
-def remaining(f2, f4):
+def remaining(f2, f4, probes=()):
     """Planned points (the scripts' own lists) without a row, with the cost model's estimate."""
-    m2, m4 = cost_model(f2), cost_model(f4)
+    m2 = cost_model(f2, [p for p in probes if p["study"] == "fig2"])
+    m4 = cost_model(f4, [p for p in probes if p["study"] == "fig4"])
     out, total = [], 0.0
     for study in ("series", "seeds", "wconv", "rule"):
         for W, R, ci, seed, rule, epss, _ in fig2.chains(study):
@@ -332,11 +341,13 @@ def remaining(f2, f4):
                     and r["gtol_rule"].startswith(rule[:5])}
             todo = [e for e in epss if C._norm(e) not in have]
             if todo:
-                est = estimate(m2, W) * len(todo) * (3 if rule == "paper" else 1)
+                # The paper's rule: at least the hybrid's 596 s to gatol 1e-8 at W = 100a (docs/newton.md),
+                # the rule being tighter; elsewhere the cost model.
+                est = (596.0 * (W / 100.0) ** 3 if rule == "paper" else estimate(m2, W)) * len(todo)
                 total += est if math.isfinite(est) else 0
                 out.append([f"fig2 {study}", f"{W:g}", f"χ⁻¹ = {ci:g}, seed {seed}, {rule}", len(todo),
                             f(est / 3600, "{:.1f}")])
-    for W in sorted({num(r["W"]) for r in f4} | {300.0}):
+    for W in sorted({num(r["W"]) for r in f4} | {100.0, 300.0}):
         R = 5 * W
         for t in fig4.thicknesses(W):
             have = {C._norm(r["delta"]) for r in f4 if C._norm(r["W"]) == C._norm(W) and C._norm(r["t"]) == C._norm(t)
@@ -347,15 +358,21 @@ def remaining(f2, f4):
                 total += est if math.isfinite(est) else 0
                 out.append(["fig4 (cold starts)", f"{W:g}", f"t = {t:g}a", len(todo), f(est / 3600, "{:.1f}")])
     out.append(["**all**", "", "", sum(int(r[3]) for r in out), f"{total / 3600:.1f}"])
-    return table(["study", "W/a", "series", "points to run", "estimated wall (h, 2 ranks)"], out)
+    return table(["study", "W/a", "series", "points to run", "estimated wall (h)"], out)
+
+
+def probe_table(probes):
+    return table(["study", "W/a", "ranks", "vertices", "iterations", "TAO (s)", "s per iteration", "load", "date"],
+                 [[p["study"], p["W"], p["nprocs"], p["n_vertices"], p["iterations"], f(p["solve_s"], "{:.0f}"),
+                   f(p["s_per_iteration"]), f(p["load"], "{:.1f}"), p["date"]] for p in probes])
 
 
 def main():
-    f2, a2, f4 = read("fig2.csv"), read("fig2_annuli.csv"), read("fig4.csv")
+    f2, a2, f4, pr = read("fig2.csv"), read("fig2_annuli.csv"), read("fig4.csv"), read("probes.csv")
     figs = plot_fig2(f2, a2) + plot_fig4(f4)
     blocks = {"fig2-agreement": agreement(f2), "fig2-points": fig2_points(f2), "fig2-spread": spread(f2),
               "fig4-points": fig4_points(f4), "fig4-phase": phase_table(f4), "cost": cost(f2, f4),
-              "remaining": remaining(f2, f4)}
+              "remaining": remaining(f2, f4, pr), "probes": probe_table(pr)}
     if os.path.exists(DOC):
         with open(DOC) as fh:
             text = fh.read()
