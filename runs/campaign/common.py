@@ -25,6 +25,21 @@ DONE = ("converged", "stopped")
 TIMING = ("wall_s", "load", "date", "commit")  # kept when a finished point is re-analysed
 
 
+def scene(comment, name, terms, W, physics, gatol, confinement=None, seed=1, solver=(), output=True,
+          monitor_seconds=60.0):
+    """A scene TOML: the sheet (W, perturbation 0.01 a, seed), ``physics`` (key -> value, in order),
+    the solver (gatol, monitor, extra ``key = value`` lines) and a 5-minute checkpoint."""
+    lines = [f"# {comment}", f'name = "{name}"', "terms = [" + ", ".join(f'"{t}"' for t in terms) + "]"]
+    if confinement:
+        lines.append(f'confinement = "{confinement}"')
+    lines += ["[sheet]", f"W = {W}", "perturbation = 0.01", f"seed = {seed}", "[physics]"]
+    lines += [f"{k} = {v}" for k, v in physics.items()]
+    lines += ["[solver]", f"gatol = {gatol}", f"monitor_seconds = {monitor_seconds}", *solver]
+    if output:
+        lines += ["[output]", "checkpoint_minutes = 5.0"]
+    return "\n".join(lines) + "\n"
+
+
 def env():
     e = {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_COMM", "PMIX_"))}
     e.update(OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1", OMP_NUM_THREADS="1",

@@ -43,24 +43,11 @@ ANNULI = ["study", "W", "chi_inv", "epsilon", "seed", "gtol_rule", "r_over_W", "
 PAPER_GTOL = 5e-7
 VALIDATION = "/work/snap-val/out/validation/w100_chi78"  # the lead's seed-1 chain (read-only)
 
-SCENE = """# runs/campaign/fig2.py: Winkler, W = {W}a, R = {R}a, chi^-1 = {chi_inv}, epsilon = {epsilon}
-name = "campaign-fig2"
-terms = ["strain", "bend", "substrate"]
-[sheet]
-W = {W}
-perturbation = 0.01
-seed = {seed}
-[physics]
-R = {R}
-epsilon = {epsilon}
-chi_inv = {chi_inv}
-[solver]
-gatol = {gatol}
-monitor_seconds = 60.0
-{extra}
-[output]
-checkpoint_minutes = 5.0
-"""
+def winkler_scene(W, R, chi_inv, epsilon, seed, gatol, solver=()):
+    """The Winkler scene of one point."""
+    return C.scene(f"Winkler, W = {W}a, R = {R}a, chi^-1 = {chi_inv}, epsilon = {epsilon}", "campaign-fig2",
+                   ["strain", "bend", "substrate"], W, {"R": R, "epsilon": epsilon, "chi_inv": chi_inv}, gatol,
+                   seed=seed, solver=solver)
 
 
 def series_epsilons(chi_inv, W=300.0, R=3000.0, n_min=6):
@@ -192,18 +179,14 @@ def main():
                 print("  to run:", path, "from", prev)
                 prev = path
                 continue
-            extra, sets = "", []
             if rule == "paper":
                 # Only the paper's rule stops the solve; gatol far below what it implies.
-                extra = f"paper_gtol = {PAPER_GTOL}\ntype = \"{a.solver or 'hybrid'}\""
-                gatol = 1e-13
+                solver, gatol = [f"paper_gtol = {PAPER_GTOL}", f'type = "{a.solver or "hybrid"}"'], 1e-13
             else:
-                gatol = 1e-6
-                if a.solver:
-                    extra = f'type = "{a.solver}"'
+                solver, gatol = ([f'type = "{a.solver}"'] if a.solver else []), 1e-6
             load, date = C.load_average(), time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
-            text = SCENE.format(W=W, R=R, chi_inv=chi_inv, epsilon=eps, seed=seed, gatol=gatol, extra=extra)
-            wall = C.solve(text, path, restart=prev, sets=sets, timeout=a.timeout)
+            text = winkler_scene(W, R, chi_inv, eps, seed, gatol, solver)
+            wall = C.solve(text, path, restart=prev, timeout=a.timeout)
             row, ann = row_of(path, a.study, seed, rule)
             row.update(wall_s=wall, load=load, date=date, commit=C.commit())
             table.put(row)

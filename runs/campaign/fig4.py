@@ -30,24 +30,13 @@ KEY = ["W", "t", "delta", "start"]
 ANNULI = ["W", "t", "delta", "start", "r_over_W", "m", "lambda", "half_height_over_delta", "top_fraction", "bottom_fraction",
           "lambda_gap", "zone_contact", "zone_wavelength", "zone"]
 
-SCENE = """# runs/campaign/fig4.py: stamping, W = {W}a, R = {R}a, t = {t}a, delta = {delta}a
-name = "campaign-fig4"
-terms = ["strain", "bend"]
-confinement = "stamp"
-[sheet]
-W = {W}
-perturbation = 0.01
-seed = 1
-[physics]
-R = {R}
-kappa = {kappa}
-delta = {delta}
-[solver]
-gatol = {gatol}
-monitor_seconds = 60.0
-[output]
-checkpoint_minutes = 5.0
-"""
+def stamp_scene(W, R, t, kappa, delta, gatol, name="campaign-fig4", K_w=None, **kw):
+    """The stamping scene of one point (also the W = 40a study's, runs/stamping/study.py).
+
+    With ``K_w`` the shells are penalty walls of that stiffness instead of exact bounds."""
+    physics = {"R": R, "kappa": kappa, "delta": delta, **({"K_w": K_w} if K_w is not None else {})}
+    return C.scene(f"stamping, W = {W}a, R = {R}a, t = {t}a, delta = {delta}a", name, ["strain", "bend"], W,
+                   physics, gatol, confinement="stamp" if K_w is None else "penalty", **kw)
 
 
 def deltas(W, R, t, n):
@@ -172,7 +161,7 @@ def main():
                 prev = path
                 continue
             load, date = C.load_average(), time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
-            wall = C.solve(SCENE.format(W=W, R=R, t=t, kappa=kappa, delta=d, gatol=a.gatol), path,
+            wall = C.solve(stamp_scene(W, R, t, kappa, d, a.gatol), path,
                            restart=prev if a.continuation else None, timeout=a.timeout)
             row, ann = row_of(path, W, R, t, kappa, d, a.gatol, start)
             row.update(wall_s=wall, load=load, date=date, commit=C.commit())

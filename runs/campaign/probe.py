@@ -31,11 +31,11 @@ def main():
     a = ap.parse_args()
     W = a.W
     if a.study == "fig2":
-        text = fig2.SCENE.format(W=W, R=10 * W, chi_inv=78.0, epsilon=1e-5, seed=1, gatol=1e-6, extra="")
+        text = fig2.winkler_scene(W, 10 * W, 78.0, 1e-5, 1, 1e-6)
     else:
         R = 5 * W
         t = fig4.thicknesses(W)[0]
-        text = fig4.SCENE.format(W=W, R=R, t=t, kappa=t * t / 8, delta=W * math.sqrt(t / R), gatol=1e-6)
+        text = fig4.stamp_scene(W, R, t, t * t / 8, W * math.sqrt(t / R), 1e-6)
     path = os.path.join(C.OUT, "probe", f"{a.study}_W{W:g}_np{C.nprocs()}.h5")
     if os.path.exists(path):
         os.remove(path)  # a probe always starts from the flat sheet

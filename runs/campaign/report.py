@@ -49,6 +49,17 @@ def pct(a, b):
     return "—" if not (math.isfinite(a) and math.isfinite(b) and b) else f"{100 * (a / b - 1):+.1f} %"
 
 
+def save(fig, name):
+    """Lay out, write docs/campaign/NAME and close a figure; returns the path."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    path = os.path.join(C.DOCS, name)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
 def table(head, rows):
     return ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)] + ["| " + " | ".join(map(str, r)) + " |"
                                                                         for r in rows]
@@ -151,10 +162,7 @@ def plot_fig2(rows, annuli):
     bx.set_xlabel(r"$\epsilon/\chi$", fontsize=FONT)
     bx.set_ylabel(r"$\lambda_\mathrm{edge}/\lambda_\mathrm{ITFT}$ (Eq. 14)", fontsize=FONT)
     bx.legend(fontsize=FONT)
-    fig.tight_layout()
-    p1 = os.path.join(C.DOCS, "fig2_L_lambda.png")
-    fig.savefig(p1)
-    plt.close(fig)
+    p1 = save(fig, "fig2_L_lambda.png")
     # lambda(r) per annulus and the fitted m(r), for the deepest point of each group.
     fig, ax = plt.subplots(figsize=(6, 4), dpi=130)
     for (study, W, ci, rule), rs in sorted(groups.items()):
@@ -174,10 +182,7 @@ def plot_fig2(rows, annuli):
     ax.set_xlabel("r/W", fontsize=FONT)
     ax.set_ylabel(r"$\lambda(r)/\lambda_\mathrm{ITFT}$; dashed: $2\pi/s$ of the fit $m = s r$", fontsize=FONT)
     ax.legend(fontsize=FONT)
-    fig.tight_layout()
-    p2 = os.path.join(C.DOCS, "fig2_lambda_r.png")
-    fig.savefig(p2)
-    plt.close(fig)
+    p2 = save(fig, "fig2_lambda_r.png")
     return [p1, p2]
 
 
@@ -254,10 +259,7 @@ def plot_fig4(rows):
         a_.legend(fontsize=FONT)
     ax.set_ylabel(r"$(U_{strain}+U_{bend})/U_{bare}$", fontsize=FONT)
     bx.set_ylabel(r"force on one shell (k a); dashed: $U_{bare}t^2/\delta^3$", fontsize=FONT)
-    fig.tight_layout()
-    p1 = os.path.join(C.DOCS, "fig4_U_F.png")
-    fig.savefig(p1)
-    plt.close(fig)
+    p1 = save(fig, "fig4_U_F.png")
     fig, ax = plt.subplots(figsize=(6, 4.5), dpi=130)
     cold = [r for r in rows if r["start"] == "cold"] or rows  # the phase diagram: cold starts where there are any
     for reg, c in COLORS.items():
@@ -277,10 +279,7 @@ def plot_fig4(rows):
     ax.set_ylabel(r"$\delta/a$", fontsize=FONT)
     ax.set_title("stamping regimes (R = 5W), classified by contact and wavelength", fontsize=FONT + 1)
     ax.legend(fontsize=FONT)
-    fig.tight_layout()
-    p2 = os.path.join(C.DOCS, "fig4_phase.png")
-    fig.savefig(p2)
-    plt.close(fig)
+    p2 = save(fig, "fig4_phase.png")
     return [p1, p2]
 
 

@@ -24,21 +24,14 @@ ROOT = os.path.dirname(os.path.dirname(HERE))
 PS = [os.environ.get("PETSHEET_PYTHON", sys.executable), "-m", "petsheet"]
 CSV = os.path.join(ROOT, "docs", "stamping")
 
-BASE = """
-terms = ["strain", "bend"]
-confinement = "stamp"
-[sheet]
-W = {W}
-perturbation = 0.01
-seed = 1
-[physics]
-R = {R}
-kappa = {kappa}
-delta = {delta}
-[solver]
-gatol = {gatol}
-monitor_seconds = 1e9
-"""
+sys.path.insert(0, os.path.join(ROOT, "runs", "campaign"))
+from fig4 import stamp_scene  # noqa: E402
+
+
+def BASE(W, R, kappa, delta, gatol, K_w=None):
+    """The study's stamping scene (the campaign's, without checkpoints or progress lines)."""
+    return stamp_scene(W, R, math.sqrt(8 * kappa), kappa, delta, gatol, name="stamping-study", K_w=K_w,
+                       output=False, monitor_seconds=1e9)
 
 
 def env():
@@ -70,7 +63,7 @@ def part_sweep(out, W=40, R=200, kappa=0.00125):
     """Close the gap from wide to narrow with continuation (Fig. 4A)."""
     scene = os.path.join(out, "sweep.toml")
     with open(scene, "w") as fh:
-        fh.write(BASE.format(W=W, R=R, kappa=kappa, delta=0.5, gatol=1e-7))
+        fh.write(BASE(W, R, kappa, 0.5, 1e-7))
     deltas = [1.2, 0.8, 0.55, 0.4, 0.3, 0.25, 0.2, 0.17, 0.15]
     wall = petsheet("sweep", scene, "--param", "delta", "--values", *map(str, deltas), "--continuation",
                     "-o", os.path.join(out, "sweep"), "-q")
@@ -91,7 +84,7 @@ def part_phase(out, W=40, R=200):
             name = f"phase_k{kappa}_d{delta}"
             scene = os.path.join(out, name + ".toml")
             with open(scene, "w") as fh:
-                fh.write(BASE.format(W=W, R=R, kappa=kappa, delta=delta, gatol=1e-6))
+                fh.write(BASE(W, R, kappa, delta, 1e-6))
             path = os.path.join(out, name + ".h5")
             if not os.path.exists(path):
                 petsheet("run", scene, "-o", path, "-q")
@@ -119,9 +112,7 @@ def part_penalty(out, W=40, R=200, kappa=0.00125, delta=0.3):
                       ("penalty", 10.0), ("penalty", 100.0)]:
         name = f"pen_{mode}_{K_w}"
         scene = os.path.join(out, name + ".toml")
-        text = BASE.format(W=W, R=R, kappa=kappa, delta=delta, gatol=1e-7)
-        if mode == "penalty":
-            text = text.replace('"stamp"', '"penalty"').replace(f"delta = {delta}", f"delta = {delta}\nK_w = {K_w}")
+        text = BASE(W, R, kappa, delta, 1e-7, K_w=K_w if mode == "penalty" else None)
         with open(scene, "w") as fh:
             fh.write(text)
         path = os.path.join(out, name + ".h5")
@@ -134,7 +125,8 @@ def part_penalty(out, W=40, R=200, kappa=0.00125, delta=0.3):
             h = f["state/deflection"][...]
             it, nf, ws = int(f.attrs["iterations"]), int(f.attrs["function_evaluations"]), float(f.attrs["wall_time"])
         a = analyze(path)
-        rows.append({"W": W, "R": R, "kappa": kappa, "delta": delta, "mode": mode, "K_w": K_w, "U": e["strain"] + e["bend"], "F_top": e["reaction_top"],
+        rows.append({"W": W, "R": R, "kappa": kappa, "delta": delta, "mode": mode, "K_w": K_w,
+                     "U": e["strain"] + e["bend"], "F_top": e["reaction_top"],
                      "penetration": float(max(h.max() - delta, -delta - h.min(), 0.0)),
                      "L1": a["stamp"]["L1"], "L2": a["stamp"]["L2"], "iterations": it, "evals": nf,
                      "solve_s": ws, "wall_s": wall})
