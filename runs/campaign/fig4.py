@@ -126,6 +126,9 @@ def main():
     ap.add_argument("--timeout", type=float, default=None, help="seconds per point")
     ap.add_argument("--dry-run", action="store_true")
     ap.add_argument("--reanalyze", action="store_true", help="recompute the rows of finished points (no solve)")
+    ap.add_argument("--provisional", action="store_true",
+                    help="no solve: rows for interrupted points too, from their last checkpoint (status says so; "
+                         "a later run replaces them when the point finishes)")
     a = ap.parse_args()
     W = a.W
     R = 5.0 * W
@@ -156,8 +159,16 @@ def main():
                     virtual_work(table, W, t, start)
                 prev = path
                 continue
-            if a.dry_run:
-                print("  to run:", path)
+            if a.provisional and C.file_status(path) in ("interrupted", "running"):
+                row, ann = row_of(path, W, R, t, kappa, d, a.gatol, start)
+                row.update(wall_s=math.nan, load=math.nan, date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+                           commit=C.commit())
+                table.put(row)
+                annuli.replace(ann, by=KEY)
+                print(f"  delta = {d:g}: provisional row ({row['status']}, {row['iterations']} iterations)")
+            if a.dry_run or a.provisional:
+                if a.dry_run:
+                    print("  to run:", path)
                 prev = path
                 continue
             load, date = C.load_average(), time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())

@@ -198,11 +198,12 @@ def fig4_points(rows):
                     f(r["L1"], "{:.0f}"), f(r["L1_contact"], "{:.0f}"), f(r["L1_theory"], "{:.0f}"),
                     f(r["L2"], "{:.0f}"), f(r["L2_scaling"], "{:.0f}"), f(r["lambda_edge"], "{:.1f}"),
                     f(r["lambda_gap"], "{:.1f}"), f(r["lambda_curv"], "{:.1f}"), f(r["m0_fit"], "{:.1f}"),
-                    f(r["half_height_edge_over_delta"], "{:.2f}"), r["iterations"], f(r["wall_s"], "{:.0f}")])
+                    f(r["half_height_edge_over_delta"], "{:.2f}"), r["iterations"], f(r["wall_s"], "{:.0f}"),
+                    r["reason"].replace("CONVERGED_", "")])
     return table(["W/a", "t/a", "start", "δ/a", "δ/t", "U/U_bare", "(U/U_bare)(δ/t)²", "F (reaction)", "F = −½dU/dδ", "ΔF",
                   "Fδ³/(U_bare t²)", "top", "bottom",
                   "zones (edge → centre)", "regime", "L1/a", "L1/a (contact)", "√6δ√(R/t)", "L2/a", "W(t/δ)^{2/3}",
-                  "λ_edge/a", "λ_gap(W)/a", "λ_curv/a", "m₀ of fit", "f_edge/δ", "iterations", "wall (s)"], out)
+                  "λ_edge/a", "λ_gap(W)/a", "λ_curv/a", "m₀ of fit", "f_edge/δ", "iterations", "wall (s)", "stop"], out)
 
 
 def paper_regime(delta, t, dbar, dc):
@@ -262,17 +263,22 @@ def plot_fig4(rows):
     p1 = save(fig, "fig4_U_F.png")
     fig, ax = plt.subplots(figsize=(6, 4.5), dpi=130)
     cold = [r for r in rows if r["start"] == "cold"] or rows  # the phase diagram: cold starts where there are any
+    Ws = sorted({num(r["W"]) for r in cold})
+    marks = dict(zip(Ws, "osD^v"))
     for reg, c in COLORS.items():
-        sel = [r for r in cold if r["regime"] == reg]
-        ax.scatter([1 / num(r["t"]) for r in sel], [num(r["delta"]) for r in sel], c=c, s=60, label=reg,
-                   edgecolors="k", zorder=3)
-    for W in sorted({num(r["W"]) for r in rows}):
+        ax.scatter([], [], c=c, s=60, edgecolors="k", label=reg)
+    for r in cold:
+        ax.scatter(1 / num(r["t"]), num(r["delta"]), c=COLORS.get(r["regime"], "w"), s=60, edgecolors="k",
+                   marker=marks[num(r["W"])], zorder=3)
+    tall = [num(r["t"]) for r in cold]
+    ti = np.geomspace(1 / max(tall) / 1.5, 1 / min(tall) * 1.5, 100)
+    t = 1 / ti
+    ax.plot(ti, t, "k-", lw=1, label=r"$\delta = t$")
+    for W, ls, grey in zip(Ws, ("--", "-.", (0, (5, 1, 1, 1))), ("0.0", "0.35", "0.6")):
         R = 5 * W
-        ti = np.geomspace(min(1 / num(r["t"]) for r in rows) / 1.5, max(1 / num(r["t"]) for r in rows) * 1.5, 100)
-        t = 1 / ti
-        ax.plot(ti, t, "k-", lw=1, label=r"$\delta = t$")
-        ax.plot(ti, W**0.6 * R**-0.3 * t**0.7, "k--", lw=1, label=rf"$\bar\delta$ (W = {W:g}a)")
-        ax.plot(ti, W * np.sqrt(t / R), "k:", lw=1.5, label=rf"$\delta_c$ (W = {W:g}a)")
+        ax.plot(ti, W**0.6 * R**-0.3 * t**0.7, color=grey, ls=ls, lw=1,
+                label=rf"$\bar\delta$ (W = {W:g}a, marker {marks[W]})")
+        ax.plot(ti, W * np.sqrt(t / R), color=grey, ls=":", lw=1.5, label=rf"$\delta_c$ (W = {W:g}a)")
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel(r"$a/t$", fontsize=FONT)
