@@ -351,7 +351,7 @@ def remaining(f2, f4, probes=()):
                 est = (596.0 * (W / 100.0) ** 3 if rule == "paper" else estimate(m2, W)) * len(todo)
                 total += est if math.isfinite(est) else 0
                 out.append([f"fig2 {study}", f"{W:g}", f"χ⁻¹ = {ci:g}, seed {seed}, {rule}", len(todo),
-                            f(est / 3600, "{:.1f}")])
+                            f(est / 3600, "{:.2f}")])
     for W in sorted({num(r["W"]) for r in f4} | {100.0, 300.0}):
         R = 5 * W
         for t in fig4.thicknesses(W):
@@ -361,7 +361,7 @@ def remaining(f2, f4, probes=()):
             if todo:
                 est = estimate(m4, W) * len(todo)
                 total += est if math.isfinite(est) else 0
-                out.append(["fig4 (cold starts)", f"{W:g}", f"t = {t:g}a", len(todo), f(est / 3600, "{:.1f}")])
+                out.append(["fig4 (cold starts)", f"{W:g}", f"t = {t:g}a", len(todo), f(est / 3600, "{:.2f}")])
     out.append(["**all**", "", "", sum(int(r[3]) for r in out), f"{total / 3600:.1f}"])
     return table(["study", "W/a", "series", "points to run", "estimated wall (h)"], out)
 
