@@ -1,0 +1,395 @@
+#!/usr/bin/env python3
+"""Rebuild docs/campaign.md's tables and figures from the committed CSV summaries.
+
+    /work/main/.venv/bin/python runs/campaign/report.py
+
+Reads docs/campaign/fig2.csv, fig2_annuli.csv, fig4.csv, fig4_annuli.csv; writes the
+figures to docs/campaign/*.png and replaces every block
+``<!-- report:NAME -->`` ... ``<!-- /report:NAME -->`` of docs/campaign.md by the
+table NAME.  No solve, no result file: everything comes from the CSVs.
+"""
+import csv
+import math
+import os
+import sys
+from collections import defaultdict
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+import common as C  # noqa: E402
+import fig2  # noqa: E402
+import fig4  # noqa: E402
+
+DOC = os.path.join(C.ROOT, "docs", "campaign.md")
+FONT = 8  # legends and labels (the issue: no font size 6)
+
+
+def read(name):
+    path = os.path.join(C.DOCS, name)
+    if not os.path.exists(path):
+        return []
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def num(v):
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def f(x, spec="{:.3g}"):
+    x = num(x) if not isinstance(x, (int, float)) else x
+    return "—" if not math.isfinite(x) else spec.format(x)
+
+
+def pct(a, b):
+    a, b = num(a), num(b)
+    return "—" if not (math.isfinite(a) and math.isfinite(b) and b) else f"{100 * (a / b - 1):+.1f} %"
+
+
+def save(fig, name):
+    """Lay out, write docs/campaign/NAME and close a figure; returns the path."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    path = os.path.join(C.DOCS, name)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def table(head, rows):
+    return ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)] + ["| " + " | ".join(map(str, r)) + " |"
+                                                                        for r in rows]
+
+
+# ---------------------------------------------------------------------------------------------- Fig. 2
+def fig2_points(rows):
+    out = []
+    for r in sorted(rows, key=lambda r: (r["study"], num(r["W"]), num(r["chi_inv"]), num(r["seed"]), r["gtol_rule"],
+                                         -num(r["epsilon"]))):
+        ub = num(r["U_bare"])
+        out.append([r["study"], f(r["W"], "{:g}"), f(r["chi_inv"], "{:g}"), f(r["epsilon"]), f(r["eps_over_chi"]),
+                    r["seed"], r["gtol_rule"],
+                    f"{f(r['L_over_W'])} ± {f(num(r['L_err_over_W']) / 2)}" if math.isfinite(num(r["L_err_over_W"]))
+                    else f(r["L_over_W"]), f(r["L_over_W_itft"]), pct(r["L_over_W"], r["L_over_W_itft"]),
+                    f(r["lambda_over_a"]), f"{f(r['lambda_fit_over_a'])} ± {f(r['lambda_fit_err_over_a'], '{:.1g}')}",
+                    f"{f(r['m0_fit'], '{:.0f}')} {f(r['m_slope_fit'], '{:+.2f}')} r/a",
+                    f(num(r["lambda_itft_over_W"]) * num(r["W"])), pct(r["lambda_over_a"],
+                                                                       num(r["lambda_itft_over_W"]) * num(r["W"])),
+                    f(num(r["U_strain"]) / ub), f(num(r["U_strain_itft"]) / ub), f(num(r["U_strain_numeric"]) / ub),
+                    f((num(r["U_bend"]) + num(r["U_sub"])) / ub), f(num(r["U_bend_sub_itft"]) / ub),
+                    r["iterations"], f(r["wall_s"], "{:.0f}"), r["reason"].replace("CONVERGED_", "")])
+    return table(["study", "W/a", "χ⁻¹", "ε", "ε/χ", "seed", "rule", "L/W ± ½FWHM", "L/W ITFT", "ΔL", "λ/a (edge)",
+                  "λ_fit/a (m = s r)", "free fit m(r)", "λ/a ITFT", "Δλ", "U_s/U_bare", "ITFT 2-term", "ITFT numeric",
+                  "(U_b+U_sub)/U_bare", "ITFT", "iterations", "wall (s)", "stop"], out)
+
+
+def agreement(rows):
+    """Points within 10 % of ITFT in L and in lambda, by series (W, chi^-1, study)."""
+    g = defaultdict(list)
+    for r in rows:
+        g[(r["study"], num(r["W"]), num(r["chi_inv"]), r["gtol_rule"])].append(r)
+    out = []
+    for (study, W, ci, rule), rs in sorted(g.items()):
+        wr = [r for r in rs if math.isfinite(num(r["L_over_W"])) and math.isfinite(num(r["L_over_W_itft"]))]
+        okL = sum(abs(num(r["L_over_W"]) / num(r["L_over_W_itft"]) - 1) < 0.1 for r in wr)
+        lw = [r for r in rs if math.isfinite(num(r["lambda_over_a"]))]
+        okl = sum(abs(num(r["lambda_over_a"]) / (num(r["lambda_itft_over_W"]) * W) - 1) < 0.1 for r in lw)
+        itft = [r for r in rs if math.isfinite(num(r["U_strain_itft"]))]
+        okU = sum(abs(num(r["U_strain"]) / num(r["U_strain_itft"]) - 1) < 0.1 for r in itft)
+        out.append([study, f"{W:g}", f"{ci:g}", rule, len(rs), f"{okL} of {len(wr)}", f"{okl} of {len(lw)}",
+                    f"{okU} of {len(itft)}"])
+    return table(["study", "W/a", "χ⁻¹", "rule", "points", "L within 10 %", "λ within 10 %",
+                  "U_strain within 10 % (2-term)"], out)
+
+
+def spread(rows):
+    """Seeds, W-convergence and stopping rule, side by side at the same (chi^-1, epsilon)."""
+    g = defaultdict(list)
+    for r in rows:
+        if num(r["chi_inv"]) == 78 and r["study"] in ("validation", "seeds", "wconv", "rule", "series"):
+            g[f(r["epsilon"])].append(r)
+    out = []
+    for eps, rs in sorted(g.items(), key=lambda kv: -num(kv[0])):
+        if len(rs) < 2:
+            continue
+        for r in sorted(rs, key=lambda r: (num(r["W"]), r["study"], r["seed"], r["gtol_rule"])):
+            out.append([eps, f(r["W"], "{:g}"), r["study"], r["seed"], r["gtol_rule"], f(r["L_over_W"]),
+                        f(r["lambda_over_a"]), f(num(r["lambda_over_a"]) / num(r["W"])), f(r["lambda_fit_over_a"]),
+                        f(num(r["U_strain"]) / num(r["U_bare"])), f(r["grad_norm"], "{:.1e}"), r["iterations"],
+                        f(r["wall_s"], "{:.0f}")])
+    return table(["ε (χ⁻¹ = 78)", "W/a", "study", "seed", "rule", "L/W", "λ/a", "λ/W", "λ_fit/a", "U_s/U_bare",
+                  "final |g|", "iterations", "wall (s)"], out)
+
+
+def plot_fig2(rows, annuli):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from petsheet.post import theory as T
+
+    if not rows:
+        return []
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(9, 3.8), dpi=130)
+    groups = defaultdict(list)
+    for r in rows:
+        groups[(r["study"], num(r["W"]), num(r["chi_inv"]), r["gtol_rule"])].append(r)
+    e = np.geomspace(1e-6, T.WRINKLING_THRESHOLD, 100)
+    ax.plot(e, [T.core_radius(x, 1.0, 1.0) for x in e], "k-", lw=1, label=r"ITFT $2^{4/3}(\epsilon/\chi)^{1/6}$")
+    for (study, W, ci, rule), rs in sorted(groups.items()):
+        rs = [r for r in rs if math.isfinite(num(r["L_over_W"]))]
+        if not rs:
+            continue
+        lab = f"{study}, W = {W:g}a, χ⁻¹ = {ci:g}" + ("" if rule.startswith("gatol") else f", {rule}")
+        err = [num(r["L_err_over_W"]) / 2 if math.isfinite(num(r["L_err_over_W"])) else 0.0 for r in rs]
+        ax.errorbar([num(r["eps_over_chi"]) for r in rs], [num(r["L_over_W"]) for r in rs], yerr=err, fmt="o",
+                    ms=4, capsize=2, label=lab)
+        bx.plot([num(r["eps_over_chi"]) for r in rs],
+                [num(r["lambda_over_a"]) / (num(r["lambda_itft_over_W"]) * W) for r in rs], "o", ms=4, label=lab)
+    ax.set_xscale("log")
+    ax.set_xlabel(r"$\epsilon/\chi$", fontsize=FONT)
+    ax.set_ylabel(r"$L/W$ (error bar: half the FWHM)", fontsize=FONT)
+    ax.legend(fontsize=FONT)
+    bx.axhline(1, color="k", lw=1)
+    bx.axhspan(0.9, 1.1, color="0.9")
+    bx.set_xscale("log")
+    bx.set_xlabel(r"$\epsilon/\chi$", fontsize=FONT)
+    bx.set_ylabel(r"$\lambda_\mathrm{edge}/\lambda_\mathrm{ITFT}$ (Eq. 14)", fontsize=FONT)
+    bx.legend(fontsize=FONT)
+    p1 = save(fig, "fig2_L_lambda.png")
+    # lambda(r) per annulus and the fitted m(r), for the deepest point of each group.
+    fig, ax = plt.subplots(figsize=(6, 4), dpi=130)
+    for (study, W, ci, rule), rs in sorted(groups.items()):
+        r = min(rs, key=lambda r: num(r["epsilon"]))
+        k = tuple(C._norm(r[c]) for c in fig2.KEY)
+        ann = [a for a in annuli if tuple(C._norm(a[c]) for c in fig2.KEY) == k and num(a["m"]) > 0]
+        if not ann:
+            continue
+        x = np.array([num(a["r_over_W"]) for a in ann])
+        lam = np.array([num(a["lambda"]) for a in ann])
+        line, = ax.plot(x, lam / num(ann[0]["lambda_itft"]), "o", ms=3,
+                        label=f"{study}, W = {W:g}a, χ⁻¹ = {ci:g}, ε = {f(r['epsilon'])}")
+        if math.isfinite(num(r["lambda_fit_over_a"])):
+            ax.axhline(num(r["lambda_fit_over_a"]) / num(ann[0]["lambda_itft"]), color=line.get_color(), lw=0.8,
+                       ls="--")
+    ax.axhline(1, color="k", lw=1)
+    ax.set_xlabel("r/W", fontsize=FONT)
+    ax.set_ylabel(r"$\lambda(r)/\lambda_\mathrm{ITFT}$; dashed: $2\pi/s$ of the fit $m = s r$", fontsize=FONT)
+    ax.legend(fontsize=FONT)
+    p2 = save(fig, "fig2_lambda_r.png")
+    return [p1, p2]
+
+
+# ---------------------------------------------------------------------------------------------- Fig. 4
+def fig4_points(rows):
+    out = []
+    for r in sorted(rows, key=lambda r: (num(r["W"]), num(r["t"]), r["start"], -num(r["delta"]))):
+        out.append([f(r["W"], "{:g}"), f(r["t"], "{:g}"), r["start"], f(r["delta"], "{:g}"), f(r["delta_over_t"], "{:.2g}"),
+                    f(r["U_over_U_bare"]), f(num(r["U_over_U_bare"]) * num(r["delta_over_t"]) ** 2),
+                    f(r["F_reaction"]), f(r["F_virtual"]), pct(r["F_virtual"], r["F_reaction"]),
+                    f(num(r["F_reaction"]) * num(r["delta"]) ** 3 / (num(r["U_bare"]) * num(r["t"]) ** 2)),
+                    f(r["top_fraction"], "{:.3f}"), f(r["bottom_fraction"], "{:.3f}"), r["zones"], r["regime"],
+                    f(r["L1"], "{:.0f}"), f(r["L1_contact"], "{:.0f}"), f(r["L1_theory"], "{:.0f}"),
+                    f(r["L2"], "{:.0f}"), f(r["L2_scaling"], "{:.0f}"), f(r["lambda_edge"], "{:.1f}"),
+                    f(r["lambda_gap"], "{:.1f}"), f(r["lambda_curv"], "{:.1f}"), f(r["m0_fit"], "{:.1f}"),
+                    f(r["half_height_edge_over_delta"], "{:.2f}"), r["iterations"], f(r["wall_s"], "{:.0f}"),
+                    r["reason"].replace("CONVERGED_", "")])
+    return table(["W/a", "t/a", "start", "δ/a", "δ/t", "U/U_bare", "(U/U_bare)(δ/t)²", "F (reaction)", "F = −½dU/dδ", "ΔF",
+                  "Fδ³/(U_bare t²)", "top", "bottom",
+                  "zones (edge → centre)", "regime", "L1/a", "L1/a (contact)", "√6δ√(R/t)", "L2/a", "W(t/δ)^{2/3}",
+                  "λ_edge/a", "λ_gap(W)/a", "λ_curv/a", "m₀ of fit", "f_edge/δ", "iterations", "wall (s)", "stop"], out)
+
+
+def paper_regime(delta, t, dbar, dc):
+    if delta > dc:
+        return "detached (δ > δ_c)"
+    if delta > dbar:
+        return "3-zone (δ̄ < δ < δ_c)"
+    return "2-zone (t ≲ δ < δ̄)" if delta >= t else "below t"
+
+
+def phase_table(rows):
+    out = []
+    for r in sorted(rows, key=lambda r: (num(r["W"]), num(r["t"]), r["start"], -num(r["delta"]))):
+        d, t, db, dc = (num(r[k]) for k in ("delta", "t", "delta_bar", "delta_c"))
+        out.append([f(r["W"], "{:g}"), f(t, "{:g}"), r["start"], f(d, "{:g}"), f(db, "{:.2f}"), f(dc, "{:.2f}"),
+                    paper_regime(d, t, db, dc), r["regime"], r["zones"]])
+    return table(["W/a", "t/a", "start", "δ/a", "δ̄/a", "δ_c/a", "paper (scalings, prefactors 1)", "measured", "zones"], out)
+
+
+COLORS = {"no wrinkles": "tab:gray", "curvature-limited": "tab:cyan", "2-zone": "tab:orange", "3-zone": "gold"}
+
+
+def plot_fig4(rows):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    if not rows:
+        return []
+    series = defaultdict(list)
+    for r in rows:
+        series[(num(r["W"]), num(r["t"]), r["start"])].append(r)
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(9, 3.8), dpi=130)
+    for (W, t, start), rs in sorted(series.items()):
+        rs.sort(key=lambda r: num(r["delta"]))
+        x = [num(r["delta_over_t"]) for r in rs]
+        line, = ax.plot(x, [num(r["U_over_U_bare"]) for r in rs], "o-", ms=4, label=f"W = {W:g}a, t = {t:g}a, {start}")
+        bx.plot(x, [num(r["F_reaction"]) for r in rs], "o-", ms=4, color=line.get_color(), label=f"t = {t:g}a: reaction")
+        bx.plot(x, [num(r["F_virtual"]) for r in rs], "x", ms=6, color=line.get_color(), label=r"$-\frac{1}{2} dU/d\delta$")
+        dc = num(rs[0]["delta_c"]) / t
+        ax.axvline(dc, color=line.get_color(), ls=":", lw=1)
+        bx.axvline(dc, color=line.get_color(), ls=":", lw=1)
+        xs = np.geomspace(1, max(x), 30)
+        ub = num(rs[0]["U_bare"])
+        bx.plot(xs, ub / (t * xs**3), "--", lw=0.8, color=line.get_color())  # -1/2 d/d(delta) of U_bare (t/delta)^2
+    xs = np.geomspace(1, 20, 50)
+    ax.plot(xs, 0.5 * xs**-2.0, "k--", lw=1, label=r"$\propto (t/\delta)^2$ (ITFT $U_{bend}/U_{bare}$)")
+    for a_ in (ax, bx):
+        a_.set_xscale("log")
+        a_.set_yscale("log")
+        a_.set_xlabel(r"$\delta/t$ (dotted: $\delta_c/t$)", fontsize=FONT)
+        a_.legend(fontsize=FONT)
+    ax.set_ylabel(r"$(U_{strain}+U_{bend})/U_{bare}$", fontsize=FONT)
+    bx.set_ylabel(r"force on one shell (k a); dashed: $U_{bare}t^2/\delta^3$", fontsize=FONT)
+    p1 = save(fig, "fig4_U_F.png")
+    fig, ax = plt.subplots(figsize=(6, 4.5), dpi=130)
+    cold = [r for r in rows if r["start"] == "cold"] or rows  # the phase diagram: cold starts where there are any
+    Ws = sorted({num(r["W"]) for r in cold})
+    marks = dict(zip(Ws, "osD^v"))
+    for reg, c in COLORS.items():
+        ax.scatter([], [], c=c, s=60, edgecolors="k", label=reg)
+    for r in cold:
+        ax.scatter(1 / num(r["t"]), num(r["delta"]), c=COLORS.get(r["regime"], "w"), s=60, edgecolors="k",
+                   marker=marks[num(r["W"])], zorder=3)
+    tall = [num(r["t"]) for r in cold]
+    ti = np.geomspace(1 / max(tall) / 1.5, 1 / min(tall) * 1.5, 100)
+    t = 1 / ti
+    ax.plot(ti, t, "k-", lw=1, label=r"$\delta = t$")
+    for W, ls, grey in zip(Ws, ("--", "-.", (0, (5, 1, 1, 1))), ("0.0", "0.35", "0.6")):
+        R = 5 * W
+        ax.plot(ti, W**0.6 * R**-0.3 * t**0.7, color=grey, ls=ls, lw=1,
+                label=rf"$\bar\delta$ (W = {W:g}a, marker {marks[W]})")
+        ax.plot(ti, W * np.sqrt(t / R), color=grey, ls=":", lw=1.5, label=rf"$\delta_c$ (W = {W:g}a)")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel(r"$a/t$", fontsize=FONT)
+    ax.set_ylabel(r"$\delta/a$", fontsize=FONT)
+    ax.set_title("stamping regimes (R = 5W), classified by contact and wavelength", fontsize=FONT + 1)
+    ax.legend(fontsize=FONT)
+    p2 = save(fig, "fig4_phase.png")
+    return [p1, p2]
+
+
+# ---------------------------------------------------------------------------------------------- cost
+def _nearest(d, W):
+    return min(d, key=lambda x: abs(math.log(x / W))) if d else None
+
+
+def cost_model(rows, probes=()):
+    """Seconds per iteration and iterations per point, by W, from the measured rows (and probes)."""
+    spi, its = defaultdict(list), defaultdict(list)
+    for r in list(rows) + list(probes):
+        w, n = num(r.get("solve_s")), num(r.get("iterations"))
+        if math.isfinite(w) and n > 0:
+            spi[num(r["W"])].append(w / n)
+        if r in rows and n > 0:
+            its[num(r["W"])].append(n)
+    med = lambda v: sorted(v)[len(v) // 2]  # noqa: E731
+    return {W: med(v) for W, v in spi.items()}, {W: med(v) for W, v in its.items()}
+
+
+def estimate(model, W):
+    """Seconds for one point at W: (seconds per iteration) x (iterations), each measured at W if it
+    can be, else scaled from the nearest measured W, seconds per iteration as the vertex count
+    (W^2) and iterations as W; nan without any measurement."""
+    spi, its = model
+    if not spi or not its:
+        return math.nan
+    W1, W2 = _nearest(spi, W), _nearest(its, W)
+    return spi[W1] * (W / W1) ** 2 * its[W2] * (W / W2)
+
+
+def cost(f2, f4):
+    out = []
+    for name, rows in (("Fig. 2 and spread", f2), ("Fig. 4", f4)):
+        g = defaultdict(list)
+        for r in rows:
+            g[(r.get("study", "fig4"), num(r["W"]))].append(r)
+        for (study, W), rs in sorted(g.items()):
+            w = [num(r["wall_s"]) for r in rs if math.isfinite(num(r["wall_s"]))]
+            it = sum(int(num(r["iterations"])) for r in rs)
+            out.append([name, study, f"{W:g}", len(rs), it, f"{sum(w):.0f}", f"{sum(w) / 3600:.2f}",
+                        f(sum(w) / max(it, 1) * 1e3, "{:.1f}")])
+    tot = sum(num(r["wall_s"]) for r in f2 + f4 if math.isfinite(num(r["wall_s"])))
+    out.append(["**all**", "", "", len(f2) + len(f4), "", f"{tot:.0f}", f"{tot / 3600:.2f}", ""])
+    return table(["figure", "study", "W/a", "points", "iterations", "wall (s)", "wall (h)", "ms per iteration"], out)
+
+
+def remaining(f2, f4, probes=()):
+    """Planned points (the scripts' own lists) without a row, with the cost model's estimate."""
+    m2 = cost_model(f2, [p for p in probes if p["study"] == "fig2"])
+    m4 = cost_model(f4, [p for p in probes if p["study"] == "fig4"])
+    out, total = [], 0.0
+    for study in ("series", "seeds", "wconv", "rule"):
+        for W, R, ci, seed, rule, epss, _ in fig2.chains(study):
+            have = {C._norm(r["epsilon"]) for r in f2 if r["study"] == study and C._norm(r["W"]) == C._norm(W)
+                    and C._norm(r["chi_inv"]) == C._norm(ci) and str(r["seed"]) == str(seed)
+                    and r["gtol_rule"].startswith(rule[:5])}
+            todo = [e for e in epss if C._norm(e) not in have]
+            if todo:
+                # The paper's rule: at least the hybrid's 596 s to gatol 1e-8 at W = 100a (docs/newton.md),
+                # the rule being tighter; elsewhere the cost model.
+                est = (596.0 * (W / 100.0) ** 3 if rule == "paper" else estimate(m2, W)) * len(todo)
+                total += est if math.isfinite(est) else 0
+                out.append([f"fig2 {study}", f"{W:g}", f"χ⁻¹ = {ci:g}, seed {seed}, {rule}", len(todo),
+                            f(est / 3600, "{:.2f}")])
+    for W in sorted({num(r["W"]) for r in f4} | {100.0, 300.0}):
+        R = 5 * W
+        for t in fig4.thicknesses(W):
+            have = {C._norm(r["delta"]) for r in f4 if C._norm(r["W"]) == C._norm(W) and C._norm(r["t"]) == C._norm(t)
+                    and r["start"] == "cold"}
+            todo = [d for d in fig4.deltas(W, R, t, 8) if C._norm(d) not in have]
+            if todo:
+                est = estimate(m4, W) * len(todo)
+                total += est if math.isfinite(est) else 0
+                out.append(["fig4 (cold starts)", f"{W:g}", f"t = {t:g}a", len(todo), f(est / 3600, "{:.2f}")])
+    out.append(["**all**", "", "", sum(int(r[3]) for r in out), f"{total / 3600:.1f}"])
+    return table(["study", "W/a", "series", "points to run", "estimated wall (h)"], out)
+
+
+def probe_table(probes):
+    return table(["study", "W/a", "ranks", "vertices", "iterations", "TAO (s)", "s per iteration", "load", "date"],
+                 [[p["study"], p["W"], p["nprocs"], p["n_vertices"], p["iterations"], f(p["solve_s"], "{:.0f}"),
+                   f(p["s_per_iteration"]), f(p["load"], "{:.1f}"), p["date"]] for p in probes])
+
+
+def main():
+    f2, a2, f4, pr = read("fig2.csv"), read("fig2_annuli.csv"), read("fig4.csv"), read("probes.csv")
+    figs = plot_fig2(f2, a2) + plot_fig4(f4)
+    blocks = {"fig2-agreement": agreement(f2), "fig2-points": fig2_points(f2), "fig2-spread": spread(f2),
+              "fig4-points": fig4_points(f4), "fig4-phase": phase_table(f4), "cost": cost(f2, f4),
+              "remaining": remaining(f2, f4, pr), "probes": probe_table(pr)}
+    if os.path.exists(DOC):
+        with open(DOC) as fh:
+            text = fh.read()
+        with open(DOC, "w") as fh:
+            fh.write(C.replace_blocks(text, blocks, DOC))
+        print(f"rebuilt {DOC}")
+    else:
+        for name, lines in blocks.items():
+            print(f"<!-- report:{name} -->\n" + "\n".join(lines) + f"\n<!-- /report:{name} -->\n")
+    for p in figs:
+        print("wrote", p)
+
+
+if __name__ == "__main__":
+    main()
