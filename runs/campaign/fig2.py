@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """Fig. 2G/H at the paper's size and the spread of the results (docs/campaign.md).
 
-    nice -n 5 /work/main/.venv/bin/python runs/campaign/fig2.py STUDY [--chi-inv 78 ...] [--only N] [--dry-run]
-    nice -n 5 /work/main/.venv/bin/python runs/campaign/fig2.py import SWEEPDIR [--study NAME]
+    nice -n 5 .venv/bin/python runs/campaign/fig2.py STUDY [--chi-inv 78 ...] [--only N] [--dry-run]
+    nice -n 5 .venv/bin/python runs/campaign/fig2.py import SWEEPDIR [--study NAME]
 
 Studies (each a list of continuation chains: a chain's points start from the previous one):
 
@@ -41,7 +41,7 @@ KEY = ["study", "W", "chi_inv", "epsilon", "seed", "gtol_rule"]
 ANNULI = ["study", "W", "chi_inv", "epsilon", "seed", "gtol_rule", "r_over_W", "m", "lambda", "amplitude",
           "lambda_itft"]
 PAPER_GTOL = 5e-7
-VALIDATION = "/work/snap-val/out/validation/w100_chi78"  # the lead's seed-1 chain (read-only)
+VALIDATION = os.path.join(C.ROOT, "out", "validation", "w100_chi78")  # runs/validation/run.sh's seed-1 chain (read-only)
 
 def winkler_scene(W, R, chi_inv, epsilon, seed, gatol, solver=()):
     """The Winkler scene of one point."""

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Fig. 4A/B: stamping sweeps, closing the gap, for 3-4 thicknesses (docs/campaign.md).
 
-    nice -n 5 /work/main/.venv/bin/python runs/campaign/fig4.py [--W 100] [--t 0.2 0.3 ...]
+    nice -n 5 .venv/bin/python runs/campaign/fig4.py [--W 100] [--t 0.2 0.3 ...]
         [--points 8] [--only-first] [--dry-run] [--reanalyze]
 
 A sheet of radius W between shells at R -+ delta, R = 5W (W/R = 0.2), no substrate.

@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """Seconds per iteration of a campaign scene, from a short capped solve (the cost model's input).
 
-    nice -n 5 /work/main/.venv/bin/python runs/campaign/probe.py fig2 --W 300 [--iterations 100]
-    nice -n 5 /work/main/.venv/bin/python runs/campaign/probe.py fig4 --W 100
+    nice -n 5 .venv/bin/python runs/campaign/probe.py fig2 --W 300 [--iterations 100]
+    nice -n 5 .venv/bin/python runs/campaign/probe.py fig4 --W 100
 
 Solves the scene of the study at W (fig2: chi^-1 = 78, epsilon = 1e-5, R = 10W; fig4:
 t = t_min, delta = delta_c, R = 5W) for a fixed number of BQNLS iterations from the flat

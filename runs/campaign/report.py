@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Rebuild docs/campaign.md's tables and figures from the committed CSV summaries.
 
-    /work/main/.venv/bin/python runs/campaign/report.py
+    .venv/bin/python runs/campaign/report.py
 
 Reads docs/campaign/fig2.csv, fig2_annuli.csv, fig4.csv, fig4_annuli.csv; writes the
 figures to docs/campaign/*.png and replaces every block

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """The tables and the figure of docs/stamping.md from the committed summaries (runs/stamping/study.py).
 
-    /work/main/.venv/bin/python runs/stamping/report.py
+    .venv/bin/python runs/stamping/report.py
 
 Reads docs/stamping/{sweep,phase,penalty}.csv, replaces the blocks
 ``<!-- report:NAME -->`` ... ``<!-- /report:NAME -->`` of docs/stamping.md (sweep, phase,

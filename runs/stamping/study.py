@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """The stamping study of docs/stamping.md: F(delta) and U(delta), zones, a small phase grid, penalty walls.
 
-    /work/main/.venv/bin/python runs/stamping/study.py [OUTDIR] [--part sweep|phase|penalty ...]
+    .venv/bin/python runs/stamping/study.py [OUTDIR] [--part sweep|phase|penalty ...]
     (PETSHEET_NP=1 for one rank per solve)
 
 Every solve runs on PETSHEET_NP ranks (default 2) through the petsheet command line;
