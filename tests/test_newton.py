@@ -72,32 +72,117 @@ def test_newton_with_stamp_bounds(ttype):
     assert res.energy == pytest.approx(ref.energy, rel=1e-6)
 
 
-def test_newton_options_are_read(tmp_path):
-    # The alias's options reach TAO's KSP under the BNK prefix (checked with a view, not
-    # assumed), including block Jacobi's sub-solver, which is read only inside the solve.
+def _viewed_newton(tmp_path, text):
+    """Solve ``text`` with a Minimizer on one rank; the Minimizer, its result and its KSP's view."""
     from petsheet.discretize.dmesh import DistributedSheet
     from petsheet.solve.minimizer import Minimizer
     from petsheet.solve.problem import Problem
     from petsheet.model.sheet import build_lattice
 
-    s = scene_from(WINKLER.replace("[solver]", '[solver]\ntype = "newton"'))
+    s = scene_from(text)
     ds = DistributedSheet(build_lattice(s.W), PETSc.COMM_SELF)
     P = Problem(s, ds)
     m = Minimizer(P, s.solver)
     ksp = m.tao.getKSP()
-    assert m.tao.getType() == "bntr" and ksp.getType() == "stcg" and ksp.getPC().getType() == "bjacobi"
+    assert m.tao.getType() == "bntr" and ksp.getType() == "stcg"
     assert m.tao.getMaximumIterations() >= 1000  # not BNK's 50
     assert not PETSc.Options().hasName("tao_bnk_ksp_type")  # the scene's options are forgotten
     res = m.solve(P.initial_state())
-    assert res.status == "converged"
     path = str(tmp_path / "ksp.txt")
     viewer = PETSc.Viewer().createASCII(path, comm=PETSc.COMM_SELF)
     ksp.view(viewer)
     viewer.destroy()
-    text = open(path).read()
-    assert "type: icc" in text and "type: ilu" not in text, text
+    return m, res, open(path).read()
+
+
+def test_newton_factorizes_the_shifted_hessian(tmp_path):
+    # The alias's options reach TAO's KSP under the BNK prefix (checked with a view, not
+    # assumed): a Cholesky factorization by MUMPS, of the shifted Hessian (a matrix
+    # other than the operator).
+    from petsheet.solve.newton import has_mumps
+
+    m, res, text = _viewed_newton(tmp_path, WINKLER.replace("[solver]", '[solver]\ntype = "newton"'))
+    assert res.status == "converged"
+    if not has_mumps():
+        pytest.skip("this PETSc has no MUMPS: the fallback is block-Jacobi ICC (next test)")
+    assert "type: cholesky" in text and "mumps" in text, text
+    assert m.pmat.handle != m.hessian.mat.handle and m.shift is not None
+    # One row per Krylov solve, and the count is the KSP's own (an exact factor ends
+    # STCG at its first iteration, without a monitor call after it).
+    assert len(m.krylov_solves) >= res.n_hessians - 1  # BNTR assembles at the final point too
+    assert res.n_krylov == sum(r[0] for r in m.krylov_solves) >= len(m.krylov_solves) - m.shift.n_indefinite
+    m.destroy()
+
+
+def test_newton_block_jacobi_icc_options_are_read(tmp_path):
+    # Block Jacobi reads its sub-solver's options only inside the solve: they must be in
+    # force until it ends, and forgotten after.
+    text = WINKLER.replace("[solver]", '[solver]\ntype = "newton"\npc_matrix = "hessian"\n'
+                           '[solver.options]\ntao_bnk_pc_type = "bjacobi"\ntao_bnk_sub_pc_type = "icc"')
+    m, res, view = _viewed_newton(tmp_path, text)
+    assert res.status == "converged"
+    assert "type: icc" in view and "type: ilu" not in view, view
     assert not PETSc.Options().hasName("tao_bnk_sub_pc_type")  # forgotten after the solve
     m.destroy()
+
+
+def test_inertia_shift_rule():
+    # The rule of solve.newton: x10 (at least sigma0) after an indefinite preconditioner,
+    # /4 after a good solve, dropped below 1e-3 sigma0.
+    from petsheet.solve.newton import INDEFINITE, InertiaShift
+
+    sh = InertiaShift(2.0)
+    assert sh.update(None) == 0.0
+    assert sh.update("CONVERGED_CG_CONSTRAINED") == 0.0
+    assert sh.update(INDEFINITE) == 2.0
+    assert sh.update(INDEFINITE) == 20.0
+    assert sh.update("CONVERGED_RTOL") == 5.0
+    for _ in range(5):
+        sh.update("CONVERGED_RTOL")
+    assert sh.sigma == pytest.approx(5.0 / 4 ** 5)
+    sh.update("CONVERGED_RTOL")  # 5/4^5 = 4.9e-3 >= 2e-3: one more quarter
+    assert sh.update("CONVERGED_RTOL") == 0.0  # 1.2e-3 < 2e-3 = 1e-3 sigma0: dropped
+    assert sh.n_indefinite == 2
+
+
+def test_shifted_matrix_is_the_hessian_plus_sigma():
+    # P = H + sigma I exactly (an identity on the spectrum), and at a perturbed state whose
+    # Hessian is indefinite a shift above -lambda_min makes it positive definite.
+    from petsheet.discretize.dmesh import DistributedSheet
+    from petsheet.energy.hessian import Hessian
+    from petsheet.solve.newton import InertiaShift
+    from petsheet.solve.problem import Problem
+    from petsheet.model.sheet import build_lattice
+
+    s = scene_from(WINKLER.replace("perturbation = 0.05", "perturbation = 0.3"))
+    ds = DistributedSheet(build_lattice(s.W), PETSc.COMM_SELF)
+    P = Problem(s, ds)
+    H = Hessian(P)
+    Hm = H.assemble(P.initial_state())
+    A = Hm.convert("dense", PETSc.Mat()).getDenseArray()
+    lam = np.linalg.eigvalsh(A)
+    assert lam[0] < 0
+    sigma = -1.01 * lam[0]
+    Pm = H.gauss_newton_matrix()
+    InertiaShift(1.0).apply(Hm, Pm, sigma)
+    B = Pm.convert("dense", PETSc.Mat()).getDenseArray()
+    assert np.abs(B - A - sigma * np.eye(len(A))).max() <= 1e-15 * np.abs(A).max()
+    assert np.linalg.eigvalsh(B).min() > 0
+
+
+def test_newton_from_a_saddle_raises_the_shift_and_converges(reference):
+    # From a strongly perturbed sheet the Hessian is indefinite: the factor of the
+    # unshifted Hessian is, too, and the controller must raise the shift and still reach
+    # the minimum that BQNLS finds.
+    from petsheet.solve.newton import has_mumps
+
+    if not has_mumps():
+        pytest.skip("no MUMPS")
+    text = WINKLER.replace('[solver]', '[solver]\ntype = "newton"')
+    res, P, q, _ = solve(text.replace("perturbation = 0.05", "perturbation = 0.3"))
+    assert res.status == "converged", res.reason
+    ref, _, _, _ = solve(WINKLER.replace("perturbation = 0.05", "perturbation = 0.3"))
+    assert res.energy == pytest.approx(ref.energy, rel=1e-9)
 
 
 def test_gauss_newton_matrix_is_positive_semidefinite():

@@ -85,7 +85,7 @@ SCHEMA: Dict[str, Dict[str, Any]] = {
         "max_funcs": (int, ">= 1"),
         "history": (int, ">= 1, LMVM history size"),
         "scale_type": (str, "one of auto, none, scalar, diagonal"),
-        "pc_matrix": (str, "one of auto, hessian, gauss_newton (the Newton preconditioner's matrix)"),
+        "pc_matrix": (str, "one of auto, shifted, hessian, gauss_newton (the Newton preconditioner's matrix; auto = shifted)"),
         "near_null": (bool, "true or false (rigid motions as GAMG's near-null space)"),
         "monitor_every": (int, ">= 1 iterations"),
         "monitor_seconds": (float, ">= 0 seconds"),
@@ -461,8 +461,8 @@ def build_scene(doc: dict, base: Optional[str] = None) -> Scene:
             _fail(f"'solver.{key}' = {getattr(st, key)!r} is out of range: must be >= 1")
     if st.scale_type not in ("auto", "none", "scalar", "diagonal"):
         _fail(f"'solver.scale_type' = {st.scale_type!r} is invalid: must be one of auto, none, scalar, diagonal")
-    if st.pc_matrix not in ("auto", "hessian", "gauss_newton"):
-        _fail(f"'solver.pc_matrix' = {st.pc_matrix!r} is invalid: must be one of auto, hessian, gauss_newton")
+    if st.pc_matrix not in ("auto", "shifted", "hessian", "gauss_newton"):
+        _fail(f"'solver.pc_matrix' = {st.pc_matrix!r} is invalid: must be one of auto, shifted, hessian, gauss_newton")
     for key, value in st.options.items():
         if not isinstance(value, (str, int, float, bool)):
             _fail(f"'solver.options.{key}' = {value!r} has the wrong type: must be a string, number or boolean")

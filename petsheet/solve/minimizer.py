@@ -13,10 +13,12 @@ defaults (50 iterations for the BNK family).
 
 The TAO types that use a Hessian (BNTR, BNLS, BNTL, NLS, NTR, NTL, TRON) get the
 exact one of :mod:`petsheet.energy.hessian`, assembled at every Newton step.
-``solver.type = "newton"`` is BNTR with Steihaug-Toint CG and block-Jacobi ICC(0)
-(the Hessian is indefinite while a sheet wrinkles); ``"hybrid"`` runs BQNLS down
-to ``solver.switch_gatol`` and then that Newton configuration, preconditioned with
-the Hessian's Gauss-Newton part and with at most 300 Krylov iterations per step.  Measurements: docs/newton.md.
+``solver.type = "newton"`` is BNTR with Steihaug-Toint CG preconditioned by a sparse
+Cholesky factorization (MUMPS) of the Hessian, shifted until the factor is positive
+definite (:mod:`petsheet.solve.newton`; the Hessian is indefinite while a sheet
+wrinkles); ``"hybrid"`` runs BQNLS down to ``solver.switch_gatol`` and then that
+Newton configuration, with at most 300 Krylov iterations per step.  Measurements:
+docs/newton.md.
 
 The paper's stopping rule can be switched on (``solver.paper_gtol = 5e-7`` is the
 paper's value, :data:`PAPER_GTOL`): stop when
@@ -47,6 +49,7 @@ from petsc4py import PETSc
 
 from ..errors import PetsheetError
 from ..log import get_logger
+from .newton import InertiaShift, factor_options, shift_unit
 from .options import OptionsManager
 from .problem import Problem
 
@@ -77,8 +80,7 @@ PAPER_GTOL = 5e-7
 NEWTON_OPTIONS = {
     "tao_type": "bntr",
     "tao_bnk_ksp_type": "stcg",
-    "tao_bnk_pc_type": "bjacobi",
-    "tao_bnk_sub_pc_type": "icc",
+    **factor_options("tao_bnk_"),  # MUMPS Cholesky of H + sigma I (block-Jacobi ICC without MUMPS)
 }
 
 
@@ -305,6 +307,7 @@ class Minimizer:
         b = problem.bounds()
         self.lb, self.ub = b if b is not None else (None, None)
         self.hessian = None
+        self.shift = None  # solve.newton.InertiaShift, for pc_matrix = shifted
         self.n_krylov = self.n_hessians = 0
         self.managers = []  # one OptionsManager per stage, in force for its set-up and solve
         # Newton types: one row per Krylov solve [iterations, KSP reason, step norm |d|]
@@ -320,16 +323,11 @@ class Minimizer:
                                         paper_gtol=0.0)
             self.stages = [self._create_tao(first)]
             if settings.gatol < settings.switch_gatol or self.paper_tol > 0:
-                # Near the minimum the Gauss-Newton part preconditions far better; with
-                # bounds (a stamp) BNTR's trust region stalled on it (docs/newton.md).
-                pm = settings.pc_matrix
-                if pm == "auto":
-                    pm = "hessian" if self.lb is not None else "gauss_newton"
                 # Inexact Newton steps: capping STCG turned the W = 100a end phase from a
                 # loss against BQNLS into a tie (docs/newton.md).  The scene's options win.
                 opts = {**HYBRID_NEWTON_OPTIONS, **settings.options}
                 self.stages.append(self._create_tao(dataclasses.replace(
-                    settings, type=NEWTON_ALIAS, pc_matrix=pm, options=opts)))
+                    settings, type=NEWTON_ALIAS, options=opts)))
         else:
             self.stages = [self._create_tao(settings)]
         self.ttype = "+".join(t.getType() for t in self.stages)
@@ -367,14 +365,15 @@ class Minimizer:
                 from ..energy.hessian import Hessian
 
                 self.hessian = Hessian(self.problem)
-                # The preconditioner's matrix: the Hessian (robust far from a minimum, where
-                # it is indefinite), or its positive semi-definite Gauss-Newton part (an order
-                # of magnitude fewer Krylov iterations near one, but the trust region stalls
-                # on it in the wrinkling phase; docs/newton.md).
-                self.pmat = self.hessian.gauss_newton_matrix() if settings.pc_matrix == "gauss_newton" \
-                    else self.hessian.mat
+                # The preconditioner's matrix (docs/newton.md): by default the Hessian shifted
+                # until its factor is positive definite (solve.newton); or the Hessian itself;
+                # or its positive semi-definite Gauss-Newton part.
+                pm = "shifted" if settings.pc_matrix == "auto" else settings.pc_matrix
+                self.pmat = self.hessian.mat if pm == "hessian" else self.hessian.gauss_newton_matrix()
+                if pm == "shifted":
+                    self.shift = InertiaShift(shift_unit(s))
             tao.setHessian(self._hessian, self.hessian.mat, self.pmat)
-            tao.getKSP().setMonitor(self._count_krylov)
+            self._watch_krylov(tao.getKSP())
         tao.setMonitor(self._monitor)
         # The options are in force again for the solve (Minimizer.solve): TAO, KSP and PC
         # read some of them only there (viewers, block Jacobi's sub-solver options).
@@ -386,41 +385,61 @@ class Minimizer:
         return tao
 
     def _objgrad(self, tao, x, g):
-        if self.krylov_solves and not self.krylov_solves[-1][1]:
-            self._close_krylov(tao.getKSP())  # a Newton step's trial point: its solve is done
         return self.problem.evaluate(x, g)
 
     def _hessian(self, tao, x, H, P):
         self.n_hessians += 1
         self.hessian.assemble(x, H)
-        if P.handle != H.handle:
+        if self.shift is not None:
+            # The last Krylov solve's outcome sets the shift of the preconditioner's matrix.
+            last = self.krylov_solves[-1][1] if self.krylov_solves else None
+            self.shift.apply(H, P, self.shift.update(last))
+        elif P.handle != H.handle:
             self.hessian.assemble(x, P, gauss_newton=True)
         if self.settings.near_null and tao.getKSP().getPC().getType() == "gamg":
             self.hessian.set_near_null_space(x, mats=(P,))
 
-    def _count_krylov(self, ksp, it, rnorm):
-        if it > 0:
-            self.n_krylov += 1
-            self.krylov_solves[-1][0] += 1
-        else:  # a new solve: close the previous one's row
-            self._close_krylov(ksp)
-            self.krylov_solves.append([0, "", math.nan])
+    def _watch_krylov(self, ksp: PETSc.KSP):
+        """Record every Krylov solve of ``ksp`` (``KSPSetPostSolve``, through ctypes).
 
-    def _close_krylov(self, ksp):
-        """The last Krylov solve's reason and step norm (``KSPCGGetNormD``, trust-region CG types)."""
-        if not self.krylov_solves or self.krylov_solves[-1][1]:
+        A monitor would miss a solve that stops before its first iteration (STCG with an
+        indefinite preconditioner), and a trust-region CG that stops at its first
+        iteration does not call it again, so the record is taken after each solve.
+        """
+        lib = _lib()
+        if lib is None:
+            log.warning("libpetsc not found: Krylov solves are not recorded")
             return
-        row = self.krylov_solves[-1]
+        import ctypes
+
+        proto = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p)
+
+        def post(_k, _b, _x, _ctx):
+            try:
+                self._record_krylov(ksp)
+            except Exception:  # never raise through C; the record is diagnostic
+                return 0
+            return 0
+
+        self._post_solve = getattr(self, "_post_solve", []) + [proto(post)]  # kept alive with the TAO
+        lib.KSPSetPostSolve(ctypes.c_void_p(ksp.handle), self._post_solve[-1], None)
+
+    def _record_krylov(self, ksp: PETSc.KSP):
+        """One row of :attr:`krylov_solves`: iterations, reason, step norm ``|d|`` (``KSPCGGetNormD``)."""
+        its = int(ksp.getIterationNumber())
         code = int(ksp.getConvergedReason())
-        row[1] = next((n for n in dir(PETSc.KSP.ConvergedReason) if n.isupper()
+        reason = next((n for n in dir(PETSc.KSP.ConvergedReason) if n.isupper()
                        and getattr(PETSc.KSP.ConvergedReason, n) == code), str(code))
+        d = math.nan
         lib = _lib()
         if lib is not None and ksp.getType() in ("stcg", "gltr", "nash"):
             import ctypes
 
-            d = ctypes.c_double(math.nan)
-            lib.KSPCGGetNormD(ctypes.c_void_p(ksp.handle), ctypes.byref(d))
-            row[2] = d.value
+            cd = ctypes.c_double(math.nan)
+            lib.KSPCGGetNormD(ctypes.c_void_p(ksp.handle), ctypes.byref(cd))
+            d = cd.value
+        self.n_krylov += its
+        self.krylov_solves.append([its, reason, d])
 
     def _trust_radius(self, tao) -> float:
         """TAO's current trust-region radius (``TaoGetCurrentTrustRegionRadius``), NaN if unknown."""
@@ -552,8 +571,6 @@ class Minimizer:
         finally:
             for s, h in previous.items():
                 signal.signal(s, h)
-            if self.hessian is not None:
-                self._close_krylov(self.tao.getKSP())
         unused = sorted({key for m in ran for key in (m.unused() or ())})
         if unused:
             log.warning("warning: PETSc options set by petsheet or the scene that no solver read: %s "

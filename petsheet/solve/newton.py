@@ -1,0 +1,96 @@
+r"""Newton-Krylov's preconditioner: a direct factorization of the inertia-corrected Hessian.
+
+TAO's trust-region Newton (BNTR) solves :math:`H d = -g` with Steihaug-Toint CG, whose
+preconditioner must be positive definite.  The preconditioner is a sparse Cholesky
+(:math:`LDL^T`, MUMPS in parallel) factorization of
+
+.. math::  P = H + \sigma I, \qquad \sigma \ge 0,
+
+with the shift :math:`\sigma` adapted from the Krylov solver's own signal (an inertia
+correction in the manner of interior-point codes, applied to the preconditioner only:
+the Krylov operator stays the exact Hessian, so negative curvature is still found and
+followed to the trust region's boundary):
+
+* a solve that ends with ``DIVERGED_INDEFINITE_PC`` means :math:`P` has negative
+  eigenvalues (the sheet is near a saddle: a wrinkle pattern about to rearrange), so
+  the next Newton step uses :math:`\sigma \leftarrow \max(10\sigma, \sigma_0)`;
+* each successful solve relaxes :math:`\sigma \leftarrow \sigma/4`, and below
+  :math:`10^{-3}\sigma_0` the shift is dropped, so near a minimum the factor is the
+  Hessian's own and Newton converges quadratically.
+
+:math:`\sigma_0 = 0.1 K_s` with :math:`K_s` the substrate's stiffness per vertex
+(:math:`K`, or the wall's :math:`K_w` on a stamp, else :math:`k`): the scale of the
+softest restoring force of a sheet on its foundation.  A shift too small wastes a
+whole Newton step (the solve fails and TAO falls back to a gradient step), one too
+large only costs Krylov iterations on the exact Hessian, so the first shift errs high.  Measured at W = 100a: the
+Hessian at BQNLS's gatol-1e-5 state has 2 negative eigenvalues between
+:math:`-10^{-6}` and :math:`-10^{-7}` (MUMPS's inertia, INFOG(12)), none at the 1e-6
+state (docs/newton.md).
+
+Where PETSc has no MUMPS (a PETSc built without it), the factorization falls back to
+block-Jacobi ICC(0), the configuration measured before it.
+"""
+from __future__ import annotations
+
+from petsc4py import PETSc
+
+from ..log import get_logger
+
+log = get_logger(__name__)
+
+INDEFINITE = "DIVERGED_INDEFINITE_PC"
+
+
+def has_mumps() -> bool:
+    """Whether this PETSc has MUMPS (a parallel sparse Cholesky)."""
+    try:
+        return bool(PETSc.Sys.hasExternalPackage("mumps"))
+    except AttributeError:  # petsc4py without hasExternalPackage
+        return False
+
+
+def factor_options(prefix: str = "tao_bnk_") -> dict:
+    """The PC options of petsheet's Newton: MUMPS Cholesky, or block-Jacobi ICC(0) without MUMPS."""
+    if has_mumps():
+        return {prefix + "pc_type": "cholesky", prefix + "pc_factor_mat_solver_type": "mumps"}
+    return {prefix + "pc_type": "bjacobi", prefix + "sub_pc_type": "icc"}
+
+
+def shift_unit(scene) -> float:
+    """:math:`\\sigma_0`: 0.1 of the softest foundation stiffness (K, else K_w, else k)."""
+    for stiffness in (scene.K, getattr(scene, "K_w", 0.0), scene.k):
+        if stiffness and stiffness > 0:
+            return 0.1 * stiffness
+    return 0.1
+
+
+class InertiaShift:
+    """The shift :math:`\\sigma` of :math:`P = H + \\sigma I`, adapted from the Krylov solves.
+
+    Parameters
+    ----------
+    sigma0 : float
+        The first shift tried after an indefinite preconditioner (:func:`shift_unit`).
+    """
+
+    def __init__(self, sigma0: float):
+        self.sigma0 = float(sigma0)
+        self.sigma = 0.0
+        self.history = []  # (Newton step, sigma) of every assembly
+        self.n_indefinite = 0
+
+    def update(self, last_reason: str | None) -> float:
+        """The shift for the next factorization, from the last Krylov solve's reason."""
+        if last_reason == INDEFINITE:
+            self.n_indefinite += 1
+            self.sigma = max(10.0 * self.sigma, self.sigma0)
+        elif last_reason:
+            self.sigma = self.sigma / 4.0 if self.sigma >= 1e-3 * self.sigma0 else 0.0
+        self.history.append(self.sigma)
+        return self.sigma
+
+    def apply(self, H: PETSc.Mat, P: PETSc.Mat, sigma: float):
+        """``P = H + sigma I`` (``P`` has ``H``'s nonzero pattern)."""
+        H.copy(P, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
+        if sigma > 0:
+            P.shift(sigma)
