@@ -153,9 +153,11 @@ MEMORY_CONFIGS = [
     # The Newton configurations: two iterations are enough to allocate the Hessian, its
     # preconditioner and TAO's BNK vectors; the default at two iterations is their baseline.
     ("default, 2 iterations (baseline of the Newton rows)", ["solver.max_it=2"]),
-    ("newton: bntr + stcg + block Jacobi/ICC(0) of H, 2 iterations", ["solver.type=newton", "solver.max_it=2"]),
-    ("newton with ICC(0) of the Gauss-Newton matrix (H and GN kept), 2 iterations",
-     ["solver.type=newton", "solver.pc_matrix=gauss_newton", "solver.max_it=2"]),
+    ("newton: bntr + stcg + MUMPS Cholesky of H + sigma I (H and P kept), 2 iterations",
+     ["solver.type=newton", "solver.max_it=2"]),
+    ("newton with block Jacobi/ICC(0) of H, 2 iterations",
+     ["solver.type=newton", "solver.pc_matrix=hessian", "solver.options.tao_bnk_pc_type=bjacobi",
+      "solver.options.tao_bnk_sub_pc_type=icc", "solver.max_it=2"]),
 ]
 
 
@@ -201,11 +203,14 @@ def bench_scipy(scene, sets, gatol, with_numpy=True):
 SOLVERS = [
     ("bqnls (default)", ["solver.type=bqnls"], []),
     ("blmvm", ["solver.type=blmvm"], []),
-    ("newton: bntr, stcg, icc(H)", ["solver.type=newton"], []),
-    ("newton, icc(Gauss-Newton)", ["solver.type=newton", "solver.pc_matrix=gauss_newton"], []),
-    ("newton, icc(H), krylov cap 300", ["solver.type=newton"], ["-tao_bnk_ksp_max_it", "300"]),
-    ("newton as bnls, icc(H)", ["solver.type=newton"], ["-tao_type", "bnls"]),
+    ("newton: bntr, stcg, mumps(H + sigma I)", ["solver.type=newton"], []),
+    ("newton, icc(H)", ["solver.type=newton", "solver.pc_matrix=hessian"],
+     ["-tao_bnk_pc_type", "bjacobi", "-tao_bnk_sub_pc_type", "icc"]),
+    ("newton, icc(Gauss-Newton)", ["solver.type=newton", "solver.pc_matrix=gauss_newton"],
+     ["-tao_bnk_pc_type", "bjacobi", "-tao_bnk_sub_pc_type", "icc"]),
+    ("newton as bnls, mumps(H + sigma I)", ["solver.type=newton"], ["-tao_type", "bnls"]),
     ("hybrid (bqnls to 1e-6, then newton)", ["solver.type=hybrid"], []),
+    ("hybrid, switch at 1e-5", ["solver.type=hybrid", "solver.switch_gatol=1e-5"], []),
 ]
 
 

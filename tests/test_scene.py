@@ -73,6 +73,18 @@ def test_validation_names_the_key(text, needle):
     assert "\n" not in msg
 
 
+@pytest.mark.parametrize("sets, expected", [
+    ([], "bqnls"),
+    (["solver.gatol=1e-9"], "bqnls"),
+    (["solver.paper_gtol=5e-7"], "hybrid"),  # the paper's rule: the measured winner (docs/newton.md)
+    (["solver.paper_gtol=5e-7", "solver.type='bqnls'"], "bqnls"),  # a type given is kept
+    (["solver.type='newton'"], "newton"),
+])
+def test_auto_solver_type(sets, expected):
+    text = default_scene_text().replace('type = "bqnls"', "")  # the type left to 'auto'
+    assert parse_scene(text, sets).solver.type == expected
+
+
 def test_set_overrides():
     s = parse_scene(default_scene_text(), ["sheet.W=12", "physics.chi_inv=20", "solver.type='blmvm'"])
     assert s.W == 12 and s.chi == pytest.approx(0.05) and s.solver.type == "blmvm"

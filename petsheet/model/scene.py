@@ -75,7 +75,8 @@ SCHEMA: Dict[str, Dict[str, Any]] = {
     },
     "solver": {
         "type": (str, "a TAO type such as bqnls, blmvm, lmvm, bncg, bntr, or 'newton' "
-                      "(petsheet's Newton-Krylov configuration) or 'hybrid' (bqnls, then newton)"),
+                      "(petsheet's Newton-Krylov configuration) or 'hybrid' (bqnls, then newton), or "
+                      "'auto' (bqnls; hybrid when paper_gtol > 0)"),
         "switch_gatol": (float, ">= 0, where 'hybrid' switches from bqnls to newton, in units of k a"),
         "gatol": (float, ">= 0, gradient 2-norm in units of k a"),
         "grtol": (float, ">= 0"),
@@ -104,7 +105,7 @@ SCHEMA: Dict[str, Dict[str, Any]] = {
 class SolverSettings:
     """TAO settings; they go into the PETSc options database (command line wins)."""
 
-    type: str = "bqnls"
+    type: str = "auto"
     gatol: float = 1e-6
     grtol: float = 0.0
     gttol: float = 0.0
@@ -466,6 +467,10 @@ def build_scene(doc: dict, base: Optional[str] = None) -> Scene:
     for key, value in st.options.items():
         if not isinstance(value, (str, int, float, bool)):
             _fail(f"'solver.options.{key}' = {value!r} has the wrong type: must be a string, number or boolean")
+    if st.type == "auto":
+        # Measured (docs/newton.md): BQNLS is fastest to gatol 1e-6; the paper's rule it does
+        # not reach at W >= 100a, where the hybrid does in minutes.
+        st.type = "hybrid" if st.paper_gtol > 0 else "bqnls"
     s.solver = st
     s.output = out.get("path", "petsheet.h5")
     s.xdmf = bool(out.get("xdmf", True))
