@@ -101,7 +101,10 @@ def write_reports(results_dir):
     blocks = ["# Performance", "",
               "Every number here was produced by `make bench` (quick) or `make bench-full`",
               "(`benchmarks/run.py`); the raw results are in `benchmarks/results/*.json`.",
-              "Ratios are taken between runs of the same invocation, on the same machine.", ""]
+              "Ratios are taken between runs of the same invocation, on the same machine.",
+              "Elsewhere: memory and set-up time at scale, the partition table and the 5.2M-vertex",
+              "run in [scale.md](scale.md); the time and memory of a 10-mode stability solve at",
+              "W = 100a and 300a in [stability.md](stability.md); Newton's counts in [newton.md](newton.md).", ""]
     for mode in ("quick", "full"):
         p = os.path.join(results_dir, f"{mode}.json")
         if not os.path.exists(p):

@@ -115,11 +115,34 @@ def solver_bytes_per_vertex(ttype: str, history: int, n_vertices: int) -> float:
     return _CG_BYTES
 
 
+# A Newton stage's peak bytes per vertex, summed over ranks (docs/newton.md, session 3):
+# MUMPS's Cholesky factor of the shifted Hessian, with the Hessian and its shifted copy
+# (peak resident: W = 100a hybrid 32.5 kB, W = 300a Newton 31.7 kB per vertex on 2 ranks);
+# block-Jacobi ICC(0): H, P and the factor (1.39 + 1.39 + 0.71 kB) plus the vectors.
+_NEWTON_FACTOR_BYTES, _NEWTON_ICC_BYTES = 33_000, 4_500
+
+
+def newton_bytes_per_vertex(settings) -> float:
+    """Peak bytes per vertex of the Newton stage that ``settings`` will run (0 if none)."""
+    from petsc4py import PETSc
+
+    from .solve.minimizer import HYBRID, NEWTON_OPTIONS, NEWTON_TYPES, chosen_tao_type
+
+    if settings.type != HYBRID and chosen_tao_type(settings) not in NEWTON_TYPES:
+        return 0.0
+    key = "tao_bnk_pc_type"
+    opts = {k.lstrip("-"): v for k, v in settings.options.items()}
+    pc = PETSc.Options().getString(key, str(opts.get(key, NEWTON_OPTIONS.get(key, ""))))
+    return _NEWTON_FACTOR_BYTES if pc in ("cholesky", "lu") else _NEWTON_ICC_BYTES
+
+
 def memory_estimate(scene, ttype: str, nprocs: int) -> float:
-    """Estimated peak bytes (summed over ``nprocs`` ranks) of solving ``scene`` with ``ttype``."""
+    """Estimated peak bytes (summed over ``nprocs`` ranks) of solving ``scene`` with ``ttype``
+    (and the Newton stage of a hybrid, whose factor is the largest object of a run)."""
     n = vertex_count(scene)
     setup = SETUP_BYTES + (WHOLE_SHEET_BYTES if scene.mesh else 0)
-    per_vertex = max(solver_bytes_per_vertex(ttype, scene.solver.history, n), setup)
+    per_vertex = max(solver_bytes_per_vertex(ttype, scene.solver.history, n), setup,
+                     newton_bytes_per_vertex(scene.solver))
     return nprocs * PROCESS_BYTES + n * per_vertex
 
 

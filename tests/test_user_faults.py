@@ -336,6 +336,24 @@ def test_memory_guard_force_warns_and_goes_on(monkeypatch):
     assert app.solver_bytes_per_vertex("nm", 10, 10 * n) > 5 * app.solver_bytes_per_vertex("nm", 10, n)
 
 
+def test_memory_guard_counts_the_newton_factor(monkeypatch):
+    # A hybrid's Newton stage factors the Hessian (~32 kB per vertex, measured): the guard
+    # must refuse before the quasi-Newton stage has run, not let the factor fail after it.
+    from petsheet import app
+    from petsheet.errors import PetsheetError
+    from conftest import scene_from
+
+    s = scene_from(WINKLER)
+    n = app.vertex_count(s)
+    bqnls = app.memory_estimate(s, "bqnls", 1)
+    monkeypatch.setattr(app, "available_memory", lambda: int(bqnls * 1.01))
+    app.check_memory(s, "bqnls", 1)
+    h = scene_from(WINKLER.replace("[solver]", '[solver]\ntype = "hybrid"'))
+    assert app.memory_estimate(h, "bqnls", 1) >= 30e3 * n
+    with pytest.raises(PetsheetError, match="--force"):
+        app.check_memory(h, "bqnls", 1)
+
+
 # ----------------------------------------------------------------------------- 11, 12, 16: analyze
 def test_analyze_a_flat_result(tmp_path):
     flat = WINKLER.replace("W_over_R = 0.1", "R = inf").replace("chi_inv = 10", "K = 0.01").replace(
