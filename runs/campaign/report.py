@@ -298,6 +298,8 @@ def cost_model(rows, probes=()):
     """Seconds per iteration and iterations per point, by W, from the measured rows (and probes)."""
     spi, its = defaultdict(list), defaultdict(list)
     for r in list(rows) + list(probes):
+        if str(r.get("gtol_rule", "")).startswith("paper"):
+            continue  # the hybrid's Newton steps are not quasi-Newton iterations
         w, n = num(r.get("solve_s")), num(r.get("iterations"))
         if math.isfinite(w) and n > 0:
             spi[num(r["W"])].append(w / n)
