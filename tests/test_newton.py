@@ -203,3 +203,22 @@ def test_gauss_newton_matrix_is_positive_semidefinite():
     Hn = Hessian(P, compiled=False)
     Gn = Hn.assemble(q, Hn.gauss_newton_matrix(), gauss_newton=True).convert("dense", PETSc.Mat()).getDenseArray()
     assert np.abs(G - Gn).max() <= 1e-13 * np.abs(G).max()
+
+
+def test_the_shift_cuts_the_indefinite_factorizations(tmp_path):
+    # From a strongly perturbed sheet the unshifted Hessian's factor is indefinite (STCG
+    # stops at once and TAO falls back to a gradient step); the inertia correction must
+    # leave fewer such solves, on the same start.
+    from petsheet.solve.newton import INDEFINITE, has_mumps
+
+    if not has_mumps():
+        pytest.skip("no MUMPS")
+    base = WINKLER.replace("perturbation = 0.05", "perturbation = 0.3").replace("[solver]", '[solver]\ntype = "newton"')
+    counts = {}
+    for pm in ("shifted", "hessian"):
+        m, res, _ = _viewed_newton(tmp_path, base.replace("[solver]", f'[solver]\npc_matrix = "{pm}"'))
+        assert res.status == "converged", res.reason
+        counts[pm] = sum(r[1] == INDEFINITE for r in m.krylov_solves)
+        m.destroy()
+    assert counts["hessian"] > 0
+    assert counts["shifted"] < counts["hessian"], counts
