@@ -66,6 +66,9 @@ def petsc_message(exc: Exception) -> str:
 log = get_logger(__name__)
 
 _REASONS = {getattr(PETSc.TAO.Reason, n): n for n in dir(PETSc.TAO.Reason) if n.isupper()}
+# (the first name of an aliased code wins: CONVERGED_ITERATING, not ITERATING)
+_KSP_REASONS = {getattr(PETSc.KSP.ConvergedReason, n): n
+                for n in reversed(dir(PETSc.KSP.ConvergedReason)) if n.isupper()}
 QUASI_NEWTON = ("bqnls", "blmvm", "lmvm", "bqnktr", "bqnktl", "bqnkls")
 # TAO types that call the Hessian: they get petsheet's exact, assembled one.
 NEWTON_TYPES = ("bnls", "bntr", "bntl", "nls", "ntr", "ntl", "tron")
@@ -315,6 +318,7 @@ class Minimizer:
         # and the trust-region radius at every iteration (iteration, radius).
         self.krylov_solves = []
         self.radius_history = []
+        self._post_solve = []  # the ctypes post-solve callbacks (solve.minimizer._watch_krylov)
         if settings.type == HYBRID:
             # Quasi-Newton down to switch_gatol, then Newton: each stage is its own TAO.
             # The switch is TAO's gatol even when the paper's rule is on (the monitor checks the
@@ -418,18 +422,17 @@ class Minimizer:
             try:
                 self._record_krylov(ksp)
             except Exception:  # never raise through C; the record is diagnostic
-                return 0
+                pass
             return 0
 
-        self._post_solve = getattr(self, "_post_solve", []) + [proto(post)]  # kept alive with the TAO
+        self._post_solve.append(proto(post))  # the callback must live as long as the KSP
         lib.KSPSetPostSolve(ctypes.c_void_p(ksp.handle), self._post_solve[-1], None)
 
     def _record_krylov(self, ksp: PETSc.KSP):
         """One row of :attr:`krylov_solves`: iterations, reason, step norm ``|d|`` (``KSPCGGetNormD``)."""
         its = int(ksp.getIterationNumber())
         code = int(ksp.getConvergedReason())
-        reason = next((n for n in dir(PETSc.KSP.ConvergedReason) if n.isupper()
-                       and getattr(PETSc.KSP.ConvergedReason, n) == code), str(code))
+        reason = _KSP_REASONS.get(code, str(code))
         d = math.nan
         lib = _lib()
         if lib is not None and ksp.getType() in ("stcg", "gltr", "nash"):

@@ -76,7 +76,6 @@ class InertiaShift:
     def __init__(self, sigma0: float):
         self.sigma0 = float(sigma0)
         self.sigma = 0.0
-        self.history = []  # (Newton step, sigma) of every assembly
         self.n_indefinite = 0
 
     def update(self, last_reason: str | None) -> float:
@@ -86,7 +85,6 @@ class InertiaShift:
             self.sigma = max(10.0 * self.sigma, self.sigma0)
         elif last_reason:
             self.sigma = self.sigma / 4.0 if self.sigma >= 1e-3 * self.sigma0 else 0.0
-        self.history.append(self.sigma)
         return self.sigma
 
     def apply(self, H: PETSc.Mat, P: PETSc.Mat, sigma: float):
