@@ -87,6 +87,7 @@ SCHEMA: Dict[str, Dict[str, Any]] = {
         "history": (int, ">= 1, LMVM history size"),
         "scale_type": (str, "one of auto, none, scalar, diagonal"),
         "pc_matrix": (str, "one of auto, shifted, hessian, gauss_newton (the Newton preconditioner's matrix; auto = shifted)"),
+        "refactor_every": (int, ">= 1 Newton steps one factorization of the preconditioner serves"),
         "near_null": (bool, "true or false (rigid motions as GAMG's near-null space)"),
         "monitor_every": (int, ">= 1 iterations"),
         "monitor_seconds": (float, ">= 0 seconds"),
@@ -116,6 +117,7 @@ class SolverSettings:
     scale_type: str = "auto"
     near_null: bool = True
     pc_matrix: str = "auto"
+    refactor_every: int = 1
     switch_gatol: float = 1e-6
     monitor_every: int = 5000
     monitor_seconds: float = 10.0
@@ -457,7 +459,7 @@ def build_scene(doc: dict, base: Optional[str] = None) -> Scene:
         setattr(st, key, dict(value) if key == "options" else value)
     for key in ("gatol", "grtol", "gttol", "paper_gtol", "monitor_seconds", "switch_gatol"):
         _positive(f"solver.{key}", float(getattr(st, key)), SCHEMA["solver"][key][1], allow_zero=True)
-    for key in ("max_it", "max_funcs", "history", "monitor_every"):
+    for key in ("max_it", "max_funcs", "history", "monitor_every", "refactor_every"):
         if getattr(st, key) < 1:
             _fail(f"'solver.{key}' = {getattr(st, key)!r} is out of range: must be >= 1")
     if st.scale_type not in ("auto", "none", "scalar", "diagonal"):

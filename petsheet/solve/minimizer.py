@@ -375,7 +375,7 @@ class Minimizer:
                 pm = "shifted" if settings.pc_matrix == "auto" else settings.pc_matrix
                 self.pmat = self.hessian.mat if pm == "hessian" else self.hessian.gauss_newton_matrix()
                 if pm == "shifted":
-                    self.shift = InertiaShift(shift_unit(s))
+                    self.shift = InertiaShift(shift_unit(s), refactor_every=settings.refactor_every)
             tao.setHessian(self._hessian, self.hessian.mat, self.pmat)
             self._watch_krylov(tao.getKSP())
         tao.setMonitor(self._monitor)
@@ -395,9 +395,10 @@ class Minimizer:
         self.n_hessians += 1
         self.hessian.assemble(x, H)
         if self.shift is not None:
-            # The last Krylov solve's outcome sets the shift of the preconditioner's matrix.
-            last = self.krylov_solves[-1][1] if self.krylov_solves else None
-            self.shift.apply(H, P, self.shift.update(last))
+            # The last Krylov solve's outcome sets the shift of the preconditioner's matrix,
+            # and whether the old factor serves another step (P left untouched).
+            if self.shift.refresh(self.krylov_solves[-1] if self.krylov_solves else None):
+                self.shift.apply(H, P, self.shift.sigma)
         elif P.handle != H.handle:
             self.hessian.assemble(x, P, gauss_newton=True)
         if self.settings.near_null and tao.getKSP().getPC().getType() == "gamg":
@@ -612,9 +613,11 @@ class Minimizer:
                  f", rule {self.settings.paper_gtol:g} {'met' if paper_gsum < self.settings.paper_gtol else 'not met'}"
                  if self.paper_tol > 0 else "")
         if self.hessian is not None:
-            log.info("Newton: %d Hessians (%d assemblies, %.2f s), %d Krylov iterations (%.1f per Hessian)",
+            log.info("Newton: %d Hessians (%d assemblies, %.2f s), %d Krylov iterations (%.1f per Hessian)%s",
                      res.n_hessians, self.hessian.n_assemblies, self.hessian.time, res.n_krylov,
-                     res.n_krylov / max(res.n_hessians, 1))
+                     res.n_krylov / max(res.n_hessians, 1),
+                     f", {self.shift.n_factors} preconditioner matrices (shifts) built"
+                     if self.shift is not None else "")
         return res
 
     def result_attrs(self, result: Result | None = None) -> dict:

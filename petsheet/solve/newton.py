@@ -65,18 +65,50 @@ def shift_unit(scene) -> float:
 
 
 class InertiaShift:
-    """The shift :math:`\\sigma` of :math:`P = H + \\sigma I`, adapted from the Krylov solves.
+    """The shift :math:`\\sigma` of :math:`P = H + \\sigma I`, adapted from the Krylov solves,
+    and when to factor :math:`P` again.
 
     Parameters
     ----------
     sigma0 : float
         The first shift tried after an indefinite preconditioner (:func:`shift_unit`).
+    refactor_every : int
+        Newton steps one factorization serves at most.  Between factorizations ``P`` is
+        left untouched, so PETSc keeps its factor (``PCSetUp`` sees the matrix unchanged)
+        and STCG runs on the new exact Hessian preconditioned by an older factor.
+    krylov_limit : int
+        A solve with the old factor that needed more Krylov iterations than this
+        refactors at the next step: the old factor has stopped paying.
     """
 
-    def __init__(self, sigma0: float):
+    def __init__(self, sigma0: float, refactor_every: int = 1, krylov_limit: int = 30):
         self.sigma0 = float(sigma0)
         self.sigma = 0.0
         self.n_indefinite = 0
+        self.refactor_every = max(1, int(refactor_every))
+        self.krylov_limit = int(krylov_limit)
+        self.age = None  # Newton steps since the last factorization (None: none yet)
+        self.n_factors = 0
+
+    def refresh(self, last) -> bool:
+        """Whether ``P`` must be rebuilt (and so factored) for the next step.
+
+        ``last`` is the last Krylov solve's record ``[iterations, reason, |d|]`` (or None).
+        A new factorization is due the first time, after an indefinite preconditioner
+        (the shift must rise), when the factor is ``refactor_every`` steps old, or when the
+        last solve took more than ``krylov_limit`` iterations.  The shift is updated only
+        when a factorization is due.
+        """
+        its, reason = (last[0], last[1]) if last else (0, None)
+        due = (self.age is None or reason == INDEFINITE or self.age + 1 >= self.refactor_every
+               or its > self.krylov_limit)
+        if due:
+            self.update(reason)
+            self.age = 0
+            self.n_factors += 1
+        else:
+            self.age += 1
+        return due
 
     def update(self, last_reason: str | None) -> float:
         """The shift for the next factorization, from the last Krylov solve's reason."""
