@@ -222,3 +222,42 @@ def test_the_shift_cuts_the_indefinite_factorizations(tmp_path):
         m.destroy()
     assert counts["hessian"] > 0
     assert counts["shifted"] < counts["hessian"], counts
+
+
+def test_refactor_schedule():
+    # solve.newton.InertiaShift.refresh: a factorization the first time, then every
+    # refactor_every steps, at once after an indefinite preconditioner (with the shift
+    # raised) or after a solve with the old factor that took krylov_limit iterations (its
+    # cap); the shift moves only when a factorization is due.
+    from petsheet.solve.newton import INDEFINITE, InertiaShift
+
+    ok = [1, "CONVERGED_CG_CONSTRAINED", 0.1]
+    sh = InertiaShift(2.0, refactor_every=3, krylov_limit=30)
+    assert [sh.refresh(r) for r in (None, ok, ok, ok, ok, ok)] == [True, False, False, True, False, False]
+    assert sh.refresh([0, INDEFINITE, 0.0]) and sh.sigma == 2.0  # at once, shifted
+    assert not sh.refresh([29, "CONVERGED_CG_CONSTRAINED", 0.1]) and sh.sigma == 2.0  # unchanged
+    assert sh.refresh([30, "DIVERGED_ITS", 0.1]) and sh.sigma == 0.5  # stale: refactor, relaxed
+    assert sh.n_factors == 4 and sh.n_indefinite == 1
+    every = InertiaShift(2.0)  # the default: every step
+    assert all(every.refresh(ok) for _ in range(5))
+
+
+def test_a_factor_serves_several_newton_steps(tmp_path, reference):
+    # With refactor_every = 4 the preconditioner's matrix is left untouched between
+    # factorizations, and PETSc must then keep its factor: the numeric factorizations
+    # PETSc logs (an independent count) equal the matrices petsheet built, fewer than the
+    # Hessians, and the minimum is the quasi-Newton one.
+    from petsheet.solve.newton import has_mumps
+
+    if not has_mumps():
+        pytest.skip("no MUMPS")
+    PETSc.Log.begin()
+    event = PETSc.Log.Event("MatCholFctrNum")
+    before = event.getPerfInfo()["count"]
+    text = WINKLER.replace("[solver]", '[solver]\ntype = "newton"\nrefactor_every = 4')
+    m, res, _ = _viewed_newton(tmp_path, text)
+    assert res.status == "converged", res.reason
+    numeric = event.getPerfInfo()["count"] - before
+    assert numeric == m.shift.n_factors < res.n_hessians, (numeric, m.shift.n_factors, res.n_hessians)
+    assert res.energy == pytest.approx(reference.energy, rel=1e-9)
+    m.destroy()

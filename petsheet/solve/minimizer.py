@@ -311,6 +311,7 @@ class Minimizer:
         self.lb, self.ub = b if b is not None else (None, None)
         self.hessian = None
         self.shift = None  # solve.newton.InertiaShift, for pc_matrix = shifted
+        self._ksp_max_it = None  # the Newton KSP's own cap, restored after a capped solve
         self.n_krylov = self.n_hessians = 0
         self.managers = []  # one OptionsManager per stage, in force for its set-up and solve
         # Newton types: one row per Krylov solve [iterations, KSP reason, step norm |d|]
@@ -397,8 +398,18 @@ class Minimizer:
         if self.shift is not None:
             # The last Krylov solve's outcome sets the shift of the preconditioner's matrix,
             # and whether the old factor serves another step (P left untouched).
-            if self.shift.refresh(self.krylov_solves[-1] if self.krylov_solves else None):
+            fresh = self.shift.refresh(self.krylov_solves[-1] if self.krylov_solves else None)
+            if fresh:
                 self.shift.apply(H, P, self.shift.sigma)
+            if self.shift.refactor_every > 1:
+                # With an old factor a solve is capped at krylov_limit (STCG then returns its
+                # last iterate, still a descent step): one more iteration costs as much as
+                # 1/20 of a factorization (docs/newton.md), and the next step refactors.
+                ksp = tao.getKSP()
+                rtol, atol, dtol, max_it = ksp.getTolerances()
+                if self._ksp_max_it is None:
+                    self._ksp_max_it = max_it
+                ksp.setTolerances(max_it=self._ksp_max_it if fresh else min(self._ksp_max_it, self.shift.krylov_limit))
         elif P.handle != H.handle:
             self.hessian.assemble(x, P, gauss_newton=True)
         if self.settings.near_null and tao.getKSP().getPC().getType() == "gamg":

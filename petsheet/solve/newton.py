@@ -77,8 +77,9 @@ class InertiaShift:
         left untouched, so PETSc keeps its factor (``PCSetUp`` sees the matrix unchanged)
         and STCG runs on the new exact Hessian preconditioned by an older factor.
     krylov_limit : int
-        A solve with the old factor that needed more Krylov iterations than this
-        refactors at the next step: the old factor has stopped paying.
+        The Krylov iterations a solve with an old factor may take (the Minimizer caps it
+        there); a solve that took as many refactors at the next step: the old factor
+        has stopped paying.
     """
 
     def __init__(self, sigma0: float, refactor_every: int = 1, krylov_limit: int = 30):
@@ -96,12 +97,12 @@ class InertiaShift:
         ``last`` is the last Krylov solve's record ``[iterations, reason, |d|]`` (or None).
         A new factorization is due the first time, after an indefinite preconditioner
         (the shift must rise), when the factor is ``refactor_every`` steps old, or when the
-        last solve took more than ``krylov_limit`` iterations.  The shift is updated only
+        last solve took ``krylov_limit`` iterations or more.  The shift is updated only
         when a factorization is due.
         """
         its, reason = (last[0], last[1]) if last else (0, None)
         due = (self.age is None or reason == INDEFINITE or self.age + 1 >= self.refactor_every
-               or its > self.krylov_limit)
+               or its >= self.krylov_limit)
         if due:
             self.update(reason)
             self.age = 0

@@ -17,6 +17,9 @@ Studies (each a list of continuation chains: a chain's points start from the pre
   W = 100a, chi^-1 = 78, epsilon = 2e-5, 1e-5, 5e-6, each restarted from the gatol 1e-6
   state of the seed-1 chain, with the hybrid solver (BQNLS, then Newton).
 * ``import SWEEPDIR``: rows from a finished ``petsheet sweep`` directory (read-only).
+* ``import FILE.h5 --study-name paper --wall-s SECONDS``: the row of one result made by
+  another script (the paper's scene to the paper's rule, ``runs/newton/w300_rule.sh``, run in
+  pieces: ``--wall-s`` is their sum, ``--iterations`` theirs).
 
 Rows go to docs/campaign/fig2.csv (one per point, timed: wall_s is the command's elapsed
 time, solve_s TAO's) and the annuli of every point to docs/campaign/fig2_annuli.csv;
@@ -118,16 +121,21 @@ def tables():
             C.Table(os.path.join(C.DOCS, "fig2_annuli.csv"), ANNULI, KEY + ["r_over_W"]))
 
 
-def import_sweep(directory, study):
-    """Rows from a finished sweep directory (the wall time is TAO's: the sweep's own overhead is not known)."""
+def import_sweep(directory, study, wall=None, iterations=None):
+    """Rows from a finished sweep directory (the wall time is TAO's: the sweep's own overhead is
+    not known), or from one result file, whose wall time and iterations may be given."""
     table, annuli = tables()
-    for path in sorted(glob.glob(os.path.join(directory, "[0-9][0-9][0-9]_*.h5"))):
+    one = directory.endswith(".h5")
+    paths = [directory] if one else sorted(glob.glob(os.path.join(directory, "[0-9][0-9][0-9]_*.h5")))
+    for path in paths:
         if C.file_status(path) not in C.DONE:
             print("  skipped (not finished):", path)
             continue
         seed = int(re.search(r"seed = (\d+)", _scene(path)).group(1))
-        row, ann = row_of(path, study, seed, "gatol1e-06")
-        row.update(wall_s=row["solve_s"], date="", commit=C.commit(), load="")
+        row, ann = row_of(path, study, seed, "paper" if one else "gatol1e-06")
+        row.update(wall_s=wall if wall is not None else row["solve_s"], date="", commit=C.commit(), load="")
+        if iterations is not None:
+            row["iterations"] = iterations
         table.put(row)
         annuli.replace(ann, by=KEY)
         print(f"  {os.path.basename(path)}: L/W = {row['L_over_W']:.3g}, lambda = {row['lambda_over_a']:.3g}a")
@@ -146,6 +154,8 @@ def main():
     ap.add_argument("study")
     ap.add_argument("source", nargs="?", help="import: the sweep directory")
     ap.add_argument("--study-name", default="validation", help="import: the study column")
+    ap.add_argument("--wall-s", type=float, default=None, help="import FILE: the wall time of all its pieces")
+    ap.add_argument("--iterations", type=int, default=None, help="import FILE: the iterations of all its pieces")
     ap.add_argument("--chi-inv", type=float, nargs="*", help="series: these chi^-1 only")
     ap.add_argument("--only", type=int, default=None, help="the first N points of each chain (a cost estimate)")
     ap.add_argument("--solver", default=None, help="solver.type (default: the scene default, bqnls; rule: hybrid)")
@@ -154,7 +164,7 @@ def main():
     ap.add_argument("--reanalyze", action="store_true", help="recompute the rows of finished points (no solve)")
     a = ap.parse_args()
     if a.study == "import":
-        return import_sweep(a.source, a.study_name)
+        return import_sweep(a.source, a.study_name, a.wall_s, a.iterations)
     table, annuli = tables()
     for W, R, chi_inv, seed, rule, epss, restart in chains(a.study, a.chi_inv):
         epss = epss[:a.only] if a.only else epss

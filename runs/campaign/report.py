@@ -21,6 +21,7 @@ import fig2  # noqa: E402
 import fig4  # noqa: E402
 
 DOC = os.path.join(C.ROOT, "docs", "campaign.md")
+VALIDATION_DOC = os.path.join(C.ROOT, "docs", "validation.md")  # its block paper-point
 FONT = 8  # legends and labels (the issue: no font size 6)
 
 
@@ -123,6 +124,28 @@ def spread(rows):
                         f(r["wall_s"], "{:.0f}")])
     return table(["ε (χ⁻¹ = 78)", "W/a", "study", "seed", "rule", "L/W", "λ/a", "λ/W", "λ_fit/a", "U_s/U_bare",
                   "final |g|", "iterations", "wall (s)"], out)
+
+
+def paper_point(rows):
+    """The paper's own scene (study ``paper``: W = 300a, R = 3000a, chi^-1 = 78), against ITFT."""
+    out = []
+    for r in (r for r in rows if r["study"] == "paper"):
+        ub, W = num(r["U_bare"]), num(r["W"])
+        lam_itft = num(r["lambda_itft_over_W"]) * W
+        out += [["L/W (± ½ FWHM)", f"{f(r['L_over_W'])} ± {f(num(r['L_err_over_W']) / 2)}", f(r["L_over_W_itft"]),
+                 pct(r["L_over_W"], r["L_over_W_itft"])],
+                ["λ/a at the edge", f(r["lambda_over_a"]), f(lam_itft), pct(r["lambda_over_a"], lam_itft)],
+                ["λ_fit/a (m = s r)", f"{f(r['lambda_fit_over_a'])} ± {f(r['lambda_fit_err_over_a'], '{:.1g}')}",
+                 f(lam_itft), pct(r["lambda_fit_over_a"], lam_itft)],
+                ["U_strain/U_bare (ITFT: 2-term; numeric)", f(num(r["U_strain"]) / ub, "{:.4f}"),
+                 f"{f(num(r['U_strain_itft']) / ub, '{:.4f}')}; {f(num(r['U_strain_numeric']) / ub, '{:.4f}')}",
+                 f"{pct(r['U_strain'], r['U_strain_itft'])}; {pct(r['U_strain'], r['U_strain_numeric'])}"],
+                ["(U_bend + U_sub)/U_bare", f((num(r["U_bend"]) + num(r["U_sub"])) / ub, "{:.4f}"),
+                 f(num(r["U_bend_sub_itft"]) / ub, "{:.4f}"),
+                 pct(num(r["U_bend"]) + num(r["U_sub"]), r["U_bend_sub_itft"])],
+                ["stop", r["reason"].replace("CONVERGED_", ""), "Σ_α\|∇_α E\| < 5e-7 k a", ""],
+                ["iterations (all pieces), wall (s)", f"{r['iterations']}, {f(r['wall_s'], '{:.0f}')}", "", ""]]
+    return table(["W = 300a, R = 3000a, χ⁻¹ = 78, ε = 4.17e-6", "measured", "ITFT", "Δ"], out)
 
 
 def plot_fig2(rows, annuli):
@@ -389,6 +412,11 @@ def main():
     else:
         for name, lines in blocks.items():
             print(f"<!-- report:{name} -->\n" + "\n".join(lines) + f"\n<!-- /report:{name} -->\n")
+    with open(VALIDATION_DOC) as fh:
+        text = fh.read()
+    with open(VALIDATION_DOC, "w") as fh:
+        fh.write(C.replace_blocks(text, {"paper-point": paper_point(f2)}, VALIDATION_DOC))
+    print(f"rebuilt {VALIDATION_DOC}")
     for p in figs:
         print("wrote", p)
 
