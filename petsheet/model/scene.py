@@ -117,7 +117,7 @@ class SolverSettings:
     scale_type: str = "auto"
     near_null: bool = True
     pc_matrix: str = "auto"
-    refactor_every: int = 1
+    refactor_every: int = 4
     switch_gatol: float = 1e-6
     monitor_every: int = 5000
     monitor_seconds: float = 10.0

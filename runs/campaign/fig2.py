@@ -19,7 +19,8 @@ Studies (each a list of continuation chains: a chain's points start from the pre
 * ``import SWEEPDIR``: rows from a finished ``petsheet sweep`` directory (read-only).
 * ``import FILE.h5 --study-name paper --wall-s SECONDS``: the row of one result made by
   another script (the paper's scene to the paper's rule, ``runs/newton/w300_rule.sh``, run in
-  pieces: ``--wall-s`` is their sum, ``--iterations`` theirs).
+  pieces: ``--wall-s`` is the sum of their TAO times, ``--iterations`` and ``--evaluations``
+  theirs).
 
 Rows go to docs/campaign/fig2.csv (one per point, timed: wall_s is the command's elapsed
 time, solve_s TAO's) and the annuli of every point to docs/campaign/fig2_annuli.csv;
@@ -121,7 +122,7 @@ def tables():
             C.Table(os.path.join(C.DOCS, "fig2_annuli.csv"), ANNULI, KEY + ["r_over_W"]))
 
 
-def import_sweep(directory, study, wall=None, iterations=None):
+def import_sweep(directory, study, wall=None, iterations=None, evaluations=None):
     """Rows from a finished sweep directory (the wall time is TAO's: the sweep's own overhead is
     not known), or from one result file, whose wall time and iterations may be given."""
     table, annuli = tables()
@@ -134,8 +135,9 @@ def import_sweep(directory, study, wall=None, iterations=None):
         seed = int(re.search(r"seed = (\d+)", _scene(path)).group(1))
         row, ann = row_of(path, study, seed, "paper" if one else "gatol1e-06")
         row.update(wall_s=wall if wall is not None else row["solve_s"], date="", commit=C.commit(), load="")
-        if iterations is not None:
-            row["iterations"] = iterations
+        for key, value in (("iterations", iterations), ("evaluations", evaluations)):
+            if value is not None:
+                row[key] = value
         table.put(row)
         annuli.replace(ann, by=KEY)
         print(f"  {os.path.basename(path)}: L/W = {row['L_over_W']:.3g}, lambda = {row['lambda_over_a']:.3g}a")
@@ -156,7 +158,10 @@ def main():
     ap.add_argument("--study-name", default="validation", help="import: the study column")
     ap.add_argument("--wall-s", type=float, default=None, help="import FILE: the wall time of all its pieces")
     ap.add_argument("--iterations", type=int, default=None, help="import FILE: the iterations of all its pieces")
+    ap.add_argument("--evaluations", type=int, default=None, help="import FILE: the evaluations of all its pieces")
     ap.add_argument("--chi-inv", type=float, nargs="*", help="series: these chi^-1 only")
+    ap.add_argument("--W", type=float, nargs="*", help="these sheet radii only (in a)")
+    ap.add_argument("--seed", type=int, nargs="*", help="these seeds only")
     ap.add_argument("--only", type=int, default=None, help="the first N points of each chain (a cost estimate)")
     ap.add_argument("--solver", default=None, help="solver.type (default: the scene default, bqnls; rule: hybrid)")
     ap.add_argument("--timeout", type=float, default=None, help="seconds per point")
@@ -164,9 +169,11 @@ def main():
     ap.add_argument("--reanalyze", action="store_true", help="recompute the rows of finished points (no solve)")
     a = ap.parse_args()
     if a.study == "import":
-        return import_sweep(a.source, a.study_name, a.wall_s, a.iterations)
+        return import_sweep(a.source, a.study_name, a.wall_s, a.iterations, a.evaluations)
     table, annuli = tables()
     for W, R, chi_inv, seed, rule, epss, restart in chains(a.study, a.chi_inv):
+        if (a.W and W not in a.W) or (a.seed and seed not in a.seed):
+            continue
         epss = epss[:a.only] if a.only else epss
         print(f"{a.study}: W = {W:g}a, chi^-1 = {chi_inv:g}, seed {seed}, {rule}: epsilon = {epss}", flush=True)
         prev = restart
