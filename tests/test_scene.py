@@ -62,6 +62,7 @@ def test_flat_accepts_inf():
     ('confinement = "glue"\n', "confinement"),
     ("[physics]\nkappa = 1\nepsilon = 1e-4\n", "one form only"),
     ("[solver]\nmax_it = 0\n", "solver.max_it"),
+    ("[solver]\nrefactor_every = 0\n", "solver.refactor_every"),
     ("[solver]\nhistroy = 5\n", "did you mean 'solver.history'"),
     ("[sheet\nW = 3\n", "malformed TOML"),
 ])
