@@ -52,8 +52,19 @@ def brute_force_sum(P, q, radial_out=None, h=1e-6):
     return float(np.linalg.norm(G, axis=1).sum())
 
 
+@pytest.fixture(params=[None, 7], ids=["one block", "blocks of 7"])
+def block(request, monkeypatch):
+    # The measure is summed in blocks of vertices; a block size that does not divide the
+    # sheet must give the same sum.
+    if request.param:
+        import petsheet.solve.minimizer as mz
+
+        monkeypatch.setattr(mz, "_BLOCK", request.param)
+    return request.param
+
+
 @pytest.mark.parametrize("R", [25.0, math.inf])
-def test_measure_against_cartesian_finite_differences(R):
+def test_measure_against_cartesian_finite_differences(R, block):
     text = CURVED.format(terms=["strain", "bend", "substrate"], conf="none", R=R, W=4, extra="")
     P = problem(text)
     q = P.initial_state()  # perturbed: far from stationary, every vertex has a gradient
@@ -70,7 +81,7 @@ def test_measure_against_cartesian_finite_differences(R):
         assert abs(qsum - ref) > 1e-4 * ref
 
 
-def test_measure_on_a_stamp_drops_the_shell_reaction(tmp_path):
+def test_measure_on_a_stamp_drops_the_shell_reaction(tmp_path, block):
     # A solved small stamp: many vertices on the shells, pushing into them.
     text = STAMP.format(R=60.0, delta=0.05).replace("W = 20.0", "W = 5.0").replace("gatol = 1e-7", "gatol = 1e-5")
     P = problem(text)

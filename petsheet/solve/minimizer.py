@@ -87,6 +87,9 @@ NEWTON_OPTIONS = {
 }
 
 
+_BLOCK = 8192  # vertices per block of Minimizer.paper_gradient_sum
+
+
 def _lib():
     """libpetsc through ctypes (None where it cannot be found)."""
     from ..energy.hessian import libpetsc
@@ -474,15 +477,22 @@ class Minimizer:
         (``h``) component is dropped where a vertex sits on a shell and the gradient
         pushes into it (PETSc's bound projection, ``VecBoundGradientProjection``).
         """
-        xa = x.getArray(readonly=True).reshape(-1, 3)
-        ga = g.getArray(readonly=True).reshape(-1, 3).copy()
+        xall = x.getArray(readonly=True).reshape(-1, 3)
+        gall = g.getArray(readonly=True).reshape(-1, 3)
+        bounds = None
         if self.lb is not None:
-            lo = self.lb.getArray(readonly=True).reshape(-1, 3)
-            hi = self.ub.getArray(readonly=True).reshape(-1, 3)
-            ga[(xa <= lo) & (ga > 0)] = 0.0
-            ga[(xa >= hi) & (ga < 0)] = 0.0
-        G = cartesian_gradient(self.problem.scene.R, xa, ga)
-        local = float(np.sqrt((G * G).sum(axis=1)).sum())
+            bounds = (self.lb.getArray(readonly=True).reshape(-1, 3), self.ub.getArray(readonly=True).reshape(-1, 3))
+        local = 0.0
+        # In blocks of vertices: the temporaries of a whole sheet would raise the solve's
+        # peak memory by ~100 B per vertex (measured at W = 300a), more than BQNLS's vectors.
+        for i in range(0, len(xall), _BLOCK):
+            xa, ga = xall[i:i + _BLOCK], gall[i:i + _BLOCK].copy()
+            if bounds is not None:
+                lo, hi = bounds[0][i:i + _BLOCK], bounds[1][i:i + _BLOCK]
+                ga[(xa <= lo) & (ga > 0)] = 0.0
+                ga[(xa >= hi) & (ga < 0)] = 0.0
+            G = cartesian_gradient(self.problem.scene.R, xa, ga)
+            local += float(np.sqrt((G * G).sum(axis=1)).sum())
         return self.problem.ds.mpi.allreduce(local)
 
     def _monitor(self, tao):
