@@ -190,9 +190,10 @@ def write_tradeoffs(results_dir):
     t = r["tradeoffs"]
     rows, plan = t["rows"], t["plan"]
     m = r["machine"]
+    stamp = r.get("measured", {}).get("tradeoffs", m)  # when this section ran, not the last run of any
     lines = ["# The speed–accuracy trade", "",
              f"Measured by `benchmarks/run.py --{mode}` (`make bench{'-full' if mode == 'full' else ''}`) on {m['cpu']}, "
-             f"{m['date']}, commit {m['commit']}; every solve on {rows[0].get('nprocs', 2)} rank"
+             f"{stamp['date']}, commit {stamp['commit']}; every solve on {rows[0].get('nprocs', 2)} rank"
              f"{'s' if rows[0].get('nprocs', 2) > 1 else ''}.", "",
              f"Physics fixed: W/R = 0.1, ε = {plan['eps']:g}, χ⁻¹ = {plan['chi_inv']:g}; base W = {plan['W_base']}a, "
              f"gatol 1e-6, BQNLS, history 10, `auto` scaling (diagonal at this tolerance; the defaults).  Errors are relative to the reference run "
