@@ -203,7 +203,7 @@ def solve_probe(argv):
     newton = {}
     if m.krylov_solves:
         reasons = {}
-        for its, why, _ in m.krylov_solves:
+        for its, why, *_ in m.krylov_solves:
             reasons[why] = reasons.get(why, 0) + 1
         newton = {"krylov_per_solve": [int(r[0]) for r in m.krylov_solves],
                   "krylov_reasons": reasons,

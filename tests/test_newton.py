@@ -261,3 +261,31 @@ def test_a_factor_serves_several_newton_steps(tmp_path, reference):
     assert numeric == m.shift.n_factors < res.n_hessians, (numeric, m.shift.n_factors, res.n_hessians)
     assert res.energy == pytest.approx(reference.energy, rel=1e-9)
     m.destroy()
+
+
+def test_a_solve_with_an_old_factor_is_capped(tmp_path):
+    # With an old factor a Krylov solve stops at krylov_limit iterations (then the next step
+    # refactors).  A strongly perturbed sheet makes the old factors poor: without the cap
+    # their solves take 15-22 iterations.
+    from petsheet.solve.newton import has_mumps
+
+    if not has_mumps():
+        pytest.skip("no MUMPS")
+    text = WINKLER.replace("perturbation = 0.05", "perturbation = 0.3").replace(
+        "[solver]", '[solver]\ntype = "newton"\nrefactor_every = 100')
+    from petsheet.discretize.dmesh import DistributedSheet
+    from petsheet.model.sheet import build_lattice
+    from petsheet.solve.minimizer import Minimizer
+    from petsheet.solve.problem import Problem
+
+    s = scene_from(text)
+    P = Problem(s, DistributedSheet(build_lattice(s.W), PETSc.COMM_SELF))
+    m = Minimizer(P, s.solver)
+    m.shift.krylov_limit = 5  # old factors need 15-22 iterations here without the cap
+    res = m.solve(P.initial_state())
+    assert res.status == "converged", res.reason
+    old = [r for r in m.krylov_solves if r[3]]
+    assert old, "no solve with an old factor: the test does not exercise the cap"
+    assert max(r[0] for r in old) <= 5, old
+    assert any(r[0] == 5 for r in old), old  # the cap binds
+    m.destroy()

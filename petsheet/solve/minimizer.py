@@ -317,7 +317,7 @@ class Minimizer:
         self._ksp_max_it = None  # the Newton KSP's own cap, restored after a capped solve
         self.n_krylov = self.n_hessians = 0
         self.managers = []  # one OptionsManager per stage, in force for its set-up and solve
-        # Newton types: one row per Krylov solve [iterations, KSP reason, step norm |d|]
+        # Newton types: one row per Krylov solve [iterations, KSP reason, step norm |d|, factor age]
         # (|d| equals the trust-region radius when the reason is CONVERGED_STEP_LENGTH),
         # and the trust-region radius at every iteration (iteration, radius).
         self.krylov_solves = []
@@ -444,7 +444,9 @@ class Minimizer:
         lib.KSPSetPostSolve(ctypes.c_void_p(ksp.handle), self._post_solve[-1], None)
 
     def _record_krylov(self, ksp: PETSc.KSP):
-        """One row of :attr:`krylov_solves`: iterations, reason, step norm ``|d|`` (``KSPCGGetNormD``)."""
+        """One row of :attr:`krylov_solves`: iterations, reason, step norm ``|d|`` (``KSPCGGetNormD``),
+        and the age of the preconditioner's factor in Newton steps (0: built for this step;
+        None without the shifted preconditioner)."""
         its = int(ksp.getIterationNumber())
         code = int(ksp.getConvergedReason())
         reason = _KSP_REASONS.get(code, str(code))
@@ -457,7 +459,7 @@ class Minimizer:
             lib.KSPCGGetNormD(ctypes.c_void_p(ksp.handle), ctypes.byref(cd))
             d = cd.value
         self.n_krylov += its
-        self.krylov_solves.append([its, reason, d])
+        self.krylov_solves.append([its, reason, d, self.shift.age if self.shift is not None else None])
 
     def _trust_radius(self, tao) -> float:
         """TAO's current trust-region radius (``TaoGetCurrentTrustRegionRadius``), NaN if unknown."""
