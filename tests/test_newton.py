@@ -227,19 +227,23 @@ def test_the_shift_cuts_the_indefinite_factorizations(tmp_path):
 def test_refactor_schedule():
     # solve.newton.InertiaShift.refresh: a factorization the first time, then every
     # refactor_every steps, at once after an indefinite preconditioner (with the shift
-    # raised) or after a solve with the old factor that took krylov_limit iterations (its
-    # cap); the shift moves only when a factorization is due.
+    # raised) or after a solve that took krylov_limit iterations (the cap of an old
+    # factor's solve) -- among all the solves since the last step, not only the last one
+    # (BNTR solves again after a rejected step); the shift moves only when a factor is due.
     from petsheet.solve.newton import INDEFINITE, InertiaShift
 
-    ok = [1, "CONVERGED_CG_CONSTRAINED", 0.1]
+    ok = [1, "CONVERGED_CG_CONSTRAINED", 0.1, 0]
     sh = InertiaShift(2.0, refactor_every=3, krylov_limit=30)
-    assert [sh.refresh(r) for r in (None, ok, ok, ok, ok, ok)] == [True, False, False, True, False, False]
-    assert sh.refresh([0, INDEFINITE, 0.0]) and sh.sigma == 2.0  # at once, shifted
-    assert not sh.refresh([29, "CONVERGED_CG_CONSTRAINED", 0.1]) and sh.sigma == 2.0  # unchanged
-    assert sh.refresh([30, "DIVERGED_ITS", 0.1]) and sh.sigma == 0.5  # stale: refactor, relaxed
-    assert sh.n_factors == 4 and sh.n_indefinite == 1
+    assert [sh.refresh(r) for r in ([], [ok], [ok], [ok], [ok], [ok])] == [True, False, False, True, False, False]
+    assert sh.refresh([[0, INDEFINITE, 0.0, 2]]) and sh.sigma == 2.0  # at once, shifted
+    assert not sh.refresh([[29, "CONVERGED_CG_CONSTRAINED", 0.1, 0]]) and sh.sigma == 2.0  # unchanged
+    assert sh.refresh([[30, "DIVERGED_ITS", 0.1, 1]]) and sh.sigma == 0.5  # capped: refactor, relaxed
+    assert not sh.refresh([ok])
+    assert sh.refresh([[30, "DIVERGED_ITS", 0.1, 1], ok])  # a capped solve, then a re-solve
+    assert sh.refresh([[0, INDEFINITE, 0.0, 0], ok]) and sh.sigma == 2.0  # an indefinite one, then a re-solve
+    assert sh.n_factors == 6 and sh.n_indefinite == 2
     every = InertiaShift(2.0)  # the default: every step
-    assert all(every.refresh(ok) for _ in range(5))
+    assert all(every.refresh([ok]) for _ in range(5))
 
 
 def test_a_factor_serves_several_newton_steps(tmp_path, reference):
@@ -265,14 +269,15 @@ def test_a_factor_serves_several_newton_steps(tmp_path, reference):
 
 def test_a_solve_with_an_old_factor_is_capped(tmp_path):
     # With an old factor a Krylov solve stops at krylov_limit iterations (then the next step
-    # refactors).  A strongly perturbed sheet makes the old factors poor: without the cap
-    # their solves take 15-22 iterations.
+    # refactors); a solve with a fresh factor keeps the KSP's own cap.  A strongly
+    # perturbed soft sheet makes the old factors poor: without the cap their solves take
+    # 44-85 iterations, and some fresh ones take more than 5.
     from petsheet.solve.newton import has_mumps
 
     if not has_mumps():
         pytest.skip("no MUMPS")
-    text = WINKLER.replace("perturbation = 0.05", "perturbation = 0.3").replace(
-        "[solver]", '[solver]\ntype = "newton"\nrefactor_every = 100')
+    text = WINKLER.replace("perturbation = 0.05", "perturbation = 0.3").replace("W = 9", "W = 20").replace(
+        "kappa = 0.3", "kappa = 0.01").replace("[solver]", '[solver]\ntype = "newton"\nrefactor_every = 100')
     from petsheet.discretize.dmesh import DistributedSheet
     from petsheet.model.sheet import build_lattice
     from petsheet.solve.minimizer import Minimizer
@@ -281,11 +286,40 @@ def test_a_solve_with_an_old_factor_is_capped(tmp_path):
     s = scene_from(text)
     P = Problem(s, DistributedSheet(build_lattice(s.W), PETSc.COMM_SELF))
     m = Minimizer(P, s.solver)
-    m.shift.krylov_limit = 5  # old factors need 15-22 iterations here without the cap
+    own = m.tao.getKSP().getTolerances()[3]
+    m.shift.krylov_limit = 5
     res = m.solve(P.initial_state())
     assert res.status == "converged", res.reason
     old = [r for r in m.krylov_solves if r[3]]
     assert old, "no solve with an old factor: the test does not exercise the cap"
     assert max(r[0] for r in old) <= 5, old
     assert any(r[0] == 5 for r in old), old  # the cap binds
+    assert max(r[0] for r in m.krylov_solves if r[3] == 0) > 5  # fresh solves are not capped
+    assert m._ksp_max_it[m.tao.getKSP().handle] == own
+    m.destroy()
+
+
+def test_a_factor_serves_one_step_on_a_stamp(tmp_path):
+    # With bounds BNK factors a new submatrix of P every step whatever petsheet does, so an
+    # older P would only precondition worse: the reuse is off, and PETSc's count of numeric
+    # factorizations equals petsheet's.
+    from petsheet.solve.newton import has_mumps
+
+    if not has_mumps():
+        pytest.skip("no MUMPS")
+    from petsheet.discretize.dmesh import DistributedSheet
+    from petsheet.model.sheet import build_lattice
+    from petsheet.solve.minimizer import Minimizer
+    from petsheet.solve.problem import Problem
+
+    PETSc.Log.begin()
+    event = PETSc.Log.Event("MatCholFctrNum")
+    s = scene_from(STAMP.replace("[solver]", '[solver]\ntype = "newton"\nrefactor_every = 4'))
+    P = Problem(s, DistributedSheet(build_lattice(s.W), PETSc.COMM_SELF))
+    m = Minimizer(P, s.solver)
+    assert m.shift.refactor_every == 1
+    before = event.getPerfInfo()["count"]
+    res = m.solve(P.initial_state())
+    assert res.status == "converged", res.reason
+    assert event.getPerfInfo()["count"] - before == m.shift.n_factors - 1  # the last Hessian is not solved with
     m.destroy()

@@ -314,7 +314,8 @@ class Minimizer:
         self.lb, self.ub = b if b is not None else (None, None)
         self.hessian = None
         self.shift = None  # solve.newton.InertiaShift, for pc_matrix = shifted
-        self._ksp_max_it = None  # the Newton KSP's own cap, restored after a capped solve
+        self._ksp_max_it = {}  # KSP handle -> its own cap, restored after a capped solve
+        self._n_seen = 0  # Krylov records already passed to the shift
         self.n_krylov = self.n_hessians = 0
         self.managers = []  # one OptionsManager per stage, in force for its set-up and solve
         # Newton types: one row per Krylov solve [iterations, KSP reason, step norm |d|, factor age]
@@ -379,7 +380,12 @@ class Minimizer:
                 pm = "shifted" if settings.pc_matrix == "auto" else settings.pc_matrix
                 self.pmat = self.hessian.mat if pm == "hessian" else self.hessian.gauss_newton_matrix()
                 if pm == "shifted":
-                    self.shift = InertiaShift(shift_unit(s), refactor_every=settings.refactor_every)
+                    # A factor serves several steps only in BNTR without bounds (solve.newton).
+                    every = settings.refactor_every if ttype == "bntr" and self.lb is None else 1
+                    if every != settings.refactor_every:
+                        log.info("solver.refactor_every = %d applies to bntr without bounds: "
+                                 "one factorization per Newton step here", settings.refactor_every)
+                    self.shift = InertiaShift(shift_unit(s), refactor_every=every)
             tao.setHessian(self._hessian, self.hessian.mat, self.pmat)
             self._watch_krylov(tao.getKSP())
         tao.setMonitor(self._monitor)
@@ -401,7 +407,9 @@ class Minimizer:
         if self.shift is not None:
             # The last Krylov solve's outcome sets the shift of the preconditioner's matrix,
             # and whether the old factor serves another step (P left untouched).
-            fresh = self.shift.refresh(self.krylov_solves[-1] if self.krylov_solves else None)
+            # Every solve since the last call (BNTR re-solves after a rejected step) decides.
+            fresh = self.shift.refresh(self.krylov_solves[self._n_seen:])
+            self._n_seen = len(self.krylov_solves)
             if fresh:
                 self.shift.apply(H, P, self.shift.sigma)
             if self.shift.refactor_every > 1:
@@ -409,10 +417,11 @@ class Minimizer:
                 # last iterate, still a descent step): one more iteration costs as much as
                 # 1/20 of a factorization (docs/newton.md), and the next step refactors.
                 ksp = tao.getKSP()
-                rtol, atol, dtol, max_it = ksp.getTolerances()
-                if self._ksp_max_it is None:
-                    self._ksp_max_it = max_it
-                ksp.setTolerances(max_it=self._ksp_max_it if fresh else min(self._ksp_max_it, self.shift.krylov_limit))
+                own = self._ksp_max_it.get(ksp.handle)
+                if own is None:  # this KSP's cap before petsheet touched it (the user's, or PETSc's)
+                    own = self._ksp_max_it[ksp.handle] = ksp.getTolerances()[3]
+                    self.shift.krylov_limit = min(self.shift.krylov_limit, own)
+                ksp.setTolerances(max_it=own if fresh else self.shift.krylov_limit)
         elif P.handle != H.handle:
             self.hessian.assemble(x, P, gauss_newton=True)
         if self.settings.near_null and tao.getKSP().getPC().getType() == "gamg":
@@ -575,6 +584,8 @@ class Minimizer:
                 self.tao = tao
                 ran.append(manager)
                 tao.setSolution(x0)
+                if self.shift is not None:
+                    self.shift.age = None  # a stage's first Hessian is factored afresh
                 with manager.inserted():
                     tao.solve()
                 if tao is not self.stages[-1]:
@@ -639,7 +650,7 @@ class Minimizer:
             log.info("Newton: %d Hessians (%d assemblies, %.2f s), %d Krylov iterations (%.1f per Hessian)%s",
                      res.n_hessians, self.hessian.n_assemblies, self.hessian.time, res.n_krylov,
                      res.n_krylov / max(res.n_hessians, 1),
-                     f", {self.shift.n_factors} preconditioner matrices (shifts) built"
+                     f", {self.shift.n_factors} preconditioner factorizations (since set-up)"
                      if self.shift is not None else "")
         return res
 

@@ -14,9 +14,19 @@ followed to the trust region's boundary):
 * a solve that ends with ``DIVERGED_INDEFINITE_PC`` means :math:`P` has negative
   eigenvalues (the sheet is near a saddle: a wrinkle pattern about to rearrange), so
   the next Newton step uses :math:`\sigma \leftarrow \max(10\sigma, \sigma_0)`;
-* each successful solve relaxes :math:`\sigma \leftarrow \sigma/4`, and below
-  :math:`10^{-3}\sigma_0` the shift is dropped, so near a minimum the factor is the
-  Hessian's own and Newton converges quadratically.
+* each new factorization after solves that went well relaxes
+  :math:`\sigma \leftarrow \sigma/4`, and below :math:`10^{-3}\sigma_0` the shift is
+  dropped, so near a minimum the factor is the Hessian's own and Newton converges
+  quadratically.
+
+One factorization may serve several Newton steps (``solver.refactor_every``): between
+factorizations :math:`P` is left untouched, so PETSc keeps its factor and STCG runs on
+the new exact Hessian preconditioned by the older factor; a solve with an old factor is
+capped at ``krylov_limit`` iterations, after which the next step refactors (measured at
+W = 100a: one factor per 4 steps took the Newton stage from 93 s to 60 s, docs/newton.md).
+This needs TAO's BNTR without bounds: with an active set BNK builds a new submatrix of
+:math:`P` every step (so it refactors anyway, from the older matrix), and BNLS/BNTL shift
+:math:`P` in place.  The shift therefore relaxes once per factorization, not once per step.
 
 :math:`\sigma_0 = 0.1 K_s` with :math:`K_s` the substrate's stiffness per vertex
 (:math:`K`, or the wall's :math:`K_w` on a stamp, else :math:`k`): the scale of the
@@ -78,8 +88,8 @@ class InertiaShift:
         and STCG runs on the new exact Hessian preconditioned by an older factor.
     krylov_limit : int
         The Krylov iterations a solve with an old factor may take (the Minimizer caps it
-        there); a solve that took as many refactors at the next step: the old factor
-        has stopped paying.
+        there, and lowers it to a smaller cap the user set); any solve that took as many
+        refactors at the next step.
     """
 
     def __init__(self, sigma0: float, refactor_every: int = 1, krylov_limit: int = 30):
@@ -91,17 +101,22 @@ class InertiaShift:
         self.age = None  # Newton steps since the last factorization (None: none yet)
         self.n_factors = 0
 
-    def refresh(self, last) -> bool:
+    def refresh(self, records) -> bool:
         """Whether ``P`` must be rebuilt (and so factored) for the next step.
 
-        ``last`` is the last Krylov solve's record ``[iterations, reason, |d|]`` (or None).
-        A new factorization is due the first time, after an indefinite preconditioner
-        (the shift must rise), when the factor is ``refactor_every`` steps old, or when the
-        last solve took ``krylov_limit`` iterations or more.  The shift is updated only
+        ``records`` are the Krylov solves since the last call, each ``[iterations, reason,
+        |d|, age]`` (BNTR solves again, with a smaller radius, after a rejected step).  A
+        new factorization is due the first time, after any indefinite preconditioner (the
+        shift must rise), when the factor is ``refactor_every`` steps old, or when a solve
+        took ``krylov_limit`` iterations or more (with an old factor: it reached its cap;
+        with a fresh one: the factor is poor enough to rebuild).  The shift is updated only
         when a factorization is due.
         """
-        its, reason = (last[0], last[1]) if last else (0, None)
-        due = (self.age is None or reason == INDEFINITE or self.age + 1 >= self.refactor_every
+        records = list(records or ())
+        indefinite = any(r[1] == INDEFINITE for r in records)
+        reason = INDEFINITE if indefinite else (records[-1][1] if records else None)
+        its = max((r[0] for r in records), default=0)
+        due = (self.age is None or indefinite or self.age + 1 >= self.refactor_every
                or its >= self.krylov_limit)
         if due:
             self.update(reason)

@@ -17,10 +17,11 @@ Studies (each a list of continuation chains: a chain's points start from the pre
   W = 100a, chi^-1 = 78, epsilon = 2e-5, 1e-5, 5e-6, each restarted from the gatol 1e-6
   state of the seed-1 chain, with the hybrid solver (BQNLS, then Newton).
 * ``import SWEEPDIR``: rows from a finished ``petsheet sweep`` directory (read-only).
-* ``import FILE.h5 --study-name paper --wall-s SECONDS``: the row of one result made by
-  another script (the paper's scene to the paper's rule, ``runs/newton/w300_rule.sh``, run in
-  pieces: ``--wall-s`` is the sum of their TAO times, ``--iterations`` and ``--evaluations``
-  theirs).
+* ``import FILE.h5 --study-name paper --column wall_s=SECONDS ...``: the row of one result
+  made by another script (the paper's scene to the paper's rule, ``runs/newton/w300_rule.sh``,
+  run in pieces: ``--column`` sets what the last piece's file cannot know, such as the sum
+  of the pieces' elapsed times ``wall_s``, of their TAO times ``solve_s``, their
+  ``iterations``, ``evaluations``, ``solver``, ``date`` and ``commit``).
 
 Rows go to docs/campaign/fig2.csv (one per point, timed: wall_s is the command's elapsed
 time, solve_s TAO's) and the annuli of every point to docs/campaign/fig2_annuli.csv;
@@ -122,9 +123,9 @@ def tables():
             C.Table(os.path.join(C.DOCS, "fig2_annuli.csv"), ANNULI, KEY + ["r_over_W"]))
 
 
-def import_sweep(directory, study, wall=None, iterations=None, evaluations=None):
+def import_sweep(directory, study, columns=None):
     """Rows from a finished sweep directory (the wall time is TAO's: the sweep's own overhead is
-    not known), or from one result file, whose wall time and iterations may be given."""
+    not known), or from one result file, with ``columns`` (name -> value) set on its row."""
     table, annuli = tables()
     one = directory.endswith(".h5")
     paths = [directory] if one else sorted(glob.glob(os.path.join(directory, "[0-9][0-9][0-9]_*.h5")))
@@ -132,15 +133,28 @@ def import_sweep(directory, study, wall=None, iterations=None, evaluations=None)
         if C.file_status(path) not in C.DONE:
             print("  skipped (not finished):", path)
             continue
-        seed = int(re.search(r"seed = (\d+)", _scene(path)).group(1))
-        row, ann = row_of(path, study, seed, "paper" if one else "gatol1e-06")
-        row.update(wall_s=wall if wall is not None else row["solve_s"], date="", commit=C.commit(), load="")
-        for key, value in (("iterations", iterations), ("evaluations", evaluations)):
-            if value is not None:
-                row[key] = value
+        text = _scene(path)
+        seed = int(re.search(r"seed = (\d+)", text).group(1))
+        row, ann = row_of(path, study, seed, _rule(path, text) if one else "gatol1e-06")
+        row.update(wall_s=row["solve_s"], date="", commit=C.commit(), load="")
+        for key, value in (columns or {}).items():
+            if key not in COLUMNS or key in KEY:
+                raise SystemExit(f"fig2.py: --column {key}: not a column, or a key column")
+            row[key] = value
         table.put(row)
         annuli.replace(ann, by=KEY)
         print(f"  {os.path.basename(path)}: L/W = {row['L_over_W']:.3g}, lambda = {row['lambda_over_a']:.3g}a")
+
+
+def _rule(path, text):
+    """``paper`` for a file solved to the paper's rule (row_of marks it not reached if so), else its gatol."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        if float(f.attrs.get("paper_gtol", 0.0)) > 0:
+            return "paper"
+    m = re.search(r"^gatol = (\S+)", text, re.M)
+    return f"gatol{float(m.group(1)):.0e}" if m else "gatol1e-06"
 
 
 def _scene(path):
@@ -156,9 +170,8 @@ def main():
     ap.add_argument("study")
     ap.add_argument("source", nargs="?", help="import: the sweep directory")
     ap.add_argument("--study-name", default="validation", help="import: the study column")
-    ap.add_argument("--wall-s", type=float, default=None, help="import FILE: the wall time of all its pieces")
-    ap.add_argument("--iterations", type=int, default=None, help="import FILE: the iterations of all its pieces")
-    ap.add_argument("--evaluations", type=int, default=None, help="import FILE: the evaluations of all its pieces")
+    ap.add_argument("--column", action="append", default=[], metavar="NAME=VALUE",
+                    help="import FILE: set a column of its row (e.g. wall_s, the sum over its pieces)")
     ap.add_argument("--chi-inv", type=float, nargs="*", help="series: these chi^-1 only")
     ap.add_argument("--W", type=float, nargs="*", help="these sheet radii only (in a)")
     ap.add_argument("--seed", type=int, nargs="*", help="these seeds only")
@@ -169,7 +182,7 @@ def main():
     ap.add_argument("--reanalyze", action="store_true", help="recompute the rows of finished points (no solve)")
     a = ap.parse_args()
     if a.study == "import":
-        return import_sweep(a.source, a.study_name, a.wall_s, a.iterations, a.evaluations)
+        return import_sweep(a.source, a.study_name, dict(c.split("=", 1) for c in a.column))
     table, annuli = tables()
     for W, R, chi_inv, seed, rule, epss, restart in chains(a.study, a.chi_inv):
         if (a.W and W not in a.W) or (a.seed and seed not in a.seed):

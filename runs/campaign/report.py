@@ -129,7 +129,7 @@ def spread(rows):
 def paper_point(rows):
     """The paper's own scene (study ``paper``: W = 300a, R = 3000a, chi^-1 = 78), against ITFT."""
     out = []
-    for r in (r for r in rows if r["study"] == "paper"):
+    for r in (r for r in rows if r["study"] == "paper" and r["gtol_rule"] == "paper"):
         ub, W = num(r["U_bare"]), num(r["W"])
         lam_itft = num(r["lambda_itft_over_W"]) * W
         out += [["L/W (± ½ FWHM)", f"{f(r['L_over_W'])} ± {f(num(r['L_err_over_W']) / 2)}", f(r["L_over_W_itft"]),
@@ -144,7 +144,8 @@ def paper_point(rows):
                  f(num(r["U_bend_sub_itft"]) / ub, "{:.4f}"),
                  pct(num(r["U_bend"]) + num(r["U_sub"]), r["U_bend_sub_itft"])],
                 ["stop", r["reason"].replace("CONVERGED_", ""), "Σ_α\|∇_α E\| < 5e-7 k a", ""],
-                ["iterations (all pieces), wall (s)", f"{r['iterations']}, {f(r['wall_s'], '{:.0f}')}", "", ""]]
+                ["iterations, elapsed (s), TAO (s), all pieces", f"{r['iterations']}, {f(r['wall_s'], '{:.0f}')}, "
+                 f"{f(r['solve_s'], '{:.0f}')}", "", ""]]
     return table(["W = 300a, R = 3000a, χ⁻¹ = 78, ε = 4.17e-6", "measured", "ITFT", "Δ"], out)
 
 
@@ -412,11 +413,12 @@ def main():
     else:
         for name, lines in blocks.items():
             print(f"<!-- report:{name} -->\n" + "\n".join(lines) + f"\n<!-- /report:{name} -->\n")
-    with open(VALIDATION_DOC) as fh:
-        text = fh.read()
-    with open(VALIDATION_DOC, "w") as fh:
-        fh.write(C.replace_blocks(text, {"paper-point": paper_point(f2)}, VALIDATION_DOC))
-    print(f"rebuilt {VALIDATION_DOC}")
+    if os.path.exists(VALIDATION_DOC):
+        with open(VALIDATION_DOC) as fh:
+            text = fh.read()
+        with open(VALIDATION_DOC, "w") as fh:
+            fh.write(C.replace_blocks(text, {"paper-point": paper_point(f2)}, VALIDATION_DOC))
+        print(f"rebuilt {VALIDATION_DOC}")
     for p in figs:
         print("wrote", p)
 

@@ -9,9 +9,10 @@
 # The recorded run (docs/newton.md, session 4) was three pieces: the default (BQNLS, SIGTERM'd
 # after 2,510 s at |g| = 2e-5), then `--set solver.type=newton --set solver.refactor_every=1`
 # (37 steps, stopped by a 21-minute cap), then `--set solver.type=newton --set solver.refactor_every=4`
-# (49 steps, 967 s, the rule met).  The row in docs/campaign/fig2.csv:
+# (49 steps, 967 s, the rule met).  The row in docs/campaign/fig2.csv (sums over the pieces):
 #   .venv/bin/python runs/campaign/fig2.py import OUTDIR/w300_rule_3.h5 --study-name paper \
-#        --wall-s 4725 --iterations 18938 --evaluations 19500
+#        --column wall_s=4746 --column solve_s=4725 --column iterations=18938 --column evaluations=19500 \
+#        --column solver=bqnls+bntr --column "date=2026-12-13 23:18 UTC" --column commit=8cfc9f2+0d4698a+a89e1ec
 set -u
 out=${1:-out/newton}; shift || true; mkdir -p "$out"
 PY=${PY:-.venv/bin/python}
