@@ -7,6 +7,7 @@ file is finished is skipped: the scripts resume where they stopped.  Each table 
 rewritten atomically after every point, so a killed run loses only the point it was on.
 """
 import csv
+import fcntl
 import re
 import math
 import os
@@ -116,14 +117,22 @@ def file_counts(path):
 
 
 class Table:
-    """A CSV table with fixed columns, keyed rows, rewritten atomically."""
+    """A CSV table with fixed columns, keyed rows, rewritten atomically.
+
+    Several scripts may run at once (a sweep and an import, two studies): each change
+    re-reads the file under an exclusive lock and rewrites it with only its own rows
+    changed, so one script's rows are never lost to another's older copy of the table.
+    """
 
     def __init__(self, path, columns, key):
         self.path, self.columns, self.key = path, list(columns), list(key)
-        self.rows = []
-        if os.path.exists(path):
-            with open(path, newline="") as fh:
-                self.rows = list(csv.DictReader(fh))
+        self.rows = self._read()
+
+    def _read(self):
+        if not os.path.exists(self.path):
+            return []
+        with open(self.path, newline="") as fh:
+            return list(csv.DictReader(fh))
 
     def _k(self, row):
         return tuple(_norm(row.get(c)) for c in self.key)
@@ -137,18 +146,24 @@ class Table:
 
     def put(self, row):
         k = self._k(row)
-        self.rows = [r for r in self.rows if self._k(r) != k] + [row]
-        self.write()
+        self._update(lambda rows: [r for r in rows if self._k(r) != k] + [row])
 
     def replace(self, rows, by):
         """Replace every row that matches ``rows[0]`` on the columns ``by`` by ``rows`` (a point's annuli)."""
         k = tuple(_norm(rows[0].get(c)) for c in by)
-        self.rows = [r for r in self.rows if tuple(_norm(r.get(c)) for c in by) != k] + list(rows)
-        self.write()
+        self._update(lambda old: [r for r in old if tuple(_norm(r.get(c)) for c in by) != k] + list(rows))
+
+    def _update(self, change):
+        """Apply ``change`` (rows -> rows) to the rows on disk, under the table's lock, and write them."""
+        os.makedirs(os.path.dirname(self.path), exist_ok=True)
+        with open(self.path + ".lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            self.rows = change(self._read())
+            self.write()
 
     def write(self):
         os.makedirs(os.path.dirname(self.path), exist_ok=True)
-        tmp = self.path + ".tmp"
+        tmp = f"{self.path}.{os.getpid()}.tmp"
         with open(tmp, "w", newline="") as fh:
             w = csv.DictWriter(fh, fieldnames=self.columns, extrasaction="ignore")
             w.writeheader()
