@@ -72,17 +72,21 @@ def test_newton_with_stamp_bounds(ttype):
     assert res.energy == pytest.approx(ref.energy, rel=1e-6)
 
 
-def _viewed_newton(tmp_path, text):
-    """Solve ``text`` with a Minimizer on one rank; the Minimizer, its result and its KSP's view."""
+def _newton_minimizer(text):
+    """A Minimizer for ``text`` on one rank, not yet solved, and its Problem."""
     from petsheet.discretize.dmesh import DistributedSheet
+    from petsheet.model.sheet import build_lattice
     from petsheet.solve.minimizer import Minimizer
     from petsheet.solve.problem import Problem
-    from petsheet.model.sheet import build_lattice
 
     s = scene_from(text)
-    ds = DistributedSheet(build_lattice(s.W), PETSc.COMM_SELF)
-    P = Problem(s, ds)
-    m = Minimizer(P, s.solver)
+    P = Problem(s, DistributedSheet(build_lattice(s.W), PETSc.COMM_SELF))
+    return Minimizer(P, s.solver), P
+
+
+def _viewed_newton(tmp_path, text):
+    """Solve ``text`` with a Minimizer on one rank; the Minimizer, its result and its KSP's view."""
+    m, P = _newton_minimizer(text)
     ksp = m.tao.getKSP()
     assert m.tao.getType() == "bntr" and ksp.getType() == "stcg"
     assert m.tao.getMaximumIterations() >= 1000  # not BNK's 50
@@ -278,14 +282,7 @@ def test_a_solve_with_an_old_factor_is_capped(tmp_path):
         pytest.skip("no MUMPS")
     text = WINKLER.replace("perturbation = 0.05", "perturbation = 0.3").replace("W = 9", "W = 20").replace(
         "kappa = 0.3", "kappa = 0.01").replace("[solver]", '[solver]\ntype = "newton"\nrefactor_every = 100')
-    from petsheet.discretize.dmesh import DistributedSheet
-    from petsheet.model.sheet import build_lattice
-    from petsheet.solve.minimizer import Minimizer
-    from petsheet.solve.problem import Problem
-
-    s = scene_from(text)
-    P = Problem(s, DistributedSheet(build_lattice(s.W), PETSc.COMM_SELF))
-    m = Minimizer(P, s.solver)
+    m, P = _newton_minimizer(text)
     own = m.tao.getKSP().getTolerances()[3]
     m.shift.krylov_limit = 5
     res = m.solve(P.initial_state())
@@ -307,16 +304,9 @@ def test_a_factor_serves_one_step_on_a_stamp(tmp_path):
 
     if not has_mumps():
         pytest.skip("no MUMPS")
-    from petsheet.discretize.dmesh import DistributedSheet
-    from petsheet.model.sheet import build_lattice
-    from petsheet.solve.minimizer import Minimizer
-    from petsheet.solve.problem import Problem
-
     PETSc.Log.begin()
     event = PETSc.Log.Event("MatCholFctrNum")
-    s = scene_from(STAMP.replace("[solver]", '[solver]\ntype = "newton"\nrefactor_every = 4'))
-    P = Problem(s, DistributedSheet(build_lattice(s.W), PETSc.COMM_SELF))
-    m = Minimizer(P, s.solver)
+    m, P = _newton_minimizer(STAMP.replace("[solver]", '[solver]\ntype = "newton"\nrefactor_every = 4'))
     assert m.shift.refactor_every == 1
     before = event.getPerfInfo()["count"]
     res = m.solve(P.initial_state())

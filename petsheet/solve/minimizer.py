@@ -405,9 +405,9 @@ class Minimizer:
         self.n_hessians += 1
         self.hessian.assemble(x, H)
         if self.shift is not None:
-            # The last Krylov solve's outcome sets the shift of the preconditioner's matrix,
-            # and whether the old factor serves another step (P left untouched).
-            # Every solve since the last call (BNTR re-solves after a rejected step) decides.
+            # The Krylov solves since the last call (BNTR re-solves after a rejected step) set
+            # the shift of the preconditioner's matrix, and whether the old factor serves
+            # another step (P left untouched).
             fresh = self.shift.refresh(self.krylov_solves[self._n_seen:])
             self._n_seen = len(self.krylov_solves)
             if fresh:
