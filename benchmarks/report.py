@@ -210,33 +210,52 @@ def write_tradeoffs(results_dir):
     pareto(rows, os.path.join(ROOT, "docs", "tradeoffs.png"))
 
 
-def place_labels(ax, points, fontsize=6):
-    """Annotate ``points`` [(x, y, text)] with each label at the first of a ring of offsets
-    whose box overlaps no label placed before (a greedy placement, in display space)."""
+def place_labels(ax, points, fontsize=8):
+    """Annotate ``points`` [(x, y, text)], each label at the nearest of rings of offsets whose box
+    overlaps no label or marker placed before and stays in the frame (greedy, in display space);
+    a label placed away from its point gets a thin leader line.  Where no place is free, the
+    candidate with the least overlap."""
+    from matplotlib.transforms import Bbox
+
     fig = ax.figure
     fig.canvas.draw()
     renderer = fig.canvas.get_renderer()
-    placed = []
     frame = ax.get_window_extent(renderer)
-    offsets = [(4, 3), (4, -9), (-4, 3), (-4, -9), (4, 12), (4, -18), (-4, 12), (-4, -18), (12, -3),
-               (-12, -3), (4, 21), (4, -27), (-4, 21), (-4, -27)]
+    # the markers themselves are obstacles (about 8 points across)
+    px = fig.dpi / 72.0
+    placed = []
+    for x, y, _ in points:
+        if x == x and y == y:
+            X, Y = ax.transData.transform((x, y))
+            placed.append(Bbox.from_extents(X - 4 * px, Y - 4 * px, X + 4 * px, Y + 4 * px))
+    offsets = [(r * math.cos(t), r * math.sin(t)) for r in (5, 12, 20, 30, 42, 56)
+               for t in [k * math.pi / 6 for k in (0, 6, 1, 11, 5, 7, 2, 10, 4, 8, 3, 9)]]
+
+    def overlap(box):
+        return sum(max(0.0, min(box.x1, b.x1) - max(box.x0, b.x0)) * max(0.0, min(box.y1, b.y1) - max(box.y0, b.y0))
+                   for b in placed)
+
     for x, y, text in points:
         if not (x == x and y == y):
             continue
+        best = None
         for dx, dy in offsets:
-            ha = "left" if dx >= 0 else "right"
-            a = ax.annotate(text, (x, y), fontsize=fontsize, xytext=(dx, dy), textcoords="offset points", ha=ha,
-                            va="bottom")
-            box = a.get_window_extent(renderer).expanded(1.2, 1.3)
+            a = ax.annotate(text, (x, y), fontsize=fontsize, xytext=(dx, dy), textcoords="offset points",
+                            ha="left" if dx >= 0 else "right", va="bottom" if dy >= 0 else "top")
+            box = a.get_window_extent(renderer).expanded(1.1, 1.2)
             inside = frame.x0 <= box.x0 and box.x1 <= frame.x1 and frame.y0 <= box.y0 and box.y1 <= frame.y1
-            if inside and not any(box.overlaps(b) for b in placed):
-                placed.append(box)
-                break
+            score = overlap(box) + (0.0 if inside else 1e9)
             a.remove()
-        else:  # no free place: the last candidate, with a thin leader line
-            a = ax.annotate(text, (x, y), fontsize=fontsize, xytext=offsets[-1], textcoords="offset points",
-                            arrowprops=dict(arrowstyle="-", lw=0.3))
-            placed.append(a.get_window_extent(renderer))
+            if best is None or score < best[0]:
+                best = (score, dx, dy, box)
+            if score == 0.0:
+                break
+        _, dx, dy, box = best
+        far = math.hypot(dx, dy) > 8
+        ax.annotate(text, (x, y), fontsize=fontsize, xytext=(dx, dy), textcoords="offset points",
+                    ha="left" if dx >= 0 else "right", va="bottom" if dy >= 0 else "top",
+                    arrowprops=dict(arrowstyle="-", lw=0.4, color="0.4") if far else None)
+        placed.append(box)
 
 
 def pareto(rows, path):
@@ -264,7 +283,7 @@ def pareto(rows, path):
         n = rows[0].get("nprocs", 2)
         ax[i].set_xlabel(f"wall time to solution, {n} rank{'s' if n > 1 else ''} (s)")
         ax[i].set_ylabel(lab + " (floor 1e-5)")
-        ax[i].legend(fontsize=7, loc="lower left")
+        ax[i].legend(fontsize=8, loc="lower left")
     fig.tight_layout()
     for i in range(2):
         place_labels(ax[i], labels[i])

@@ -23,6 +23,8 @@ PY = os.environ.get("PETSHEET_PYTHON", sys.executable)
 sys.path.insert(0, ROOT)
 
 DONE = ("converged", "stopped")
+PAPER_GTOL = 5e-7  # the paper's rule: sum_alpha |grad_alpha E| < 5e-7 k a
+GATOL = 1e-6       # the campaign's other rule: TAO's gatol, in k a
 TIMING = ("wall_s", "load", "date", "commit")  # kept when a finished point is re-analysed
 
 
@@ -39,6 +41,23 @@ def scene(comment, name, terms, W, physics, gatol, confinement=None, seed=1, sol
     if output:
         lines += ["[output]", "checkpoint_minutes = 5.0"]
     return "\n".join(lines) + "\n"
+
+
+def rule_solver(rule, solver=None):
+    """The ``[solver]`` lines and gatol of a point solved to ``rule`` ("paper" or "gatol1e-06").
+
+    For the paper's rule only that rule stops the solve (gatol far below what it implies),
+    with the hybrid (BQNLS, then Newton: docs/newton.md) unless ``solver`` names another
+    type; otherwise TAO's gatol 1e-6 with ``solver`` or the scene's default (BQNLS).
+    """
+    if rule == "paper":
+        return [f"paper_gtol = {PAPER_GTOL}", f'type = "{solver or "hybrid"}"'], 1e-13
+    return ([f'type = "{solver}"'] if solver else []), GATOL
+
+
+def rule_reached(rule, reason):
+    """The ``gtol_rule`` a finished point records: "paper" only where TAO stopped on that rule."""
+    return "paper-not-reached" if rule == "paper" and reason != "CONVERGED_PAPER_GTOL" else rule
 
 
 def env():

@@ -45,7 +45,6 @@ COLUMNS = ["study", "W", "R", "chi_inv", "epsilon", "eps_over_chi", "seed", "gto
 KEY = ["study", "W", "chi_inv", "epsilon", "seed", "gtol_rule"]
 ANNULI = ["study", "W", "chi_inv", "epsilon", "seed", "gtol_rule", "r_over_W", "m", "lambda", "amplitude",
           "lambda_itft"]
-PAPER_GTOL = 5e-7
 VALIDATION = os.path.join(C.ROOT, "out", "validation", "w100_chi78")  # runs/validation/run.sh's seed-1 chain (read-only)
 
 def winkler_scene(W, R, chi_inv, epsilon, seed, gatol, solver=()):
@@ -98,8 +97,7 @@ def row_of(path, study, seed, gtol_rule):
     counts = C.file_counts(path)
     with h5py.File(path, "r") as f:
         gnorm = float(f["history"][-1, 2]) if "history" in f and len(f["history"]) else math.nan
-    if gtol_rule == "paper" and counts["reason"] != "CONVERGED_PAPER_GTOL":
-        gtol_rule = "paper-not-reached"
+    gtol_rule = C.rule_reached(gtol_rule, counts["reason"])
     row = {"study": study, "W": W, "R": p["R"], "chi_inv": round(1.0 / p["chi"], 6), "epsilon": p["epsilon"],
            "eps_over_chi": p["epsilon"] / p["chi"], "seed": seed, "gtol_rule": gtol_rule,
            "lambda_over_a": a["wavelength_edge"] / p["a"], "L_over_W": a["core_radius"] / W,
@@ -209,11 +207,7 @@ def main():
                 print("  to run:", path, "from", prev)
                 prev = path
                 continue
-            if rule == "paper":
-                # Only the paper's rule stops the solve; gatol far below what it implies.
-                solver, gatol = [f"paper_gtol = {PAPER_GTOL}", f'type = "{a.solver or "hybrid"}"'], 1e-13
-            else:
-                solver, gatol = ([f'type = "{a.solver}"'] if a.solver else []), 1e-6
+            solver, gatol = C.rule_solver(rule, a.solver)
             load, date = C.load_average(), time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
             text = winkler_scene(W, R, chi_inv, eps, seed, gatol, solver)
             wall = C.solve(text, path, restart=prev, timeout=a.timeout)

@@ -2,13 +2,15 @@
 """Fig. 4A/B: stamping sweeps, closing the gap, for 3-4 thicknesses (docs/campaign.md).
 
     nice -n 5 .venv/bin/python runs/campaign/fig4.py [--W 100] [--t 0.2 0.3 ...]
-        [--points 8] [--only-first] [--dry-run] [--reanalyze]
+        [--points 8] [--rule paper|gatol1e-06] [--only-first] [--dry-run] [--reanalyze]
 
 A sheet of radius W between shells at R -+ delta, R = 5W (W/R = 0.2), no substrate.
 The thicknesses default to t_min x (1, 1.5, 2.25, 3.375) with t_min = 100a^2/R, so that
 sqrt(R t) >= 10a (the curvature-limited wavelength 2 pi (B R^2/Y)^(1/4) = 3.48 sqrt(R t)
 >= 35a), keeping those whose delta_c lies below the flat-fit limit W^2/(4R) (thicknesses()).  Each thickness is one series: delta from 1.3 delta_c = 1.3 W sqrt(t/R) down to
-the pinched limit delta = t, geometrically, each point restarted from the previous one.
+the pinched limit delta = t, geometrically, each point from the flat sheet (or, with
+--continuation, restarted from the previous one), to the paper's rule (the hybrid) or
+to gatol 1e-6 (BQNLS).
 Rows go to docs/campaign/fig4.csv (one per point, timed) and the annuli of every point
 to docs/campaign/fig4_annuli.csv; result files to out/campaign/fig4/.  Resumable:
 finished points are skipped.  PETSHEET_NP ranks per solve (default 2).
@@ -20,14 +22,14 @@ import time
 
 import common as C
 
-COLUMNS = ["W", "R", "t", "kappa", "delta", "start", "delta_over_t", "U", "U_over_U_bare", "U_strain", "U_bend", "U_bare",
+COLUMNS = ["W", "R", "t", "kappa", "delta", "start", "gtol_rule", "delta_over_t", "U", "U_over_U_bare", "U_strain", "U_bend", "U_bare",
            "F_reaction", "F_reaction_bottom", "F_virtual", "top_fraction", "bottom_fraction", "zones", "regime",
            "n_zones", "L1", "L2", "L1_contact", "L2_contact", "L1_theory", "L2_scaling", "lambda_gap",
            "lambda_curv", "lambda_edge", "m_edge", "m0_fit", "m_slope_fit", "half_height_edge_over_delta",
            "delta_bar", "delta_c", "sqrt_Rt", "gatol", "iterations", "evaluations", "status", "reason", "solver",
            "nprocs", "solve_s", "wall_s", "load", "date", "commit", "file"]
-KEY = ["W", "t", "delta", "start"]
-ANNULI = ["W", "t", "delta", "start", "r_over_W", "m", "lambda", "half_height_over_delta", "top_fraction", "bottom_fraction",
+KEY = ["W", "t", "delta", "start", "gtol_rule"]
+ANNULI = ["W", "t", "delta", "start", "gtol_rule", "r_over_W", "m", "lambda", "half_height_over_delta", "top_fraction", "bottom_fraction",
           "lambda_gap", "zone_contact", "zone_wavelength", "zone"]
 
 def stamp_scene(W, R, t, kappa, delta, gatol, name="campaign-fig4", K_w=None, **kw):
@@ -65,7 +67,7 @@ def thicknesses(W):
     return [t for t in ts if W * math.sqrt(t / R) <= 0.85 * W**2 / (4 * R)]
 
 
-def row_of(path, W, R, t, kappa, delta, gatol, start):
+def row_of(path, W, R, t, kappa, delta, gatol, start, rule):
     from petsheet.post.analysis import analyze, load
     from petsheet.post import profile as P
     from petsheet.post import theory as T
@@ -77,7 +79,10 @@ def row_of(path, W, R, t, kappa, delta, gatol, start):
     fit = P.fit_m(a["wrinkle_profile"]["r"], a["wrinkle_profile"]["m"])
     th = T.stamp(W, R, delta, p["thickness"])
     hh = a["wrinkle_profile"]["half_height"]
-    row = {"W": W, "R": R, "t": t, "kappa": kappa, "delta": delta, "start": start, "delta_over_t": delta / p["thickness"],
+    counts = C.file_counts(path)
+    rule = C.rule_reached(rule, counts["reason"])
+    row = {"W": W, "R": R, "t": t, "kappa": kappa, "delta": delta, "start": start, "gtol_rule": rule,
+           "delta_over_t": delta / p["thickness"],
            "U": en["strain"] + en["bend"], "U_over_U_bare": (en["strain"] + en["bend"]) / p["U_bare"],
            "U_strain": en["strain"], "U_bend": en["bend"], "U_bare": p["U_bare"],
            "F_reaction": st["reaction_top"], "F_reaction_bottom": st["reaction_bottom"],
@@ -89,20 +94,20 @@ def row_of(path, W, R, t, kappa, delta, gatol, start):
            "m0_fit": fit["m0"], "m_slope_fit": fit["slope"], "half_height_edge_over_delta": hh[-2] / delta,
            "delta_bar": th["delta_bar"], "delta_c": th["delta_c"], "sqrt_Rt": math.sqrt(R * p["thickness"]),
            "gatol": gatol, "file": os.path.relpath(path, C.ROOT)}
-    row.update(C.file_counts(path))
-    ann = [{"W": W, "t": t, "delta": delta, "start": start, "r_over_W": r["r"] / W, "m": r["m"], "lambda": r["wavelength"],
+    row.update(counts)
+    ann = [{"W": W, "t": t, "delta": delta, "start": start, "gtol_rule": rule, "r_over_W": r["r"] / W, "m": r["m"], "lambda": r["wavelength"],
             "half_height_over_delta": r["half_height"] / delta, "top_fraction": r["top_fraction"],
             "bottom_fraction": r["bottom_fraction"], "lambda_gap": r["lambda_gap"], "zone_contact": r["zone_contact"],
             "zone_wavelength": r["zone_wavelength"], "zone": r["zone"]} for r in sp["rows"]]
     return row, ann
 
 
-def virtual_work(table, W, t, start):
+def virtual_work(table, W, t, start, rule):
     """F = -1/2 dU/d(delta) along one series, from its rows (petsheet.sweep.virtual_work_force)."""
     from petsheet.sweep import virtual_work_force
 
     rows = sorted([r for r in table.rows if C._norm(r["W"]) == C._norm(W) and C._norm(r["t"]) == C._norm(t)
-                   and r["start"] == start],
+                   and r["start"] == start and r["gtol_rule"].startswith(rule[:5])],
                   key=lambda r: -float(r["delta"]))
     tmp = [{"delta": float(r["delta"]), "U_elastic": float(r["U"])} for r in rows]
     for r, f in zip(rows, virtual_work_force(tmp)):
@@ -118,7 +123,8 @@ def main():
     ap.add_argument("--order", choices=["widest-first", "spread"], default="widest-first",
                     help="cold starts only: 'spread' runs the points coarse to fine from the pinched end "
                          "(0, 4, 2, 6, 1, 5, 3, 7 of 8), so that an interrupted series still spans the regimes")
-    ap.add_argument("--gatol", type=float, default=1e-6)
+    ap.add_argument("--rule", choices=["paper", "gatol1e-06"], default="paper",
+                    help="stop on the paper's rule (the hybrid: BQNLS, then Newton; default) or TAO's gatol 1e-6 (BQNLS)")
     ap.add_argument("--only-first", action="store_true", help="one point per series (a cost estimate)")
     ap.add_argument("--continuation", action="store_true",
                     help="start each point from the previous (wider) one; default: every point from the flat "
@@ -132,56 +138,66 @@ def main():
     a = ap.parse_args()
     W = a.W
     R = 5.0 * W
-    tmin = 100.0 / R
     ts = a.t or thicknesses(W)
     table = C.Table(os.path.join(C.DOCS, "fig4.csv"), COLUMNS, KEY)
     annuli = C.Table(os.path.join(C.DOCS, "fig4_annuli.csv"), ANNULI, KEY + ["r_over_W"])
+    solver, gatol = C.rule_solver(a.rule)
+    start = "continuation" if a.continuation else "cold"
+    plan = []
     for t in ts:
-        kappa = t * t / 8.0  # t = sqrt(12 (1 - nu^2) B / Y) = sqrt(8 kappa) at nu = 1/3
         ds = deltas(W, R, t, a.points)
         if a.only_first:
             ds = ds[:1]
         elif a.order == "spread" and not a.continuation:
             ds = [ds[::-1][i] for i in spread_order(len(ds))]  # from the pinched end
-        print(f"W = {W:g}a, R = {R:g}a, t = {t:g}a (kappa = {kappa:g}): delta = {ds}", flush=True)
-        start = "continuation" if a.continuation else "cold"
-        prev = None
-        for d in ds:
-            sub = f"W{W:g}_t{t:g}" + ("" if a.continuation else "_cold")
-            path = os.path.join(C.OUT, "fig4", sub, f"delta_{d:g}.h5")
-            old = table.find(W=W, t=t, delta=d, start=start)
-            if old and C.file_status(path) in C.DONE:
-                if a.reanalyze:
-                    row, ann = row_of(path, W, R, t, kappa, d, a.gatol, start)
-                    row.update({k: old[k] for k in C.TIMING})
-                    table.put(row)
-                    annuli.replace(ann, by=KEY)
-                    virtual_work(table, W, t, start)
-                prev = path
-                continue
-            if a.provisional and C.file_status(path) in ("interrupted", "running"):
-                row, ann = row_of(path, W, R, t, kappa, d, a.gatol, start)
-                row.update(wall_s=math.nan, load=math.nan, date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-                           commit=C.commit())
+        print(f"W = {W:g}a, R = {R:g}a, t = {t:g}a (kappa = {t * t / 8:g}): delta = {ds}", flush=True)
+        plan.append((t, ds))
+    if a.order == "spread" and not a.continuation:
+        # Cold starts are independent: take the thicknesses in turn, so that an
+        # interrupted sweep spans every thickness as well as the range of delta.
+        tasks = [(t, ds[i]) for i in range(max(len(ds) for _, ds in plan)) for t, ds in plan if i < len(ds)]
+    else:
+        tasks = [(t, d) for t, ds in plan for d in ds]
+    prev_of = {}
+    for t, d in tasks:
+        kappa = t * t / 8.0  # t = sqrt(12 (1 - nu^2) B / Y) = sqrt(8 kappa) at nu = 1/3
+        prev = prev_of.get(t)
+        sub = f"W{W:g}_t{t:g}" + ("" if a.continuation else "_cold") + ("_rule" if a.rule == "paper" else "")
+        path = os.path.join(C.OUT, "fig4", sub, f"delta_{d:g}.h5")
+        old = (table.find(W=W, t=t, delta=d, start=start, gtol_rule=a.rule)
+               or (a.rule == "paper" and table.find(W=W, t=t, delta=d, start=start, gtol_rule="paper-not-reached")))
+        if old and C.file_status(path) in C.DONE:
+            if a.reanalyze:
+                row, ann = row_of(path, W, R, t, kappa, d, gatol, start, a.rule)
+                row.update({k: old[k] for k in C.TIMING})
                 table.put(row)
                 annuli.replace(ann, by=KEY)
-                print(f"  delta = {d:g}: provisional row ({row['status']}, {row['iterations']} iterations)")
-            if a.dry_run or a.provisional:
-                if a.dry_run:
-                    print("  to run:", path)
-                prev = path
-                continue
-            load, date = C.load_average(), time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
-            wall = C.solve(stamp_scene(W, R, t, kappa, d, a.gatol), path,
-                           restart=prev if a.continuation else None, timeout=a.timeout)
-            row, ann = row_of(path, W, R, t, kappa, d, a.gatol, start)
-            row.update(wall_s=wall, load=load, date=date, commit=C.commit())
+                virtual_work(table, W, t, start, a.rule)
+            prev_of[t] = path
+            continue
+        if a.provisional and C.file_status(path) in ("interrupted", "running"):
+            row, ann = row_of(path, W, R, t, kappa, d, gatol, start, a.rule)
+            row.update(wall_s=math.nan, load=math.nan, date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+                       commit=C.commit())
             table.put(row)
             annuli.replace(ann, by=KEY)
-            virtual_work(table, W, t, start)
-            print(f"  delta = {d:g}: {row['iterations']} iterations, {wall:.0f} s, regime {row['regime']} "
-                  f"({row['zones']}), F = {row['F_reaction']:.3g}", flush=True)
-            prev = path
+            print(f"  t = {t:g}a, delta = {d:g}: provisional row ({row['status']}, {row['iterations']} iterations)")
+        if a.dry_run or a.provisional:
+            if a.dry_run:
+                print("  to run:", path)
+            prev_of[t] = path
+            continue
+        load, date = C.load_average(), time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+        wall = C.solve(stamp_scene(W, R, t, kappa, d, gatol, solver=solver), path,
+                       restart=prev if a.continuation else None, timeout=a.timeout)
+        row, ann = row_of(path, W, R, t, kappa, d, gatol, start, a.rule)
+        row.update(wall_s=wall, load=load, date=date, commit=C.commit())
+        table.put(row)
+        annuli.replace(ann, by=KEY)
+        virtual_work(table, W, t, start, a.rule)
+        print(f"  t = {t:g}a, delta = {d:g}: {row['iterations']} iterations, {wall:.0f} s, regime {row['regime']} "
+              f"({row['zones']}), F = {row['F_reaction']:.3g}", flush=True)
+        prev_of[t] = path
 
 
 if __name__ == "__main__":

@@ -211,10 +211,19 @@ def plot_fig2(rows, annuli):
 
 
 # ---------------------------------------------------------------------------------------------- Fig. 4
+def rule_label(r):
+    """A point's stopping rule, short: "paper" (the paper's rule met) or TAO's gatol."""
+    return r.get("gtol_rule") or "gatol1e-06"
+
+
+def _series_key(r):
+    return (num(r["W"]), num(r["t"]), r["start"], rule_label(r))
+
+
 def fig4_points(rows):
     out = []
-    for r in sorted(rows, key=lambda r: (num(r["W"]), num(r["t"]), r["start"], -num(r["delta"]))):
-        out.append([f(r["W"], "{:g}"), f(r["t"], "{:g}"), r["start"], f(r["delta"], "{:g}"), f(r["delta_over_t"], "{:.2g}"),
+    for r in sorted(rows, key=lambda r: (*_series_key(r), -num(r["delta"]))):
+        out.append([f(r["W"], "{:g}"), f(r["t"], "{:g}"), r["start"], rule_label(r), f(r["delta"], "{:g}"), f(r["delta_over_t"], "{:.2g}"),
                     f(r["U_over_U_bare"]), f(num(r["U_over_U_bare"]) * num(r["delta_over_t"]) ** 2),
                     f(r["F_reaction"]), f(r["F_virtual"]), pct(r["F_virtual"], r["F_reaction"]),
                     f(num(r["F_reaction"]) * num(r["delta"]) ** 3 / (num(r["U_bare"]) * num(r["t"]) ** 2)),
@@ -224,7 +233,7 @@ def fig4_points(rows):
                     f(r["lambda_gap"], "{:.1f}"), f(r["lambda_curv"], "{:.1f}"), f(r["m0_fit"], "{:.1f}"),
                     f(r["half_height_edge_over_delta"], "{:.2f}"), r["iterations"], f(r["wall_s"], "{:.0f}"),
                     r["reason"].replace("CONVERGED_", "")])
-    return table(["W/a", "t/a", "start", "δ/a", "δ/t", "U/U_bare", "(U/U_bare)(δ/t)²", "F (reaction)", "F = −½dU/dδ", "ΔF",
+    return table(["W/a", "t/a", "start", "rule", "δ/a", "δ/t", "U/U_bare", "(U/U_bare)(δ/t)²", "F (reaction)", "F = −½dU/dδ", "ΔF",
                   "Fδ³/(U_bare t²)", "top", "bottom",
                   "zones (edge → centre)", "regime", "L1/a", "L1/a (contact)", "√6δ√(R/t)", "L2/a", "W(t/δ)^{2/3}",
                   "λ_edge/a", "λ_gap(W)/a", "λ_curv/a", "m₀ of fit", "f_edge/δ", "iterations", "wall (s)", "stop"], out)
@@ -238,13 +247,26 @@ def paper_regime(delta, t, dbar, dc):
     return "2-zone (t ≲ δ < δ̄)" if delta >= t else "below t"
 
 
+def phase_points(rows):
+    """One row per (W, t, delta) for the phase diagram: a cold start where there is one, the
+    paper's rule before gatol (a gatol row where the same point also ran to the rule is a
+    rule comparison, in the points table only)."""
+    best = {}
+    for r in rows:
+        k = (C._norm(r["W"]), C._norm(r["t"]), C._norm(r["delta"]))
+        rank = (r["start"] == "cold", rule_label(r) == "paper")
+        if k not in best or rank > best[k][0]:
+            best[k] = (rank, r)
+    return [r for _, r in best.values()]
+
+
 def phase_table(rows):
     out = []
-    for r in sorted(rows, key=lambda r: (num(r["W"]), num(r["t"]), r["start"], -num(r["delta"]))):
+    for r in sorted(phase_points(rows), key=lambda r: (*_series_key(r), -num(r["delta"]))):
         d, t, db, dc = (num(r[k]) for k in ("delta", "t", "delta_bar", "delta_c"))
-        out.append([f(r["W"], "{:g}"), f(t, "{:g}"), r["start"], f(d, "{:g}"), f(db, "{:.2f}"), f(dc, "{:.2f}"),
-                    paper_regime(d, t, db, dc), r["regime"], r["zones"]])
-    return table(["W/a", "t/a", "start", "δ/a", "δ̄/a", "δ_c/a", "paper (scalings, prefactors 1)", "measured", "zones"], out)
+        out.append([f(r["W"], "{:g}"), f(t, "{:g}"), r["start"], rule_label(r), f(d, "{:g}"), f(db, "{:.2f}"),
+                    f(dc, "{:.2f}"), paper_regime(d, t, db, dc), r["regime"], r["zones"]])
+    return table(["W/a", "t/a", "start", "rule", "δ/a", "δ̄/a", "δ_c/a", "paper (scalings, prefactors 1)", "measured", "zones"], out)
 
 
 COLORS = {"no wrinkles": "tab:gray", "curvature-limited": "tab:cyan", "2-zone": "tab:orange", "3-zone": "gold"}
@@ -261,12 +283,12 @@ def plot_fig4(rows):
         return []
     series = defaultdict(list)
     for r in rows:
-        series[(num(r["W"]), num(r["t"]), r["start"])].append(r)
+        series[_series_key(r)].append(r)
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(9, 3.8), dpi=130)
-    for (W, t, start), rs in sorted(series.items()):
+    for (W, t, start, rule), rs in sorted(series.items()):
         rs.sort(key=lambda r: num(r["delta"]))
         x = [num(r["delta_over_t"]) for r in rs]
-        line, = ax.plot(x, [num(r["U_over_U_bare"]) for r in rs], "o-", ms=4, label=f"W = {W:g}a, t = {t:g}a, {start}")
+        line, = ax.plot(x, [num(r["U_over_U_bare"]) for r in rs], "o-", ms=4, label=f"W = {W:g}a, t = {t:g}a, {start}, {rule}")
         bx.plot(x, [num(r["F_reaction"]) for r in rs], "o-", ms=4, color=line.get_color(), label=f"t = {t:g}a: reaction")
         bx.plot(x, [num(r["F_virtual"]) for r in rs], "x", ms=6, color=line.get_color(), label=r"$-\frac{1}{2} dU/d\delta$")
         dc = num(rs[0]["delta_c"]) / t
@@ -286,7 +308,7 @@ def plot_fig4(rows):
     bx.set_ylabel(r"force on one shell (k a); dashed: $U_{bare}t^2/\delta^3$", fontsize=FONT)
     p1 = save(fig, "fig4_U_F.png")
     fig, ax = plt.subplots(figsize=(6, 4.5), dpi=130)
-    cold = [r for r in rows if r["start"] == "cold"] or rows  # the phase diagram: cold starts where there are any
+    cold = phase_points(rows)
     Ws = sorted({num(r["W"]) for r in cold})
     marks = dict(zip(Ws, "osD^v"))
     for reg, c in COLORS.items():
@@ -319,11 +341,14 @@ def _nearest(d, W):
 
 
 def cost_model(rows, probes=()):
-    """Seconds per iteration and iterations per point, by W, from the measured rows (and probes)."""
+    """Seconds per iteration and iterations per point, by W, from the measured rows (and probes).
+
+    Rows solved to the paper's rule are left out (the hybrid's Newton steps are not
+    quasi-Newton iterations); they have their own model, ``point_model``."""
     spi, its = defaultdict(list), defaultdict(list)
     for r in list(rows) + list(probes):
         if str(r.get("gtol_rule", "")).startswith("paper"):
-            continue  # the hybrid's Newton steps are not quasi-Newton iterations
+            continue
         w, n = num(r.get("solve_s")), num(r.get("iterations"))
         if math.isfinite(w) and n > 0:
             spi[num(r["W"])].append(w / n)
@@ -331,6 +356,23 @@ def cost_model(rows, probes=()):
             its[num(r["W"])].append(n)
     med = lambda v: sorted(v)[len(v) // 2]  # noqa: E731
     return {W: med(v) for W, v in spi.items()}, {W: med(v) for W, v in its.items()}
+
+
+def point_model(rows):
+    """Median TAO seconds per point solved to the paper's rule, by W."""
+    per = defaultdict(list)
+    for r in rows:
+        w = num(r.get("solve_s"))
+        if str(r.get("gtol_rule", "")).startswith("paper") and math.isfinite(w):
+            per[num(r["W"])].append(w)
+    return {W: sorted(v)[len(v) // 2] for W, v in per.items()}
+
+
+def estimate_point(per, W):
+    """Seconds for one point at W solved to the paper's rule: the median measured at the nearest W,
+    scaled as W^3 (vertices x BQNLS iterations; W^2 x W), nan without a measurement."""
+    W1 = _nearest(per, W)
+    return per[W1] * (W / W1) ** 3 if W1 else math.nan
 
 
 def estimate(model, W):
@@ -363,7 +405,7 @@ def cost(f2, f4):
 def remaining(f2, f4, probes=()):
     """Planned points (the scripts' own lists) without a row, with the cost model's estimate."""
     m2 = cost_model(f2, [p for p in probes if p["study"] == "fig2"])
-    m4 = cost_model(f4, [p for p in probes if p["study"] == "fig4"])
+    m4 = point_model(f4)
     out, total = [], 0.0
     for study in ("series", "seeds", "wconv", "rule"):
         for W, R, ci, seed, rule, epss, _ in fig2.chains(study):
@@ -378,16 +420,17 @@ def remaining(f2, f4, probes=()):
                 total += est if math.isfinite(est) else 0
                 out.append([f"fig2 {study}", f"{W:g}", f"χ⁻¹ = {ci:g}, seed {seed}, {rule}", len(todo),
                             f(est / 3600, "{:.2f}")])
-    for W in sorted({num(r["W"]) for r in f4} | {100.0, 300.0}):
+    for W in (100.0, 300.0):  # the plan (W = 50a was a check, to gatol 1e-6)
         R = 5 * W
         for t in fig4.thicknesses(W):
             have = {C._norm(r["delta"]) for r in f4 if C._norm(r["W"]) == C._norm(W) and C._norm(r["t"]) == C._norm(t)
-                    and r["start"] == "cold"}
+                    and r["start"] == "cold" and rule_label(r).startswith("paper")}
             todo = [d for d in fig4.deltas(W, R, t, 8) if C._norm(d) not in have]
             if todo:
-                est = estimate(m4, W) * len(todo)
+                est = estimate_point(m4, W) * len(todo)
                 total += est if math.isfinite(est) else 0
-                out.append(["fig4 (cold starts)", f"{W:g}", f"t = {t:g}a", len(todo), f(est / 3600, "{:.2f}")])
+                out.append(["fig4 (cold starts, the paper's rule)", f"{W:g}", f"t = {t:g}a", len(todo),
+                            f(est / 3600, "{:.2f}")])
     out.append(["**all**", "", "", sum(int(r[3]) for r in out), f"{total / 3600:.1f}"])
     return table(["study", "W/a", "series", "points to run", "estimated wall (h)"], out)
 

@@ -126,7 +126,7 @@ def plots(series):
     ax.set_yscale("log")
     ax.set_xlabel(r"$\epsilon/\chi$")
     ax.set_ylabel(r"energy / $U_{bare}$")
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(os.path.join(ROOT, "docs", "validation_fig2h.png"))
     plt.close(fig)
