@@ -61,6 +61,18 @@ def test_hybrid_switches_at_switch_gatol():
     assert res2.status == "converged" and res2.n_hessians == 0
 
 
+def test_newton_max_it_caps_the_hybrid_newton_stage_only():
+    text = WINKLER.replace("[solver]", '[solver]\ntype = "hybrid"\nswitch_gatol = 1e-5')
+    free, *_ = solve(text)
+    capped, *_ = solve(text.replace("[solver]", "[solver]\nnewton_max_it = 1"))
+    assert free.status == "converged" and capped.status == "stopped"
+    assert capped.reason == "DIVERGED_MAXITS" and capped.n_hessians >= 1
+    # The same BQNLS stage (deterministic), then one Newton step instead of several.
+    n_free = free.iterations - (capped.iterations - 1)
+    assert n_free > 1
+    assert capped.energy > free.energy
+
+
 @pytest.mark.parametrize("ttype", ["newton", "hybrid"])
 def test_newton_with_stamp_bounds(ttype):
     ref, Pr, qr, _ = solve(STAMP)

@@ -63,6 +63,7 @@ def test_flat_accepts_inf():
     ("[physics]\nkappa = 1\nepsilon = 1e-4\n", "one form only"),
     ("[solver]\nmax_it = 0\n", "solver.max_it"),
     ("[solver]\nrefactor_every = 0\n", "solver.refactor_every"),
+    ("[solver]\nnewton_max_it = -1\n", "solver.newton_max_it"),
     ("[solver]\nhistroy = 5\n", "did you mean 'solver.history'"),
     ("[sheet\nW = 3\n", "malformed TOML"),
 ])

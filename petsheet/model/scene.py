@@ -78,6 +78,7 @@ SCHEMA: Dict[str, Dict[str, Any]] = {
                       "(petsheet's Newton-Krylov configuration) or 'hybrid' (bqnls, then newton), or "
                       "'auto' (bqnls; hybrid when paper_gtol > 0)"),
         "switch_gatol": (float, ">= 0, where 'hybrid' switches from bqnls to newton, in units of k a"),
+        "newton_max_it": (int, ">= 0, at most this many steps of the hybrid's Newton stage (0: max_it)"),
         "gatol": (float, ">= 0, gradient 2-norm in units of k a"),
         "grtol": (float, ">= 0"),
         "gttol": (float, ">= 0"),
@@ -119,6 +120,7 @@ class SolverSettings:
     pc_matrix: str = "auto"
     refactor_every: int = 4
     switch_gatol: float = 1e-6
+    newton_max_it: int = 0  # the hybrid's Newton stage: a cap of its own (0: max_it, as every stage)
     monitor_every: int = 5000
     monitor_seconds: float = 10.0
     options: Dict[str, Any] = field(default_factory=dict)
@@ -462,6 +464,8 @@ def build_scene(doc: dict, base: Optional[str] = None) -> Scene:
     for key in ("max_it", "max_funcs", "history", "monitor_every", "refactor_every"):
         if getattr(st, key) < 1:
             _fail(f"'solver.{key}' = {getattr(st, key)!r} is out of range: must be >= 1")
+    if st.newton_max_it < 0:
+        _fail(f"'solver.newton_max_it' = {st.newton_max_it!r} is out of range: must be >= 0")
     if st.scale_type not in ("auto", "none", "scalar", "diagonal"):
         _fail(f"'solver.scale_type' = {st.scale_type!r} is invalid: must be one of auto, none, scalar, diagonal")
     if st.pc_matrix not in ("auto", "shifted", "hessian", "gauss_newton"):

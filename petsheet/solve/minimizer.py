@@ -335,8 +335,10 @@ class Minimizer:
                 # Inexact Newton steps: capping STCG turned the W = 100a end phase from a
                 # loss against BQNLS into a tie (docs/newton.md).  The scene's options win.
                 opts = {**HYBRID_NEWTON_OPTIONS, **settings.options}
+                # newton_max_it caps the polish alone: in a soft landscape (a stamp near
+                # detachment) the Newton stage can creep for hundreds of steps.
                 self.stages.append(self._create_tao(dataclasses.replace(
-                    settings, type=NEWTON_ALIAS, options=opts)))
+                    settings, type=NEWTON_ALIAS, options=opts, max_it=settings.newton_max_it or settings.max_it)))
         else:
             self.stages = [self._create_tao(settings)]
         self.ttype = "+".join(t.getType() for t in self.stages)

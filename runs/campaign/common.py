@@ -43,15 +43,16 @@ def scene(comment, name, terms, W, physics, gatol, confinement=None, seed=1, sol
     return "\n".join(lines) + "\n"
 
 
-def rule_solver(rule, solver=None):
+def rule_solver(rule, solver=None, extra=()):
     """The ``[solver]`` lines and gatol of a point solved to ``rule`` ("paper" or "gatol1e-06").
 
     For the paper's rule only that rule stops the solve (gatol far below what it implies),
     with the hybrid (BQNLS, then Newton: docs/newton.md) unless ``solver`` names another
-    type; otherwise TAO's gatol 1e-6 with ``solver`` or the scene's default (BQNLS).
+    type, and the ``extra`` ``[solver]`` lines; otherwise TAO's gatol 1e-6 with ``solver``
+    or the scene's default (BQNLS).
     """
     if rule == "paper":
-        return [f"paper_gtol = {PAPER_GTOL}", f'type = "{solver or "hybrid"}"'], 1e-13
+        return [f"paper_gtol = {PAPER_GTOL}", f'type = "{solver or "hybrid"}"', *extra], 1e-13
     return ([f'type = "{solver}"'] if solver else []), GATOL
 
 

@@ -125,6 +125,7 @@ def main():
                          "(0, 4, 2, 6, 1, 5, 3, 7 of 8), so that an interrupted series still spans the regimes")
     ap.add_argument("--rule", choices=["paper", "gatol1e-06"], default="paper",
                     help="stop on the paper's rule (the hybrid: BQNLS, then Newton; default) or TAO's gatol 1e-6 (BQNLS)")
+    ap.add_argument("--newton-steps", type=int, default=40, help="the paper's rule: at most this many Newton steps")
     ap.add_argument("--only-first", action="store_true", help="one point per series (a cost estimate)")
     ap.add_argument("--continuation", action="store_true",
                     help="start each point from the previous (wider) one; default: every point from the flat "
@@ -141,7 +142,10 @@ def main():
     ts = a.t or thicknesses(W)
     table = C.Table(os.path.join(C.DOCS, "fig4.csv"), COLUMNS, KEY)
     annuli = C.Table(os.path.join(C.DOCS, "fig4_annuli.csv"), ANNULI, KEY + ["r_over_W"])
-    solver, gatol = C.rule_solver(a.rule)
+    # The Newton stage capped: next to detachment (delta -> delta_c) the landscape is soft
+    # and it creeps (t = 0.2a, delta = 1.8a: 40 steps at ~8 s, the energy still falling by
+    # ~1e-10 per step); a capped point is recorded as paper-not-reached.
+    solver, gatol = C.rule_solver(a.rule, extra=[f"newton_max_it = {a.newton_steps}"])
     start = "continuation" if a.continuation else "cold"
     plan = []
     for t in ts:
