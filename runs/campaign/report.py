@@ -217,7 +217,8 @@ def rule_label(r):
 
 
 def _series_key(r):
-    return (num(r["W"]), num(r["t"]), r["start"], rule_label(r))
+    """(W, t, start, rule family): a point capped short of the paper's rule stays in its series."""
+    return (num(r["W"]), num(r["t"]), r["start"], "paper" if rule_label(r).startswith("paper") else rule_label(r))
 
 
 def fig4_points(rows):
@@ -269,6 +270,39 @@ def phase_table(rows):
     return table(["W/a", "t/a", "start", "rule", "δ/a", "δ̄/a", "δ_c/a", "paper (scalings, prefactors 1)", "measured", "zones"], out)
 
 
+def loglog_slope(x, y):
+    """The least-squares slope of ln y against ln x and its standard error (nan below 3 points)."""
+    import numpy as np
+
+    lx, ly = np.log(np.asarray(x, float)), np.log(np.asarray(y, float))
+    if len(lx) < 3:
+        return math.nan, math.nan
+    A = np.vstack([lx, np.ones_like(lx)]).T
+    coef, res, *_ = np.linalg.lstsq(A, ly, rcond=None)
+    dof = len(lx) - 2
+    s2 = float(res[0]) / dof if len(res) and dof > 0 else 0.0
+    return float(coef[0]), math.sqrt(s2 * np.linalg.inv(A.T @ A)[0, 0])
+
+
+def scaling_table(rows):
+    """Per series, the power laws U ∝ δ^p and F ∝ δ^q over t ≤ δ ≤ δ_c (ITFT: p = −2, q = −3)."""
+    series = defaultdict(list)
+    for r in phase_points(rows):
+        if num(r["t"]) * 0.999 <= num(r["delta"]) <= num(r["delta_c"]) and num(r["F_reaction"]) > 0:
+            series[_series_key(r)].append(r)
+    out = []
+    for (W, t, start, rule), rs in sorted(series.items()):
+        rs.sort(key=lambda r: num(r["delta"]))
+        d = [num(r["delta"]) for r in rs]
+        p, dp = loglog_slope(d, [num(r["U"]) for r in rs])
+        q, dq = loglog_slope(d, [num(r["F_reaction"]) for r in rs])
+        out.append([f"{W:g}", f"{t:g}", start, rule, len(rs), f"{d[0]:g}–{d[-1]:g}",
+                    f"{p:.2f} ± {dp:.2f}", f"{q:.2f} ± {dq:.2f}",
+                    f(num(rs[0]["U_over_U_bare"]), "{:.3g}"), f(num(rs[-1]["U_over_U_bare"]), "{:.3g}")])
+    return table(["W/a", "t/a", "start", "rule", "points (t ≤ δ ≤ δ_c)", "δ/a", "U ∝ δ^p: p (ITFT −2)",
+                  "F ∝ δ^q: q (ITFT −3)", "U/U_bare at δ = t", "at the widest"], out)
+
+
 COLORS = {"no wrinkles": "tab:gray", "curvature-limited": "tab:cyan", "2-zone": "tab:orange", "3-zone": "gold"}
 
 
@@ -307,7 +341,7 @@ def plot_fig4(rows):
     ax.set_ylabel(r"$(U_{strain}+U_{bend})/U_{bare}$", fontsize=FONT)
     bx.set_ylabel(r"force on one shell (k a); dashed: $U_{bare}t^2/\delta^3$", fontsize=FONT)
     p1 = save(fig, "fig4_U_F.png")
-    fig, ax = plt.subplots(figsize=(6, 4.5), dpi=130)
+    fig, ax = plt.subplots(figsize=(8.6, 4.5), dpi=130)
     cold = phase_points(rows)
     Ws = sorted({num(r["W"]) for r in cold})
     marks = dict(zip(Ws, "osD^v"))
@@ -325,12 +359,20 @@ def plot_fig4(rows):
         ax.plot(ti, W**0.6 * R**-0.3 * t**0.7, color=grey, ls=ls, lw=1,
                 label=rf"$\bar\delta$ (W = {W:g}a, marker {marks[W]})")
         ax.plot(ti, W * np.sqrt(t / R), color=grey, ls=":", lw=1.5, label=rf"$\delta_c$ (W = {W:g}a)")
+        # where the edge's gap-limited wavelength pi delta sqrt(6) R/W equals the curvature-limited
+        # 2 pi (B R^2/Y)^(1/4) (kappa = t^2/8): above it no gap-limited rim can be told by its lambda
+        lam_curv = 2 * np.pi * (3 * t**2 * R**2 / 32) ** 0.25
+        ax.plot(ti, lam_curv * W / (np.pi * np.sqrt(6) * R), color=grey, ls=(0, (1, 2)), lw=1,
+                label=rf"$\lambda_{{gap}}(W) = \lambda_{{curv}}$ (W = {W:g}a)")
+    # the lattice: lambda_gap(W) >= 10a needs delta >= 10 W/(pi sqrt(6) R), the same for every W at W/R = 0.2
+    ax.axhline(10 * 0.2 / (np.pi * np.sqrt(6)), color="tab:red", lw=0.8, ls="--", label=r"$\lambda_{gap}(W) = 10a$")
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel(r"$a/t$", fontsize=FONT)
     ax.set_ylabel(r"$\delta/a$", fontsize=FONT)
     ax.set_title("stamping regimes (R = 5W), classified by contact and wavelength", fontsize=FONT + 1)
-    ax.legend(fontsize=FONT)
+    ax.legend(fontsize=FONT, loc="center left", bbox_to_anchor=(1.01, 0.5))  # outside: the points fill the frame
+    fig.tight_layout()
     p2 = save(fig, "fig4_phase.png")
     return [p1, p2]
 
@@ -445,7 +487,8 @@ def main():
     f2, a2, f4, pr = read("fig2.csv"), read("fig2_annuli.csv"), read("fig4.csv"), read("probes.csv")
     figs = plot_fig2(f2, a2) + plot_fig4(f4)
     blocks = {"fig2-agreement": agreement(f2), "fig2-points": fig2_points(f2), "fig2-spread": spread(f2),
-              "fig4-points": fig4_points(f4), "fig4-phase": phase_table(f4), "cost": cost(f2, f4),
+              "fig4-points": fig4_points(f4), "fig4-phase": phase_table(f4),
+              "fig4-scaling": scaling_table(f4), "cost": cost(f2, f4),
               "remaining": remaining(f2, f4, pr), "probes": probe_table(pr)}
     if os.path.exists(DOC):
         with open(DOC) as fh:
