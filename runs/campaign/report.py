@@ -466,7 +466,7 @@ def remaining(f2, f4, probes=()):
         R = 5 * W
         for t in fig4.thicknesses(W):
             have = {C._norm(r["delta"]) for r in f4 if C._norm(r["W"]) == C._norm(W) and C._norm(r["t"]) == C._norm(t)
-                    and r["start"] == "cold" and rule_label(r).startswith("paper")}
+                    and r["start"] == "cold" and rule_label(r).startswith("paper") and r.get("status") in C.DONE}
             todo = [d for d in fig4.deltas(W, R, t, 8) if C._norm(d) not in have]
             if todo:
                 est = estimate_point(m4, W) * len(todo)
