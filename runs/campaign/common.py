@@ -155,10 +155,10 @@ class Table:
             return list(csv.DictReader(fh))
 
     def _k(self, row):
-        return tuple(_norm(row.get(c)) for c in self.key)
+        return tuple(_key_norm(c, row.get(c)) for c in self.key)
 
     def find(self, **key):
-        k = tuple(_norm(key[c]) for c in self.key)
+        k = tuple(_key_norm(c, key[c]) for c in self.key)
         for r in self.rows:
             if self._k(r) == k:
                 return r
@@ -170,8 +170,8 @@ class Table:
 
     def replace(self, rows, by):
         """Replace every row that matches ``rows[0]`` on the columns ``by`` by ``rows`` (a point's annuli)."""
-        k = tuple(_norm(rows[0].get(c)) for c in by)
-        self._update(lambda old: [r for r in old if tuple(_norm(r.get(c)) for c in by) != k] + list(rows))
+        k = tuple(_key_norm(c, rows[0].get(c)) for c in by)
+        self._update(lambda old: [r for r in old if tuple(_key_norm(c, r.get(c)) for c in by) != k] + list(rows))
 
     def _update(self, change):
         """Apply ``change`` (rows -> rows) to the rows on disk, under the table's lock, and write them."""
@@ -190,6 +190,15 @@ class Table:
             for r in self.rows:
                 w.writerow({c: fmt(r.get(c)) for c in self.columns})
         os.replace(tmp, self.path)
+
+
+def _key_norm(column, v):
+    """A key cell, compared: numbers to 6 digits; a stopping rule by its family, so that a
+    point recorded ``paper-not-reached`` (capped, or a provisional row from a checkpoint)
+    is replaced, not duplicated, when it later meets the rule."""
+    if column == "gtol_rule":
+        return "paper" if str(v).startswith("paper") else str(v)
+    return _norm(v)
 
 
 def _norm(v):

@@ -192,9 +192,6 @@ def main():
             name = f"W{W:g}_chi{chi_inv:g}_seed{seed}_{rule}"
             path = os.path.join(C.OUT, "fig2", a.study, name, f"eps_{eps:.3g}.h5")
             done = table.find(study=a.study, W=W, chi_inv=chi_inv, epsilon=eps, seed=seed, gtol_rule=rule)
-            if done is None and rule == "paper":
-                done = table.find(study=a.study, W=W, chi_inv=chi_inv, epsilon=eps, seed=seed,
-                                  gtol_rule="paper-not-reached")
             if done and C.file_status(path) in C.DONE:
                 if a.reanalyze:
                     row, ann = row_of(path, a.study, seed, rule)

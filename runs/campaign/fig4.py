@@ -168,8 +168,7 @@ def main():
         prev = prev_of.get(t)
         sub = f"W{W:g}_t{t:g}" + ("" if a.continuation else "_cold") + ("_rule" if a.rule == "paper" else "")
         path = os.path.join(C.OUT, "fig4", sub, f"delta_{d:g}.h5")
-        old = (table.find(W=W, t=t, delta=d, start=start, gtol_rule=a.rule)
-               or (a.rule == "paper" and table.find(W=W, t=t, delta=d, start=start, gtol_rule="paper-not-reached")))
+        old = table.find(W=W, t=t, delta=d, start=start, gtol_rule=a.rule)  # paper-not-reached too (common._key_norm)
         if old and C.file_status(path) in C.DONE:
             if a.reanalyze:
                 row, ann = row_of(path, W, R, t, kappa, d, gatol, start, a.rule)

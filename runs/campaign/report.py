@@ -255,7 +255,8 @@ def phase_points(rows):
     best = {}
     for r in rows:
         k = (C._norm(r["W"]), C._norm(r["t"]), C._norm(r["delta"]))
-        rank = (r["start"] == "cold", rule_label(r) == "paper")
+        rank = (r["start"] == "cold", rule_label(r).startswith("paper"), r.get("status") in C.DONE,
+                rule_label(r) == "paper")
         if k not in best or rank > best[k][0]:
             best[k] = (rank, r)
     return [r for _, r in best.values()]
@@ -405,7 +406,7 @@ def point_model(rows):
     per = defaultdict(list)
     for r in rows:
         w = num(r.get("solve_s"))
-        if str(r.get("gtol_rule", "")).startswith("paper") and math.isfinite(w):
+        if str(r.get("gtol_rule", "")).startswith("paper") and math.isfinite(w) and r.get("status") in C.DONE:
             per[num(r["W"])].append(w)
     return {W: sorted(v)[len(v) // 2] for W, v in per.items()}
 
