@@ -192,13 +192,16 @@ class Table:
         os.replace(tmp, self.path)
 
 
+def rule_family(rule):
+    """A ``gtol_rule``'s family: "paper" for ``paper`` and ``paper-not-reached`` (a point capped
+    short of the rule, or a provisional row, belongs to the same point and series), else itself."""
+    return "paper" if str(rule).startswith("paper") else str(rule)
+
+
 def _key_norm(column, v):
     """A key cell, compared: numbers to 6 digits; a stopping rule by its family, so that a
-    point recorded ``paper-not-reached`` (capped, or a provisional row from a checkpoint)
-    is replaced, not duplicated, when it later meets the rule."""
-    if column == "gtol_rule":
-        return "paper" if str(v).startswith("paper") else str(v)
-    return _norm(v)
+    point recorded ``paper-not-reached`` is replaced, not duplicated, when it later meets the rule."""
+    return rule_family(v) if column == "gtol_rule" else _norm(v)
 
 
 def _norm(v):

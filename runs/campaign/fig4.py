@@ -107,7 +107,7 @@ def virtual_work(table, W, t, start, rule):
     from petsheet.sweep import virtual_work_force
 
     rows = sorted([r for r in table.rows if C._norm(r["W"]) == C._norm(W) and C._norm(r["t"]) == C._norm(t)
-                   and r["start"] == start and r["gtol_rule"].startswith(rule[:5])],
+                   and r["start"] == start and C.rule_family(r["gtol_rule"]) == C.rule_family(rule)],
                   key=lambda r: -float(r["delta"]))
     tmp = [{"delta": float(r["delta"]), "U_elastic": float(r["U"])} for r in rows]
     for r, f in zip(rows, virtual_work_force(tmp)):

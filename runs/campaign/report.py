@@ -17,6 +17,7 @@ from collections import defaultdict
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 import common as C  # noqa: E402
+from petsheet.post import theory as T  # noqa: E402
 import fig2  # noqa: E402
 import fig4  # noqa: E402
 
@@ -156,8 +157,6 @@ def plot_fig2(rows, annuli):
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from petsheet.post import theory as T
-
     if not rows:
         return []
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(9, 3.8), dpi=130)
@@ -218,7 +217,7 @@ def rule_label(r):
 
 def _series_key(r):
     """(W, t, start, rule family): a point capped short of the paper's rule stays in its series."""
-    return (num(r["W"]), num(r["t"]), r["start"], "paper" if rule_label(r).startswith("paper") else rule_label(r))
+    return (num(r["W"]), num(r["t"]), r["start"], C.rule_family(rule_label(r)))
 
 
 def fig4_points(rows):
@@ -255,7 +254,7 @@ def phase_points(rows):
     best = {}
     for r in rows:
         k = (C._norm(r["W"]), C._norm(r["t"]), C._norm(r["delta"]))
-        rank = (r["start"] == "cold", rule_label(r).startswith("paper"), r.get("status") in C.DONE,
+        rank = (r["start"] == "cold", C.rule_family(rule_label(r)) == "paper", r.get("status") in C.DONE,
                 rule_label(r) == "paper")
         if k not in best or rank > best[k][0]:
             best[k] = (rank, r)
@@ -360,13 +359,15 @@ def plot_fig4(rows):
         ax.plot(ti, W**0.6 * R**-0.3 * t**0.7, color=grey, ls=ls, lw=1,
                 label=rf"$\bar\delta$ (W = {W:g}a, marker {marks[W]})")
         ax.plot(ti, W * np.sqrt(t / R), color=grey, ls=":", lw=1.5, label=rf"$\delta_c$ (W = {W:g}a)")
-        # where the edge's gap-limited wavelength pi delta sqrt(6) R/W equals the curvature-limited
-        # 2 pi (B R^2/Y)^(1/4) (kappa = t^2/8): above it no gap-limited rim can be told by its lambda
-        lam_curv = 2 * np.pi * (3 * t**2 * R**2 / 32) ** 0.25
-        ax.plot(ti, lam_curv * W / (np.pi * np.sqrt(6) * R), color=grey, ls=(0, (1, 2)), lw=1,
+        # where the edge's gap-limited wavelength (linear in delta) equals the curvature-limited one
+        # (kappa = t^2/8): above it no gap-limited rim can be told by its lambda
+        per_delta = float(T.wavelength_gap(W, 1.0, R))  # lambda_gap(W) / delta
+        lam_curv = [T.wavelength_curvature(m["B"], m["Y"], R) for m in (T.moduli(1.0, x * x / 8, 0.0) for x in t)]
+        ax.plot(ti, np.array(lam_curv) / per_delta, color=grey, ls=(0, (1, 2)), lw=1,
                 label=rf"$\lambda_{{gap}}(W) = \lambda_{{curv}}$ (W = {W:g}a)")
-    # the lattice: lambda_gap(W) >= 10a needs delta >= 10 W/(pi sqrt(6) R), the same for every W at W/R = 0.2
-    ax.axhline(10 * 0.2 / (np.pi * np.sqrt(6)), color="tab:red", lw=0.8, ls="--", label=r"$\lambda_{gap}(W) = 10a$")
+    # the lattice: lambda_gap(W) >= 10a, the same delta for every W at W/R = 0.2
+    ax.axhline(10.0 / float(T.wavelength_gap(Ws[0], 1.0, 5 * Ws[0])), color="tab:red", lw=0.8, ls="--",
+               label=r"$\lambda_{gap}(W) = 10a$")
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel(r"$a/t$", fontsize=FONT)
@@ -390,7 +391,7 @@ def cost_model(rows, probes=()):
     quasi-Newton iterations); they have their own model, ``point_model``."""
     spi, its = defaultdict(list), defaultdict(list)
     for r in list(rows) + list(probes):
-        if str(r.get("gtol_rule", "")).startswith("paper"):
+        if C.rule_family(r.get("gtol_rule", "")) == "paper":
             continue
         w, n = num(r.get("solve_s")), num(r.get("iterations"))
         if math.isfinite(w) and n > 0:
@@ -406,7 +407,7 @@ def point_model(rows):
     per = defaultdict(list)
     for r in rows:
         w = num(r.get("solve_s"))
-        if str(r.get("gtol_rule", "")).startswith("paper") and math.isfinite(w) and r.get("status") in C.DONE:
+        if C.rule_family(r.get("gtol_rule", "")) == "paper" and math.isfinite(w) and r.get("status") in C.DONE:
             per[num(r["W"])].append(w)
     return {W: sorted(v)[len(v) // 2] for W, v in per.items()}
 
@@ -454,7 +455,7 @@ def remaining(f2, f4, probes=()):
         for W, R, ci, seed, rule, epss, _ in fig2.chains(study):
             have = {C._norm(r["epsilon"]) for r in f2 if r["study"] == study and C._norm(r["W"]) == C._norm(W)
                     and C._norm(r["chi_inv"]) == C._norm(ci) and str(r["seed"]) == str(seed)
-                    and r["gtol_rule"].startswith(rule[:5])}
+                    and C.rule_family(r["gtol_rule"]) == C.rule_family(rule)}
             todo = [e for e in epss if C._norm(e) not in have]
             if todo:
                 # The paper's rule: at least the hybrid's 596 s to gatol 1e-8 at W = 100a (docs/newton.md),
@@ -467,7 +468,7 @@ def remaining(f2, f4, probes=()):
         R = 5 * W
         for t in fig4.thicknesses(W):
             have = {C._norm(r["delta"]) for r in f4 if C._norm(r["W"]) == C._norm(W) and C._norm(r["t"]) == C._norm(t)
-                    and r["start"] == "cold" and rule_label(r).startswith("paper") and r.get("status") in C.DONE}
+                    and r["start"] == "cold" and C.rule_family(rule_label(r)) == "paper" and r.get("status") in C.DONE}
             todo = [d for d in fig4.deltas(W, R, t, 8) if C._norm(d) not in have]
             if todo:
                 est = estimate_point(m4, W) * len(todo)
