@@ -43,6 +43,8 @@ FAULTS = [
      "        gi[2] = -w * R + R * is * gh + K * h;\n"),
     ("TAO capped at 2 iterations", "petsheet/solve/minimizer.py",
      '"tao_max_it": settings.max_it,', '"tao_max_it": 2,'),
+    ("the hybrid's Newton cap ignored", "petsheet/solve/minimizer.py",
+     "max_it=settings.newton_max_it or settings.max_it", "max_it=settings.max_it"),
     ("LMVM history under each BQNK type's own prefix", "petsheet/solve/minimizer.py",
      'return "tao_bqnk_" if ttype.startswith("bqnk") else f"tao_{ttype}_"', 'return f"tao_{ttype}_"'),
     ("scene options removed before the solve", "petsheet/solve/minimizer.py",
