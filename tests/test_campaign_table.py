@@ -38,3 +38,37 @@ def test_a_point_that_later_meets_the_rule_replaces_its_capped_row(tmp_path):
     annuli.replace([{"t": 0.3, "delta": 3.18, "gtol_rule": "paper-not-reached", "r": r} for r in (1, 2)], by=key)
     annuli.replace([{"t": 0.3, "delta": 3.18, "gtol_rule": "paper", "r": r} for r in (1, 2)], by=key)
     assert [r["gtol_rule"] for r in annuli.rows] == ["paper", "paper"]
+
+
+def test_a_kept_state_restarts_the_solve_it_was_kept_from(tmp_path, monkeypatch):
+    # out/ does not outlive a machine: a series continues on the next one from the state
+    # kept in the repository.  The restored file must be what the restart reader accepts,
+    # hold the state to float32 rounding of its offsets (1e-6 a here), and be found only
+    # for the file it was kept from.
+    import h5py
+    import numpy as np
+
+    from conftest import BARE, solve
+    from petsheet.io.output import read_state
+
+    out = tmp_path / "out" / "campaign"
+    monkeypatch.setattr(common, "OUT", str(out))
+    monkeypatch.setattr(common, "STATES", str(tmp_path / "states"))
+    (out / "fig2" / "chain").mkdir(parents=True)
+    _, prob, q, path = solve(BARE.format(W=8), out / "fig2" / "chain", write=True, name="eps_1.h5")
+    with h5py.File(path, "r") as f:
+        q_file, X = f["state/q"][...], f["sheet/reference_positions"][...]
+        R, a = (float(f["parameters"].attrs[k]) for k in ("R", "a"))
+    kept = common.stash(path)
+    assert common.restore(path) is None  # the file is here: nothing is written over it
+    os.rename(path, path + ".gone")
+    other = str(out / "fig2" / "chain" / "eps_2.h5")
+    assert common.restore(other) is None and not os.path.exists(other)  # kept from another file
+    assert common.restore(path) == "converged" and common.is_stashed(path)
+    assert common.file_status(path) == "converged"
+    q_back = read_state(path, X, R, a)
+    assert np.abs(q_back - q_file).max() < 1e-6
+    common.drop_stash(other)
+    assert os.path.exists(kept)  # another point's finish does not drop it
+    common.drop_stash(path)
+    assert not os.path.exists(kept)

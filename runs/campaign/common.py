@@ -2,9 +2,15 @@
 
 Every point is one ``petsheet run`` on ``PETSHEET_NP`` ranks (default 2), started from
 the previous point of its series (``--restart``: the paper's continuation) or from its
-own checkpoint when it was interrupted.  A point whose row is in the table and whose
-file is finished is skipped: the scripts resume where they stopped.  Each table is
-rewritten atomically after every point, so a killed run loses only the point it was on.
+own checkpoint when it was interrupted.  A point whose row says it finished is skipped:
+the scripts resume where they stopped.  Each table is rewritten atomically after every
+point, so a killed run loses only the point it was on.
+
+The result files (``out/``) do not outlive the machine; the repository does.  So the
+state a series continues from, and the checkpoint of a point cut short, are kept in the
+repository too (``runs/campaign/states/``, one per series directory: :func:`stash`,
+:func:`restore`; ``python runs/campaign/common.py stash`` keeps every checkpoint under
+``out/campaign`` before a session stops).
 """
 import csv
 import fcntl
@@ -19,6 +25,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
 DOCS = os.path.join(ROOT, "docs", "campaign")
 OUT = os.path.join(ROOT, "out", "campaign")
+STATES = os.path.join(HERE, "states")
 PY = os.environ.get("PETSHEET_PYTHON", sys.executable)
 sys.path.insert(0, ROOT)
 
@@ -122,7 +129,109 @@ def solve(scene_text, path, restart=None, sets=(), timeout=None, log=None):
     if r.returncode != 0 or file_status(path) not in DONE:
         raise RuntimeError(f"{path}: exit status {r.returncode}, file status {file_status(path)} "
                            f"(log {log or path[:-3] + '.log'})")
+    drop_stash(path)  # a checkpoint kept of this point is stale now
     return wall
+
+
+def row_done(row):
+    """True for a table row of a finished point (its result file need not be on this machine)."""
+    return bool(row) and row.get("status") in DONE
+
+
+def _state_path(path):
+    """The kept state of the series directory of result file ``path``: one per directory."""
+    rel = os.path.relpath(os.path.dirname(os.path.abspath(path)), OUT)
+    return os.path.join(STATES, rel.replace(os.sep, "__") + ".npz")
+
+
+def stash(path):
+    """Keep the solver state of result file ``path`` (finished, or a checkpoint) in the repository.
+
+    It replaces the directory's earlier one: a series needs only its furthest state.  The
+    state is kept as float32 offsets from the reference sheet, (u - X, v - Y, h): a few a
+    at most on these sheets, so ~1e-7 a is lost, far below what the next solve starts
+    by correcting.  A kept state is only ever a start, never a result.
+    """
+    import h5py
+    import numpy as np
+
+    with h5py.File(path, "r") as f:
+        q, X = f["state/q"][...], f["sheet/reference_positions"][...]
+        p = dict(f["parameters"].attrs)
+        status, iterations = str(f.attrs["status"]), int(f.attrs.get("iterations", 0))
+    d = q.copy()
+    d[:, :2] -= X
+    out = _state_path(path)
+    os.makedirs(STATES, exist_ok=True)
+    tmp = out[:-4] + f".{os.getpid()}.tmp.npz"
+    np.savez_compressed(tmp, d=d.astype(np.float32), source=os.path.basename(path), status=status,
+                        iterations=iterations, W=float(p["W"]), a=float(p["a"]), R=float(p["R"]))
+    os.replace(tmp, out)
+    return out
+
+
+def drop_stash(path):
+    """Forget the kept state of ``path`` if it is that file's (its point has since finished anew)."""
+    import numpy as np
+
+    kept = _state_path(path)
+    if os.path.exists(kept) and str(np.load(kept)["source"]) == os.path.basename(path):
+        os.remove(kept)
+
+
+def restore(path):
+    """Write the kept state of ``path``, if the repository holds that file's, as a restart file there.
+
+    Only when ``path`` is not on this machine.  The file holds what a restart reads
+    (the schema version, the status, R and a, the reference sheet, ``state/q``) and is
+    marked ``stashed``; returns its status, or None.
+    """
+    import h5py
+    import numpy as np
+
+    kept = _state_path(path)
+    if os.path.exists(path) or not os.path.exists(kept):
+        return None
+    z = np.load(kept)
+    if str(z["source"]) != os.path.basename(path):
+        return None
+    from petsheet.io.output import SCHEMA_VERSION
+    from petsheet.model.sheet import lattice_vertices
+
+    _, X = lattice_vertices(float(z["W"]), float(z["a"]))
+    d = z["d"].astype(np.float64)
+    if d.shape != (len(X), 3):
+        raise SystemExit(f"{kept}: {d.shape[0]} vertices, the lattice of W = {float(z['W']):g}a has {len(X)}")
+    d[:, :2] += X
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    tmp = path + ".restore.tmp"
+    with h5py.File(tmp, "w") as f:
+        f.attrs.update(schema_version=SCHEMA_VERSION, status=str(z["status"]), reason="STASHED", stashed=1,
+                       iterations=int(z["iterations"]))
+        f.create_group("parameters").attrs.update(R=float(z["R"]), a=float(z["a"]), W=float(z["W"]))
+        f["sheet/reference_positions"] = X
+        f["state/q"] = d
+    os.replace(tmp, path)
+    print(f"  restored {os.path.relpath(path, ROOT)} ({z['status']}, iteration {int(z['iterations'])}) "
+          f"from {os.path.relpath(kept, ROOT)}", flush=True)
+    return str(z["status"])
+
+
+def is_stashed(path):
+    """True for a file :func:`restore` wrote (a start, not a result: it cannot be re-analysed)."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        return bool(f.attrs.get("stashed", 0))
+
+
+def stash_checkpoints():
+    """Keep every checkpoint (a point cut short) under out/campaign in the repository."""
+    import glob
+
+    for path in sorted(glob.glob(os.path.join(OUT, "**", "*.h5"), recursive=True)):
+        if file_status(path) in ("running", "interrupted"):
+            print("stashed", os.path.relpath(path, ROOT), "->", os.path.relpath(stash(path), ROOT))
 
 
 def file_counts(path):
@@ -229,3 +338,10 @@ def replace_blocks(text, blocks, doc):
             continue
         text = pat.sub(lambda m: m.group(1) + "\n".join(lines) + "\n" + m.group(2), text)
     return text
+
+
+if __name__ == "__main__":
+    if sys.argv[1:] == ["stash"]:
+        stash_checkpoints()
+    else:
+        raise SystemExit("usage: python runs/campaign/common.py stash")

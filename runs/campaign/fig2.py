@@ -41,7 +41,7 @@ COLUMNS = ["study", "W", "R", "chi_inv", "epsilon", "eps_over_chi", "seed", "gto
            "lambda_fit_over_a", "lambda_fit_err_over_a", "m0_fit", "m_slope_fit", "m_edge", "has_wrinkles",
            "U_strain", "U_bend", "U_sub", "U_bare", "U_strain_itft", "U_strain_numeric", "U_bend_sub_itft",
            "grad_norm", "iterations", "evaluations", "status", "reason", "solver", "nprocs", "solve_s", "wall_s",
-           "load", "date", "commit", "file"]
+           "load", "date", "commit", "file", "restart_from"]
 KEY = ["study", "W", "chi_inv", "epsilon", "seed", "gtol_rule"]
 ANNULI = ["study", "W", "chi_inv", "epsilon", "seed", "gtol_rule", "r_over_W", "m", "lambda", "amplitude",
           "lambda_itft"]
@@ -134,7 +134,7 @@ def import_sweep(directory, study, columns=None):
         text = _scene(path)
         seed = int(re.search(r"seed = (\d+)", text).group(1))
         row, ann = row_of(path, study, seed, _rule(path, text) if one else "gatol1e-06")
-        row.update(wall_s=row["solve_s"], date="", commit=C.commit(), load="")
+        row.update(wall_s=row["solve_s"], date="", commit=C.commit(), load="", restart_from="")
         for key, value in (columns or {}).items():
             if key not in COLUMNS or key in KEY:
                 raise SystemExit(f"fig2.py: --column {key}: not a column, or a key column")
@@ -178,6 +178,10 @@ def main():
     ap.add_argument("--timeout", type=float, default=None, help="seconds per point")
     ap.add_argument("--dry-run", action="store_true")
     ap.add_argument("--reanalyze", action="store_true", help="recompute the rows of finished points (no solve)")
+    ap.add_argument("--rerun", action="store_true",
+                    help="solve finished points again whose result files are not on this machine")
+    ap.add_argument("--from", dest="from_file", metavar="FILE.h5",
+                    help="continue a chain whose last finished state is lost from this result instead")
     a = ap.parse_args()
     if a.study == "import":
         return import_sweep(a.source, a.study_name, dict(c.split("=", 1) for c in a.column))
@@ -187,36 +191,55 @@ def main():
             continue
         epss = epss[:a.only] if a.only else epss
         print(f"{a.study}: W = {W:g}a, chi^-1 = {chi_inv:g}, seed {seed}, {rule}: epsilon = {epss}", flush=True)
-        prev = restart
+        name = f"W{W:g}_chi{chi_inv:g}_seed{seed}_{rule}"
+        prev, lost, seeded = restart, None, a.from_file
         for eps in epss:
-            name = f"W{W:g}_chi{chi_inv:g}_seed{seed}_{rule}"
             path = os.path.join(C.OUT, "fig2", a.study, name, f"eps_{eps:.3g}.h5")
+            C.restore(path)  # a state kept in the repository, when this machine lacks the file
+            st = C.file_status(path)
             done = table.find(study=a.study, W=W, chi_inv=chi_inv, epsilon=eps, seed=seed, gtol_rule=rule)
-            if done and C.file_status(path) in C.DONE:
-                if a.reanalyze:
-                    row, ann = row_of(path, a.study, seed, rule)
-                    row.update({k: done[k] for k in C.TIMING})
-                    table.put(row)
-                    annuli.replace(ann, by=KEY)
-                prev = path
+            if C.row_done(done) and (st in C.DONE or not a.rerun):
+                if st in C.DONE:
+                    if a.reanalyze and not C.is_stashed(path):
+                        row, ann = row_of(path, a.study, seed, rule)
+                        row.update({k: done.get(k, "") for k in C.TIMING + ("restart_from",)})
+                        table.put(row)
+                        annuli.replace(ann, by=KEY)
+                    prev, lost = path, None
+                else:  # finished on another machine: its row stands, its state is gone
+                    prev, lost = None, eps
                 continue
+            resumes = st in ("running", "interrupted")
+            if not resumes and lost is not None:
+                if not seeded:
+                    raise SystemExit(
+                        f"fig2.py: {a.study} {name}: epsilon = {eps:.3g} continues from epsilon = {lost:.3g}, "
+                        "whose state is neither on this machine nor kept in runs/campaign/states/: "
+                        "--rerun solves the chain again from its start, --from FILE.h5 continues from another state")
+                prev, seeded, lost = seeded, None, None
             if a.dry_run:
-                print("  to run:", path, "from", prev)
+                print("  to run:", path, "resuming itself" if resumes else f"from {prev}")
                 prev = path
                 continue
             solver, gatol = C.rule_solver(rule, a.solver)
             load, date = C.load_average(), time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
             text = winkler_scene(W, R, chi_inv, eps, seed, gatol, solver)
+            start = path if resumes else prev
             wall = C.solve(text, path, restart=prev, timeout=a.timeout)
             row, ann = row_of(path, a.study, seed, rule)
-            row.update(wall_s=wall, load=load, date=date, commit=C.commit())
+            row.update(wall_s=wall, load=load, date=date, commit=C.commit(),
+                       restart_from=_rel(start) if start else "flat")
             table.put(row)
             annuli.replace(ann, by=KEY)
+            C.stash(path)  # the next point of the chain starts here, on this machine or the next
             print(f"  epsilon = {eps:.3g}: {row['iterations']} iterations, {wall:.0f} s, L/W = {row['L_over_W']:.3g}"
                   f" (ITFT {row['L_over_W_itft']:.3g}), lambda = {row['lambda_over_a']:.3g}a, {row['reason']}",
                   flush=True)
             prev = path
 
+
+def _rel(path):
+    return os.path.relpath(path, C.ROOT) if os.path.abspath(path).startswith(C.ROOT) else path
 
 if __name__ == "__main__":
     main()

@@ -169,8 +169,11 @@ def main():
         sub = f"W{W:g}_t{t:g}" + ("" if a.continuation else "_cold") + ("_rule" if a.rule == "paper" else "")
         path = os.path.join(C.OUT, "fig4", sub, f"delta_{d:g}.h5")
         old = table.find(W=W, t=t, delta=d, start=start, gtol_rule=a.rule)  # paper-not-reached too (common._key_norm)
-        if old and C.file_status(path) in C.DONE:
-            if a.reanalyze:
+        if not C.row_done(old) or a.continuation:
+            C.restore(path)  # a checkpoint kept in the repository, when this machine lacks the file
+        if C.row_done(old) and (C.file_status(path) in C.DONE or not a.continuation):
+            # finished (its row stands even where its file is not on this machine)
+            if a.reanalyze and C.file_status(path) in C.DONE and not C.is_stashed(path):
                 row, ann = row_of(path, W, R, t, kappa, d, gatol, start, a.rule)
                 row.update({k: old[k] for k in C.TIMING})
                 table.put(row)
