@@ -72,3 +72,49 @@ def test_a_kept_state_restarts_the_solve_it_was_kept_from(tmp_path, monkeypatch)
     assert os.path.exists(kept)  # another point's finish does not drop it
     common.drop_stash(path)
     assert not os.path.exists(kept)
+
+
+def test_a_chain_continues_on_the_next_machine_from_its_kept_state(tmp_path, monkeypatch):
+    # The continuation chain of fig2.py across wiped machines: each run finds its finished
+    # rows in the table, their files gone, and continues from the state kept in the
+    # repository: a finished point's, then a checkpoint's (which resumes itself, and the
+    # point after it continues from it).  Without a kept state it stops and says why.
+    import shutil
+
+    import h5py
+    import pytest
+
+    import fig2
+
+    out = tmp_path / "out"
+    for name, value in (("OUT", out), ("STATES", tmp_path / "states"), ("DOCS", tmp_path / "docs")):
+        monkeypatch.setattr(common, name, str(value))
+    monkeypatch.setenv("PETSHEET_NP", "1")
+    eps = [2e-4, 1e-4, 5e-5, 2.5e-5, 1.25e-5]
+    monkeypatch.setattr(fig2, "chains", lambda study, chi_invs=None: [(10.0, 100.0, 78.0, 1, "gatol1e-06", eps, None)])
+    point = lambda e: str(out / "fig2" / "series" / "W10_chi78_seed1_gatol1e-06" / f"eps_{e:.3g}.h5")
+
+    def run(*args):
+        monkeypatch.setattr(sys, "argv", ["fig2.py", "series", *args])
+        fig2.main()
+        return {float(r["epsilon"]): r for r in common.Table(str(tmp_path / "docs" / "fig2.csv"), fig2.COLUMNS,
+                                                             fig2.KEY).rows}
+
+    run("--only", "2")
+    shutil.rmtree(out)  # a new machine: the rows and the kept state remain
+    rows = run("--only", "3")
+    assert rows[5e-5]["restart_from"] == point(1e-4) and rows[5e-5]["status"] == "converged"
+    # a session stopped during point 4: its checkpoint is kept (common.py stash)
+    shutil.copy(point(5e-5), point(2.5e-5))
+    with h5py.File(point(2.5e-5), "r+") as f:
+        f.attrs["status"] = "interrupted"
+    common.stash_checkpoints()
+    shutil.rmtree(out)
+    rows = run()
+    assert rows[2.5e-5]["restart_from"] == point(2.5e-5)  # resumed itself
+    assert rows[1.25e-5]["restart_from"] == point(2.5e-5)  # and the chain went on from it
+    shutil.rmtree(out)
+    os.remove(common._state_path(point(1.25e-5)))
+    eps.append(6e-6)
+    with pytest.raises(SystemExit, match="--rerun"):
+        run()

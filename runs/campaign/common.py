@@ -179,12 +179,13 @@ def drop_stash(path):
         os.remove(kept)
 
 
-def restore(path):
+def restore(path, statuses=None, write=True):
     """Write the kept state of ``path``, if the repository holds that file's, as a restart file there.
 
-    Only when ``path`` is not on this machine.  The file holds what a restart reads
-    (the schema version, the status, R and a, the reference sheet, ``state/q``) and is
-    marked ``stashed``; returns its status, or None.
+    Only when ``path`` is not on this machine, and (with ``statuses``) only a state of
+    one of those statuses.  The file holds what a restart reads (the schema version,
+    the status, R and a, the reference sheet, ``state/q``) and is marked ``stashed``.
+    Returns the kept state's status (also with ``write=False``, which writes nothing), or None.
     """
     import h5py
     import numpy as np
@@ -193,8 +194,11 @@ def restore(path):
     if os.path.exists(path) or not os.path.exists(kept):
         return None
     z = np.load(kept)
-    if str(z["source"]) != os.path.basename(path):
+    status = str(z["status"])
+    if str(z["source"]) != os.path.basename(path) or (statuses is not None and status not in statuses):
         return None
+    if not write:
+        return status
     from petsheet.io.output import SCHEMA_VERSION
     from petsheet.model.sheet import lattice_vertices
 
@@ -206,15 +210,15 @@ def restore(path):
     os.makedirs(os.path.dirname(path), exist_ok=True)
     tmp = path + ".restore.tmp"
     with h5py.File(tmp, "w") as f:
-        f.attrs.update(schema_version=SCHEMA_VERSION, status=str(z["status"]), reason="STASHED", stashed=1,
+        f.attrs.update(schema_version=SCHEMA_VERSION, status=status, reason="STASHED", stashed=1,
                        iterations=int(z["iterations"]))
         f.create_group("parameters").attrs.update(R=float(z["R"]), a=float(z["a"]), W=float(z["W"]))
         f["sheet/reference_positions"] = X
         f["state/q"] = d
     os.replace(tmp, path)
-    print(f"  restored {os.path.relpath(path, ROOT)} ({z['status']}, iteration {int(z['iterations'])}) "
+    print(f"  restored {os.path.relpath(path, ROOT)} ({status}, iteration {int(z['iterations'])}) "
           f"from {os.path.relpath(kept, ROOT)}", flush=True)
-    return str(z["status"])
+    return status
 
 
 def is_stashed(path):
@@ -226,12 +230,23 @@ def is_stashed(path):
 
 
 def stash_checkpoints():
-    """Keep every checkpoint (a point cut short) under out/campaign in the repository."""
+    """Keep every checkpoint (a point cut short) under out/campaign in the repository.
+
+    One per series directory: where a directory holds several, the newest (a series runs
+    one point at a time).  Files :func:`restore` wrote and nothing resumed are left alone.
+    """
     import glob
 
-    for path in sorted(glob.glob(os.path.join(OUT, "**", "*.h5"), recursive=True)):
-        if file_status(path) in ("running", "interrupted"):
-            print("stashed", os.path.relpath(path, ROOT), "->", os.path.relpath(stash(path), ROOT))
+    newest = {}
+    for path in glob.glob(os.path.join(OUT, "**", "*.h5"), recursive=True):
+        if file_status(path) in ("running", "interrupted") and not is_stashed(path):
+            d = os.path.dirname(path)
+            if d in newest:
+                print("several checkpoints in", os.path.relpath(d, ROOT), "- keeping the newest", file=sys.stderr)
+            if d not in newest or os.path.getmtime(path) > os.path.getmtime(newest[d]):
+                newest[d] = path
+    for path in sorted(newest.values()):
+        print("stashed", os.path.relpath(path, ROOT), "->", os.path.relpath(stash(path), ROOT))
 
 
 def file_counts(path):

@@ -186,21 +186,26 @@ def main():
     if a.study == "import":
         return import_sweep(a.source, a.study_name, dict(c.split("=", 1) for c in a.column))
     table, annuli = tables()
-    for W, R, chi_inv, seed, rule, epss, restart in chains(a.study, a.chi_inv):
-        if (a.W and W not in a.W) or (a.seed and seed not in a.seed):
-            continue
+    selected = [c for c in chains(a.study, a.chi_inv)
+                if not ((a.W and c[0] not in a.W) or (a.seed and c[3] not in a.seed))]
+    if a.from_file and len(selected) != 1:
+        raise SystemExit(f"fig2.py: --from continues one chain, {len(selected)} are selected (--chi-inv, --W, --seed)")
+    for W, R, chi_inv, seed, rule, epss, restart in selected:
         epss = epss[:a.only] if a.only else epss
         print(f"{a.study}: W = {W:g}a, chi^-1 = {chi_inv:g}, seed {seed}, {rule}: epsilon = {epss}", flush=True)
         name = f"W{W:g}_chi{chi_inv:g}_seed{seed}_{rule}"
-        prev, lost, seeded = restart, None, a.from_file
+        prev, lost = restart, None
+        seeded = os.path.abspath(a.from_file) if a.from_file else None
         for eps in epss:
             path = os.path.join(C.OUT, "fig2", a.study, name, f"eps_{eps:.3g}.h5")
-            C.restore(path)  # a state kept in the repository, when this machine lacks the file
-            st = C.file_status(path)
             done = table.find(study=a.study, W=W, chi_inv=chi_inv, epsilon=eps, seed=seed, gtol_rule=rule)
-            if C.row_done(done) and (st in C.DONE or not a.rerun):
+            finished = C.row_done(done)
+            # A state kept in the repository, when this machine lacks the file; over a
+            # finished row only a finished state (never an older checkpoint of it).
+            st = C.file_status(path) or C.restore(path, statuses=C.DONE if finished else None, write=not a.dry_run)
+            if finished and (st in C.DONE or not a.rerun):
                 if st in C.DONE:
-                    if a.reanalyze and not C.is_stashed(path):
+                    if a.reanalyze and not a.dry_run and not C.is_stashed(path):
                         row, ann = row_of(path, a.study, seed, rule)
                         row.update({k: done.get(k, "") for k in C.TIMING + ("restart_from",)})
                         table.put(row)
@@ -210,33 +215,37 @@ def main():
                     prev, lost = None, eps
                 continue
             resumes = st in ("running", "interrupted")
-            if not resumes and lost is not None:
+            if resumes:
+                lost = None
+            elif lost is not None:
                 if not seeded:
                     raise SystemExit(
                         f"fig2.py: {a.study} {name}: epsilon = {eps:.3g} continues from epsilon = {lost:.3g}, "
                         "whose state is neither on this machine nor kept in runs/campaign/states/: "
                         "--rerun solves the chain again from its start, --from FILE.h5 continues from another state")
                 prev, seeded, lost = seeded, None, None
+            elif a.study == "rule" and not prev:
+                raise SystemExit(f"fig2.py: rule: epsilon = {eps:.3g} restarts from the seed-1 chain's state "
+                                 f"in {VALIDATION}, which is not on this machine")
+            start = path if resumes else prev
             if a.dry_run:
-                print("  to run:", path, "resuming itself" if resumes else f"from {prev}")
+                print("  to run:", path, "resuming itself" if resumes else f"from {start or 'the flat sheet'}")
                 prev = path
                 continue
             solver, gatol = C.rule_solver(rule, a.solver)
             load, date = C.load_average(), time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
             text = winkler_scene(W, R, chi_inv, eps, seed, gatol, solver)
-            start = path if resumes else prev
             wall = C.solve(text, path, restart=prev, timeout=a.timeout)
+            C.stash(path)  # the next point of the chain starts here, on this machine or the next
             row, ann = row_of(path, a.study, seed, rule)
             row.update(wall_s=wall, load=load, date=date, commit=C.commit(),
                        restart_from=_rel(start) if start else "flat")
             table.put(row)
             annuli.replace(ann, by=KEY)
-            C.stash(path)  # the next point of the chain starts here, on this machine or the next
             print(f"  epsilon = {eps:.3g}: {row['iterations']} iterations, {wall:.0f} s, L/W = {row['L_over_W']:.3g}"
                   f" (ITFT {row['L_over_W_itft']:.3g}), lambda = {row['lambda_over_a']:.3g}a, {row['reason']}",
                   flush=True)
             prev = path
-
 
 def _rel(path):
     return os.path.relpath(path, C.ROOT) if os.path.abspath(path).startswith(C.ROOT) else path

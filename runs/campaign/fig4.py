@@ -169,10 +169,10 @@ def main():
         sub = f"W{W:g}_t{t:g}" + ("" if a.continuation else "_cold") + ("_rule" if a.rule == "paper" else "")
         path = os.path.join(C.OUT, "fig4", sub, f"delta_{d:g}.h5")
         old = table.find(W=W, t=t, delta=d, start=start, gtol_rule=a.rule)  # paper-not-reached too (common._key_norm)
-        if not C.row_done(old) or a.continuation:
-            C.restore(path)  # a checkpoint kept in the repository, when this machine lacks the file
-        if C.row_done(old) and (C.file_status(path) in C.DONE or not a.continuation):
-            # finished (its row stands even where its file is not on this machine)
+        if C.row_done(old):
+            # finished: its row stands, also where its file is not on this machine
+            if a.continuation and C.file_status(path) is None:
+                C.restore(path, statuses=C.DONE, write=not a.dry_run)  # the next point starts from it
             if a.reanalyze and C.file_status(path) in C.DONE and not C.is_stashed(path):
                 row, ann = row_of(path, W, R, t, kappa, d, gatol, start, a.rule)
                 row.update({k: old[k] for k in C.TIMING})
@@ -181,7 +181,9 @@ def main():
                 virtual_work(table, W, t, start, a.rule)
             prev_of[t] = path
             continue
-        if a.provisional and C.file_status(path) in ("interrupted", "running"):
+        # a checkpoint kept in the repository, when this machine lacks the file
+        st = C.file_status(path) or C.restore(path, write=not (a.dry_run or a.provisional))
+        if a.provisional and st in ("interrupted", "running") and not C.is_stashed(path):
             row, ann = row_of(path, W, R, t, kappa, d, gatol, start, a.rule)
             row.update(wall_s=math.nan, load=math.nan, date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
                        commit=C.commit())
@@ -190,12 +192,17 @@ def main():
             print(f"  t = {t:g}a, delta = {d:g}: provisional row ({row['status']}, {row['iterations']} iterations)")
         if a.dry_run or a.provisional:
             if a.dry_run:
-                print("  to run:", path)
+                print("  to run:", path, "(resuming itself)" if st in ("interrupted", "running") else "")
             prev_of[t] = path
             continue
+        if a.continuation and prev and st not in ("interrupted", "running") and C.file_status(prev) is None:
+            raise SystemExit(f"fig4.py: {path} continues from {prev}, which is neither on this machine nor kept "
+                             "in runs/campaign/states/")
         load, date = C.load_average(), time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
         wall = C.solve(stamp_scene(W, R, t, kappa, d, gatol, solver=solver), path,
                        restart=prev if a.continuation else None, timeout=a.timeout)
+        if a.continuation:
+            C.stash(path)  # the next point of the series starts here, on this machine or the next
         row, ann = row_of(path, W, R, t, kappa, d, gatol, start, a.rule)
         row.update(wall_s=wall, load=load, date=date, commit=C.commit())
         table.put(row)
