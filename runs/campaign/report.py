@@ -51,11 +51,12 @@ def pct(a, b):
     return "—" if not (math.isfinite(a) and math.isfinite(b) and b) else f"{100 * (a / b - 1):+.1f} %"
 
 
-def save(fig, name):
-    """Lay out, write docs/campaign/NAME and close a figure; returns the path."""
+def save(fig, name, layout=True):
+    """Lay out (unless done already), write docs/campaign/NAME and close a figure; returns the path."""
     import matplotlib.pyplot as plt
 
-    fig.tight_layout()
+    if layout:
+        fig.tight_layout()
     path = os.path.join(C.DOCS, name)
     fig.savefig(path)
     plt.close(fig)
@@ -159,7 +160,9 @@ def plot_fig2(rows, annuli):
 
     if not rows:
         return []
-    fig, (ax, bx) = plt.subplots(1, 2, figsize=(9, 3.8), dpi=130)
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(9, 5.0), dpi=130)
     groups = defaultdict(list)
     for r in rows:
         groups[(r["study"], num(r["W"]), num(r["chi_inv"]), r["gtol_rule"])].append(r)
@@ -178,16 +181,22 @@ def plot_fig2(rows, annuli):
     ax.set_xscale("log")
     ax.set_xlabel(r"$\epsilon/\chi$", fontsize=FONT)
     ax.set_ylabel(r"$L/W$ (error bar: half the FWHM)", fontsize=FONT)
-    ax.legend(fontsize=FONT)
     bx.axhline(1, color="k", lw=1)
-    bx.axhspan(0.9, 1.1, color="0.9")
+    bx.axhspan(0.9, 1.1, color="0.9", label="within 10 %")
     bx.set_xscale("log")
+    # ticks at 1, 2, 5 x 10^n only: the minor labels of a short log range overlap
+    bx.xaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+    bx.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x:g}"))
+    bx.xaxis.set_minor_formatter(NullFormatter())
     bx.set_xlabel(r"$\epsilon/\chi$", fontsize=FONT)
     bx.set_ylabel(r"$\lambda_\mathrm{edge}/\lambda_\mathrm{ITFT}$ (Eq. 14)", fontsize=FONT)
-    bx.legend(fontsize=FONT)
-    p1 = save(fig, "fig2_L_lambda.png")
+    # one legend for both panels, below them: inside, it hid the points
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(handles, labels, fontsize=FONT, loc="lower center", ncol=3, frameon=False)
+    fig.tight_layout(rect=(0, 0.02 + 0.04 * math.ceil(len(labels) / 3), 1, 1))
+    p1 = save(fig, "fig2_L_lambda.png", layout=False)
     # lambda(r) per annulus and the fitted m(r), for the deepest point of each group.
-    fig, ax = plt.subplots(figsize=(6, 4), dpi=130)
+    fig, ax = plt.subplots(figsize=(9.5, 4), dpi=130)
     for (study, W, ci, rule), rs in sorted(groups.items()):
         r = min(rs, key=lambda r: num(r["epsilon"]))
         k = tuple(C._norm(r[c]) for c in fig2.KEY)
@@ -204,7 +213,7 @@ def plot_fig2(rows, annuli):
     ax.axhline(1, color="k", lw=1)
     ax.set_xlabel("r/W", fontsize=FONT)
     ax.set_ylabel(r"$\lambda(r)/\lambda_\mathrm{ITFT}$; dashed: $2\pi/s$ of the fit $m = s r$", fontsize=FONT)
-    ax.legend(fontsize=FONT)
+    ax.legend(fontsize=FONT, loc="center left", bbox_to_anchor=(1.01, 0.5))  # outside: the points fill the frame
     p2 = save(fig, "fig2_lambda_r.png")
     return [p1, p2]
 
