@@ -79,3 +79,26 @@ def test_regime_merges_runs_split_by_a_dropped_short_run():
     zones = ["core"] * 9 + ["curvature"] * 7 + ["gap"] + ["curvature"] * 8
     reg = P.regime(zones)
     assert reg["sequence"] == "curvature|core" and reg["regime"] == "curvature-limited" and reg["L2_index"] == 9
+
+
+def test_an_annulus_counts_as_wrinkled_by_the_excess_length_it_takes_up():
+    # The slaved amplitude f = lambda sqrt(Delta)/pi takes up the sphere's whole excess length
+    # Delta = r^2/(6 R^2) (fraction exactly 1); a fiftieth of it, as the lattice's six-fold
+    # modes have, takes up 4e-4 and is no wrinkle: that annulus is core, whatever its contact.
+    R, r, lam = 500.0, np.array([40.0, 40.0, 40.0]), np.array([30.0, 30.0, np.nan])
+    slaved = lam * np.sqrt(r**2 / (6 * R**2)) / math.pi
+    f = slaved * np.array([1.0, 0.02, 1.0])
+    taken = P.excess_taken(f, lam, r, R)
+    assert taken[0] == pytest.approx(1.0, rel=1e-12) and taken[1] == pytest.approx(4e-4, rel=1e-12)
+    assert math.isnan(taken[2])
+    assert P.wavelength_class(lam, [9.0] * 3, 35.0, taken) == ["curvature", "none", "none"]
+    # A thick sheet's profile: 10 core annuli, 15 carrying the six-fold mode: no wrinkles;
+    # the same 15 at the slaved amplitude: curvature-limited.
+    rr = np.arange(25) * 4.0 + 2.0
+    ll = np.where(np.arange(25) >= 10, 35.0, np.nan)
+    fs = ll * rr / (math.sqrt(6) * R) / math.pi
+    contact = ["core"] * 10 + ["curvature"] * 15
+    weak = P.classify(rr, ll, 0.02 * fs, contact, np.full(25, 9.0), 35.0, R, 100.0)
+    strong = P.classify(rr, ll, fs, contact, np.full(25, 9.0), 35.0, R, 100.0)
+    assert weak["regime"] == "no wrinkles" and strong["regime"] == "curvature-limited"
+    assert strong["L2"] == pytest.approx(40.0) and weak["L2"] == pytest.approx(100.0)

@@ -16,7 +16,11 @@ classified by contact *and* by the local wavelength.
   gap; otherwise curvature, :func:`petsheet.post.analysis.stamp_zones`) and a wavelength
   class (the nearer of :math:`\lambda_\mathrm{gap}(r)` and :math:`\lambda_\mathrm{curv}`
   in :math:`\log\lambda`); the zone is ``gap`` or ``curvature`` when the two agree and
-  ``mixed`` when they do not.
+  ``mixed`` when they do not.  An annulus counts as wrinkled only when its wrinkles take
+  up at least :data:`EXCESS_TAKEN_MIN` of the excess length the sphere imposes: a
+  sinusoid of half height :math:`f` and wavelength :math:`\lambda` takes up
+  :math:`(\pi f/\lambda)^2`, the sphere :math:`\Delta(r)`, so the fraction is
+  :math:`(\pi f/\lambda)^2/\Delta(r)` (:func:`excess_taken`).
 * **Regime** of the sheet, from its zones read from the edge inwards (runs of at least
   ``min_run`` annuli count): ``2-zone`` (gap-limited rim and core), ``3-zone`` (gap-limited
   rim, curvature-limited ring, core), ``curvature-limited`` (no gap-limited rim),
@@ -56,12 +60,32 @@ def fit_m(r, m) -> dict:
     return out
 
 
-def wavelength_class(lam, lam_gap, lam_curv):
-    """``gap``, ``curvature`` or ``none`` (no wrinkle) per annulus: the nearer wavelength in log."""
+#: The least fraction of the excess length Delta(r) an annulus's wrinkles take up for it to
+#: count as wrinkled.  The stamped sheets of docs/campaign.md fall mostly in two groups, 0.04-1
+#: (wrinkles that fill the gap or follow the curvature) and below 5e-4 (the lattice's
+#: six-fold modes at f/delta <= 0.02, and noise); 0.01 lies between them.
+EXCESS_TAKEN_MIN = 0.01
+
+
+def excess_taken(half_height, lam, r, R):
+    """``(pi f/lambda)^2 / Delta(r)``, ``Delta = r^2/(6 R^2)``: the fraction of the sphere's excess
+    length that wrinkles of half height ``f`` and wavelength ``lambda`` take up at radius ``r``
+    (nan where there is no wavelength)."""
+    f, lam, r = (np.asarray(x, float) for x in (half_height, lam, r))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(lam > 0, (math.pi * f / lam) ** 2 / (r * r / (6.0 * R * R)), math.nan)
+
+
+def wavelength_class(lam, lam_gap, lam_curv, taken=None):
+    """``gap``, ``curvature`` or ``none`` (no wrinkle) per annulus: the nearer wavelength in log.
+
+    With ``taken`` (:func:`excess_taken` per annulus), annuli below :data:`EXCESS_TAKEN_MIN` are ``none``.
+    """
     lam, lam_gap = np.asarray(lam, float), np.asarray(lam_gap, float)
+    taken = np.full(len(lam), np.inf) if taken is None else np.asarray(taken, float)
     out = []
-    for x, g in zip(lam, lam_gap):
-        if not (x > 0):
+    for x, g, e in zip(lam, lam_gap, taken):
+        if not (x > 0) or not (e >= EXCESS_TAKEN_MIN):
             out.append("none")
         else:
             out.append("gap" if abs(math.log(x / g)) < abs(math.log(x / lam_curv)) else "curvature")
@@ -125,28 +149,43 @@ def regime(zones, min_run=2) -> dict:
     return {"regime": name, "sequence": "|".join(seq), "n_zones": len(set(seq)), "L1_index": L1, "L2_index": L2}
 
 
+def classify(r, lam, half_height, zone_contact, lam_gap, lam_curv, R, W) -> dict:
+    """The zones and the regime of one stamped sheet from its annuli (module docstring).
+
+    Parameters are per annulus (``r`` its centre, ``lam`` its wavelength, nan if
+    unwrinkled, ``half_height``, its contact class ``zone_contact``, ``lam_gap``) and of the
+    sheet (``lam_curv``, ``R``, ``W``).  Returns ``excess_taken``, ``zone_wavelength``,
+    ``zones``, L1 and L2 in units of a and the keys of :func:`regime`.
+    """
+    taken = excess_taken(half_height, lam, r, R)
+    wl = wavelength_class(lam, lam_gap, lam_curv, taken)
+    zones = combined_zones(zone_contact, wl)
+    reg = regime(zones)
+    edges = np.linspace(0.0, W, len(zones) + 1)
+    return {"excess_taken": taken, "zone_wavelength": wl, "zones": zones, "L1": float(edges[reg["L1_index"]]),
+            "L2": float(edges[reg["L2_index"]]), **reg}
+
+
 def stamp_profile(analysis: dict) -> dict:
     """The per-annulus stamping table of one analysis (``petsheet.post.analysis.analyze``) and its regime.
 
     Returns ``rows`` (one dict per annulus: r, m, wavelength, half height, contact
-    fractions, lambda_gap, the contact, wavelength and combined zones), the regime
-    (:func:`regime`), L1 and L2 in units of a from the combined zones, and lambda_curv.
+    fractions, lambda_gap, the excess length taken up, the contact, wavelength and
+    combined zones), the regime (:func:`classify`), L1 and L2 in units of a, and lambda_curv.
     """
     st, wp, p = analysis["stamp"], analysis["wrinkle_profile"], analysis["parameters"]
     W, R = analysis["W"], analysis["R"]
     lam_curv = T.wavelength_curvature(p["B"], p["Y"], R)
     lam_gap = np.asarray(st["wavelength_gap_itft"], float)
-    wl = wavelength_class(wp["wavelength"], lam_gap, lam_curv)
-    zones = combined_zones(st["zones"], wl)
-    reg = regime(zones)
-    edges = np.linspace(0.0, W, len(zones) + 1)
+    c = classify(wp["r"], wp["wavelength"], wp["half_height"], st["zones"], lam_gap, lam_curv, R, W)
     rows = [{"r": r, "m": m, "wavelength": lam, "half_height": h, "top_fraction": tf, "bottom_fraction": bf,
-             "lambda_gap": lg, "zone_contact": zc, "zone_wavelength": zw, "zone": z}
-            for r, m, lam, h, tf, bf, lg, zc, zw, z in zip(wp["r"], wp["m"], wp["wavelength"], wp["half_height"],
-                                                        st["top_fraction"], st["bottom_fraction"], lam_gap,
-                                                        st["zones"], wl, zones)]
-    return {"rows": rows, "lambda_curv": lam_curv, "L1": float(edges[reg["L1_index"]]),
-            "L2": float(edges[reg["L2_index"]]), **reg}
+             "lambda_gap": lg, "excess_taken": e, "zone_contact": zc, "zone_wavelength": zw, "zone": z}
+            for r, m, lam, h, tf, bf, lg, e, zc, zw, z in zip(wp["r"], wp["m"], wp["wavelength"], wp["half_height"],
+                                                           st["top_fraction"], st["bottom_fraction"], lam_gap,
+                                                           c["excess_taken"], st["zones"], c["zone_wavelength"],
+                                                           c["zones"])]
+    return {"rows": rows, "lambda_curv": lam_curv, **{k: v for k, v in c.items()
+                                                      if k not in ("excess_taken", "zone_wavelength", "zones")}}
 
 
 def wrinkle_rows(analysis: dict) -> list:

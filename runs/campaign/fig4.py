@@ -17,6 +17,7 @@ finished points are skipped.  PETSHEET_NP ranks per solve (default 2).
 """
 import argparse
 import math
+from collections import defaultdict
 import os
 import time
 
@@ -30,7 +31,7 @@ COLUMNS = ["W", "R", "t", "kappa", "delta", "start", "gtol_rule", "delta_over_t"
            "nprocs", "solve_s", "wall_s", "load", "date", "commit", "file"]
 KEY = ["W", "t", "delta", "start", "gtol_rule"]
 ANNULI = ["W", "t", "delta", "start", "gtol_rule", "r_over_W", "m", "lambda", "half_height_over_delta", "top_fraction", "bottom_fraction",
-          "lambda_gap", "zone_contact", "zone_wavelength", "zone"]
+          "lambda_gap", "excess_taken", "zone_contact", "zone_wavelength", "zone"]
 
 def stamp_scene(W, R, t, kappa, delta, gatol, name="campaign-fig4", K_w=None, **kw):
     """The stamping scene of one point (also the W = 40a study's, runs/stamping/study.py).
@@ -97,9 +98,34 @@ def row_of(path, W, R, t, kappa, delta, gatol, start, rule):
     row.update(counts)
     ann = [{"W": W, "t": t, "delta": delta, "start": start, "gtol_rule": rule, "r_over_W": r["r"] / W, "m": r["m"], "lambda": r["wavelength"],
             "half_height_over_delta": r["half_height"] / delta, "top_fraction": r["top_fraction"],
-            "bottom_fraction": r["bottom_fraction"], "lambda_gap": r["lambda_gap"], "zone_contact": r["zone_contact"],
+            "bottom_fraction": r["bottom_fraction"], "lambda_gap": r["lambda_gap"], "excess_taken": r["excess_taken"],
+            "zone_contact": r["zone_contact"],
             "zone_wavelength": r["zone_wavelength"], "zone": r["zone"]} for r in sp["rows"]]
     return row, ann
+
+
+def reclassify(table, annuli):
+    """The zones, regime, L1 and L2 of every row again from its annuli in the CSV (no result files:
+    the classification of petsheet.post.profile.classify, as it stands, over the committed data)."""
+    from petsheet.post import profile as P
+
+    by = defaultdict(list)
+    for a in annuli.rows:
+        by[tuple(C._key_norm(c, a[c]) for c in KEY)].append(a)
+    for row in table.rows:
+        ann = sorted(by.get(tuple(C._key_norm(c, row[c]) for c in KEY), []), key=lambda a: float(a["r_over_W"]))
+        if not ann:
+            continue
+        W, R, delta = (float(row[k]) for k in ("W", "R", "delta"))
+        num = lambda a, k: float(a[k]) if a[k] != "" else math.nan
+        c = P.classify([num(a, "r_over_W") * W for a in ann], [num(a, "lambda") for a in ann],
+                       [num(a, "half_height_over_delta") * delta for a in ann], [a["zone_contact"] for a in ann],
+                       [num(a, "lambda_gap") for a in ann], float(row["lambda_curv"]), R, W)
+        for a, e, zw, z in zip(ann, c["excess_taken"], c["zone_wavelength"], c["zones"]):
+            a.update(excess_taken=float(e), zone_wavelength=zw, zone=z)
+        row.update(zones=c["sequence"], regime=c["regime"], n_zones=c["n_zones"], L1=c["L1"], L2=c["L2"])
+    table._update(lambda rows: table.rows)
+    annuli._update(lambda rows: annuli.rows)
 
 
 def virtual_work(table, W, t, start, rule):
@@ -136,7 +162,12 @@ def main():
     ap.add_argument("--provisional", action="store_true",
                     help="no solve: rows for interrupted points too, from their last checkpoint (status says so; "
                          "a later run replaces them when the point finishes)")
+    ap.add_argument("--reclassify", action="store_true",
+                    help="no solve: every row's zones and regime again from its annuli in the CSV (all W)")
     a = ap.parse_args()
+    if a.reclassify:
+        return reclassify(C.Table(os.path.join(C.DOCS, "fig4.csv"), COLUMNS, KEY),
+                          C.Table(os.path.join(C.DOCS, "fig4_annuli.csv"), ANNULI, KEY + ["r_over_W"]))
     W = a.W
     R = 5.0 * W
     ts = a.t or thicknesses(W)
