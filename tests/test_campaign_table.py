@@ -118,3 +118,18 @@ def test_a_chain_continues_on_the_next_machine_from_its_kept_state(tmp_path, mon
     eps.append(6e-6)
     with pytest.raises(SystemExit, match="--rerun"):
         run()
+
+
+def test_the_depth_model_recovers_a_power_law_of_the_series_iterations():
+    # report.depth_model: n = n0 (eps/chi)^p through the wrinkled series rows at W = 300a only.
+    import report
+
+    rows = [{"study": "series", "W": "300", "has_wrinkles": "True", "gtol_rule": "gatol1e-06",
+             "eps_over_chi": str(e), "iterations": str(250.0 * e ** -0.6)} for e in (2e-3, 8e-4, 3e-4)]
+    rows += [{"study": "series", "W": "300", "has_wrinkles": "False", "gtol_rule": "gatol1e-06",
+              "eps_over_chi": "6e-3", "iterations": "3612"},  # unwrinkled: not a depth point
+             {"study": "wconv", "W": "300", "has_wrinkles": "True", "gtol_rule": "gatol1e-06",
+              "eps_over_chi": "1.6e-3", "iterations": "19558"}]  # a cold start, not a chain point
+    n0, p = report.depth_model(rows)
+    assert abs(p + 0.6) < 1e-12 and abs(n0 / 250.0 - 1) < 1e-12
+    assert report.depth_model(rows[:1]) is None

@@ -411,6 +411,25 @@ def cost_model(rows, probes=()):
     return {W: med(v) for W, v in spi.items()}, {W: med(v) for W, v in its.items()}
 
 
+def depth_model(rows, W=300.0):
+    """Iterations of a series point as a power of its depth, n = n0 (eps/chi)^p: the least-squares
+    line through log n against log(eps/chi) of the wrinkled ``series`` rows at W.
+
+    The iterations per point grow as the chain goes deeper (at W = 300a, chi^-1 = 78:
+    9,530, 7,173 and 34,914 at eps/chi = 2.3e-3, 8.1e-4 and 2.9e-4), which a median hides.
+    Returns ``(n0, p)``, or None with fewer than two such rows.
+    """
+    pts = [(math.log(num(r["eps_over_chi"])), math.log(num(r["iterations"]))) for r in rows
+           if r.get("study") == "series" and C._norm(r["W"]) == C._norm(W) and r.get("has_wrinkles") == "True"
+           and C.rule_family(r.get("gtol_rule", "")) != "paper" and num(r["iterations"]) > 0]
+    if len({x for x, _ in pts}) < 2:
+        return None
+    xs, ys = [x for x, _ in pts], [y for _, y in pts]
+    xm, ym = sum(xs) / len(xs), sum(ys) / len(ys)
+    p = sum((x - xm) * (y - ym) for x, y in pts) / sum((x - xm) ** 2 for x in xs)
+    return math.exp(ym - p * xm), p
+
+
 def point_model(rows):
     """Median TAO seconds per point solved to the paper's rule, by W."""
     per = defaultdict(list)
@@ -459,6 +478,7 @@ def remaining(f2, f4, probes=()):
     """Planned points (the scripts' own lists) without a row, with the cost model's estimate."""
     m2 = cost_model(f2, [p for p in probes if p["study"] == "fig2"])
     m4 = point_model(f4)
+    depth = depth_model(f2)
     out, total = [], 0.0
     for study in ("series", "seeds", "wconv", "rule"):
         for W, R, ci, seed, rule, epss, _ in fig2.chains(study):
@@ -469,7 +489,13 @@ def remaining(f2, f4, probes=()):
             if todo:
                 # The paper's rule: at least the hybrid's 596 s to gatol 1e-8 at W = 100a (docs/newton.md),
                 # the rule being tighter; elsewhere the cost model.
-                est = (596.0 * (W / 100.0) ** 3 if rule == "paper" else estimate(m2, W)) * len(todo)
+                if rule == "paper":
+                    est = 596.0 * (W / 100.0) ** 3 * len(todo)
+                elif study == "series" and depth and W in m2[0]:
+                    # seconds per iteration measured at W, iterations from the depth of each point
+                    est = sum(m2[0][W] * depth[0] * (e * ci) ** depth[1] for e in todo)
+                else:
+                    est = estimate(m2, W) * len(todo)
                 total += est if math.isfinite(est) else 0
                 out.append([f"fig2 {study}", f"{W:g}", f"χ⁻¹ = {ci:g}, seed {seed}, {rule}", len(todo),
                             f(est / 3600, "{:.2f}")])
