@@ -145,7 +145,7 @@ def paper_point(rows):
                 ["(U_bend + U_sub)/U_bare", f((num(r["U_bend"]) + num(r["U_sub"])) / ub, "{:.4f}"),
                  f(num(r["U_bend_sub_itft"]) / ub, "{:.4f}"),
                  pct(num(r["U_bend"]) + num(r["U_sub"]), r["U_bend_sub_itft"])],
-                ["stop", r["reason"].replace("CONVERGED_", ""), "Σ_α\|∇_α E\| < 5e-7 k a", ""],
+                ["stop", r["reason"].replace("CONVERGED_", ""), r"Σ_α\|∇_α E\| < 5e-7 k a", ""],
                 ["iterations, elapsed (s), TAO (s), all pieces", f"{r['iterations']}, {f(r['wall_s'], '{:.0f}')}, "
                  f"{f(r['solve_s'], '{:.0f}')}", "", ""]]
     return table(["W = 300a, R = 3000a, χ⁻¹ = 78, ε = 4.17e-6", "measured", "ITFT", "Δ"], out)
