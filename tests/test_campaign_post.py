@@ -85,6 +85,12 @@ def test_an_annulus_counts_as_wrinkled_by_the_excess_length_it_takes_up():
     # The slaved amplitude f = lambda sqrt(Delta)/pi takes up the sphere's whole excess length
     # Delta = r^2/(6 R^2) (fraction exactly 1); a fiftieth of it, as the lattice's six-fold
     # modes have, takes up 4e-4 and is no wrinkle: that annulus is core, whatever its contact.
+    # The excess length of h = f sin(2 pi x/lambda), by arc length on a fine grid: (pi f/lambda)^2
+    # to leading order in f/lambda.
+    x = np.linspace(0.0, 30.0, 300001)
+    h = 0.3 * np.sin(2 * math.pi * x / 30.0)
+    arc = np.sum(np.hypot(np.diff(x), np.diff(h)))
+    assert arc / 30.0 - 1 == pytest.approx((math.pi * 0.3 / 30.0) ** 2, rel=2e-3)
     R, r, lam = 500.0, np.array([40.0, 40.0, 40.0]), np.array([30.0, 30.0, np.nan])
     slaved = lam * np.sqrt(r**2 / (6 * R**2)) / math.pi
     f = slaved * np.array([1.0, 0.02, 1.0])

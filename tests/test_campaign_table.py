@@ -133,3 +133,35 @@ def test_the_depth_model_recovers_a_power_law_of_the_series_iterations():
     n0, p = report.depth_model(rows)
     assert abs(p + 0.6) < 1e-12 and abs(n0 / 250.0 - 1) < 1e-12
     assert report.depth_model(rows[:1]) is None
+
+
+def test_reclassify_reads_the_committed_annuli_in_their_units(tmp_path):
+    # fig4.py --reclassify: half heights in units of delta, radii in units of W.  A sheet whose
+    # 15 outer annuli carry a mode at a fiftieth of the slaved amplitude f = lambda sqrt(Delta)/pi
+    # is unwrinkled; at the slaved amplitude the same annuli make it curvature-limited.
+    import math
+
+    import fig4
+
+    W, R, delta, lam = 100.0, 500.0, 0.5, 35.0
+    for scale, regime, L2 in ((0.02, "no wrinkles", 100.0), (1.0, "curvature-limited", 40.0)):
+        table = common.Table(str(tmp_path / f"f{scale}.csv"), fig4.COLUMNS, fig4.KEY)
+        annuli = common.Table(str(tmp_path / f"a{scale}.csv"), fig4.ANNULI, fig4.KEY + ["r_over_W"])
+        key = {"W": W, "t": 0.2, "delta": delta, "start": "cold", "gtol_rule": "paper"}
+        table.put({**key, "R": R, "lambda_curv": lam, "regime": "stale", "zones": "stale"})
+        rows = []
+        for j in range(25):
+            r = (j + 0.5) * W / 25
+            wrinkled = j >= 10
+            f = scale * lam * r / (math.sqrt(6) * R) / math.pi if wrinkled else 0.0
+            rows.append({**key, "r_over_W": r / W, "m": 6 if wrinkled else 0, "lambda": lam if wrinkled else "",
+                         "half_height_over_delta": f / delta, "lambda_gap": 9.0,
+                         "zone_contact": "curvature" if wrinkled else "core"})
+        annuli.replace(rows, by=fig4.KEY)
+        fig4.reclassify(common.Table(table.path, fig4.COLUMNS, fig4.KEY),
+                        common.Table(annuli.path, fig4.ANNULI, fig4.KEY + ["r_over_W"]))
+        row = common.Table(table.path, fig4.COLUMNS, fig4.KEY).rows[0]
+        assert row["regime"] == regime and float(row["L2"]) == L2, (scale, row["regime"], row["L2"])
+        taken = [float(a["excess_taken"]) for a in common.Table(annuli.path, fig4.ANNULI, fig4.KEY).rows
+                 if a["excess_taken"] not in ("", "nan")]
+        assert len(taken) == 15 and max(abs(e / scale**2 - 1) for e in taken) < 5e-5  # 6-digit CSV cells

@@ -106,26 +106,34 @@ def row_of(path, W, R, t, kappa, delta, gatol, start, rule):
 
 def reclassify(table, annuli):
     """The zones, regime, L1 and L2 of every row again from its annuli in the CSV (no result files:
-    the classification of petsheet.post.profile.classify, as it stands, over the committed data)."""
+    the classification of petsheet.post.profile.classify, as it stands, over the committed data).
+
+    Each table is changed under its lock, row by row, so rows another script adds meanwhile stay."""
     from petsheet.post import profile as P
 
     by = defaultdict(list)
     for a in annuli.rows:
         by[tuple(C._key_norm(c, a[c]) for c in KEY)].append(a)
+    num = lambda a, k: float(a[k]) if a[k] != "" else math.nan  # noqa: E731
+    rows, anns = {}, {}
     for row in table.rows:
-        ann = sorted(by.get(tuple(C._key_norm(c, row[c]) for c in KEY), []), key=lambda a: float(a["r_over_W"]))
+        k = tuple(C._key_norm(c, row[c]) for c in KEY)
+        ann = sorted(by.get(k, []), key=lambda a: float(a["r_over_W"]))
         if not ann:
             continue
-        W, R, delta = (float(row[k]) for k in ("W", "R", "delta"))
-        num = lambda a, k: float(a[k]) if a[k] != "" else math.nan
+        W, R, delta = (float(row[c]) for c in ("W", "R", "delta"))
         c = P.classify([num(a, "r_over_W") * W for a in ann], [num(a, "lambda") for a in ann],
                        [num(a, "half_height_over_delta") * delta for a in ann], [a["zone_contact"] for a in ann],
                        [num(a, "lambda_gap") for a in ann], float(row["lambda_curv"]), R, W)
+        rows[k] = dict(zones=c["sequence"], regime=c["regime"], n_zones=c["n_zones"], L1=c["L1"], L2=c["L2"])
         for a, e, zw, z in zip(ann, c["excess_taken"], c["zone_wavelength"], c["zones"]):
-            a.update(excess_taken=float(e), zone_wavelength=zw, zone=z)
-        row.update(zones=c["sequence"], regime=c["regime"], n_zones=c["n_zones"], L1=c["L1"], L2=c["L2"])
-    table._update(lambda rows: table.rows)
-    annuli._update(lambda rows: annuli.rows)
+            anns[k + (C._norm(a["r_over_W"]),)] = dict(excess_taken=float(e), zone_wavelength=zw, zone=z)
+
+    def apply(found, key_of):
+        return lambda rs: [{**r, **found.get(key_of(r), {})} for r in rs]
+
+    table._update(apply(rows, lambda r: tuple(C._key_norm(c, r[c]) for c in KEY)))
+    annuli._update(apply(anns, lambda a: tuple(C._key_norm(c, a[c]) for c in KEY) + (C._norm(a["r_over_W"]),)))
 
 
 def virtual_work(table, W, t, start, rule):

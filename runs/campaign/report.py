@@ -11,6 +11,7 @@ table NAME.  No solve, no result file: everything comes from the CSVs.
 import csv
 import math
 import os
+import statistics
 import sys
 from collections import defaultdict
 
@@ -407,7 +408,7 @@ def cost_model(rows, probes=()):
             spi[num(r["W"])].append(w / n)
         if r in rows and n > 0:
             its[num(r["W"])].append(n)
-    med = lambda v: sorted(v)[len(v) // 2]  # noqa: E731
+    med = lambda v: statistics.median(v)  # noqa: E731
     return {W: med(v) for W, v in spi.items()}, {W: med(v) for W, v in its.items()}
 
 
