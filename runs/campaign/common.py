@@ -133,6 +133,11 @@ def solve(scene_text, path, restart=None, sets=(), timeout=None, log=None):
     return wall
 
 
+def rel(path):
+    """``path`` relative to the repository when it lies inside it (the tables' file columns), else as given."""
+    return os.path.relpath(path, ROOT) if os.path.abspath(path).startswith(ROOT) else path
+
+
 def row_done(row):
     """True for a table row of a finished point (its result file need not be on this machine)."""
     return bool(row) and row.get("status") in DONE

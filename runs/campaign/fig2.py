@@ -109,7 +109,7 @@ def row_of(path, study, seed, gtol_rule):
            "U_sub": en["substrate"], "U_bare": p["U_bare"], "U_strain_itft": th.get("U_strain", math.nan),
            "U_strain_numeric": th.get("U_strain_numeric", math.nan),
            "U_bend_sub_itft": th.get("U_bend_plus_sub", math.nan), "grad_norm": gnorm,
-           "file": os.path.relpath(path, C.ROOT) if path.startswith(C.ROOT) else path}
+           "file": C.rel(path)}
     row.update(counts)
     ann = [{**{k: row[k] for k in KEY}, "r_over_W": r["r"] / W, "m": r["m"], "lambda": r["wavelength"],
             "amplitude": r["amplitude"], "lambda_itft": r["lambda_itft"]} for r in P.wrinkle_rows(a)]
@@ -239,16 +239,13 @@ def main():
             C.stash(path)  # the next point of the chain starts here, on this machine or the next
             row, ann = row_of(path, a.study, seed, rule)
             row.update(wall_s=wall, load=load, date=date, commit=C.commit(),
-                       restart_from=_rel(start) if start else "flat")
+                       restart_from=C.rel(start) if start else "flat")
             table.put(row)
             annuli.replace(ann, by=KEY)
             print(f"  epsilon = {eps:.3g}: {row['iterations']} iterations, {wall:.0f} s, L/W = {row['L_over_W']:.3g}"
                   f" (ITFT {row['L_over_W_itft']:.3g}), lambda = {row['lambda_over_a']:.3g}a, {row['reason']}",
                   flush=True)
             prev = path
-
-def _rel(path):
-    return os.path.relpath(path, C.ROOT) if os.path.abspath(path).startswith(C.ROOT) else path
 
 if __name__ == "__main__":
     main()

@@ -94,7 +94,7 @@ def row_of(path, W, R, t, kappa, delta, gatol, start, rule):
            "lambda_curv": sp["lambda_curv"], "lambda_edge": a["wavelength_edge"], "m_edge": a["m_edge"],
            "m0_fit": fit["m0"], "m_slope_fit": fit["slope"], "half_height_edge_over_delta": hh[-2] / delta,
            "delta_bar": th["delta_bar"], "delta_c": th["delta_c"], "sqrt_Rt": math.sqrt(R * p["thickness"]),
-           "gatol": gatol, "file": os.path.relpath(path, C.ROOT)}
+           "gatol": gatol, "file": C.rel(path)}
     row.update(counts)
     ann = [{"W": W, "t": t, "delta": delta, "start": start, "gtol_rule": rule, "r_over_W": r["r"] / W, "m": r["m"], "lambda": r["wavelength"],
             "half_height_over_delta": r["half_height"] / delta, "top_fraction": r["top_fraction"],
@@ -113,11 +113,11 @@ def reclassify(table, annuli):
 
     by = defaultdict(list)
     for a in annuli.rows:
-        by[tuple(C._key_norm(c, a[c]) for c in KEY)].append(a)
+        by[table._k(a)].append(a)  # an annulus carries its row's key columns
     num = lambda a, k: float(a[k]) if a[k] != "" else math.nan  # noqa: E731
     rows, anns = {}, {}
     for row in table.rows:
-        k = tuple(C._key_norm(c, row[c]) for c in KEY)
+        k = table._k(row)
         ann = sorted(by.get(k, []), key=lambda a: float(a["r_over_W"]))
         if not ann:
             continue
@@ -127,13 +127,13 @@ def reclassify(table, annuli):
                        [num(a, "lambda_gap") for a in ann], float(row["lambda_curv"]), R, W)
         rows[k] = dict(zones=c["sequence"], regime=c["regime"], n_zones=c["n_zones"], L1=c["L1"], L2=c["L2"])
         for a, e, zw, z in zip(ann, c["excess_taken"], c["zone_wavelength"], c["zones"]):
-            anns[k + (C._norm(a["r_over_W"]),)] = dict(excess_taken=float(e), zone_wavelength=zw, zone=z)
+            anns[annuli._k(a)] = dict(excess_taken=float(e), zone_wavelength=zw, zone=z)
 
     def apply(found, key_of):
         return lambda rs: [{**r, **found.get(key_of(r), {})} for r in rs]
 
-    table._update(apply(rows, lambda r: tuple(C._key_norm(c, r[c]) for c in KEY)))
-    annuli._update(apply(anns, lambda a: tuple(C._key_norm(c, a[c]) for c in KEY) + (C._norm(a["r_over_W"]),)))
+    table._update(apply(rows, table._k))
+    annuli._update(apply(anns, annuli._k))
 
 
 def virtual_work(table, W, t, start, rule):

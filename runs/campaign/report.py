@@ -280,18 +280,26 @@ def phase_table(rows):
     return table(["W/a", "t/a", "start", "rule", "δ/a", "δ̄/a", "δ_c/a", "paper (scalings, prefactors 1)", "measured", "zones"], out)
 
 
+def loglog_fit(x, y):
+    """The least-squares line through (ln x, ln y): ``(slope, intercept, residual sum of squares)``."""
+    import numpy as np
+
+    lx, ly = np.log(np.asarray(x, float)), np.log(np.asarray(y, float))
+    A = np.vstack([lx, np.ones_like(lx)]).T
+    coef, res, *_ = np.linalg.lstsq(A, ly, rcond=None)
+    return float(coef[0]), float(coef[1]), float(res[0]) if len(res) else 0.0
+
+
 def loglog_slope(x, y):
     """The least-squares slope of ln y against ln x and its standard error (nan below 3 points)."""
     import numpy as np
 
-    lx, ly = np.log(np.asarray(x, float)), np.log(np.asarray(y, float))
-    if len(lx) < 3:
+    if len(x) < 3:
         return math.nan, math.nan
-    A = np.vstack([lx, np.ones_like(lx)]).T
-    coef, res, *_ = np.linalg.lstsq(A, ly, rcond=None)
-    dof = len(lx) - 2
-    s2 = float(res[0]) / dof if len(res) and dof > 0 else 0.0
-    return float(coef[0]), math.sqrt(s2 * np.linalg.inv(A.T @ A)[0, 0])
+    slope, _, res = loglog_fit(x, y)
+    lx = np.log(np.asarray(x, float))
+    s2 = res / (len(lx) - 2)
+    return slope, math.sqrt(s2 / float(np.sum((lx - lx.mean()) ** 2)))
 
 
 def scaling_table(rows):
@@ -420,15 +428,13 @@ def depth_model(rows, W=300.0):
     9,530, 7,173 and 34,914 at eps/chi = 2.3e-3, 8.1e-4 and 2.9e-4), which a median hides.
     Returns ``(n0, p)``, or None with fewer than two such rows.
     """
-    pts = [(math.log(num(r["eps_over_chi"])), math.log(num(r["iterations"]))) for r in rows
+    pts = [(num(r["eps_over_chi"]), num(r["iterations"])) for r in rows
            if r.get("study") == "series" and C._norm(r["W"]) == C._norm(W) and r.get("has_wrinkles") == "True"
            and C.rule_family(r.get("gtol_rule", "")) != "paper" and num(r["iterations"]) > 0]
     if len({x for x, _ in pts}) < 2:
         return None
-    xs, ys = [x for x, _ in pts], [y for _, y in pts]
-    xm, ym = sum(xs) / len(xs), sum(ys) / len(ys)
-    p = sum((x - xm) * (y - ym) for x, y in pts) / sum((x - xm) ** 2 for x in xs)
-    return math.exp(ym - p * xm), p
+    p, ln_n0, _ = loglog_fit([x for x, _ in pts], [n for _, n in pts])
+    return math.exp(ln_n0), p
 
 
 def point_model(rows):
