@@ -55,6 +55,8 @@ FAULTS = [
      "own_b = (sheet.bonds[:, 0] >= lo) & (sheet.bonds[:, 0] <= hi)"),
     ("Winkler sign of h flipped (C pull-back)", "petsheet/energy/_ckernel.c",
      "        gi[2] = ng + K * h;\n", "        gi[2] = ng - K * h;\n"),
+    ("stamping zones: the excess-length test dropped", "petsheet/post/profile.py",
+     "if not (x > 0) or not (e >= EXCESS_TAKEN_MIN):", "if not (x > 0):"),
 ]
 
 # Fast, physics-heavy files first: a surviving fault costs the whole suite.
