@@ -1,5 +1,6 @@
 """The campaign's CSV tables (runs/campaign/common.Table): rows are never lost between
 scripts that run at once."""
+import math
 import os
 import sys
 
@@ -125,14 +126,46 @@ def test_the_depth_model_recovers_a_power_law_of_the_series_iterations():
     import report
 
     rows = [{"study": "series", "W": "300", "has_wrinkles": "True", "gtol_rule": "gatol1e-06",
-             "eps_over_chi": str(e), "iterations": str(250.0 * e ** -0.6)} for e in (2e-3, 8e-4, 3e-4)]
+             "chi_inv": "78", "epsilon": repr(e / 78), "eps_over_chi": str(e),
+             "iterations": str(250.0 * e ** -0.6)} for e in (2e-3, 8e-4, 3e-4)]
     rows += [{"study": "series", "W": "300", "has_wrinkles": "False", "gtol_rule": "gatol1e-06",
-              "eps_over_chi": "6e-3", "iterations": "3612"},  # unwrinkled: not a depth point
+              "chi_inv": "78", "epsilon": "8.01e-5", "eps_over_chi": "6e-3",
+              "iterations": "3612"},  # unwrinkled: not a depth point
              {"study": "wconv", "W": "300", "has_wrinkles": "True", "gtol_rule": "gatol1e-06",
-              "eps_over_chi": "1.6e-3", "iterations": "19558"}]  # a cold start, not a chain point
+              "chi_inv": "78", "epsilon": "2e-5", "eps_over_chi": "1.6e-3",
+              "iterations": "19558"}]  # a cold start, not a chain point
     n0, p = report.depth_model(rows)
     assert abs(p + 0.6) < 1e-12 and abs(n0 / 250.0 - 1) < 1e-12
     assert report.depth_model(rows[:1]) is None
+
+
+def test_the_depth_check_prices_by_the_depth_that_predicts_a_held_out_chain():
+    # report.depth_check: each chain's points predicted from the other chains' fit.  Iterations
+    # that are an exact power of one depth across two chains are predicted exactly by that depth
+    # (rms 0) and not by the other, whose chains sit apart: at equal eps/chi the wrinkle count
+    # N = ((1 + chi)/(eps chi))^(1/4) differs by sqrt(340/78) between them.
+    import report
+
+    def rows(law):
+        out = []
+        for ci in (78, 340):
+            for e in (2e-3 / ci, 8e-4 / ci, 3e-4 / ci):  # the same eps/chi in both chains
+                N = ((1 + 1 / ci) * ci / e) ** 0.25
+                out.append({"study": "series", "W": "300", "has_wrinkles": "True", "gtol_rule": "gatol1e-06",
+                            "chi_inv": str(ci), "epsilon": repr(e), "eps_over_chi": repr(e * ci),
+                            "iterations": repr(law(e * ci, N))})
+        return out
+
+    assert abs(((1 + 1 / 78) * 78 / 1.34e-6) ** 0.25 - 2 * math.pi * 300 / 21.5) < 0.2  # lambda_ITFT of the row
+    by_depth = rows(lambda x, N: 250.0 * x ** -0.75)
+    _, rms = report.depth_check(by_depth)
+    assert rms["eps/chi"] < 1e-9 < 0.5 < rms["N"] and report.best_depth(rms) == "eps/chi"
+    by_count = rows(lambda x, N: 3.0 * N ** 2)
+    _, rms = report.depth_check(by_count)
+    assert rms["N"] < 1e-9 < 0.5 < rms["eps/chi"] and report.best_depth(rms) == "N"
+    n0, p = report.depth_model(by_count, by="N")
+    assert abs(p - 2) < 1e-9 and abs(n0 / 3 - 1) < 1e-9
+    assert report.best_depth(report.depth_check(by_depth[:3])[1]) == "eps/chi"  # one chain: nothing held out
 
 
 def test_reclassify_reads_the_committed_annuli_in_their_units(tmp_path):

@@ -420,21 +420,71 @@ def cost_model(rows, probes=()):
     return {W: med(v) for W, v in spi.items()}, {W: med(v) for W, v in its.items()}
 
 
-def depth_model(rows, W=300.0):
-    """Iterations of a series point as a power of its depth, n = n0 (eps/chi)^p: the least-squares
-    line through log n against log(eps/chi) of the wrinkled ``series`` rows at W.
+DEPTHS = {
+    # The depth a series point's iteration count is modelled on: eps/chi (where ITFT's L sits), or
+    # the ITFT wrinkle count at the edge N = 2 pi W/lambda = ((1 + chi)/(eps chi))^(1/4) (lambda of Eq. 14
+    # with B/K_eff = eps chi W^4/(1 + chi)), which at equal eps/chi is sqrt(chi^-1) times larger.
+    "eps/chi": lambda eps, chi_inv: eps * chi_inv,
+    "N": lambda eps, chi_inv: ((1.0 + 1.0 / chi_inv) * chi_inv / eps) ** 0.25,
+}
+
+
+def _depth_points(rows, W=300.0, by="eps/chi", skip_chi=None):
+    return [(DEPTHS[by](num(r["epsilon"]), num(r["chi_inv"])), num(r["iterations"])) for r in rows
+            if r.get("study") == "series" and C._norm(r["W"]) == C._norm(W) and r.get("has_wrinkles") == "True"
+            and C.rule_family(r.get("gtol_rule", "")) != "paper" and num(r["iterations"]) > 0
+            and (skip_chi is None or C._norm(r["chi_inv"]) != C._norm(skip_chi))]
+
+
+def depth_model(rows, W=300.0, by="eps/chi", skip_chi=None):
+    """Iterations of a series point as a power of its depth, n = n0 x^p: the least-squares line
+    through log n against log x of the wrinkled ``series`` rows at W (all chains pooled, or all
+    but the chain at ``skip_chi``), x = eps/chi or the ITFT wrinkle count N (``DEPTHS``).
 
     The iterations per point grow as the chain goes deeper (at W = 300a, chi^-1 = 78:
     9,530, 7,173 and 34,914 at eps/chi = 2.3e-3, 8.1e-4 and 2.9e-4), which a median hides.
-    Returns ``(n0, p)``, or None with fewer than two such rows.
+    Returns ``(n0, p)``, or None with fewer than two distinct depths.
     """
-    pts = [(num(r["eps_over_chi"]), num(r["iterations"])) for r in rows
-           if r.get("study") == "series" and C._norm(r["W"]) == C._norm(W) and r.get("has_wrinkles") == "True"
-           and C.rule_family(r.get("gtol_rule", "")) != "paper" and num(r["iterations"]) > 0]
+    pts = _depth_points(rows, W, by, skip_chi)
     if len({x for x, _ in pts}) < 2:
         return None
     p, ln_n0, _ = loglog_fit([x for x, _ in pts], [n for _, n in pts])
     return math.exp(ln_n0), p
+
+
+def depth_check(rows, W=300.0):
+    """Each wrinkled series point's iterations against both depth models fitted to the *other*
+    chains (leave one chain out), and the rms of ln(predicted/measured) per model: the measure of
+    which depth to price the remaining points by.  Returns ``(table lines, {by: rms})``."""
+    out, err = [], defaultdict(list)
+    pts = sorted((r for r in rows if _depth_points([r], W)), key=lambda r: (num(r["chi_inv"]), -num(r["epsilon"])))
+    for r in pts:
+        n, cells = num(r["iterations"]), []
+        for by in DEPTHS:
+            m = depth_model(rows, W, by, skip_chi=r["chi_inv"])
+            if m is None:
+                cells.append("—")
+                continue
+            pred = m[0] * DEPTHS[by](num(r["epsilon"]), num(r["chi_inv"])) ** m[1]
+            err[by].append(math.log(pred / n))
+            cells.append(f"{pred:,.0f} ({pct(pred, n)})")
+        out.append([f"{num(r['chi_inv']):g}", f(r["epsilon"]), f(r["eps_over_chi"]),
+                    f(DEPTHS["N"](num(r["epsilon"]), num(r["chi_inv"])), "{:.0f}"), f"{n:,.0f}"] + cells)
+    rms = {by: math.sqrt(sum(e * e for e in v) / len(v)) for by, v in err.items() if v}
+    fits = []
+    for by in DEPTHS:
+        m = depth_model(rows, W, by)
+        fits.append(f"{by}: n = {m[0]:.3g} x^{m[1]:.2f}" if m else f"{by}: —")
+    held = "; ".join(f"{by} {v:.2f} (a factor {math.exp(v):.2f})" for by, v in rms.items()) or "— (one chain)"
+    foot = ["", f"Pooled fits (all chains): {'; '.join(fits)}.  Leave-one-chain-out rms of ln(predicted/measured): "
+            f"{held}.  The remaining points are priced by the pooled fit in {best_depth(rms)}."]
+    return table(["χ⁻¹", "ε", "ε/χ", "N = 2πW/λ_ITFT", "iterations", "predicted by ε/χ (other chains)",
+                  "predicted by N (other chains)"], out) + foot, rms
+
+
+def best_depth(rms):
+    """The depth whose model predicts held-out chains best; eps/chi until two chains can be compared."""
+    return min(rms, key=rms.get) if rms else "eps/chi"
 
 
 def point_model(rows):
@@ -485,7 +535,8 @@ def remaining(f2, f4, probes=()):
     """Planned points (the scripts' own lists) without a row, with the cost model's estimate."""
     m2 = cost_model(f2, [p for p in probes if p["study"] == "fig2"])
     m4 = point_model(f4)
-    depth = depth_model(f2)
+    by = best_depth(depth_check(f2)[1])
+    depth = depth_model(f2, by=by)
     out, total = [], 0.0
     for study in ("series", "seeds", "wconv", "rule"):
         for W, R, ci, seed, rule, epss, _ in fig2.chains(study):
@@ -500,7 +551,7 @@ def remaining(f2, f4, probes=()):
                     est = 596.0 * (W / 100.0) ** 3 * len(todo)
                 elif study == "series" and depth and W in m2[0]:
                     # seconds per iteration measured at W, iterations from the depth of each point
-                    est = sum(m2[0][W] * depth[0] * (e * ci) ** depth[1] for e in todo)
+                    est = sum(m2[0][W] * depth[0] * DEPTHS[by](e, ci) ** depth[1] for e in todo)
                 else:
                     est = estimate(m2, W) * len(todo)
                 total += est if math.isfinite(est) else 0
@@ -533,7 +584,7 @@ def main():
     blocks = {"fig2-agreement": agreement(f2), "fig2-points": fig2_points(f2), "fig2-spread": spread(f2),
               "fig4-points": fig4_points(f4), "fig4-phase": phase_table(f4),
               "fig4-scaling": scaling_table(f4), "cost": cost(f2, f4),
-              "remaining": remaining(f2, f4, pr), "probes": probe_table(pr)}
+              "remaining": remaining(f2, f4, pr), "depth": depth_check(f2)[0], "probes": probe_table(pr)}
     if os.path.exists(DOC):
         with open(DOC) as fh:
             text = fh.read()
