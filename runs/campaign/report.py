@@ -167,6 +167,8 @@ def plot_fig2(rows, annuli):
     groups = defaultdict(list)
     for r in rows:
         groups[(r["study"], num(r["W"]), num(r["chi_inv"]), r["gtol_rule"])].append(r)
+    # one colour and marker per group in both figures: past ten groups the colours repeat, the markers do not
+    style = {k: (f"C{i % 10}", "os^Dv"[i // 10 % 5]) for i, k in enumerate(sorted(groups))}
     e = np.geomspace(1e-6, T.WRINKLING_THRESHOLD, 100)
     ax.plot(e, [T.core_radius(x, 1.0, 1.0) for x in e], "k-", lw=1, label=r"ITFT $2^{4/3}(\epsilon/\chi)^{1/6}$")
     for (study, W, ci, rule), rs in sorted(groups.items()):
@@ -175,10 +177,12 @@ def plot_fig2(rows, annuli):
             continue
         lab = f"{study}, W = {W:g}a, χ⁻¹ = {ci:g}" + ("" if rule.startswith("gatol") else f", {rule}")
         err = [num(r["L_err_over_W"]) / 2 if math.isfinite(num(r["L_err_over_W"])) else 0.0 for r in rs]
-        ax.errorbar([num(r["eps_over_chi"]) for r in rs], [num(r["L_over_W"]) for r in rs], yerr=err, fmt="o",
-                    ms=4, capsize=2, label=lab)
+        c, mk = style[(study, W, ci, rule)]
+        ax.errorbar([num(r["eps_over_chi"]) for r in rs], [num(r["L_over_W"]) for r in rs], yerr=err, fmt=mk,
+                    color=c, ms=4, capsize=2, label=lab)
         bx.plot([num(r["eps_over_chi"]) for r in rs],
-                [num(r["lambda_over_a"]) / (num(r["lambda_itft_over_W"]) * W) for r in rs], "o", ms=4, label=lab)
+                [num(r["lambda_over_a"]) / (num(r["lambda_itft_over_W"]) * W) for r in rs], mk, color=c, ms=4,
+                label=lab)
     ax.set_xscale("log")
     ax.set_xlabel(r"$\epsilon/\chi$", fontsize=FONT)
     ax.set_ylabel(r"$L/W$ (error bar: half the FWHM)", fontsize=FONT)
@@ -206,7 +210,8 @@ def plot_fig2(rows, annuli):
             continue
         x = np.array([num(a["r_over_W"]) for a in ann])
         lam = np.array([num(a["lambda"]) for a in ann])
-        line, = ax.plot(x, lam / num(ann[0]["lambda_itft"]), "o", ms=3,
+        c, mk = style[(study, W, ci, rule)]
+        line, = ax.plot(x, lam / num(ann[0]["lambda_itft"]), mk, color=c, ms=3,
                         label=f"{study}, W = {W:g}a, χ⁻¹ = {ci:g}, ε = {f(r['epsilon'])}")
         if math.isfinite(num(r["lambda_fit_over_a"])):
             ax.axhline(num(r["lambda_fit_over_a"]) / num(ann[0]["lambda_itft"]), color=line.get_color(), lw=0.8,
