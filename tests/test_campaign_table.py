@@ -156,16 +156,24 @@ def test_the_depth_check_prices_by_the_depth_that_predicts_a_held_out_chain():
                             "iterations": repr(law(e * ci, N))})
         return out
 
-    assert abs(((1 + 1 / 78) * 78 / 1.34e-6) ** 0.25 - 2 * math.pi * 300 / 21.5) < 0.2  # lambda_ITFT of the row
+    # N of the committed row chi^-1 = 78, eps = 1.34e-6, whose lambda_itft_over_W = 0.071705 (theory.py)
+    assert abs(report.DEPTHS["N"](1.34e-6, 78) / (2 * math.pi / 0.071705) - 1) < 1e-4
     by_depth = rows(lambda x, N: 250.0 * x ** -0.75)
     _, rms = report.depth_check(by_depth)
-    assert rms["eps/chi"] < 1e-9 < 0.5 < rms["N"] and report.best_depth(rms) == "eps/chi"
+    # a pooled fit (the held-out chain inside it) would give the wrong depth an rms of ~0.5 only
+    assert rms["eps/chi"] < 1e-9 and rms["N"] > 1.2 and report.best_depth(rms) == "eps/chi"
     by_count = rows(lambda x, N: 3.0 * N ** 2)
     _, rms = report.depth_check(by_count)
-    assert rms["N"] < 1e-9 < 0.5 < rms["eps/chi"] and report.best_depth(rms) == "N"
+    assert rms["N"] < 1e-9 and rms["eps/chi"] > 1.2 and report.best_depth(rms) == "N"
     n0, p = report.depth_model(by_count, by="N")
     assert abs(p - 2) < 1e-9 and abs(n0 / 3 - 1) < 1e-9
-    assert report.best_depth(report.depth_check(by_depth[:3])[1]) == "eps/chi"  # one chain: nothing held out
+    # leaving a chain out is fitting the other alone, whatever the type chi^-1 is given in
+    assert report.depth_model(by_count, by="N", skip_chi=340.0) == report.depth_model(by_count[:3], by="N")
+    assert report.depth_check(by_depth[:3])[1] == {}  # one chain: nothing to hold out
+    assert report.best_depth({}) == "eps/chi"
+    blank = {"study": "series", "W": "300", "has_wrinkles": "True", "gtol_rule": "gatol1e-06",
+             "chi_inv": "39", "epsilon": "", "iterations": "5"}  # a provisional row without its epsilon
+    assert report.depth_model(by_depth + [blank]) == report.depth_model(by_depth)
 
 
 def test_reclassify_reads_the_committed_annuli_in_their_units(tmp_path):

@@ -435,10 +435,17 @@ DEPTHS = {
 
 
 def _depth_points(rows, W=300.0, by="eps/chi", skip_chi=None):
-    return [(DEPTHS[by](num(r["epsilon"]), num(r["chi_inv"])), num(r["iterations"])) for r in rows
-            if r.get("study") == "series" and C._norm(r["W"]) == C._norm(W) and r.get("has_wrinkles") == "True"
-            and C.rule_family(r.get("gtol_rule", "")) != "paper" and num(r["iterations"]) > 0
-            and (skip_chi is None or C._norm(r["chi_inv"]) != C._norm(skip_chi))]
+    """(depth, iterations) of the wrinkled series rows at W; a chain is its chi^-1 (one seed per chi^-1)."""
+    out = []
+    for r in rows:
+        eps, ci = num(r.get("epsilon", "")), num(r.get("chi_inv", ""))
+        if not (r.get("study") == "series" and C._norm(r.get("W", "")) == C._norm(W)
+                and r.get("has_wrinkles") == "True" and C.rule_family(r.get("gtol_rule", "")) != "paper"
+                and num(r.get("iterations", "")) > 0 and eps > 0 and ci > 0):  # nan compares False: dropped
+            continue
+        if skip_chi is None or C._norm(ci) != C._norm(skip_chi):
+            out.append((DEPTHS[by](eps, ci), num(r["iterations"])))
+    return out
 
 
 def depth_model(rows, W=300.0, by="eps/chi", skip_chi=None):
@@ -540,7 +547,7 @@ def remaining(f2, f4, probes=()):
     """Planned points (the scripts' own lists) without a row, with the cost model's estimate."""
     m2 = cost_model(f2, [p for p in probes if p["study"] == "fig2"])
     m4 = point_model(f4)
-    by = best_depth(depth_check(f2)[1])
+    by = best_depth(depth_check(f2)[1])  # the depth that predicts held-out chains best, chosen anew each rebuild
     depth = depth_model(f2, by=by)
     out, total = [], 0.0
     for study in ("series", "seeds", "wconv", "rule"):
