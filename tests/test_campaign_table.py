@@ -4,6 +4,8 @@ import math
 import os
 import sys
 
+import pytest
+
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), os.pardir, "runs", "campaign"))
 import common  # noqa: E402
 
@@ -206,3 +208,22 @@ def test_reclassify_reads_the_committed_annuli_in_their_units(tmp_path):
         taken = [float(a["excess_taken"]) for a in common.Table(annuli.path, fig4.ANNULI, fig4.KEY).rows
                  if a["excess_taken"] not in ("", "nan")]
         assert len(taken) == 15 and max(abs(e / scale**2 - 1) for e in taken) < 5e-5  # 6-digit CSV cells
+
+
+def test_a_stopped_point_ends_a_campaign_script_in_one_line(capsys):
+    # common.main_guarded: a point whose solve stops (SIGTERM at a session's end) ends the
+    # script with one line and status 1, not a traceback; any other error still raises.
+    def stopped():
+        raise common.PointStopped("out/x.h5: exit status 1, file status interrupted (log out/x.log)")
+
+    with pytest.raises(SystemExit) as e:
+        common.main_guarded(stopped, "fig2.py")
+    assert e.value.code == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("fig2.py: stopped: out/x.h5") and "resume" in err
+
+    def broken():
+        raise KeyError("a bug")
+
+    with pytest.raises(KeyError):
+        common.main_guarded(broken, "fig2.py")

@@ -101,6 +101,22 @@ def file_status(path):
         return None
 
 
+class PointStopped(RuntimeError):
+    """A point's solve ended without a finished result (interrupted, failed): its file, if any, resumes."""
+
+
+def main_guarded(main, name):
+    """Run a campaign script's ``main``; a point that stops ends it with one line, not a traceback.
+
+    Rows already finished are in the tables (each is put as its point finishes), and an
+    interrupted point's checkpoint resumes on the next run, so nothing computed is lost."""
+    try:
+        main()
+    except PointStopped as e:
+        print(f"{name}: stopped: {e}; run it again to resume (finished rows are kept)", file=sys.stderr)
+        raise SystemExit(1)
+
+
 def solve(scene_text, path, restart=None, sets=(), timeout=None, log=None):
     """Solve one point into ``path``; returns the elapsed seconds of the command.
 
@@ -127,7 +143,7 @@ def solve(scene_text, path, restart=None, sets=(), timeout=None, log=None):
         r = subprocess.run(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env(), cwd=ROOT, timeout=timeout)
     wall = time.time() - t
     if r.returncode != 0 or file_status(path) not in DONE:
-        raise RuntimeError(f"{path}: exit status {r.returncode}, file status {file_status(path)} "
+        raise PointStopped(f"{path}: exit status {r.returncode}, file status {file_status(path)} "
                            f"(log {log or path[:-3] + '.log'})")
     drop_stash(path)  # a checkpoint kept of this point is stale now
     return wall

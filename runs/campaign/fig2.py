@@ -248,4 +248,4 @@ def main():
             prev = path
 
 if __name__ == "__main__":
-    main()
+    C.main_guarded(main, "fig2.py")

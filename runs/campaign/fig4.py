@@ -253,4 +253,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    C.main_guarded(main, "fig4.py")
