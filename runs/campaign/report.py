@@ -427,10 +427,10 @@ def cost_model(rows, probes=()):
 
 DEPTHS = {
     # The depth a series point's iteration count is modelled on: eps/chi (where ITFT's L sits), or
-    # the ITFT wrinkle count at the edge N = 2 pi W/lambda = ((1 + chi)/(eps chi))^(1/4) (lambda of Eq. 14
-    # with B/K_eff = eps chi W^4/(1 + chi)), which at equal eps/chi is sqrt(chi^-1) times larger.
+    # the ITFT wrinkle count at the edge N = 2 pi W/lambda (Eq. 14 in units Y = W = R = 1, where
+    # B = eps and K_sub = chi^-1: N = ((1 + chi)/(eps chi))^(1/4)), at equal eps/chi sqrt(chi^-1) times larger.
     "eps/chi": lambda eps, chi_inv: eps * chi_inv,
-    "N": lambda eps, chi_inv: ((1.0 + 1.0 / chi_inv) * chi_inv / eps) ** 0.25,
+    "N": lambda eps, chi_inv: 2.0 * math.pi / T.wavelength(eps, chi_inv, 1.0, 1.0),
 }
 
 
@@ -543,11 +543,12 @@ def cost(f2, f4):
     return table(["figure", "study", "W/a", "points", "iterations", "wall (s)", "wall (h)", "ms per iteration"], out)
 
 
-def remaining(f2, f4, probes=()):
-    """Planned points (the scripts' own lists) without a row, with the cost model's estimate."""
+def remaining(f2, f4, probes=(), by=None):
+    """Planned points (the scripts' own lists) without a row, with the cost model's estimate; the
+    series priced by the depth ``by`` (default: the one ``depth_check`` finds best)."""
     m2 = cost_model(f2, [p for p in probes if p["study"] == "fig2"])
     m4 = point_model(f4)
-    by = best_depth(depth_check(f2)[1])  # the depth that predicts held-out chains best, chosen anew each rebuild
+    by = by or best_depth(depth_check(f2)[1])  # the depth that predicts held-out chains best, anew each rebuild
     depth = depth_model(f2, by=by)
     out, total = [], 0.0
     for study in ("series", "seeds", "wconv", "rule"):
@@ -593,10 +594,11 @@ def probe_table(probes):
 def main():
     f2, a2, f4, pr = read("fig2.csv"), read("fig2_annuli.csv"), read("fig4.csv"), read("probes.csv")
     figs = plot_fig2(f2, a2) + plot_fig4(f4)
+    depth_lines, depth_rms = depth_check(f2)
     blocks = {"fig2-agreement": agreement(f2), "fig2-points": fig2_points(f2), "fig2-spread": spread(f2),
               "fig4-points": fig4_points(f4), "fig4-phase": phase_table(f4),
               "fig4-scaling": scaling_table(f4), "cost": cost(f2, f4),
-              "remaining": remaining(f2, f4, pr), "depth": depth_check(f2)[0], "probes": probe_table(pr)}
+              "remaining": remaining(f2, f4, pr, best_depth(depth_rms)), "depth": depth_lines, "probes": probe_table(pr)}
     if os.path.exists(DOC):
         with open(DOC) as fh:
             text = fh.read()
