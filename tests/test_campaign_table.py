@@ -227,3 +227,54 @@ def test_a_stopped_point_ends_a_campaign_script_in_one_line(capsys):
 
     with pytest.raises(KeyError):
         common.main_guarded(broken, "fig2.py")
+
+
+def test_a_point_run_in_pieces_counts_every_piece(tmp_path, monkeypatch):
+    # A point stopped (SIGTERM: checkpoint) and resumed is one row: its iterations, evaluations
+    # and seconds are the sums over its pieces, not the last piece's (which is all its file
+    # holds), across a wiped machine too; a fresh solve of the point starts the count anew.
+    # The stop is simulated by marking a finished file interrupted: it then resumes itself.
+    import h5py
+    import shutil
+
+    import fig2
+
+    out = tmp_path / "out" / "campaign"
+    monkeypatch.setattr(common, "OUT", str(out))
+    monkeypatch.setattr(common, "STATES", str(tmp_path / "states"))
+    monkeypatch.setenv("PETSHEET_NP", "1")
+    path = str(out / "fig2" / "series" / "W8_chi78" / "eps_1e-05.h5")
+    text = fig2.winkler_scene(8.0, 80.0, 78.0, 1e-5, 1, 1e-6)
+
+    def own():
+        with h5py.File(path, "r") as f:
+            return int(f.attrs["iterations"]), int(f.attrs["function_evaluations"]), float(f.attrs["wall_time"])
+
+    def stop():
+        with h5py.File(path, "r+") as f:
+            f.attrs["status"] = "interrupted"
+
+    cap = ["solver.max_it=5"]  # pieces 1 and 2 stop short of the minimum
+    wall1 = common.solve(text, path, sets=cap)
+    it1, ev1, s1 = own()
+    assert common.file_counts(path)["legs"] == 1 and common.file_counts(path)["iterations"] == it1
+    stop()
+    wall2 = common.solve(text, path, sets=cap)  # resumes itself: a second piece
+    it2, ev2, s2 = own()
+    c = common.file_counts(path)
+    assert it2 == 5 and c["legs"] == 2
+    assert (c["iterations"], c["evaluations"]) == (it1 + it2, ev1 + ev2)
+    assert math.isclose(c["solve_s"], s1 + s2) and wall2 > wall1
+    stop()
+    common.stash(path)  # a session stops here; the next machine has only the repository
+    shutil.rmtree(out)
+    assert common.restore(path) == "interrupted"
+    common.solve(text, path)
+    it3, ev3, _ = own()
+    c = common.file_counts(path)
+    assert it3 > 0 and c["legs"] == 3 and (c["iterations"], c["evaluations"]) == (it1 + it2 + it3, ev1 + ev2 + ev3)
+    common.solve(text, path.replace("eps_1e-05", "eps_5e-06"), restart=path)  # the next point: its own count
+    assert common.file_counts(path.replace("eps_1e-05", "eps_5e-06"))["legs"] == 1
+    os.remove(path)
+    common.solve(text, path)  # solved again from the flat sheet
+    assert common.file_counts(path)["legs"] == 1 and common.file_counts(path)["iterations"] == own()[0]

@@ -14,8 +14,9 @@ repository too (``runs/campaign/states/``, one per series directory: :func:`stas
 """
 import csv
 import fcntl
-import re
+import json
 import math
+import re
 import os
 import subprocess
 import sys
@@ -121,15 +122,18 @@ def solve(scene_text, path, restart=None, sets=(), timeout=None, log=None):
     """Solve one point into ``path``; returns the elapsed seconds of the command.
 
     ``restart``: the file to start from (the previous point); an interrupted or
-    checkpointed ``path`` resumes from itself instead.
+    checkpointed ``path`` resumes from itself instead, and the seconds returned are then
+    the sum over the point's pieces (:func:`legs`, kept next to the file and with its
+    stashed state), as are the counts :func:`file_counts` gives for it.
     """
     os.makedirs(os.path.dirname(path), exist_ok=True)
     scene = path[:-3] + ".toml"
     with open(scene, "w") as fh:
         fh.write(scene_text)
-    st = file_status(path)
-    if st in ("running", "interrupted"):
+    resumes = file_status(path) in ("running", "interrupted")
+    if resumes:
         restart = path
+    pieces = legs(path) if resumes else []  # a fresh solve of the point starts its record anew
     cmd = ["mpirun", "--oversubscribe", "-n", str(nprocs()), PY, "-m", "petsheet", "run", scene, "-o", path]
     if restart:
         cmd += ["--restart", restart]
@@ -142,11 +146,26 @@ def solve(scene_text, path, restart=None, sets=(), timeout=None, log=None):
         fh.flush()
         r = subprocess.run(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env(), cwd=ROOT, timeout=timeout)
     wall = time.time() - t
+    if os.path.exists(path) and os.path.getmtime(path) >= t and file_status(path) not in (None, "failed"):
+        pieces.append(_leg(path, wall, t))  # this piece wrote the file: a checkpoint or the result
+        _write_legs(path, pieces)
+        wall = sum(leg["wall_s"] for leg in pieces)
     if r.returncode != 0 or file_status(path) not in DONE:
         raise PointStopped(f"{path}: exit status {r.returncode}, file status {file_status(path)} "
                            f"(log {log or path[:-3] + '.log'})")
     drop_stash(path)  # a checkpoint kept of this point is stale now
     return wall
+
+
+def _leg(path, wall, start):
+    """The record of the piece of a point that just wrote ``path`` in ``wall`` seconds from ``start``."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        a = f.attrs
+        return {"iterations": int(a["iterations"]), "evaluations": int(a["function_evaluations"]),
+                "solve_s": float(a["wall_time"]), "wall_s": round(wall, 2), "reason": str(a["reason"]),
+                "date": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime(start))}
 
 
 def rel(path):
@@ -186,7 +205,8 @@ def stash(path):
     os.makedirs(STATES, exist_ok=True)
     tmp = out[:-4] + f".{os.getpid()}.tmp.npz"
     np.savez_compressed(tmp, d=d.astype(np.float32), source=os.path.basename(path), status=status,
-                        iterations=iterations, W=float(p["W"]), a=float(p["a"]), R=float(p["R"]))
+                        iterations=iterations, W=float(p["W"]), a=float(p["a"]), R=float(p["R"]),
+                        legs=json.dumps(legs(path)))
     os.replace(tmp, out)
     return out
 
@@ -237,6 +257,8 @@ def restore(path, statuses=None, write=True):
         f["sheet/reference_positions"] = X
         f["state/q"] = d
     os.replace(tmp, path)
+    if "legs" in z.files:  # the pieces a checkpoint's point has run, for its row's totals
+        _write_legs(path, json.loads(str(z["legs"])))
     print(f"  restored {os.path.relpath(path, ROOT)} ({status}, iteration {int(z['iterations'])}) "
           f"from {os.path.relpath(kept, ROOT)}", flush=True)
     return status
@@ -271,14 +293,53 @@ def stash_checkpoints():
 
 
 def file_counts(path):
-    """Iterations, evaluations, TaoSolve seconds, status, reason, ranks and solver of a result file."""
+    """Iterations, evaluations, TaoSolve seconds, status, reason, ranks and solver of a result file.
+
+    For a point run in pieces (stopped, then resumed from its checkpoint: :func:`legs`) the
+    iterations, evaluations and seconds are the sums over its pieces and ``legs`` their
+    number; the file itself counts only its last piece.
+    """
     import h5py
 
     with h5py.File(path, "r") as f:
         a = f.attrs
-        return {"iterations": int(a["iterations"]), "evaluations": int(a["function_evaluations"]),
-                "solve_s": float(a["wall_time"]), "status": str(a["status"]), "reason": str(a["reason"]),
-                "nprocs": int(a["nprocs"]), "solver": str(a["tao_type"])}
+        c = {"iterations": int(a["iterations"]), "evaluations": int(a["function_evaluations"]),
+             "solve_s": float(a["wall_time"]), "status": str(a["status"]), "reason": str(a["reason"]),
+             "nprocs": int(a["nprocs"]), "solver": str(a["tao_type"]), "legs": 1}
+    pieces = legs(path)
+    if len(pieces) > 1 and _same_leg(pieces[-1], c):
+        c.update({k: type(c[k])(sum(leg[k] for leg in pieces)) for k in ("iterations", "evaluations", "solve_s")},
+                 legs=len(pieces))
+    return c
+
+
+def _legs_path(path):
+    return path[:-3] + ".legs.json"
+
+
+def legs(path):
+    """The pieces the point of result file ``path`` ran in, oldest first (:func:`solve` keeps them).
+
+    Each is a dict of ``iterations``, ``evaluations``, ``solve_s`` (TAO's seconds), ``wall_s``
+    (the command's), ``reason`` and ``date``.  A point solved in one go has one piece."""
+    try:
+        with open(_legs_path(path)) as fh:
+            return json.load(fh)
+    except (OSError, ValueError):
+        return []
+
+
+def _write_legs(path, pieces):
+    tmp = _legs_path(path) + ".tmp"
+    with open(tmp, "w") as fh:
+        json.dump(pieces, fh, indent=1)
+    os.replace(tmp, _legs_path(path))
+
+
+def _same_leg(leg, counts):
+    """Whether the last recorded piece is the one the file holds (else the record is stale)."""
+    return (leg["iterations"], leg["evaluations"], leg["reason"]) == (
+        counts["iterations"], counts["evaluations"], counts["reason"])
 
 
 class Table:

@@ -41,7 +41,7 @@ COLUMNS = ["study", "W", "R", "chi_inv", "epsilon", "eps_over_chi", "seed", "gto
            "lambda_fit_over_a", "lambda_fit_err_over_a", "m0_fit", "m_slope_fit", "m_edge", "has_wrinkles",
            "U_strain", "U_bend", "U_sub", "U_bare", "U_strain_itft", "U_strain_numeric", "U_bend_sub_itft",
            "grad_norm", "iterations", "evaluations", "status", "reason", "solver", "nprocs", "solve_s", "wall_s",
-           "load", "date", "commit", "file", "restart_from"]
+           "legs", "load", "date", "commit", "file", "restart_from"]
 KEY = ["study", "W", "chi_inv", "epsilon", "seed", "gtol_rule"]
 ANNULI = ["study", "W", "chi_inv", "epsilon", "seed", "gtol_rule", "r_over_W", "m", "lambda", "amplitude",
           "lambda_itft"]

@@ -28,7 +28,7 @@ COLUMNS = ["W", "R", "t", "kappa", "delta", "start", "gtol_rule", "delta_over_t"
            "n_zones", "L1", "L2", "L1_contact", "L2_contact", "L1_theory", "L2_scaling", "lambda_gap",
            "lambda_curv", "lambda_edge", "m_edge", "m0_fit", "m_slope_fit", "half_height_edge_over_delta",
            "delta_bar", "delta_c", "sqrt_Rt", "gatol", "iterations", "evaluations", "status", "reason", "solver",
-           "nprocs", "solve_s", "wall_s", "load", "date", "commit", "file"]
+           "nprocs", "solve_s", "wall_s", "legs", "load", "date", "commit", "file"]
 KEY = ["W", "t", "delta", "start", "gtol_rule"]
 ANNULI = ["W", "t", "delta", "start", "gtol_rule", "r_over_W", "m", "lambda", "half_height_over_delta", "top_fraction", "bottom_fraction",
           "lambda_gap", "excess_taken", "zone_contact", "zone_wavelength", "zone"]
