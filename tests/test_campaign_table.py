@@ -264,7 +264,8 @@ def test_a_point_run_in_pieces_counts_every_piece(tmp_path, monkeypatch):
     c = common.file_counts(path)
     assert it2 == 5 and c["legs"] == 2
     assert (c["iterations"], c["evaluations"]) == (it1 + it2, ev1 + ev2)
-    assert math.isclose(c["solve_s"], s1 + s2) and wall2 > wall1
+    assert math.isclose(c["solve_s"], s1 + s2)
+    assert math.isclose(wall2, wall1 + common.legs(path)[1]["wall_s"], abs_tol=0.02)  # the command's, summed
     stop()
     common.stash(path)  # a session stops here; the next machine has only the repository
     shutil.rmtree(out)
@@ -273,8 +274,15 @@ def test_a_point_run_in_pieces_counts_every_piece(tmp_path, monkeypatch):
     it3, ev3, _ = own()
     c = common.file_counts(path)
     assert it3 > 0 and c["legs"] == 3 and (c["iterations"], c["evaluations"]) == (it1 + it2 + it3, ev1 + ev2 + ev3)
-    common.solve(text, path.replace("eps_1e-05", "eps_5e-06"), restart=path)  # the next point: its own count
-    assert common.file_counts(path.replace("eps_1e-05", "eps_5e-06"))["legs"] == 1
+    three = common.legs(path)
+    # a state kept before the record existed resumes with the pieces from there on only
+    import numpy as np
+
+    z = dict(np.load(common.stash(path)))
+    np.savez_compressed(common._state_path(path), **{k: v for k, v in z.items() if k != "legs"})
     os.remove(path)
+    assert common.restore(path) == "converged" and common.legs(path) == []
+    os.remove(path)
+    common._write_legs(path, three)  # a stale record: the file it counted is gone
     common.solve(text, path)  # solved again from the flat sheet
     assert common.file_counts(path)["legs"] == 1 and common.file_counts(path)["iterations"] == own()[0]

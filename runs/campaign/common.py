@@ -133,7 +133,9 @@ def solve(scene_text, path, restart=None, sets=(), timeout=None, log=None):
     resumes = file_status(path) in ("running", "interrupted")
     if resumes:
         restart = path
-    pieces = legs(path) if resumes else []  # a fresh solve of the point starts its record anew
+    pieces = legs(path) if resumes else []
+    if not resumes:
+        _write_legs(path, [])  # a fresh solve of the point starts its record anew
     cmd = ["mpirun", "--oversubscribe", "-n", str(nprocs()), PY, "-m", "petsheet", "run", scene, "-o", path]
     if restart:
         cmd += ["--restart", restart]
@@ -144,14 +146,18 @@ def solve(scene_text, path, restart=None, sets=(), timeout=None, log=None):
         fh.write(f"\n# {time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime())} load {load_average():.2f}: "
                  f"{' '.join(cmd)}\n")
         fh.flush()
-        r = subprocess.run(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env(), cwd=ROOT, timeout=timeout)
+        try:
+            code = subprocess.run(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env(), cwd=ROOT,
+                                  timeout=timeout).returncode
+        except subprocess.TimeoutExpired:  # killed: its last checkpoint is what it leaves
+            code = f"killed after the {timeout:g} s timeout"
     wall = time.time() - t
     if os.path.exists(path) and os.path.getmtime(path) >= t and file_status(path) not in (None, "failed"):
         pieces.append(_leg(path, wall, t))  # this piece wrote the file: a checkpoint or the result
         _write_legs(path, pieces)
         wall = sum(leg["wall_s"] for leg in pieces)
-    if r.returncode != 0 or file_status(path) not in DONE:
-        raise PointStopped(f"{path}: exit status {r.returncode}, file status {file_status(path)} "
+    if code != 0 or file_status(path) not in DONE:
+        raise PointStopped(f"{path}: exit status {code}, file status {file_status(path)} "
                            f"(log {log or path[:-3] + '.log'})")
     drop_stash(path)  # a checkpoint kept of this point is stale now
     return wall
@@ -259,6 +265,10 @@ def restore(path, statuses=None, write=True):
     os.replace(tmp, path)
     if "legs" in z.files:  # the pieces a checkpoint's point has run, for its row's totals
         _write_legs(path, json.loads(str(z["legs"])))
+    else:  # kept before the record existed: the earlier pieces are not counted
+        _write_legs(path, [])
+        print(f"  {os.path.relpath(kept, ROOT)} has no record of its pieces: "
+              "the row will count the pieces from here on", flush=True)
     print(f"  restored {os.path.relpath(path, ROOT)} ({status}, iteration {int(z['iterations'])}) "
           f"from {os.path.relpath(kept, ROOT)}", flush=True)
     return status
@@ -307,7 +317,10 @@ def file_counts(path):
              "solve_s": float(a["wall_time"]), "status": str(a["status"]), "reason": str(a["reason"]),
              "nprocs": int(a["nprocs"]), "solver": str(a["tao_type"]), "legs": 1}
     pieces = legs(path)
-    if len(pieces) > 1 and _same_leg(pieces[-1], c):
+    if pieces and not _same_leg(pieces[-1], c):
+        print(f"{rel(path)}: its record of pieces does not end with this file's; counting the file only",
+              file=sys.stderr)
+    elif len(pieces) > 1:
         c.update({k: type(c[k])(sum(leg[k] for leg in pieces)) for k in ("iterations", "evaluations", "solve_s")},
                  legs=len(pieces))
     return c
