@@ -286,3 +286,21 @@ def test_a_point_run_in_pieces_counts_every_piece(tmp_path, monkeypatch):
     common._write_legs(path, three)  # a stale record: the file it counted is gone
     common.solve(text, path)  # solved again from the flat sheet
     assert common.file_counts(path)["legs"] == 1 and common.file_counts(path)["iterations"] == own()[0]
+
+
+@pytest.mark.parametrize("chi_inv", [39, 78, 156, 340])
+def test_a_series_runs_from_above_the_threshold_to_the_resolution_limit(chi_inv):
+    # fig2.series_epsilons: from 1.6x the wrinkling threshold eps/chi = 2^-8 down to the ITFT
+    # lambda = 10a, geometric, >= 6 points.  Reference: Eq. 14 by hand, lambda = 2 pi
+    # (B/K_eff)^(1/4) with B = eps Y W^4/R^2, K_eff = Y (1 + chi)/(chi R^2) (Y, a = 1).
+    import fig2
+
+    W, R = 300.0, 3000.0
+    chi = 1.0 / chi_inv
+    eps = fig2.series_epsilons(chi_inv, W, R)
+    lam = lambda e: 2 * math.pi * (e * W**4 / R**2 / ((1 + chi) / (chi * R**2))) ** 0.25
+    assert len(eps) >= 6 and eps == sorted(eps, reverse=True)
+    assert math.isclose(eps[0], 1.6 * chi * 2.0**-8, rel_tol=5e-3)  # 3 digits
+    assert math.isclose(lam(eps[-1]), 10.0, rel_tol=2e-3)
+    ratios = [b / a for a, b in zip(eps, eps[1:])]
+    assert max(ratios) / min(ratios) < 1.01 and min(ratios) >= 10**-0.5 * 0.99  # geometric, <= half a decade

@@ -60,8 +60,10 @@ def series_epsilons(chi_inv, W=300.0, R=3000.0, n_min=6):
 
     chi = 1.0 / chi_inv
     top = 1.6 * chi * T.WRINKLING_THRESHOLD
-    # lambda = 2 pi (B/K_eff)^(1/4) with B = eps Y W^4/R^2, K_sub = Y/(chi R^2): (B/K_eff) = eps chi W^4/(1+chi).
-    low = (10.0 / (2 * math.pi)) ** 4 * (1 + chi) / (chi * W**4)
+    # Eq. 14 in units Y = R = a = 1 (B = eps W^4/R^2, K_sub = chi^-1/R^2): lambda grows as
+    # eps^(1/4), so lambda(eps) = 10 is eps = top (10/lambda(top))^4.
+    lam_top = T.wavelength(top * W**4 / R**2, chi_inv / R**2, 1.0, R)
+    low = top * (10.0 / lam_top) ** 4
     n = max(n_min, int(math.ceil(math.log10(top / low) / 0.5)) + 1)
     return [float(f"{top * (low / top) ** (k / (n - 1)):.3g}") for k in range(n)]
 
