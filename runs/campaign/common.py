@@ -130,20 +130,20 @@ def solve(scene_text, path, restart=None, sets=(), timeout=None, log=None):
     scene = path[:-3] + ".toml"
     with open(scene, "w") as fh:
         fh.write(scene_text)
-    resumes = file_status(path) in ("running", "interrupted")
-    if resumes:
-        restart = path
-    pieces = legs(path) if resumes else []
-    if not resumes:
-        _write_legs(path, [])  # a fresh solve of the point starts its record anew
+    if file_status(path) in ("running", "interrupted"):
+        restart, pieces = path, legs(path)
+    else:
+        pieces = []
+        _write_legs(path, pieces)  # a fresh solve of the point starts its record anew
     cmd = ["mpirun", "--oversubscribe", "-n", str(nprocs()), PY, "-m", "petsheet", "run", scene, "-o", path]
     if restart:
         cmd += ["--restart", restart]
     for s in sets:
         cmd += ["--set", s]
     t = time.time()
+    started = time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime(t))
     with open(log or path[:-3] + ".log", "a") as fh:
-        fh.write(f"\n# {time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime())} load {load_average():.2f}: "
+        fh.write(f"\n# {started} load {load_average():.2f}: "
                  f"{' '.join(cmd)}\n")
         fh.flush()
         try:
@@ -152,26 +152,19 @@ def solve(scene_text, path, restart=None, sets=(), timeout=None, log=None):
         except subprocess.TimeoutExpired:  # killed: its last checkpoint is what it leaves
             code = f"killed after the {timeout:g} s timeout"
     wall = time.time() - t
-    if os.path.exists(path) and os.path.getmtime(path) >= t and file_status(path) not in (None, "failed"):
-        pieces.append(_leg(path, wall, t))  # this piece wrote the file: a checkpoint or the result
+    status = file_status(path)
+    if status not in (None, "failed") and os.path.getmtime(path) >= t:
+        import h5py
+
+        with h5py.File(path, "r") as f:  # this piece wrote it (a checkpoint or the result): its record
+            own = _own_counts(f.attrs)
+        pieces.append({**own, "wall_s": round(wall, 2), "date": started})
         _write_legs(path, pieces)
         wall = sum(leg["wall_s"] for leg in pieces)
-    if code != 0 or file_status(path) not in DONE:
-        raise PointStopped(f"{path}: exit status {code}, file status {file_status(path)} "
-                           f"(log {log or path[:-3] + '.log'})")
+    if code != 0 or status not in DONE:
+        raise PointStopped(f"{path}: exit status {code}, file status {status} (log {log or path[:-3] + '.log'})")
     drop_stash(path)  # a checkpoint kept of this point is stale now
     return wall
-
-
-def _leg(path, wall, start):
-    """The record of the piece of a point that just wrote ``path`` in ``wall`` seconds from ``start``."""
-    import h5py
-
-    with h5py.File(path, "r") as f:
-        a = f.attrs
-        return {"iterations": int(a["iterations"]), "evaluations": int(a["function_evaluations"]),
-                "solve_s": float(a["wall_time"]), "wall_s": round(wall, 2), "reason": str(a["reason"]),
-                "date": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime(start))}
 
 
 def rel(path):
@@ -313,9 +306,8 @@ def file_counts(path):
 
     with h5py.File(path, "r") as f:
         a = f.attrs
-        c = {"iterations": int(a["iterations"]), "evaluations": int(a["function_evaluations"]),
-             "solve_s": float(a["wall_time"]), "status": str(a["status"]), "reason": str(a["reason"]),
-             "nprocs": int(a["nprocs"]), "solver": str(a["tao_type"]), "legs": 1}
+        c = {**_own_counts(a), "status": str(a["status"]), "nprocs": int(a["nprocs"]),
+             "solver": str(a["tao_type"]), "legs": 1}
     pieces = legs(path)
     if pieces and not _same_leg(pieces[-1], c):
         print(f"{rel(path)}: its record of pieces does not end with this file's; counting the file only",
@@ -324,6 +316,12 @@ def file_counts(path):
         c.update({k: type(c[k])(sum(leg[k] for leg in pieces)) for k in ("iterations", "evaluations", "solve_s")},
                  legs=len(pieces))
     return c
+
+
+def _own_counts(attrs):
+    """The counts of the one piece a result file holds, from its attributes ``attrs``."""
+    return {"iterations": int(attrs["iterations"]), "evaluations": int(attrs["function_evaluations"]),
+            "solve_s": float(attrs["wall_time"]), "reason": str(attrs["reason"])}
 
 
 def _legs_path(path):
@@ -351,8 +349,7 @@ def _write_legs(path, pieces):
 
 def _same_leg(leg, counts):
     """Whether the last recorded piece is the one the file holds (else the record is stale)."""
-    return (leg["iterations"], leg["evaluations"], leg["reason"]) == (
-        counts["iterations"], counts["evaluations"], counts["reason"])
+    return all(leg[k] == counts[k] for k in ("iterations", "evaluations", "reason"))
 
 
 class Table:

@@ -34,9 +34,7 @@ def main():
                   for r in rows])
     c, *_ = np.linalg.lstsq(A, np.log([float(r["iterations"]) for r in rows]), rcond=None)
     two = three = 0.0
-    for ci in (39, 78, 156, 340):
-        done = {float(r["epsilon"]) for r in f2 if r["study"] == "series" and float(r["chi_inv"]) == ci}
-        todo = [e for e in fig2.series_epsilons(ci) if e not in done]
+    for _, _, ci, _, _, todo in report.todo_points(f2, "series"):
         two += sum(spi * n0 * (e * ci) ** p for e in todo) / 3600
         three += sum(spi * math.exp(c[0] + c[1] * math.log(e * ci) + c[2] * math.log(ci)) for e in todo) / 3600
     print(f"with a chi^-1 term: p = {c[1]:.3f}, q = {c[2]:.3f}; the series left {two:.1f} h (pooled) "

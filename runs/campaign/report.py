@@ -543,6 +543,20 @@ def cost(f2, f4):
     return table(["figure", "study", "W/a", "points", "iterations", "wall (s)", "wall (h)", "ms per iteration"], out)
 
 
+def todo_points(f2, study):
+    """(W, R, chi_inv, seed, rule, [epsilon...]) of each chain of ``study`` (fig2.py's own lists)
+    with the points that have no row in ``f2`` (a capped point of the paper's rule counts as run)."""
+    out = []
+    for W, R, ci, seed, rule, epss, _ in fig2.chains(study):
+        have = {C._norm(r["epsilon"]) for r in f2 if r["study"] == study and C._norm(r["W"]) == C._norm(W)
+                and C._norm(r["chi_inv"]) == C._norm(ci) and str(r["seed"]) == str(seed)
+                and C.rule_family(r["gtol_rule"]) == C.rule_family(rule)}
+        todo = [e for e in epss if C._norm(e) not in have]
+        if todo:
+            out.append((W, R, ci, seed, rule, todo))
+    return out
+
+
 def remaining(f2, f4, probes=(), by=None):
     """Planned points (the scripts' own lists) without a row, with the cost model's estimate; the
     series priced by the depth ``by`` (default: the one ``depth_check`` finds best)."""
@@ -552,24 +566,19 @@ def remaining(f2, f4, probes=(), by=None):
     depth = depth_model(f2, by=by)
     out, total = [], 0.0
     for study in ("series", "seeds", "wconv", "rule"):
-        for W, R, ci, seed, rule, epss, _ in fig2.chains(study):
-            have = {C._norm(r["epsilon"]) for r in f2 if r["study"] == study and C._norm(r["W"]) == C._norm(W)
-                    and C._norm(r["chi_inv"]) == C._norm(ci) and str(r["seed"]) == str(seed)
-                    and C.rule_family(r["gtol_rule"]) == C.rule_family(rule)}
-            todo = [e for e in epss if C._norm(e) not in have]
-            if todo:
-                # The paper's rule: at least the hybrid's 596 s to gatol 1e-8 at W = 100a (docs/newton.md),
-                # the rule being tighter; elsewhere the cost model.
-                if rule == "paper":
-                    est = 596.0 * (W / 100.0) ** 3 * len(todo)
-                elif study == "series" and depth and W in m2[0]:
-                    # seconds per iteration measured at W, iterations from the depth of each point
-                    est = sum(m2[0][W] * depth[0] * DEPTHS[by](e, ci) ** depth[1] for e in todo)
-                else:
-                    est = estimate(m2, W) * len(todo)
-                total += est if math.isfinite(est) else 0
-                out.append([f"fig2 {study}", f"{W:g}", f"χ⁻¹ = {ci:g}, seed {seed}, {rule}", len(todo),
-                            f(est / 3600, "{:.2f}")])
+        for W, R, ci, seed, rule, todo in todo_points(f2, study):
+            # The paper's rule: at least the hybrid's 596 s to gatol 1e-8 at W = 100a (docs/newton.md),
+            # the rule being tighter; elsewhere the cost model.
+            if rule == "paper":
+                est = 596.0 * (W / 100.0) ** 3 * len(todo)
+            elif study == "series" and depth and W in m2[0]:
+                # seconds per iteration measured at W, iterations from the depth of each point
+                est = sum(m2[0][W] * depth[0] * DEPTHS[by](e, ci) ** depth[1] for e in todo)
+            else:
+                est = estimate(m2, W) * len(todo)
+            total += est if math.isfinite(est) else 0
+            out.append([f"fig2 {study}", f"{W:g}", f"χ⁻¹ = {ci:g}, seed {seed}, {rule}", len(todo),
+                        f(est / 3600, "{:.2f}")])
     for W in (100.0, 300.0):  # the plan (W = 50a was a check, to gatol 1e-6)
         R = 5 * W
         for t in fig4.thicknesses(W):
