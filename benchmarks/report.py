@@ -194,7 +194,8 @@ def write_tradeoffs(results_dir):
     lines = ["# The speed–accuracy trade", "",
              f"Measured by `benchmarks/run.py --{mode}` (`make bench{'-full' if mode == 'full' else ''}`) on {m['cpu']}, "
              f"{stamp['date']}, commit {stamp['commit']}; every solve on {rows[0].get('nprocs', 2)} rank"
-             f"{'s' if rows[0].get('nprocs', 2) > 1 else ''}.", "",
+             f"{'s' if rows[0].get('nprocs', 2) > 1 else ''}; the table and the figure are drawn by `benchmarks/report.py` "
+             f"(run at the end of `benchmarks/run.py`) from `benchmarks/results/{mode}.json`.", "",
              f"Physics fixed: W/R = 0.1, ε = {plan['eps']:g}, χ⁻¹ = {plan['chi_inv']:g}; base W = {plan['W_base']}a, "
              f"gatol 1e-6, BQNLS, history 10, `auto` scaling (diagonal at this tolerance; the defaults).  Errors are relative to the reference run "
              f"(W = {plan['W_ref']}a, gatol 1e-9), in L/W, λ/W (edge) and U/U_bare.", "",

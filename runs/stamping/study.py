@@ -59,6 +59,16 @@ def analyze(path):
     return an(load(path))
 
 
+def solve_record(path):
+    """U = U_strain + U_bend, the top shell's reaction and the solve's counts, from a result file."""
+    import h5py
+
+    with h5py.File(path) as f:
+        e = dict(f["energy"].attrs)
+        return {"U": e["strain"] + e["bend"], "F_top": e["reaction_top"], "iterations": int(f.attrs["iterations"]),
+                "evals": int(f.attrs["function_evaluations"]), "solve_s": float(f.attrs["wall_time"])}
+
+
 def part_sweep(out, W=40, R=200, kappa=0.00125):
     """Close the gap from wide to narrow with continuation (Fig. 4A)."""
     scene = os.path.join(out, "sweep.toml")
@@ -86,8 +96,7 @@ def part_phase(out, W=40, R=200):
             with open(scene, "w") as fh:
                 fh.write(BASE(W, R, kappa, delta, 1e-6))
             path = os.path.join(out, name + ".h5")
-            if not os.path.exists(path):
-                petsheet("run", scene, "-o", path, "-q")
+            wall = petsheet("run", scene, "-o", path, "-q") if not os.path.exists(path) else math.nan
             a = analyze(path)
             st = a["stamp"]
             sp = profile.stamp_profile(a)
@@ -100,7 +109,8 @@ def part_phase(out, W=40, R=200):
                          "m_edge": a["m_edge"], "m0_fit": fit["m0"], "lambda_edge": a["wavelength_edge"],
                          "lambda_curv": sp["lambda_curv"], "lambda_gap_edge": float(theory.wavelength_gap(W, delta, R)),
                          "half_height_edge_over_delta": a["wrinkle_profile"]["half_height"][-2] / delta,
-                         "delta_bar": st["theory"]["delta_bar"], "delta_c": st["theory"]["delta_c"]})
+                         "delta_bar": st["theory"]["delta_bar"], "delta_c": st["theory"]["delta_c"],
+                         **solve_record(path), "wall_s": wall})
             print(grid[-1], flush=True)
     return {"W": W, "R": R, "grid": grid}
 
@@ -118,18 +128,16 @@ def part_penalty(out, W=40, R=200, kappa=0.00125, delta=0.3):
         path = os.path.join(out, name + ".h5")
         wall = petsheet("run", scene, "-o", path, "-q")
         import h5py
-        import numpy as np
 
         with h5py.File(path) as f:
-            e = dict(f["energy"].attrs)
             h = f["state/deflection"][...]
-            it, nf, ws = int(f.attrs["iterations"]), int(f.attrs["function_evaluations"]), float(f.attrs["wall_time"])
         a = analyze(path)
+        rec = solve_record(path)
         rows.append({"W": W, "R": R, "kappa": kappa, "delta": delta, "mode": mode, "K_w": K_w,
-                     "U": e["strain"] + e["bend"], "F_top": e["reaction_top"],
+                     "U": rec["U"], "F_top": rec["F_top"],
                      "penetration": float(max(h.max() - delta, -delta - h.min(), 0.0)),
-                     "L1": a["stamp"]["L1"], "L2": a["stamp"]["L2"], "iterations": it, "evals": nf,
-                     "solve_s": ws, "wall_s": wall})
+                     "L1": a["stamp"]["L1"], "L2": a["stamp"]["L2"], "iterations": rec["iterations"],
+                     "evals": rec["evals"], "solve_s": rec["solve_s"], "wall_s": wall})
         print(rows[-1], flush=True)
     ex = rows[0]
     for r in rows:

@@ -138,6 +138,8 @@ def figures_of(outdir, series):
 
     made = []
     for name, rows in series.items():
+        if name.endswith("_more"):  # points between a chain's own: its deepest is not the chain's
+            continue
         wr = [r for r in rows if r["has_wrinkles"] == "True"]
         if wr:
             r = wr[-1]
