@@ -304,3 +304,27 @@ def test_a_series_runs_from_above_the_threshold_to_the_resolution_limit(chi_inv)
     assert math.isclose(lam(eps[-1]), 10.0, rel_tol=2e-3)
     ratios = [b / a for a, b in zip(eps, eps[1:])]
     assert max(ratios) / min(ratios) < 1.01 and min(ratios) >= 10**-0.5 * 0.99  # geometric, <= half a decade
+
+
+def test_the_extrapolation_block_prices_the_series_left_from_the_fit(monkeypatch):
+    # report.extrapolation: iterations an exact power of eps/chi in two chains give back that law,
+    # no chi^-1 term, held-out ratios of 1, and the hours left are the law summed by hand over
+    # fig2.py's own series lists (none of whose points has a row here) at the seconds per iteration.
+    import fig2
+    import report
+
+    law = lambda x: 250.0 * x ** -0.75  # noqa: E731
+    rows = [{"study": "series", "W": "300", "R": "3000", "seed": "1", "has_wrinkles": "True",
+             "gtol_rule": "gatol1e-06", "chi_inv": str(ci), "epsilon": repr(x / ci), "eps_over_chi": repr(x),
+             "iterations": repr(law(x))} for ci in (78, 340) for x in (3e-3, 7e-4, 1e-4)]
+    monkeypatch.setattr(report, "cost_model", lambda rows, probes=(): ({300.0: 0.05}, {}))
+    x = report.extrapolation(rows)
+    assert abs(x["p"] + 0.75) < 1e-9 and abs(x["n0"] / 250 - 1) < 1e-9 and x["points"] == 6
+    assert abs(x["q"]) < 1e-9 and abs(x["p_q"] + 0.75) < 1e-9
+    assert sorted(x["held"]) == [78.0, 340.0] and all(abs(v - 1) < 1e-9 for r in x["held"].values() for v in r)
+    by_hand = sum(0.05 * law(e * ci) for W, R, ci, seed, rule, epss, _ in fig2.chains("series") for e in epss) / 3600
+    assert abs(x["hours"] / by_hand - 1) < 1e-9 and abs(x["hours_q"] / by_hand - 1) < 1e-6
+    x39 = fig2.series_epsilons(39)[-1] * 39
+    assert abs(x["n_last"] / law(x39) - 1) < 1e-9 and abs(x["below_deepest"] - 1e-4 / x39) < 1e-9 * x["below_deepest"]
+    line = report.extrapolation_lines(x)[0]
+    assert "n = 250 (ε/χ)^-0.75" in line and f"**{by_hand:.1f} h**" in line

@@ -464,22 +464,34 @@ def depth_model(rows, W=300.0, by="eps/chi", skip_chi=None):
     return math.exp(ln_n0), p
 
 
-def depth_check(rows, W=300.0):
-    """Each wrinkled series point's iterations against both depth models fitted to the *other*
-    chains (leave one chain out), and the rms of ln(predicted/measured) per model: the measure of
-    which depth to price the remaining points by.  Returns ``(table lines, {by: rms})``."""
-    out, err = [], defaultdict(list)
+def held_out(rows, W=300.0):
+    """Each wrinkled series point at W, sorted by chain and depth, with its iterations predicted by
+    each depth model fitted to the *other* chains (leave one chain out): ``[(row, {by: predicted
+    or None})]``."""
     pts = sorted((r for r in rows if _depth_points([r], W)), key=lambda r: (num(r["chi_inv"]), -num(r["epsilon"])))
+    out = []
     for r in pts:
-        n, cells = num(r["iterations"]), []
+        pred = {}
         for by in DEPTHS:
             m = depth_model(rows, W, by, skip_chi=r["chi_inv"])
-            if m is None:
+            pred[by] = m[0] * DEPTHS[by](num(r["epsilon"]), num(r["chi_inv"])) ** m[1] if m else None
+        out.append((r, pred))
+    return out
+
+
+def depth_check(rows, W=300.0):
+    """Each wrinkled series point's iterations against both depth models fitted to the *other*
+    chains (:func:`held_out`), and the rms of ln(predicted/measured) per model: the measure of
+    which depth to price the remaining points by.  Returns ``(table lines, {by: rms})``."""
+    out, err = [], defaultdict(list)
+    for r, pred in held_out(rows, W):
+        n, cells = num(r["iterations"]), []
+        for by in DEPTHS:
+            if pred[by] is None:
                 cells.append("—")
                 continue
-            pred = m[0] * DEPTHS[by](num(r["epsilon"]), num(r["chi_inv"])) ** m[1]
-            err[by].append(math.log(pred / n))
-            cells.append(f"{pred:,.0f} ({pct(pred, n)})")
+            err[by].append(math.log(pred[by] / n))
+            cells.append(f"{pred[by]:,.0f} ({pct(pred[by], n)})")
         out.append([f"{num(r['chi_inv']):g}", f(r["epsilon"]), f(r["eps_over_chi"]),
                     f(DEPTHS["N"](num(r["epsilon"]), num(r["chi_inv"])), "{:.0f}"), f"{n:,.0f}"] + cells)
     rms = {by: math.sqrt(sum(e * e for e in v) / len(v)) for by, v in err.items() if v}
@@ -492,6 +504,57 @@ def depth_check(rows, W=300.0):
             f"{held}.  The remaining points are priced by the pooled fit in {best_depth(rms)}."]
     return table(["χ⁻¹", "ε", "ε/χ", "N = 2πW/λ_ITFT", "iterations", "predicted by ε/χ (other chains)",
                   "predicted by N (other chains)"], out) + foot, rms
+
+
+def extrapolation(f2, probes=(), chi_last=39):
+    """The numbers that price the series left, from the pooled depth model in eps/chi.
+
+    Returns a dict: the pooled fit (``n0``, ``p``, ``points``), the seconds per iteration at
+    W = 300a, the measured deepest and middle depth, the last point of the chain at ``chi_last``
+    (its depth, the fit's iterations and hours there, how far below the deepest measured, and the
+    factor a slope 0.2 steeper about the middle makes), a fit with a chi^-1 term, n = n0 (eps/chi)^p
+    (chi^-1)^q (``q``, ``p_q``), the hours left by each fit, and per chain the held-out measured
+    over predicted ratios (``held``: {chi^-1: [measured / predicted]}).
+    """
+    import numpy as np
+
+    by = "eps/chi"
+    n0, p = depth_model(f2, by=by)
+    spi = cost_model(f2, [r for r in probes if r["study"] == "fig2"])[0][300.0]
+    pts = _depth_points(f2, by=by)
+    mid = math.exp(sum(math.log(x) for x, _ in pts) / len(pts))
+    deep = min(x for x, _ in pts)
+    x_last = DEPTHS[by](fig2.series_epsilons(chi_last)[-1], chi_last)
+    n_last = n0 * x_last ** p
+    rows = [r for r in f2 if _depth_points([r])]
+    A = np.array([[1.0, math.log(float(r["epsilon"]) * float(r["chi_inv"])), math.log(float(r["chi_inv"]))]
+                  for r in rows])
+    c, *_ = np.linalg.lstsq(A, np.log([float(r["iterations"]) for r in rows]), rcond=None)
+    two = three = 0.0
+    for _, _, ci, _, _, todo in todo_points(f2, "series"):
+        two += sum(spi * n0 * DEPTHS[by](e, ci) ** p for e in todo) / 3600
+        three += sum(spi * math.exp(c[0] + c[1] * math.log(e * ci) + c[2] * math.log(ci)) for e in todo) / 3600
+    held = defaultdict(list)
+    for r, pred in held_out(f2):
+        if pred[by]:
+            held[num(r["chi_inv"])].append(num(r["iterations"]) / pred[by])
+    return {"n0": n0, "p": p, "points": len(pts), "s_per_iteration": spi, "deepest": deep, "middle": mid,
+            "chi_last": chi_last, "x_last": x_last, "n_last": n_last, "h_last": n_last * spi / 3600,
+            "below_deepest": deep / x_last, "steeper": (mid / x_last) ** 0.2, "p_q": c[1], "q": c[2],
+            "hours": two, "hours_q": three, "held": dict(held)}
+
+
+def extrapolation_lines(x):
+    """:func:`extrapolation` as the paragraph of docs/campaign.md's block ``extrapolation``."""
+    held = "; ".join(f"χ⁻¹ = {ci:g}: {min(v):.2f}–{max(v):.2f}× ({len(v)} points)" for ci, v in sorted(x["held"].items()))
+    return [f"The pooled fit in ε/χ over {x['points']} wrinkled series points: n = {x['n0']:.3g} (ε/χ)^{x['p']:.2f}; at "
+            f"the median {x['s_per_iteration']:.3f} s per iteration it prices the series' points left at "
+            f"**{x['hours']:.1f} h**.  Each chain's points, measured over predicted by the fit to the other "
+            f"chains: {held}.  With a χ⁻¹ term, n = n₀ (ε/χ)^p (χ⁻¹)^q: p = {x['p_q']:.2f}, q = {x['q']:.2f}, and "
+            f"{x['hours_q']:.1f} h.  The last point of χ⁻¹ = {x['chi_last']:g} (ε/χ = {x['x_last']:.3g}) lies "
+            f"{x['below_deepest']:.0f}× below the deepest measured ({x['deepest']:.2g}), where the fit puts "
+            f"{x['n_last']:,.0f} iterations ({x['h_last']:.1f} h); a slope steeper by 0.2, pivoting about the "
+            f"middle of the measured points (ε/χ = {x['middle']:.2g}), makes it {x['steeper']:.1f}× more."]
 
 
 def best_depth(rms):
@@ -607,7 +670,8 @@ def main():
     blocks = {"fig2-agreement": agreement(f2), "fig2-points": fig2_points(f2), "fig2-spread": spread(f2),
               "fig4-points": fig4_points(f4), "fig4-phase": phase_table(f4),
               "fig4-scaling": scaling_table(f4), "cost": cost(f2, f4),
-              "remaining": remaining(f2, f4, pr, best_depth(depth_rms)), "depth": depth_lines, "probes": probe_table(pr)}
+              "remaining": remaining(f2, f4, pr, best_depth(depth_rms)), "depth": depth_lines, "probes": probe_table(pr),
+              "extrapolation": extrapolation_lines(extrapolation(f2, pr))}
     if os.path.exists(DOC):
         with open(DOC) as fh:
             text = fh.read()
