@@ -307,24 +307,32 @@ def test_a_series_runs_from_above_the_threshold_to_the_resolution_limit(chi_inv)
 
 
 def test_the_extrapolation_block_prices_the_series_left_from_the_fit(monkeypatch):
-    # report.extrapolation: iterations an exact power of eps/chi in two chains give back that law,
-    # no chi^-1 term, held-out ratios of 1, and the hours left are the law summed by hand over
-    # fig2.py's own series lists (none of whose points has a row here) at the seconds per iteration.
+    # report.extrapolation: two chains on one power of eps/chi with prefactors 250 (chi^-1 = 78) and
+    # 500 (340).  By hand: the pooled fit has the slope and the geometric-mean prefactor; each
+    # chain held out is predicted by the other's law (measured/predicted 0.5 and 2); the chi^-1
+    # term is q = ln 2 / ln(340/78); the hours left are the pooled law summed over fig2.py's own
+    # series lists at W = 300a (none has a row here) at the seconds per iteration.
     import fig2
     import report
 
-    law = lambda x: 250.0 * x ** -0.75  # noqa: E731
+    pre = {78: 250.0, 340: 500.0}
     rows = [{"study": "series", "W": "300", "R": "3000", "seed": "1", "has_wrinkles": "True",
              "gtol_rule": "gatol1e-06", "chi_inv": str(ci), "epsilon": repr(x / ci), "eps_over_chi": repr(x),
-             "iterations": repr(law(x))} for ci in (78, 340) for x in (3e-3, 7e-4, 1e-4)]
+             "iterations": repr(pre[ci] * x ** -0.75)} for ci in pre for x in (3e-3, 7e-4, 1e-4)]
     monkeypatch.setattr(report, "cost_model", lambda rows, probes=(): ({300.0: 0.05}, {}))
     x = report.extrapolation(rows)
-    assert abs(x["p"] + 0.75) < 1e-9 and abs(x["n0"] / 250 - 1) < 1e-9 and x["points"] == 6
-    assert abs(x["q"]) < 1e-9 and abs(x["p_q"] + 0.75) < 1e-9
-    assert sorted(x["held"]) == [78.0, 340.0] and all(abs(v - 1) < 1e-9 for r in x["held"].values() for v in r)
-    by_hand = sum(0.05 * law(e * ci) for W, R, ci, seed, rule, epss, _ in fig2.chains("series") for e in epss) / 3600
-    assert abs(x["hours"] / by_hand - 1) < 1e-9 and abs(x["hours_q"] / by_hand - 1) < 1e-6
+    n0 = math.sqrt(250.0 * 500.0)
+    assert abs(x["p"] + 0.75) < 1e-9 and abs(x["n0"] / n0 - 1) < 1e-9 and (x["points"], x["chains"]) == (6, 2)
+    q = math.log(2) / math.log(340 / 78)
+    assert abs(x["q"] - q) < 1e-9 and abs(x["p_q"] + 0.75) < 1e-9
+    assert all(abs(v - 0.5) < 1e-9 for v in x["held"][78.0]) and all(abs(v - 2) < 1e-9 for v in x["held"][340.0])
+    chains = [(ci, epss) for W, R, ci, seed, rule, epss, _ in fig2.chains("series") if W == 300]
+    by_hand = sum(0.05 * n0 * (e * ci) ** -0.75 for ci, epss in chains for e in epss) / 3600
+    with_q = sum(0.05 * 250 * (ci / 78) ** q * (e * ci) ** -0.75 for ci, epss in chains for e in epss) / 3600
+    assert abs(x["hours"] / by_hand - 1) < 1e-9 and abs(x["hours_q"] / with_q - 1) < 1e-9
     x39 = fig2.series_epsilons(39)[-1] * 39
-    assert abs(x["n_last"] / law(x39) - 1) < 1e-9 and abs(x["below_deepest"] - 1e-4 / x39) < 1e-9 * x["below_deepest"]
+    assert abs(x["n_last"] / (n0 * x39 ** -0.75) - 1) < 1e-9 and abs(x["below_deepest"] * x39 / 1e-4 - 1) < 1e-9
     line = report.extrapolation_lines(x)[0]
-    assert "n = 250 (ε/χ)^-0.75" in line and f"**{by_hand:.1f} h**" in line
+    assert f"n = {n0:.3g} (ε/χ)^-0.75" in line and f"**{by_hand:.1f} h**" in line and "0.50–0.50× (3 points)" in line
+    # one chain: nothing to hold out, and the block says so instead of fitting q to nothing
+    assert report.extrapolation(rows[:3]) is None and report.extrapolation_lines(None)[0].startswith("—")

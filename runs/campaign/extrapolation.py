@@ -13,7 +13,8 @@ import report  # noqa: E402
 
 def main():
     f2 = report.read("fig2.csv")
-    print("\n".join(report.extrapolation_lines(report.extrapolation(f2, report.read("probes.csv")))))
+    by = report.best_depth(report.depth_check(f2)[1])  # the remaining table's depth
+    print("\n".join(report.extrapolation_lines(report.extrapolation(f2, report.read("probes.csv"), by))))
 
 
 if __name__ == "__main__":

@@ -506,55 +506,77 @@ def depth_check(rows, W=300.0):
                   "predicted by N (other chains)"], out) + foot, rms
 
 
-def extrapolation(f2, probes=(), chi_last=39):
-    """The numbers that price the series left, from the pooled depth model in eps/chi.
+def series_seconds(todo, chi_inv, spi, depth, by):
+    """Seconds for the series points ``todo`` (epsilons) of the chain at ``chi_inv``: seconds per
+    iteration ``spi`` times the iterations of the pooled depth model ``depth`` = (n0, p) in ``by``."""
+    return sum(spi * depth[0] * DEPTHS[by](e, chi_inv) ** depth[1] for e in todo)
 
-    Returns a dict: the pooled fit (``n0``, ``p``, ``points``), the seconds per iteration at
-    W = 300a, the measured deepest and middle depth, the last point of the chain at ``chi_last``
-    (its depth, the fit's iterations and hours there, how far below the deepest measured, and the
-    factor a slope 0.2 steeper about the middle makes), a fit with a chi^-1 term, n = n0 (eps/chi)^p
-    (chi^-1)^q (``q``, ``p_q``), the hours left by each fit, and per chain the held-out measured
-    over predicted ratios (``held``: {chi^-1: [measured / predicted]}).
+
+def extrapolation(f2, probes=(), by="eps/chi", chi_last=39):
+    """The numbers that price the series left, or None with fewer than two chains at W = 300a.
+
+    Returns a dict: the pooled fit in eps/chi (``n0``, ``p``, ``points``, ``chains``), the
+    seconds per iteration at W = 300a, the measured deepest and middle eps/chi, the last point
+    of the chain at ``chi_last`` (its eps/chi, the fit's iterations and hours there, how far
+    below the deepest measured, and the factor a slope 0.2 steeper about the middle makes), a
+    fit with a chi^-1 term, n = n0 (eps/chi)^p (chi^-1)^q (``q``, ``p_q``, ``hours_q``), the
+    hours left as the *remaining* table prices them (the pooled fit in ``by``: ``hours``), and
+    per chain the held-out measured over predicted ratios of the eps/chi model (``held``).
     """
     import numpy as np
 
-    by = "eps/chi"
-    n0, p = depth_model(f2, by=by)
+    m = depth_model(f2, by="eps/chi")
+    pts = _depth_points(f2)
+    rows = [r for r in f2 if _depth_points([r])]
+    chains = {C._norm(r["chi_inv"]) for r in rows}
+    if m is None or len(chains) < 2:
+        return None
+    n0, p = m
     spi = cost_model(f2, [r for r in probes if r["study"] == "fig2"])[0][300.0]
-    pts = _depth_points(f2, by=by)
     mid = math.exp(sum(math.log(x) for x, _ in pts) / len(pts))
     deep = min(x for x, _ in pts)
-    x_last = DEPTHS[by](fig2.series_epsilons(chi_last)[-1], chi_last)
+    x_last = DEPTHS["eps/chi"](fig2.series_epsilons(chi_last)[-1], chi_last)
     n_last = n0 * x_last ** p
-    rows = [r for r in f2 if _depth_points([r])]
-    A = np.array([[1.0, math.log(float(r["epsilon"]) * float(r["chi_inv"])), math.log(float(r["chi_inv"]))]
+    A = np.array([[1.0, math.log(num(r["epsilon"]) * num(r["chi_inv"])), math.log(num(r["chi_inv"]))]
                   for r in rows])
-    c, *_ = np.linalg.lstsq(A, np.log([float(r["iterations"]) for r in rows]), rcond=None)
-    two = three = 0.0
-    for _, _, ci, _, _, todo in todo_points(f2, "series"):
-        two += sum(spi * n0 * DEPTHS[by](e, ci) ** p for e in todo) / 3600
-        three += sum(spi * math.exp(c[0] + c[1] * math.log(e * ci) + c[2] * math.log(ci)) for e in todo) / 3600
+    c, *_ = np.linalg.lstsq(A, np.log([num(r["iterations"]) for r in rows]), rcond=None)
+    depth = depth_model(f2, by=by)
+    hours = hours_q = 0.0
+    for W, _, ci, _, _, todo in todo_points(f2, "series"):
+        if C._norm(W) == C._norm(300.0):
+            hours += series_seconds(todo, ci, spi, depth, by) / 3600
+            hours_q += sum(spi * math.exp(c[0] + c[1] * math.log(e * ci) + c[2] * math.log(ci)) for e in todo) / 3600
     held = defaultdict(list)
     for r, pred in held_out(f2):
-        if pred[by]:
-            held[num(r["chi_inv"])].append(num(r["iterations"]) / pred[by])
-    return {"n0": n0, "p": p, "points": len(pts), "s_per_iteration": spi, "deepest": deep, "middle": mid,
-            "chi_last": chi_last, "x_last": x_last, "n_last": n_last, "h_last": n_last * spi / 3600,
-            "below_deepest": deep / x_last, "steeper": (mid / x_last) ** 0.2, "p_q": c[1], "q": c[2],
-            "hours": two, "hours_q": three, "held": dict(held)}
+        if pred["eps/chi"]:
+            held[num(r["chi_inv"])].append(num(r["iterations"]) / pred["eps/chi"])
+    return {"n0": n0, "p": p, "points": len(pts), "chains": len(chains), "s_per_iteration": spi, "by": by,
+            "deepest": deep, "middle": mid, "chi_last": chi_last, "x_last": x_last, "n_last": n_last,
+            "h_last": n_last * spi / 3600, "below_deepest": deep / x_last, "steeper": (mid / x_last) ** 0.2,
+            "p_q": c[1], "q": c[2], "hours": hours, "hours_q": hours_q, "held": dict(held)}
 
 
 def extrapolation_lines(x):
     """:func:`extrapolation` as the paragraph of docs/campaign.md's block ``extrapolation``."""
-    held = "; ".join(f"χ⁻¹ = {ci:g}: {min(v):.2f}–{max(v):.2f}× ({len(v)} points)" for ci, v in sorted(x["held"].items()))
-    return [f"The pooled fit in ε/χ over {x['points']} wrinkled series points: n = {x['n0']:.3g} (ε/χ)^{x['p']:.2f}; at "
-            f"the median {x['s_per_iteration']:.3f} s per iteration it prices the series' points left at "
-            f"**{x['hours']:.1f} h**.  Each chain's points, measured over predicted by the fit to the other "
+    if x is None:
+        return ["— (fewer than two wrinkled series chains at W = 300a: nothing to extrapolate or hold out)"]
+
+    def ratios(v):
+        return f"{v[0]:.2f}× (1 point)" if len(v) == 1 else f"{min(v):.2f}–{max(v):.2f}× ({len(v)} points)"
+
+    held = "; ".join(f"χ⁻¹ = {ci:g}: {ratios(v)}" for ci, v in sorted(x["held"].items()))
+    by = {"eps/chi": "ε/χ", "N": "the wrinkle count N"}[x["by"]]
+    where = (f"lies {x['below_deepest']:.0f}× below the deepest measured ({x['deepest']:.2g})"
+             if x["below_deepest"] > 1.5 else f"is within the measured depths (deepest {x['deepest']:.2g})")
+    return [f"The pooled fit in ε/χ over {x['points']} wrinkled series points of {x['chains']} chains: "
+            f"n = {x['n0']:.3g} (ε/χ)^{x['p']:.2f}.  The *remaining* table prices the series' points left by "
+            f"the pooled fit in {by}, at the median {x['s_per_iteration']:.3f} s per iteration: "
+            f"**{x['hours']:.1f} h**.  Each chain's points, measured over predicted by the ε/χ fit to the other "
             f"chains: {held}.  With a χ⁻¹ term, n = n₀ (ε/χ)^p (χ⁻¹)^q: p = {x['p_q']:.2f}, q = {x['q']:.2f}, and "
-            f"{x['hours_q']:.1f} h.  The last point of χ⁻¹ = {x['chi_last']:g} (ε/χ = {x['x_last']:.3g}) lies "
-            f"{x['below_deepest']:.0f}× below the deepest measured ({x['deepest']:.2g}), where the fit puts "
-            f"{x['n_last']:,.0f} iterations ({x['h_last']:.1f} h); a slope steeper by 0.2, pivoting about the "
-            f"middle of the measured points (ε/χ = {x['middle']:.2g}), makes it {x['steeper']:.1f}× more."]
+            f"{x['hours_q']:.1f} h.  The last point of χ⁻¹ = {x['chi_last']:g} (ε/χ = {x['x_last']:.3g}) {where}, "
+            f"where the ε/χ fit puts {x['n_last']:,.0f} iterations ({x['h_last']:.1f} h); a slope steeper by 0.2, "
+            f"pivoting about the middle of the measured points (ε/χ = {x['middle']:.2g}), makes it "
+            f"{x['steeper']:.1f}× more."]
 
 
 def best_depth(rms):
@@ -636,7 +658,7 @@ def remaining(f2, f4, probes=(), by=None):
                 est = 596.0 * (W / 100.0) ** 3 * len(todo)
             elif study == "series" and depth and W in m2[0]:
                 # seconds per iteration measured at W, iterations from the depth of each point
-                est = sum(m2[0][W] * depth[0] * DEPTHS[by](e, ci) ** depth[1] for e in todo)
+                est = series_seconds(todo, ci, m2[0][W], depth, by)
             else:
                 est = estimate(m2, W) * len(todo)
             total += est if math.isfinite(est) else 0
@@ -671,7 +693,7 @@ def main():
               "fig4-points": fig4_points(f4), "fig4-phase": phase_table(f4),
               "fig4-scaling": scaling_table(f4), "cost": cost(f2, f4),
               "remaining": remaining(f2, f4, pr, best_depth(depth_rms)), "depth": depth_lines, "probes": probe_table(pr),
-              "extrapolation": extrapolation_lines(extrapolation(f2, pr))}
+              "extrapolation": extrapolation_lines(extrapolation(f2, pr, best_depth(depth_rms)))}
     if os.path.exists(DOC):
         with open(DOC) as fh:
             text = fh.read()
