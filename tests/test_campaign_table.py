@@ -330,6 +330,11 @@ def test_the_extrapolation_block_prices_the_series_left_from_the_fit(monkeypatch
     by_hand = sum(0.05 * n0 * (e * ci) ** -0.75 for ci, epss in chains for e in epss) / 3600
     with_q = sum(0.05 * 250 * (ci / 78) ** q * (e * ci) ** -0.75 for ci, epss in chains for e in epss) / 3600
     assert abs(x["hours"] / by_hand - 1) < 1e-9 and abs(x["hours_q"] / with_q - 1) < 1e-9
+    # the bound by the deep points: none deeper than DEEP takes more than the 500 (1e-4)^-0.75 measured
+    assert report.DEEP == 2e-4 and abs(x["cap"] / (500.0 * 1e-4 ** -0.75) - 1) < 1e-9
+    capped = sum(0.05 * (min(n0 * (e * ci) ** -0.75, x["cap"]) if e * ci < 2e-4 else n0 * (e * ci) ** -0.75)
+                 for ci, epss in chains for e in epss) / 3600
+    assert abs(x["hours_cap"] / capped - 1) < 1e-9 and capped < by_hand
     x39 = fig2.series_epsilons(39)[-1] * 39
     assert abs(x["n_last"] / (n0 * x39 ** -0.75) - 1) < 1e-9 and abs(x["below_deepest"] * x39 / 1e-4 - 1) < 1e-9
     line = report.extrapolation_lines(x)[0]

@@ -506,6 +506,10 @@ def depth_check(rows, W=300.0):
                   "predicted by N (other chains)"], out) + foot, rms
 
 
+#: eps/chi below which a series point counts as deep (extrapolation's bound by the deep points measured)
+DEEP = 2e-4
+
+
 def series_seconds(todo, chi_inv, spi, depth, by):
     """Seconds for the series points ``todo`` (epsilons) of the chain at ``chi_inv``: seconds per
     iteration ``spi`` times the iterations of the pooled depth model ``depth`` = (n0, p) in ``by``."""
@@ -541,11 +545,16 @@ def extrapolation(f2, probes=(), by="eps/chi", chi_last=39):
                   for r in rows])
     c, *_ = np.linalg.lstsq(A, np.log([num(r["iterations"]) for r in rows]), rcond=None)
     depth = depth_model(f2, by=by)
-    hours = hours_q = 0.0
+    # The deep points so far have not grown as the power law: the most any point deeper than
+    # DEEP took bounds a point there if that holds further down.
+    cap = max((n for x, n in pts if x < DEEP), default=math.nan)
+    hours = hours_q = hours_cap = 0.0
     for W, _, ci, _, _, todo in todo_points(f2, "series"):
         if C._norm(W) == C._norm(300.0):
             hours += series_seconds(todo, ci, spi, depth, by) / 3600
             hours_q += sum(spi * math.exp(c[0] + c[1] * math.log(e * ci) + c[2] * math.log(ci)) for e in todo) / 3600
+            hours_cap += sum(spi * min(n0 * (e * ci) ** p, cap) if e * ci < DEEP else spi * n0 * (e * ci) ** p
+                             for e in todo) / 3600
     held = defaultdict(list)
     for r, pred in held_out(f2):
         if pred["eps/chi"]:
@@ -553,7 +562,8 @@ def extrapolation(f2, probes=(), by="eps/chi", chi_last=39):
     return {"n0": n0, "p": p, "points": len(pts), "chains": len(chains), "s_per_iteration": spi, "by": by,
             "deepest": deep, "middle": mid, "chi_last": chi_last, "x_last": x_last, "n_last": n_last,
             "h_last": n_last * spi / 3600, "below_deepest": deep / x_last, "steeper": (mid / x_last) ** 0.2,
-            "p_q": c[1], "q": c[2], "hours": hours, "hours_q": hours_q, "held": dict(held)}
+            "p_q": c[1], "q": c[2], "hours": hours, "hours_q": hours_q, "cap": cap, "hours_cap": hours_cap,
+            "held": dict(held)}
 
 
 def extrapolation_lines(x):
@@ -576,7 +586,9 @@ def extrapolation_lines(x):
             f"{x['hours_q']:.1f} h.  The last point of χ⁻¹ = {x['chi_last']:g} (ε/χ = {x['x_last']:.3g}) {where}, "
             f"where the ε/χ fit puts {x['n_last']:,.0f} iterations ({x['h_last']:.1f} h); a slope steeper by 0.2, "
             f"pivoting about the middle of the measured points (ε/χ = {x['middle']:.2g}), makes it "
-            f"{x['steeper']:.1f}× more."]
+            f"{x['steeper']:.1f}× more."
+            + (f"  If no point deeper than ε/χ = {DEEP:g} takes more than the most a measured one did "
+               f"({x['cap']:,.0f}), the series left takes {x['hours_cap']:.1f} h." if math.isfinite(x["cap"]) else "")]
 
 
 def best_depth(rms):
