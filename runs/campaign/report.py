@@ -683,10 +683,16 @@ def remaining(f2, f4, probes=(), by=None):
                     and r["start"] == "cold" and C.rule_family(rule_label(r)) == "paper" and r.get("status") in C.DONE}
             todo = [d for d in fig4.deltas(W, R, t, 8) if C._norm(d) not in have]
             if todo:
-                est = estimate_point(m4, W) * len(todo)
+                # A point that has already run without finishing costs at least what it spent (its
+                # provisional row's TAO seconds), whatever the median says.
+                spent = [num(r.get("solve_s")) for r in f4 if C._norm(r["W"]) == C._norm(W)
+                         and C._norm(r["t"]) == C._norm(t) and r["start"] == "cold"
+                         and C._norm(r["delta"]) in {C._norm(d) for d in todo} and math.isfinite(num(r.get("solve_s")))]
+                est = estimate_point(m4, W) * (len(todo) - len(spent)) + sum(max(sp, estimate_point(m4, W)) for sp in spent)
                 total += est if math.isfinite(est) else 0
+                note = f" (≥; {len(spent)} interrupted after {sum(spent):,.0f} s)" if spent else ""
                 out.append(["fig4 (cold starts, the paper's rule)", f"{W:g}", f"t = {t:g}a", len(todo),
-                            f(est / 3600, "{:.2f}")])
+                            f(est / 3600, "{:.2f}") + note])
     out.append(["**all**", "", "", sum(int(r[3]) for r in out), f"{total / 3600:.1f}"])
     return table(["study", "W/a", "series", "points to run", "estimated wall (h)"], out)
 
