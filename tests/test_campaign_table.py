@@ -341,3 +341,23 @@ def test_the_extrapolation_block_prices_the_series_left_from_the_fit(monkeypatch
     assert f"n = {n0:.3g} (ε/χ)^-0.75" in line and f"**{by_hand:.1f} h**" in line and "0.50–0.50× (3 points)" in line
     # one chain: nothing to hold out, and the block says so instead of fitting q to nothing
     assert report.extrapolation(rows[:3]) is None and report.extrapolation_lines(None)[0].startswith("—")
+
+
+def test_a_stamping_point_that_ran_is_priced_at_no_less_than_it_spent():
+    # report.remaining: the W = 100a plan done at 100 s a point but for one point interrupted after
+    # 3,600 s: that thickness is priced at the 3,600 s (not the median's 100 s), W = 300a at the
+    # median scaled as W^3 (100 s x 27 a point, 8 points a thickness).
+    import fig4
+    import report
+
+    f4 = []
+    for t in fig4.thicknesses(100.0):
+        for d in fig4.deltas(100.0, 500.0, t, 8):
+            f4.append({"W": "100", "R": "500", "t": repr(t), "delta": repr(d), "start": "cold", "gtol_rule": "paper",
+                       "status": "converged", "solve_s": "100", "iterations": "1000"})
+    f4[5].update(status="interrupted", gtol_rule="paper-not-reached", solve_s="3600")
+    lines = report.remaining([], f4, by="eps/chi")
+    row = [ln for ln in lines if "| 100 |" in ln and "fig4" in ln]
+    assert len(row) == 1 and f"t = {float(f4[5]['t']):g}a | 1 | 1.00 (≥; 1 interrupted after 3,600 s)" in row[0], row
+    w300 = [ln for ln in lines if "| 300 |" in ln and "fig4" in ln]
+    assert len(w300) == len(fig4.thicknesses(300.0)) and all("| 8 | 6.00 |" in ln for ln in w300), w300
