@@ -157,7 +157,7 @@ def solve(scene_text, path, restart=None, sets=(), timeout=None, log=None):
         import h5py
 
         with h5py.File(path, "r") as f:  # this piece wrote it (a checkpoint or the result): its record
-            own = _own_counts(f.attrs)
+            own = own_counts(f.attrs)
         pieces.append({**own, "wall_s": round(wall, 2), "date": started})
         _write_legs(path, pieces)
         wall = sum(leg["wall_s"] for leg in pieces)
@@ -306,7 +306,7 @@ def file_counts(path):
 
     with h5py.File(path, "r") as f:
         a = f.attrs
-        c = {**_own_counts(a), "status": str(a["status"]), "nprocs": int(a["nprocs"]),
+        c = {**own_counts(a), "status": str(a["status"]), "nprocs": int(a["nprocs"]),
              "solver": str(a["tao_type"]), "legs": 1}
     pieces = legs(path)
     if pieces and not _same_leg(pieces[-1], c):
@@ -318,7 +318,7 @@ def file_counts(path):
     return c
 
 
-def _own_counts(attrs):
+def own_counts(attrs):
     """The counts of the one piece a result file holds, from its attributes ``attrs``."""
     return {"iterations": int(attrs["iterations"]), "evaluations": int(attrs["function_evaluations"]),
             "solve_s": float(attrs["wall_time"]), "reason": str(attrs["reason"])}

@@ -530,8 +530,8 @@ def extrapolation(f2, probes=(), by="eps/chi", chi_last=39):
     import numpy as np
 
     m = depth_model(f2, by="eps/chi")
-    pts = _depth_points(f2)
     rows = [r for r in f2 if _depth_points([r])]
+    pts = _depth_points(rows)
     chains = {C._norm(r["chi_inv"]) for r in rows}
     if m is None or len(chains) < 2:
         return None
@@ -553,8 +553,9 @@ def extrapolation(f2, probes=(), by="eps/chi", chi_last=39):
         if C._norm(W) == C._norm(300.0):
             hours += series_seconds(todo, ci, spi, depth, by) / 3600
             hours_q += sum(spi * math.exp(c[0] + c[1] * math.log(e * ci) + c[2] * math.log(ci)) for e in todo) / 3600
-            hours_cap += sum(spi * min(n0 * (e * ci) ** p, cap) if e * ci < DEEP else spi * n0 * (e * ci) ** p
-                             for e in todo) / 3600
+            # the pooled eps/chi law, at most the cap where deep
+            hours_cap += sum(spi * (min(n, cap) if e * ci < DEEP else n)
+                             for e, n in ((e, n0 * (e * ci) ** p) for e in todo)) / 3600
     held = defaultdict(list)
     for r, pred in held_out(f2):
         if pred["eps/chi"]:
@@ -678,17 +679,19 @@ def remaining(f2, f4, probes=(), by=None):
                         f(est / 3600, "{:.2f}")])
     for W in (100.0, 300.0):  # the plan (W = 50a was a check, to gatol 1e-6)
         R = 5 * W
+        per_point = estimate_point(m4, W)
         for t in fig4.thicknesses(W):
-            have = {C._norm(r["delta"]) for r in f4 if C._norm(r["W"]) == C._norm(W) and C._norm(r["t"]) == C._norm(t)
-                    and r["start"] == "cold" and C.rule_family(rule_label(r)) == "paper" and r.get("status") in C.DONE}
+            cold = [r for r in f4 if C._norm(r["W"]) == C._norm(W) and C._norm(r["t"]) == C._norm(t)
+                    and r["start"] == "cold"]
+            have = {C._norm(r["delta"]) for r in cold
+                    if C.rule_family(rule_label(r)) == "paper" and r.get("status") in C.DONE}
             todo = [d for d in fig4.deltas(W, R, t, 8) if C._norm(d) not in have]
             if todo:
                 # A point that has already run without finishing costs at least what it spent (its
                 # provisional row's TAO seconds), whatever the median says.
-                spent = [num(r.get("solve_s")) for r in f4 if C._norm(r["W"]) == C._norm(W)
-                         and C._norm(r["t"]) == C._norm(t) and r["start"] == "cold"
-                         and C._norm(r["delta"]) in {C._norm(d) for d in todo} and math.isfinite(num(r.get("solve_s")))]
-                est = estimate_point(m4, W) * (len(todo) - len(spent)) + sum(max(sp, estimate_point(m4, W)) for sp in spent)
+                spent = [num(r.get("solve_s")) for r in cold
+                         if C._norm(r["delta"]) not in have and math.isfinite(num(r.get("solve_s")))]
+                est = per_point * (len(todo) - len(spent)) + sum(max(sp, per_point) for sp in spent)
                 total += est if math.isfinite(est) else 0
                 note = f" (≥; {len(spent)} interrupted after {sum(spent):,.0f} s)" if spent else ""
                 out.append(["fig4 (cold starts, the paper's rule)", f"{W:g}", f"t = {t:g}a", len(todo),

@@ -25,6 +25,7 @@ PS = [os.environ.get("PETSHEET_PYTHON", sys.executable), "-m", "petsheet"]
 CSV = os.path.join(ROOT, "docs", "stamping")
 
 sys.path.insert(0, os.path.join(ROOT, "runs", "campaign"))
+from common import own_counts  # noqa: E402
 from fig4 import stamp_scene  # noqa: E402
 
 
@@ -64,9 +65,9 @@ def solve_record(path):
     import h5py
 
     with h5py.File(path) as f:
-        e = dict(f["energy"].attrs)
-        return {"U": e["strain"] + e["bend"], "F_top": e["reaction_top"], "iterations": int(f.attrs["iterations"]),
-                "evals": int(f.attrs["function_evaluations"]), "solve_s": float(f.attrs["wall_time"])}
+        e, c = dict(f["energy"].attrs), own_counts(f.attrs)
+    return {"U": e["strain"] + e["bend"], "F_top": e["reaction_top"], "iterations": c["iterations"],
+            "evals": c["evaluations"], "solve_s": c["solve_s"]}
 
 
 def part_sweep(out, W=40, R=200, kappa=0.00125):
