@@ -37,6 +37,24 @@ def test_wrinkle_counting_recovers_every_m():
     assert np.allclose(prof[wr, 2], 2 * np.pi * prof[wr, 0] / prof[wr, 1])
 
 
+def test_points_on_bin_edges_do_not_follow_round_off():
+    # A symmetric state has vertices on the mirror lines theta = 0, +-pi/2, pi, which are bin
+    # edges; round-off of 1e-13 rad either way (another summation order, another rank count),
+    # or -pi for pi (arctan2 of a y of -0.0), must not move them between bins.
+    W = 30.0
+    X = build_lattice(W).X
+    r = np.hypot(*X.T)
+    th = np.arctan2(X[:, 1], X[:, 0])
+    on_edge = np.isclose(np.abs(np.cos(th) * np.sin(th)), 0.0, atol=1e-15) & (r > 0)
+    assert on_edge.sum() > 3 * W  # the lattice's x axis (2W points) and y axis
+    dz = -r**2 / 600 + 0.3 * np.cos(6 * th) * (r > 0.5 * W) + 0.05 * np.cos(18 * th)
+    ref = A.wrinkle_profile(r, th, dz, W)
+    for th2 in (th + 1e-13, th - 1e-13, np.where(np.isclose(th, math.pi), -math.pi, th)):
+        np.testing.assert_array_equal(A.wrinkle_profile(r, th2, dz, W), ref)
+    # Each azimuth's bin, periodic: pi and -pi in bin 0, an edge's points in the bin above it.
+    assert list(A.azimuth_bin(np.array([-math.pi, math.pi, 0.0, -1e-13, 1e-13, 0.5]), 16)) == [0, 0, 8, 8, 8, 9]
+
+
 def test_smooth_cap_has_no_wrinkles(tmp_path):
     lat, r, th, dz, _, _ = synthetic(noise=0.0)
     prof = A.wrinkle_profile(r, th, -r**2 / 600 + 1e-5 * np.cos(6 * th), 60.0)  # lattice-scale ripple only

@@ -309,18 +309,39 @@ def percentiles(k, v, n, cnt, qs, comm=None):
         return np.where(t >= 0.5, b - (b - a) * (1 - t), a + (b - a) * t)  # numpy's lerp
 
 
+#: A point within this fraction of a bin of a bin's edge is on the edge: round-off in the
+#: azimuth is ~1e-16 rad, i.e. <= 1e-13 of a bin for the 4096 bins of a W = 300a annulus.
+EDGE_TOL = 1e-9
+
+
+def azimuth_bin(theta, n):
+    """The bin ``floor((theta + pi) / (2 pi) n)`` of each azimuth, periodic, and fixed on an edge.
+
+    A symmetric state puts vertices exactly on the lattice's mirror lines (theta = 0,
+    +-pi/2, pi lie on bin edges), where round-off alone (the summation order of a
+    reduction, hence the rank count or the alignment of an array) would pick the bin:
+    the point goes to the bin above an edge it lies on within :data:`EDGE_TOL`, and
+    theta = pi and -pi to the same bin 0.
+    """
+    u = (np.asarray(theta, dtype=float) + math.pi) / (2 * math.pi) * n
+    k = np.rint(u)
+    u = np.where(np.abs(u - k) <= EDGE_TOL, k, u)
+    return np.mod(np.floor(u).astype(np.int64), n)
+
+
 def azimuthal_spectrum(k, theta, d, n_bins, comm=None):
     """Per annulus: ``d`` averaged in ``n_bins[j]`` equal azimuthal bins, then its Fourier amplitudes.
 
     Empty bins take the periodic linear interpolation of their neighbours.  Returns
     ``(binned, amplitudes)``, lists over the annuli; ``amplitudes[j][m] = 2 |c_m| / n_bins[j]``
-    (the amplitude ``f`` of ``f cos(m theta)``, attenuated by the bin average).
+    (the amplitude ``f`` of ``f cos(m theta)``, attenuated by the bin average).  See
+    :func:`azimuth_bin` for a point on a bin's edge.
     """
     mpi = _comm(comm)
     n_bins = np.asarray(n_bins, dtype=np.int64)
     offset = np.concatenate([[0], np.cumsum(n_bins)])
     kk = np.maximum(k, 0)
-    b = np.clip(np.floor((theta + math.pi) / (2 * math.pi) * n_bins[kk]).astype(np.int64), 0, n_bins[kk] - 1)
+    b = azimuth_bin(theta, n_bins[kk])
     slot = np.where(k >= 0, offset[kk] + b, -1)
     sums = _reduce(mpi, _sum_by(slot, int(offset[-1]), d))
     cnts = _reduce(mpi, _sum_by(slot, int(offset[-1])).astype(float))
