@@ -51,8 +51,11 @@ def test_points_on_bin_edges_do_not_follow_round_off():
     ref = A.wrinkle_profile(r, th, dz, W)
     for th2 in (th + 1e-13, th - 1e-13, np.where(np.isclose(th, math.pi), -math.pi, th)):
         np.testing.assert_array_equal(A.wrinkle_profile(r, th2, dz, W), ref)
-    # Each azimuth's bin, periodic: pi and -pi in bin 0, an edge's points in the bin above it.
-    assert list(A.azimuth_bin(np.array([-math.pi, math.pi, 0.0, -1e-13, 1e-13, 0.5]), 16)) == [0, 0, 8, 8, 8, 9]
+    # Each azimuth's bin, periodic: pi and -pi in bin 0, an edge's points in the bin above it,
+    # a point 1e-6 of a bin below an edge in the bin below (the tolerance is round-off's only).
+    below = -1e-6 * 2 * math.pi / 16
+    assert list(A.azimuth_bin(np.array([-math.pi, math.pi, 0.0, -1e-13, 1e-13, 0.5, below]), 16)) \
+        == [0, 0, 8, 8, 8, 9, 7]
 
 
 def test_smooth_cap_has_no_wrinkles(tmp_path):

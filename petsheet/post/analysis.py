@@ -318,10 +318,11 @@ def azimuth_bin(theta, n):
     """The bin ``floor((theta + pi) / (2 pi) n)`` of each azimuth, periodic, and fixed on an edge.
 
     A symmetric state puts vertices exactly on the lattice's mirror lines (theta = 0,
-    +-pi/2, pi lie on bin edges), where round-off alone (the summation order of a
-    reduction, hence the rank count or the alignment of an array) would pick the bin:
-    the point goes to the bin above an edge it lies on within :data:`EDGE_TOL`, and
-    theta = pi and -pi to the same bin 0.
+    +-pi/2, pi lie on bin edges), where ulp-level differences in theta would pick the
+    bin: numpy's ``arctan2`` takes its SIMD or its C-library path depending on where the
+    output lands in memory (the two differ by up to 2 ulp), and a reduction's order
+    depends on the rank count.  So a point goes to the bin above an edge it lies on
+    within :data:`EDGE_TOL`, and theta = pi and -pi to the same bin 0.
     """
     u = (np.asarray(theta, dtype=float) + math.pi) / (2 * math.pi) * n
     k = np.rint(u)
