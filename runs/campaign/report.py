@@ -554,8 +554,7 @@ def extrapolation(f2, probes=(), by="eps/chi", chi_last=39):
             hours += series_seconds(todo, ci, spi, depth, by) / 3600
             hours_q += sum(spi * math.exp(c[0] + c[1] * math.log(e * ci) + c[2] * math.log(ci)) for e in todo) / 3600
             # the pooled eps/chi law, at most the cap where deep
-            hours_cap += sum(spi * (min(n, cap) if e * ci < DEEP else n)
-                             for e, n in ((e, n0 * (e * ci) ** p) for e in todo)) / 3600
+            hours_cap += sum(spi * min(n0 * (e * ci) ** p, cap if e * ci < DEEP else math.inf) for e in todo) / 3600
     held = defaultdict(list)
     for r, pred in held_out(f2):
         if pred["eps/chi"]:
@@ -689,8 +688,9 @@ def remaining(f2, f4, probes=(), by=None):
             if todo:
                 # A point that has already run without finishing costs at least what it spent (its
                 # provisional row's TAO seconds), whatever the median says.
+                todo_n = {C._norm(d) for d in todo}
                 spent = [num(r.get("solve_s")) for r in cold
-                         if C._norm(r["delta"]) not in have and math.isfinite(num(r.get("solve_s")))]
+                         if C._norm(r["delta"]) in todo_n and math.isfinite(num(r.get("solve_s")))]
                 est = per_point * (len(todo) - len(spent)) + sum(max(sp, per_point) for sp in spent)
                 total += est if math.isfinite(est) else 0
                 note = f" (≥; {len(spent)} interrupted after {sum(spent):,.0f} s)" if spent else ""
