@@ -87,3 +87,23 @@ def test_interrupted_sweep_resumes(tmp_path):
     with h5py.File(second) as h:
         assert h.attrs["status"] in ("converged", "stopped")
     assert len(read_summary(out)) == 2
+
+
+def test_the_sweep_figure_draws_half_the_fwhm_as_the_error_bar_on_L(tmp_path, monkeypatch):
+    # plots.sweep_plots: the summary's L_error_over_W is the full width at half maximum of the
+    # bending-curvature peak (analysis.core_radius_from_bending); the bar is +- half of it, as
+    # in docs/campaign and docs/validation (by hand: FWHM 0.2 and 0.08 give bars 0.1 and 0.04).
+    import matplotlib
+    matplotlib.use("Agg")
+    from matplotlib.axes import Axes
+
+    from petsheet.post import plots
+
+    seen = []
+    real = Axes.errorbar
+    monkeypatch.setattr(Axes, "errorbar", lambda self, x, y, yerr=None, **kw: (seen.append(np.asarray(yerr)),
+                                                                                real(self, x, y, yerr=yerr, **kw))[1])
+    rows = [{"epsilon_over_chi": 1e-3, "epsilon": 1e-4, "chi": 0.1, "L_over_W": 0.7, "L_error_over_W": 0.2},
+            {"epsilon_over_chi": 1e-4, "epsilon": 1e-5, "chi": 0.1, "L_over_W": 0.5, "L_error_over_W": 0.08}]
+    plots.sweep_plots(rows, str(tmp_path))
+    assert len(seen) == 1 and np.allclose(seen[0], [0.04, 0.1])  # sorted by eps/chi

@@ -99,7 +99,7 @@ def sweep_plots(rows, outdir):
     fig, ax = plt.subplots(1, 2, figsize=(9, 3.8), dpi=130)
     grid = np.geomspace(ec.min() / 2, max(ec.max() * 2, T.WRINKLING_THRESHOLD * 1.2), 200)
     # The error bar: half the FWHM of the bending-curvature peak (analysis.core_radius_from_bending).
-    ax[0].errorbar(ec, get("L_over_W"), yerr=get("L_error_over_W"), fmt="o", capsize=2, label="L/W simulation")
+    ax[0].errorbar(ec, get("L_over_W"), yerr=get("L_error_over_W") / 2, fmt="o", capsize=2, label="L/W simulation")
     ax[0].plot(grid, np.minimum([T.core_radius(e, 1.0, 1.0) for e in grid], 1.0), "-",
                label=r"ITFT $2^{4/3}(\epsilon/\chi)^{1/6}$")
     ax[0].axvline(T.WRINKLING_THRESHOLD, ls="--", color="gray", lw=1, label="threshold")
