@@ -339,6 +339,17 @@ def test_the_extrapolation_block_prices_the_series_left_from_the_fit(monkeypatch
     assert abs(x["n_last"] / (n0 * x39 ** -0.75) - 1) < 1e-9 and abs(x["below_deepest"] * x39 / 1e-4 - 1) < 1e-9
     line = report.extrapolation_lines(x)[0]
     assert f"n = {n0:.3g} (ε/χ)^-0.75" in line and f"**{by_hand:.1f} h**" in line and "0.50–0.50× (3 points)" in line
+    assert f"The deepest point left, χ⁻¹ = 39's at ε/χ = {x39:.3g}" in line
+    # the sentence follows the points left: with chi^-1 = 39's chain run, the deepest left is the
+    # last of another chain, found by hand from fig2.py's lists; with every chain run, no sentence
+    done = lambda ci, e: {"study": "series", "W": "300", "R": "3000", "seed": "1", "has_wrinkles": "False",
+                          "gtol_rule": "gatol1e-06", "chi_inv": str(ci), "epsilon": repr(e), "iterations": "1"}
+    run39 = rows + [done(39, e) for e in fig2.series_epsilons(39)]
+    ci2, x2 = min(((ci, epss[-1] * ci) for ci, epss in chains if ci != 39), key=lambda c: c[1])
+    y = report.extrapolation(run39)
+    assert (y["chi_last"], y["x_last"]) == (ci2, x2) and f"χ⁻¹ = {ci2:g}'s at ε/χ = {x2:.3g}" in report.extrapolation_lines(y)[0]
+    z = report.extrapolation(rows + [done(ci, e) for ci, epss in chains for e in epss])
+    assert z["x_last"] is None and z["hours"] == 0 and "deepest point left" not in report.extrapolation_lines(z)[0]
     # one chain: nothing to hold out, and the block says so instead of fitting q to nothing
     assert report.extrapolation(rows[:3]) is None and report.extrapolation_lines(None)[0].startswith("—")
 

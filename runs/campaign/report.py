@@ -516,13 +516,14 @@ def series_seconds(todo, chi_inv, spi, depth, by):
     return sum(spi * depth[0] * DEPTHS[by](e, chi_inv) ** depth[1] for e in todo)
 
 
-def extrapolation(f2, probes=(), by="eps/chi", chi_last=39):
+def extrapolation(f2, probes=(), by="eps/chi"):
     """The numbers that price the series left, or None with fewer than two chains at W = 300a.
 
     Returns a dict: the pooled fit in eps/chi (``n0``, ``p``, ``points``, ``chains``), the
-    seconds per iteration at W = 300a, the measured deepest and middle eps/chi, the last point
-    of the chain at ``chi_last`` (its eps/chi, the fit's iterations and hours there, how far
-    below the deepest measured, and the factor a slope 0.2 steeper about the middle makes), a
+    seconds per iteration at W = 300a, the measured deepest and middle eps/chi, the deepest
+    point left to run at W = 300a (``chi_last``, ``x_last``: its chain and eps/chi, the fit's
+    iterations and hours there, how far below the deepest measured, and the factor a slope 0.2
+    steeper about the middle makes; ``x_last`` None when no point is left), a
     fit with a chi^-1 term, n = n0 (eps/chi)^p (chi^-1)^q (``q``, ``p_q``, ``hours_q``), the
     hours left as the *remaining* table prices them (the pooled fit in ``by``: ``hours``), and
     per chain the held-out measured over predicted ratios of the eps/chi model (``held``).
@@ -539,8 +540,10 @@ def extrapolation(f2, probes=(), by="eps/chi", chi_last=39):
     spi = cost_model(f2, [r for r in probes if r["study"] == "fig2"])[0][300.0]
     mid = math.exp(sum(math.log(x) for x, _ in pts) / len(pts))
     deep = min(x for x, _ in pts)
-    x_last = DEPTHS["eps/chi"](fig2.series_epsilons(chi_last)[-1], chi_last)
-    n_last = n0 * x_last ** p
+    left = [(DEPTHS["eps/chi"](e, ci), ci) for W, _, ci, _, _, todo in todo_points(f2, "series")
+            if C._norm(W) == C._norm(300.0) for e in todo]
+    x_last, chi_last = min(left) if left else (None, None)
+    n_last = n0 * x_last ** p if left else math.nan
     A = np.array([[1.0, math.log(num(r["epsilon"]) * num(r["chi_inv"])), math.log(num(r["chi_inv"]))]
                   for r in rows])
     c, *_ = np.linalg.lstsq(A, np.log([num(r["iterations"]) for r in rows]), rcond=None)
@@ -561,7 +564,8 @@ def extrapolation(f2, probes=(), by="eps/chi", chi_last=39):
             held[num(r["chi_inv"])].append(num(r["iterations"]) / pred["eps/chi"])
     return {"n0": n0, "p": p, "points": len(pts), "chains": len(chains), "s_per_iteration": spi, "by": by,
             "deepest": deep, "middle": mid, "chi_last": chi_last, "x_last": x_last, "n_last": n_last,
-            "h_last": n_last * spi / 3600, "below_deepest": deep / x_last, "steeper": (mid / x_last) ** 0.2,
+            "h_last": n_last * spi / 3600, "below_deepest": deep / x_last if left else math.nan,
+            "steeper": (mid / x_last) ** 0.2 if left else math.nan,
             "p_q": c[1], "q": c[2], "hours": hours, "hours_q": hours_q, "cap": cap, "hours_cap": hours_cap,
             "held": dict(held)}
 
@@ -578,15 +582,17 @@ def extrapolation_lines(x):
     by = {"eps/chi": "ε/χ", "N": "the wrinkle count N"}[x["by"]]
     where = (f"lies {x['below_deepest']:.0f}× below the deepest measured ({x['deepest']:.2g})"
              if x["below_deepest"] > 1.5 else f"is within the measured depths (deepest {x['deepest']:.2g})")
+    last = ("" if x["x_last"] is None else
+            f"  The deepest point left, χ⁻¹ = {x['chi_last']:g}'s at ε/χ = {x['x_last']:.3g}, {where}, "
+            f"where the ε/χ fit puts {x['n_last']:,.0f} iterations ({x['h_last']:.1f} h); a slope steeper by 0.2, "
+            f"pivoting about the middle of the measured points (ε/χ = {x['middle']:.2g}), makes it "
+            f"{x['steeper']:.1f}× more.")
     return [f"The pooled fit in ε/χ over {x['points']} wrinkled series points of {x['chains']} chains: "
             f"n = {x['n0']:.3g} (ε/χ)^{x['p']:.2f}.  The *remaining* table prices the series' points left by "
             f"the pooled fit in {by}, at the median {x['s_per_iteration']:.3f} s per iteration: "
             f"**{x['hours']:.1f} h**.  Each chain's points, measured over predicted by the ε/χ fit to the other "
             f"chains: {held}.  With a χ⁻¹ term, n = n₀ (ε/χ)^p (χ⁻¹)^q: p = {x['p_q']:.2f}, q = {x['q']:.2f}, and "
-            f"{x['hours_q']:.1f} h.  The last point of χ⁻¹ = {x['chi_last']:g} (ε/χ = {x['x_last']:.3g}) {where}, "
-            f"where the ε/χ fit puts {x['n_last']:,.0f} iterations ({x['h_last']:.1f} h); a slope steeper by 0.2, "
-            f"pivoting about the middle of the measured points (ε/χ = {x['middle']:.2g}), makes it "
-            f"{x['steeper']:.1f}× more."
+            f"{x['hours_q']:.1f} h." + last
             + (f"  If no point deeper than ε/χ = {DEEP:g} takes more than the most a measured one did "
                f"({x['cap']:,.0f}), the series left takes {x['hours_cap']:.1f} h." if math.isfinite(x["cap"]) else "")]
 
