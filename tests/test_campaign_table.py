@@ -348,6 +348,13 @@ def test_the_extrapolation_block_prices_the_series_left_from_the_fit(monkeypatch
     ci2, x2 = min(((ci, epss[-1] * ci) for ci, epss in chains if ci != 39), key=lambda c: c[1])
     y = report.extrapolation(run39)
     assert (y["chi_last"], y["x_last"]) == (ci2, x2) and f"χ⁻¹ = {ci2:g}'s at ε/χ = {x2:.3g}" in report.extrapolation_lines(y)[0]
+    # and with that chain's last two run as well, the deepest left is any chain's deepest point
+    # left, not the next point of the chain cut short
+    cut = rows + [done(39, e) for e in fig2.series_epsilons(39)] + [done(ci2, e) for e in fig2.series_epsilons(ci2)[-2:]]
+    left = [(e * ci, ci) for ci, epss in chains if ci != 39 for e in (epss[:-2] if ci == ci2 else epss)]
+    x3, ci3 = min(left)
+    y = report.extrapolation(cut)
+    assert ci3 != ci2 and (y["chi_last"], y["x_last"]) == (ci3, x3)
     z = report.extrapolation(rows + [done(ci, e) for ci, epss in chains for e in epss])
     assert z["x_last"] is None and z["hours"] == 0 and "deepest point left" not in report.extrapolation_lines(z)[0]
     # one chain: nothing to hold out, and the block says so instead of fitting q to nothing
