@@ -379,3 +379,34 @@ def test_a_stamping_point_that_ran_is_priced_at_no_less_than_it_spent():
     assert len(row) == 1 and f"t = {float(f4[5]['t']):g}a | 1 | 1.00 (≥; 1 interrupted after 3,600 s)" in row[0], row
     w300 = [ln for ln in lines if "| 300 |" in ln and "fig4" in ln]
     assert len(w300) == len(fig4.thicknesses(300.0)) and all("| 8 | 6.00 |" in ln for ln in w300), w300
+
+
+def test_a_kicked_start_is_the_state_plus_a_bounded_seeded_perturbation_and_nothing_else(tmp_path):
+    # common.kicked (the kick studies of fig2.py): every solver coordinate moves by at most the
+    # amplitude and by a nonzero amount; the perturbation is centred (its mean over 3 x 4000
+    # uniform draws is 0 within 5 standard errors, amplitude / sqrt(3 * 12000)); the same seed
+    # gives the same start, another seed another; every other dataset and attribute is the
+    # source's, and the source is untouched.
+    import h5py
+    import numpy as np
+
+    rng = np.random.default_rng(7)
+    q0 = rng.normal(size=(4000, 3))
+    src = str(tmp_path / "src.h5")
+    with h5py.File(src, "w") as f:
+        f["state/q"] = q0
+        f["sheet/reference_positions"] = q0[:, :2]
+        f.attrs["status"] = "converged"
+    A = 0.1
+    one = common.kicked(src, str(tmp_path / "one.h5"), A, (1, 3))
+    two = common.kicked(src, str(tmp_path / "two.h5"), A, (1, 3))
+    other = common.kicked(src, str(tmp_path / "other.h5"), A, (1, 4))
+    with h5py.File(src) as f, h5py.File(one) as g, h5py.File(two) as h, h5py.File(other) as o:
+        d = g["state/q"][...] - q0
+        assert np.array_equal(f["state/q"][...], q0)
+        assert np.all(np.abs(d) <= A) and np.all(d != 0) and abs(d.mean()) < 5 * A / math.sqrt(3 * 12000)
+        assert np.abs(d).max() > 0.99 * A  # it is the amplitude, not a fraction of it
+        assert np.array_equal(g["state/q"][...], h["state/q"][...])
+        assert not np.allclose(o["state/q"][...], g["state/q"][...])
+        assert np.array_equal(g["sheet/reference_positions"][...], q0[:, :2]) and g.attrs["status"] == "converged"
+    assert sorted(os.listdir(tmp_path)) == ["one.h5", "other.h5", "src.h5", "two.h5"]  # no temporary left

@@ -210,6 +210,27 @@ def stash(path):
     return out
 
 
+def kicked(src, dst, amplitude, seed):
+    """Write ``dst``: the result file ``src`` with ``amplitude`` x U[-1, 1] added to each of
+    its solver coordinates (u, v, h), drawn from ``seed`` in global vertex order; returns ``dst``.
+
+    A continuation step that starts from a kicked copy of the previous state is not bound to
+    that state's symmetry (docs/campaign.md, *the edge count*); ``src`` is left as it was.
+    """
+    import shutil
+
+    import h5py
+    import numpy as np
+
+    tmp = f"{dst}.{os.getpid()}.tmp"
+    shutil.copyfile(src, tmp)
+    with h5py.File(tmp, "r+") as f:
+        q = f["state/q"]
+        q[...] = q[...] + amplitude * np.random.default_rng(seed).uniform(-1.0, 1.0, q.shape)
+    os.replace(tmp, dst)
+    return dst
+
+
 def drop_stash(path):
     """Forget the kept state of ``path`` if it is that file's (its point has since finished anew)."""
     import numpy as np

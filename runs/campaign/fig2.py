@@ -16,6 +16,10 @@ Studies (each a list of continuation chains: a chain's points start from the pre
 * ``rule``: the paper's stopping rule (sum over vertices of |dE/dx| < 5e-7 ka) at
   W = 100a, chi^-1 = 78, epsilon = 2e-5, 1e-5, 5e-6, each restarted from the gatol 1e-6
   state of the seed-1 chain, with the hybrid solver (BQNLS, then Newton).
+* ``kick-0.01a``, ``kick-0.1a``: the seed-1 chain of ``seeds`` (W = 100a, chi^-1 = 78),
+  each step started from the previous state plus a seeded uniform perturbation of that
+  amplitude (``common.kicked``): does the edge count leave the multiples of 6 that plain
+  continuation keeps?
 * ``import SWEEPDIR``: rows from a finished ``petsheet sweep`` directory (read-only).
 * ``import FILE.h5 --study-name paper --column wall_s=SECONDS ...``: the row of one result
   made by another script (the paper's scene to the paper's rule, ``runs/newton/w300_rule.sh``,
@@ -45,6 +49,8 @@ COLUMNS = ["study", "W", "R", "chi_inv", "epsilon", "eps_over_chi", "seed", "gto
 KEY = ["study", "W", "chi_inv", "epsilon", "seed", "gtol_rule"]
 ANNULI = ["study", "W", "chi_inv", "epsilon", "seed", "gtol_rule", "r_over_W", "m", "lambda", "amplitude",
           "lambda_itft"]
+# the kick studies: the amplitude (in a) added to the previous state at each continuation step
+KICKS = {"kick-0.01a": 0.01, "kick-0.1a": 0.1}
 VALIDATION = os.path.join(C.ROOT, "out", "validation", "w100_chi78")  # runs/validation/run.sh's seed-1 chain (read-only)
 
 def winkler_scene(W, R, chi_inv, epsilon, seed, gatol, solver=()):
@@ -72,6 +78,8 @@ def chains(study, chi_invs=None):
     """(W, R, chi_inv, seed, gtol_rule, [epsilon...], restart_of_first) per chain."""
     if study == "series":
         return [(300.0, 3000.0, c, 1, "gatol1e-06", series_epsilons(c), None) for c in (chi_invs or (39, 78, 156, 340))]
+    if study in KICKS:
+        return [(100.0, 1000.0, 78.0, 1, "gatol1e-06", [1.6e-4, 8e-5, 4e-5, 2e-5, 1e-5, 5e-6], None)]
     if study == "seeds":
         return [(100.0, 1000.0, 78.0, s, "gatol1e-06", [1.6e-4, 8e-5, 4e-5, 2e-5, 1e-5, 5e-6], None) for s in (2, 3)]
     if study == "wconv":
@@ -82,7 +90,7 @@ def chains(study, chi_invs=None):
             src = sorted(glob.glob(os.path.join(VALIDATION, f"*_epsilon_{eps:.6g}.h5")))
             out.append((100.0, 1000.0, 78.0, 1, "paper", [eps], src[0] if src else None))
         return out
-    raise SystemExit(f"fig2.py: unknown study {study!r} (series, seeds, wconv, rule, import)")
+    raise SystemExit(f"fig2.py: unknown study {study!r} (series, seeds, wconv, rule, {', '.join(KICKS)}, import)")
 
 
 def row_of(path, study, seed, gtol_rule):
@@ -198,7 +206,7 @@ def main():
         name = f"W{W:g}_chi{chi_inv:g}_seed{seed}_{rule}"
         prev, lost = restart, None
         seeded = os.path.abspath(a.from_file) if a.from_file else None
-        for eps in epss:
+        for k, eps in enumerate(epss):
             path = os.path.join(C.OUT, "fig2", a.study, name, f"eps_{eps:.3g}.h5")
             done = table.find(study=a.study, W=W, chi_inv=chi_inv, epsilon=eps, seed=seed, gtol_rule=rule)
             finished = C.row_done(done)
@@ -237,6 +245,8 @@ def main():
             solver, gatol = C.rule_solver(rule, a.solver)
             load, date = C.load_average(), time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
             text = winkler_scene(W, R, chi_inv, eps, seed, gatol, solver)
+            if a.study in KICKS and prev and not resumes:
+                prev = C.kicked(prev, path[:-3] + ".kicked_start.h5", KICKS[a.study], (seed, k))
             wall = C.solve(text, path, restart=prev, timeout=a.timeout)
             C.stash(path)  # the next point of the chain starts here, on this machine or the next
             row, ann = row_of(path, a.study, seed, rule)

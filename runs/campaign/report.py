@@ -189,10 +189,13 @@ def plot_fig2(rows, annuli):
     bx.axhline(1, color="k", lw=1)
     bx.axhspan(0.9, 1.1, color="0.9", label="within 10 %")
     bx.set_xscale("log")
-    # ticks at 1, 2, 5 x 10^n only: the minor labels of a short log range overlap
-    bx.xaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
-    bx.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x:g}"))
-    bx.xaxis.set_minor_formatter(NullFormatter())
+    # ticks at 1, 2, 5 x 10^n over a short log range (its minor labels overlap); over more
+    # than two decades those overlap too, and the decades alone are labelled, as on the left
+    xs = [num(r["eps_over_chi"]) for rs in groups.values() for r in rs if math.isfinite(num(r["L_over_W"]))]
+    if xs and max(xs) < 100 * min(xs):
+        bx.xaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+        bx.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x:g}"))
+        bx.xaxis.set_minor_formatter(NullFormatter())
     bx.set_xlabel(r"$\epsilon/\chi$", fontsize=FONT)
     bx.set_ylabel(r"$\lambda_\mathrm{edge}/\lambda_\mathrm{ITFT}$ (Eq. 14)", fontsize=FONT)
     # one legend for both panels, below them: inside, it hid the points
