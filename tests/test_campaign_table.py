@@ -400,7 +400,7 @@ def test_a_kicked_start_is_the_state_plus_a_bounded_seeded_perturbation_and_noth
     A = 0.1
     one = common.kicked(src, str(tmp_path / "one.h5"), A, (1, 3))
     two = common.kicked(src, str(tmp_path / "two.h5"), A, (1, 3))
-    other = common.kicked(src, str(tmp_path / "other.h5"), A, (1, 4))
+    other = common.kicked(src, str(tmp_path / "new" / "other.h5"), A, (1, 4))  # into a directory not made yet
     with h5py.File(src) as f, h5py.File(one) as g, h5py.File(two) as h, h5py.File(other) as o:
         d = g["state/q"][...] - q0
         assert np.array_equal(f["state/q"][...], q0)
@@ -409,4 +409,5 @@ def test_a_kicked_start_is_the_state_plus_a_bounded_seeded_perturbation_and_noth
         assert np.array_equal(g["state/q"][...], h["state/q"][...])
         assert not np.allclose(o["state/q"][...], g["state/q"][...])
         assert np.array_equal(g["sheet/reference_positions"][...], q0[:, :2]) and g.attrs["status"] == "converged"
-    assert sorted(os.listdir(tmp_path)) == ["one.h5", "other.h5", "src.h5", "two.h5"]  # no temporary left
+    assert sorted(os.listdir(tmp_path)) == ["new", "one.h5", "src.h5", "two.h5"]  # no temporary left
+    assert os.listdir(tmp_path / "new") == ["other.h5"]

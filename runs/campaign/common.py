@@ -222,6 +222,7 @@ def kicked(src, dst, amplitude, seed):
     import h5py
     import numpy as np
 
+    os.makedirs(os.path.dirname(dst) or ".", exist_ok=True)  # the chain's first point may start kicked
     tmp = f"{dst}.{os.getpid()}.tmp"
     shutil.copyfile(src, tmp)
     with h5py.File(tmp, "r+") as f:

@@ -19,7 +19,8 @@ Studies (each a list of continuation chains: a chain's points start from the pre
 * ``kick-0.01a``, ``kick-0.1a``: the seed-1 chain of ``seeds`` (W = 100a, chi^-1 = 78),
   each step started from the previous state plus a seeded uniform perturbation of that
   amplitude (``common.kicked``): does the edge count leave the multiples of 6 that plain
-  continuation keeps?
+  continuation keeps?  ``kick-0.1a`` also takes one step at W = 300a, chi^-1 = 156 and 340:
+  the series' first wrinkled point from its last flat state, kicked.
 * ``import SWEEPDIR``: rows from a finished ``petsheet sweep`` directory (read-only).
 * ``import FILE.h5 --study-name paper --column wall_s=SECONDS ...``: the row of one result
   made by another script (the paper's scene to the paper's rule, ``runs/newton/w300_rule.sh``,
@@ -79,7 +80,14 @@ def chains(study, chi_invs=None):
     if study == "series":
         return [(300.0, 3000.0, c, 1, "gatol1e-06", series_epsilons(c), None) for c in (chi_invs or (39, 78, 156, 340))]
     if study in KICKS:
-        return [(100.0, 1000.0, 78.0, 1, "gatol1e-06", [1.6e-4, 8e-5, 4e-5, 2e-5, 1e-5, 5e-6], None)]
+        out = [(100.0, 1000.0, 78.0, 1, "gatol1e-06", [1.6e-4, 8e-5, 4e-5, 2e-5, 1e-5, 5e-6], None)]
+        if study == "kick-0.1a":
+            # at W = 300a one step each: the series' first wrinkled point, from its last flat state kicked
+            for ci in (156.0, 340.0):
+                e0, e1 = series_epsilons(ci)[:2]
+                src = os.path.join(C.OUT, "fig2", "series", f"W300_chi{ci:g}_seed1_gatol1e-06", f"eps_{e0:.3g}.h5")
+                out.append((300.0, 3000.0, ci, 1, "gatol1e-06", [e1], src))
+        return out
     if study == "seeds":
         return [(100.0, 1000.0, 78.0, s, "gatol1e-06", [1.6e-4, 8e-5, 4e-5, 2e-5, 1e-5, 5e-6], None) for s in (2, 3)]
     if study == "wconv":
@@ -234,6 +242,9 @@ def main():
                         "whose state is neither on this machine nor kept in runs/campaign/states/: "
                         "--rerun solves the chain again from its start, --from FILE.h5 continues from another state")
                 prev, seeded, lost = seeded, None, None
+            elif a.study in KICKS and prev and C.file_status(prev) not in C.DONE:
+                raise SystemExit(f"fig2.py: {a.study}: epsilon = {eps:.3g} starts from {prev}, which is not on "
+                                 "this machine (the series point it kicks: fig2.py series runs it)")
             elif a.study == "rule" and not prev:
                 raise SystemExit(f"fig2.py: rule: epsilon = {eps:.3g} restarts from the seed-1 chain's state "
                                  f"in {VALIDATION}, which is not on this machine")
