@@ -52,7 +52,14 @@ ANNULI = ["study", "W", "chi_inv", "epsilon", "seed", "gtol_rule", "r_over_W", "
           "lambda_itft"]
 # the kick studies: the amplitude (in a) added to the previous state at each continuation step
 KICKS = {"kick-0.01a": 0.01, "kick-0.1a": 0.1}
+# the W = 100a chain of docs/validation.md (seeds, and the kick studies)
+W100_EPSILONS = [1.6e-4, 8e-5, 4e-5, 2e-5, 1e-5, 5e-6]
 VALIDATION = os.path.join(C.ROOT, "out", "validation", "w100_chi78")  # runs/validation/run.sh's seed-1 chain (read-only)
+
+def point_path(study, W, chi_inv, seed, rule, epsilon):
+    """The result file of one point of a chain (out/campaign/fig2/STUDY/CHAIN/eps_E.h5)."""
+    return os.path.join(C.OUT, "fig2", study, f"W{W:g}_chi{chi_inv:g}_seed{seed}_{rule}", f"eps_{epsilon:.3g}.h5")
+
 
 def winkler_scene(W, R, chi_inv, epsilon, seed, gatol, solver=()):
     """The Winkler scene of one point."""
@@ -80,16 +87,15 @@ def chains(study, chi_invs=None):
     if study == "series":
         return [(300.0, 3000.0, c, 1, "gatol1e-06", series_epsilons(c), None) for c in (chi_invs or (39, 78, 156, 340))]
     if study in KICKS:
-        out = [(100.0, 1000.0, 78.0, 1, "gatol1e-06", [1.6e-4, 8e-5, 4e-5, 2e-5, 1e-5, 5e-6], None)]
+        out = [(100.0, 1000.0, 78.0, 1, "gatol1e-06", W100_EPSILONS, None)]
         if study == "kick-0.1a":
             # at W = 300a one step each: the series' first wrinkled point, from its last flat state kicked
             for ci in (156.0, 340.0):
                 e0, e1 = series_epsilons(ci)[:2]
-                src = os.path.join(C.OUT, "fig2", "series", f"W300_chi{ci:g}_seed1_gatol1e-06", f"eps_{e0:.3g}.h5")
-                out.append((300.0, 3000.0, ci, 1, "gatol1e-06", [e1], src))
+                out.append((300.0, 3000.0, ci, 1, "gatol1e-06", [e1], point_path("series", 300.0, ci, 1, "gatol1e-06", e0)))
         return out
     if study == "seeds":
-        return [(100.0, 1000.0, 78.0, s, "gatol1e-06", [1.6e-4, 8e-5, 4e-5, 2e-5, 1e-5, 5e-6], None) for s in (2, 3)]
+        return [(100.0, 1000.0, 78.0, s, "gatol1e-06", W100_EPSILONS, None) for s in (2, 3)]
     if study == "wconv":
         return [(W, 10 * W, 78.0, 1, "gatol1e-06", [2e-5, 1e-5], None) for W in (100.0, 200.0, 300.0)]
     if study == "rule":
@@ -215,7 +221,7 @@ def main():
         prev, lost = restart, None
         seeded = os.path.abspath(a.from_file) if a.from_file else None
         for k, eps in enumerate(epss):
-            path = os.path.join(C.OUT, "fig2", a.study, name, f"eps_{eps:.3g}.h5")
+            path = point_path(a.study, W, chi_inv, seed, rule, eps)
             done = table.find(study=a.study, W=W, chi_inv=chi_inv, epsilon=eps, seed=seed, gtol_rule=rule)
             finished = C.row_done(done)
             # A state kept in the repository, when this machine lacks the file; over a

@@ -171,10 +171,12 @@ def plot_fig2(rows, annuli):
     style = {k: (f"C{i % 10}", "os^Dv"[i // 10 % 5]) for i, k in enumerate(sorted(groups))}
     e = np.geomspace(1e-6, T.WRINKLING_THRESHOLD, 100)
     ax.plot(e, [T.core_radius(x, 1.0, 1.0) for x in e], "k-", lw=1, label=r"ITFT $2^{4/3}(\epsilon/\chi)^{1/6}$")
+    xs = []  # the eps/chi drawn, for the ticks of the lambda panel
     for (study, W, ci, rule), rs in sorted(groups.items()):
         rs = [r for r in rs if math.isfinite(num(r["L_over_W"]))]
         if not rs:
             continue
+        xs += [num(r["eps_over_chi"]) for r in rs]
         lab = f"{study}, W = {W:g}a, χ⁻¹ = {ci:g}" + ("" if rule.startswith("gatol") else f", {rule}")
         err = [num(r["L_err_over_W"]) / 2 if math.isfinite(num(r["L_err_over_W"])) else 0.0 for r in rs]
         c, mk = style[(study, W, ci, rule)]
@@ -191,7 +193,6 @@ def plot_fig2(rows, annuli):
     bx.set_xscale("log")
     # ticks at 1, 2, 5 x 10^n over a short log range (its minor labels overlap); over more
     # than two decades those overlap too, and the decades alone are labelled, as on the left
-    xs = [num(r["eps_over_chi"]) for rs in groups.values() for r in rs if math.isfinite(num(r["L_over_W"]))]
     if xs and max(xs) < 100 * min(xs):
         bx.xaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
         bx.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x:g}"))
@@ -543,8 +544,8 @@ def extrapolation(f2, probes=(), by="eps/chi"):
     spi = cost_model(f2, [r for r in probes if r["study"] == "fig2"])[0][300.0]
     mid = math.exp(sum(math.log(x) for x, _ in pts) / len(pts))
     deep = min(x for x, _ in pts)
-    left = [(DEPTHS["eps/chi"](e, ci), ci) for W, _, ci, _, _, todo in todo_points(f2, "series")
-            if C._norm(W) == C._norm(300.0) for e in todo]
+    todo300 = [(ci, todo) for W, _, ci, _, _, todo in todo_points(f2, "series") if C._norm(W) == C._norm(300.0)]
+    left = [(DEPTHS["eps/chi"](e, ci), ci) for ci, todo in todo300 for e in todo]
     x_last, chi_last = min(left) if left else (None, None)
     n_last = n0 * x_last ** p if left else math.nan
     A = np.array([[1.0, math.log(num(r["epsilon"]) * num(r["chi_inv"])), math.log(num(r["chi_inv"]))]
@@ -555,12 +556,11 @@ def extrapolation(f2, probes=(), by="eps/chi"):
     # DEEP took bounds a point there if that holds further down.
     cap = max((n for x, n in pts if x < DEEP), default=math.nan)
     hours = hours_q = hours_cap = 0.0
-    for W, _, ci, _, _, todo in todo_points(f2, "series"):
-        if C._norm(W) == C._norm(300.0):
-            hours += series_seconds(todo, ci, spi, depth, by) / 3600
-            hours_q += sum(spi * math.exp(c[0] + c[1] * math.log(e * ci) + c[2] * math.log(ci)) for e in todo) / 3600
-            # the pooled eps/chi law, at most the cap where deep
-            hours_cap += sum(spi * min(n0 * (e * ci) ** p, cap if e * ci < DEEP else math.inf) for e in todo) / 3600
+    for ci, todo in todo300:
+        hours += series_seconds(todo, ci, spi, depth, by) / 3600
+        hours_q += sum(spi * math.exp(c[0] + c[1] * math.log(e * ci) + c[2] * math.log(ci)) for e in todo) / 3600
+        # the pooled eps/chi law, at most the cap where deep
+        hours_cap += sum(spi * min(n0 * (e * ci) ** p, cap if e * ci < DEEP else math.inf) for e in todo) / 3600
     held = defaultdict(list)
     for r, pred in held_out(f2):
         if pred["eps/chi"]:
