@@ -63,11 +63,34 @@ def test_interrupted_sweep_resumes(tmp_path):
     scene.write_text(SCENE.replace("W = 14", "W = 22").replace("gatol = 1e-5", "gatol = 1e-9")
                      + "[output]\ncheckpoint_every = 100\n")
     out = tmp_path / "sw"
-    cmd = ["mpirun", "--oversubscribe", "-n", "2", sys.executable, "-m", "petsheet", "sweep", str(scene),
-           "--param", "epsilon", "--values", "1e-4", "8e-5", "--continuation", "-o", str(out)]
+    args = ["sweep", str(scene), "--param", "epsilon", "--values", "1e-4", "8e-5", "--continuation", "-o", str(out)]
+    cmd = ["mpirun", "--oversubscribe", "-n", "2", sys.executable, "-m", "petsheet", *args]
     import subprocess
 
-    p = subprocess.Popen(cmd, cwd=ROOT, env=clean_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # Point 2 converges about a second after its first checkpoint, so a signal sent when that
+    # checkpoint appears could arrive after the point had finished.  In the interrupted run
+    # point 2 holds after its first checkpoint until this rank has the signal (a 60 s guard
+    # against a hang), so the signal always lands inside the solve.
+    held = tmp_path / "held.py"
+    held.write_text(
+        "import sys, time\n"
+        "import petsheet.solve.minimizer as m, petsheet.solve.problem as p\n"
+        "got = []\n"
+        "on = m.Minimizer._on_signal\n"
+        "m.Minimizer._on_signal = lambda self, s, f: (got.append(s), on(self, s, f))[1]\n"
+        "evaluate = p.Problem.evaluate\n"
+        "def hold(self, q, g):\n"
+        "    E = evaluate(self, q, g)\n"
+        "    if self.scene.epsilon == 8e-5 and self.n_evals > 150:\n"
+        "        t = time.monotonic()\n"
+        "        while not got and time.monotonic() - t < 60:\n"
+        "            time.sleep(0.01)\n"
+        "    return E\n"
+        "p.Problem.evaluate = hold\n"
+        "sys.argv = ['petsheet'] + sys.argv[1:]\n"
+        "from petsheet.cli import main\nsys.exit(main())\n")
+    p = subprocess.Popen(["mpirun", "--oversubscribe", "-n", "2", sys.executable, str(held), *args], cwd=ROOT,
+                         env=clean_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     second = out / "001_epsilon_8e-05.h5"
     wait_for(second, p)  # the first checkpoint of point 2: the sweep is inside its second solve
     p.send_signal(signal.SIGTERM)
