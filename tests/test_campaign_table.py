@@ -119,7 +119,7 @@ def test_a_chain_continues_on_the_next_machine_from_its_kept_state(tmp_path, mon
     shutil.rmtree(out)
     os.remove(common._state_path(point(1.25e-5)))
     eps.append(6e-6)
-    with pytest.raises(SystemExit, match="--rerun"):
+    with pytest.raises(common.BadInput, match="--rerun"):
         run()
 
 
@@ -212,7 +212,8 @@ def test_reclassify_reads_the_committed_annuli_in_their_units(tmp_path):
 
 def test_a_stopped_point_ends_a_campaign_script_in_one_line(capsys):
     # common.main_guarded: a point whose solve stops (SIGTERM at a session's end) ends the
-    # script with one line and status 1, not a traceback; any other error still raises.
+    # script with one line and status 1, not a traceback; bad input with one line and status
+    # 2; any other error still raises.
     def stopped():
         raise common.PointStopped("out/x.h5: exit status 1, file status interrupted (log out/x.log)")
 
@@ -221,6 +222,13 @@ def test_a_stopped_point_ends_a_campaign_script_in_one_line(capsys):
     assert e.value.code == 1
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("fig2.py: stopped: out/x.h5") and "resume" in err
+
+    def asked_wrong():
+        raise common.BadInput("unknown study 'x'")
+
+    with pytest.raises(SystemExit) as e:
+        common.main_guarded(asked_wrong, "fig2.py")
+    assert e.value.code == 2 and capsys.readouterr().err == "fig2.py: unknown study 'x'\n"
 
     def broken():
         raise KeyError("a bug")
@@ -411,3 +419,27 @@ def test_a_kicked_start_is_the_state_plus_a_bounded_seeded_perturbation_and_noth
         assert np.array_equal(g["sheet/reference_positions"][...], q0[:, :2]) and g.attrs["status"] == "converged"
     assert sorted(os.listdir(tmp_path)) == ["new", "one.h5", "src.h5", "two.h5"]  # no temporary left
     assert os.listdir(tmp_path / "new") == ["other.h5"]
+
+
+@pytest.mark.parametrize("script, args, says", [
+    ("fig2.py", ["bogus"], "unknown study 'bogus'"),
+    ("fig2.py", ["kick-0.1a", "--W", "250", "--dry-run"], "no chain has"),
+    ("fig2.py", ["series", "--W", "-300", "--dry-run"], "not a positive number"),
+    ("fig2.py", ["series", "--chi-inv", "78", "39", "--from", "x.h5", "--dry-run"], "continues one chain"),
+    ("fig4.py", ["--W", "-3", "--dry-run"], "not a positive number"),
+    ("fig4.py", ["--points", "1", "--dry-run"], "at least 2"),
+    ("fig4.py", ["--t", "nan", "--dry-run"], "not a positive number"),
+])
+def test_a_campaign_script_refuses_bad_input_in_one_line_with_status_2(script, args, says):
+    # The brief's rule for bad input, for the campaign's scripts too: a clear line and status
+    # 2, no traceback, and nothing run (these would have selected nothing, divided by zero or
+    # planned points at negative radii).
+    import subprocess
+
+    here = os.path.join(os.path.dirname(__file__), os.pardir, "runs", "campaign")
+    p = subprocess.run([sys.executable, os.path.join(here, script), *args], capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode == 2, (p.returncode, p.stdout, p.stderr)
+    err = p.stderr.strip().splitlines()
+    assert says in err[-1] and "Traceback" not in p.stderr, p.stderr
+    assert "to run:" not in p.stdout

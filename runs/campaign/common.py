@@ -12,6 +12,7 @@ repository too (``runs/campaign/states/``, one per series directory: :func:`stas
 :func:`restore`; ``python runs/campaign/common.py stash`` keeps every checkpoint under
 ``out/campaign`` before a session stops).
 """
+import argparse
 import csv
 import fcntl
 import json
@@ -106,16 +107,38 @@ class PointStopped(RuntimeError):
     """A point's solve ended without a finished result (interrupted, failed): its file, if any, resumes."""
 
 
+class BadInput(ValueError):
+    """What a campaign script was asked cannot be run as asked (an unknown study, a selection that
+    selects nothing, a start state not on this machine): one line, exit status 2, nothing solved."""
+
+
+def positive(kind=float):
+    """An argparse ``type``: a number of ``kind`` > 0 (argparse reports anything else, status 2)."""
+    def parse(text):
+        v = kind(text)
+        if not v > 0 or not math.isfinite(v):
+            raise argparse.ArgumentTypeError(f"{text!r} is not a positive number")
+        return v
+
+    parse.__name__ = f"positive {kind.__name__}"
+    return parse
+
+
 def main_guarded(main, name):
     """Run a campaign script's ``main``; a point that stops ends it with one line, not a traceback.
 
     Rows already finished are in the tables (each is put as its point finishes), and an
-    interrupted point's checkpoint resumes on the next run, so nothing computed is lost."""
+    interrupted point's checkpoint resumes on the next run, so nothing computed is lost
+    (status 1).  Input it cannot run as asked (:class:`BadInput`) ends it with one line and
+    status 2, as argparse's own errors do."""
     try:
         main()
     except PointStopped as e:
         print(f"{name}: stopped: {e}; run it again to resume (finished rows are kept)", file=sys.stderr)
         raise SystemExit(1)
+    except BadInput as e:
+        print(f"{name}: {e}", file=sys.stderr)
+        raise SystemExit(2)
 
 
 def solve(scene_text, path, restart=None, sets=(), timeout=None, log=None):
@@ -267,7 +290,7 @@ def restore(path, statuses=None, write=True):
     _, X = lattice_vertices(float(z["W"]), float(z["a"]))
     d = z["d"].astype(np.float64)
     if d.shape != (len(X), 3):
-        raise SystemExit(f"{kept}: {d.shape[0]} vertices, the lattice of W = {float(z['W']):g}a has {len(X)}")
+        raise BadInput(f"{kept}: {d.shape[0]} vertices, the lattice of W = {float(z['W']):g}a has {len(X)}")
     d[:, :2] += X
     os.makedirs(os.path.dirname(path), exist_ok=True)
     tmp = path + ".restore.tmp"
@@ -473,4 +496,5 @@ if __name__ == "__main__":
     if sys.argv[1:] == ["stash"]:
         stash_checkpoints()
     else:
-        raise SystemExit("usage: python runs/campaign/common.py stash")
+        print("usage: python runs/campaign/common.py stash", file=sys.stderr)
+        raise SystemExit(2)

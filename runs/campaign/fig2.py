@@ -104,7 +104,7 @@ def chains(study, chi_invs=None):
             src = sorted(glob.glob(os.path.join(VALIDATION, f"*_epsilon_{eps:.6g}.h5")))
             out.append((100.0, 1000.0, 78.0, 1, "paper", [eps], src[0] if src else None))
         return out
-    raise SystemExit(f"fig2.py: unknown study {study!r} (series, seeds, wconv, rule, {', '.join(KICKS)}, import)")
+    raise C.BadInput(f"unknown study {study!r} (series, seeds, wconv, rule, {', '.join(KICKS)}, import)")
 
 
 def row_of(path, study, seed, gtol_rule):
@@ -161,7 +161,7 @@ def import_sweep(directory, study, columns=None):
         row.update(wall_s=row["solve_s"], date="", commit=C.commit(), load="", restart_from="")
         for key, value in (columns or {}).items():
             if key not in COLUMNS or key in KEY:
-                raise SystemExit(f"fig2.py: --column {key}: not a column, or a key column")
+                raise C.BadInput(f"--column {key}: not a column, or a key column")
             row[key] = value
         table.put(row)
         annuli.replace(ann, by=KEY)
@@ -194,12 +194,13 @@ def main():
     ap.add_argument("--study-name", default="validation", help="import: the study column")
     ap.add_argument("--column", action="append", default=[], metavar="NAME=VALUE",
                     help="import FILE: set a column of its row (e.g. wall_s, the sum over its pieces)")
-    ap.add_argument("--chi-inv", type=float, nargs="*", help="series: these chi^-1 only")
-    ap.add_argument("--W", type=float, nargs="*", help="these sheet radii only (in a)")
+    ap.add_argument("--chi-inv", type=C.positive(), nargs="*", help="series: these chi^-1 only")
+    ap.add_argument("--W", type=C.positive(), nargs="*", help="these sheet radii only (in a)")
     ap.add_argument("--seed", type=int, nargs="*", help="these seeds only")
-    ap.add_argument("--only", type=int, default=None, help="the first N points of each chain (a cost estimate)")
+    ap.add_argument("--only", type=C.positive(int), default=None,
+                    help="the first N points of each chain (a cost estimate)")
     ap.add_argument("--solver", default=None, help="solver.type (default: the scene default, bqnls; rule: hybrid)")
-    ap.add_argument("--timeout", type=float, default=None, help="seconds per point")
+    ap.add_argument("--timeout", type=C.positive(), default=None, help="seconds per point")
     ap.add_argument("--dry-run", action="store_true")
     ap.add_argument("--reanalyze", action="store_true", help="recompute the rows of finished points (no solve)")
     ap.add_argument("--rerun", action="store_true",
@@ -212,8 +213,10 @@ def main():
     table, annuli = tables()
     selected = [c for c in chains(a.study, a.chi_inv)
                 if not ((a.W and c[0] not in a.W) or (a.seed and c[3] not in a.seed))]
+    if not selected:
+        raise C.BadInput(f"{a.study}: no chain has the --W, --seed or --chi-inv asked for")
     if a.from_file and len(selected) != 1:
-        raise SystemExit(f"fig2.py: --from continues one chain, {len(selected)} are selected (--chi-inv, --W, --seed)")
+        raise C.BadInput(f"--from continues one chain, {len(selected)} are selected (--chi-inv, --W, --seed)")
     for W, R, chi_inv, seed, rule, epss, restart in selected:
         epss = epss[:a.only] if a.only else epss
         print(f"{a.study}: W = {W:g}a, chi^-1 = {chi_inv:g}, seed {seed}, {rule}: epsilon = {epss}", flush=True)
@@ -243,16 +246,16 @@ def main():
                 lost = None
             elif lost is not None:
                 if not seeded:
-                    raise SystemExit(
-                        f"fig2.py: {a.study} {name}: epsilon = {eps:.3g} continues from epsilon = {lost:.3g}, "
+                    raise C.BadInput(
+                        f"{a.study} {name}: epsilon = {eps:.3g} continues from epsilon = {lost:.3g}, "
                         "whose state is neither on this machine nor kept in runs/campaign/states/: "
                         "--rerun solves the chain again from its start, --from FILE.h5 continues from another state")
                 prev, seeded, lost = seeded, None, None
             elif a.study in KICKS and prev and C.file_status(prev) not in C.DONE:
-                raise SystemExit(f"fig2.py: {a.study}: epsilon = {eps:.3g} starts from {prev}, which is not on "
+                raise C.BadInput(f"{a.study}: epsilon = {eps:.3g} starts from {prev}, which is not on "
                                  "this machine (the series point it kicks: fig2.py series runs it)")
             elif a.study == "rule" and not prev:
-                raise SystemExit(f"fig2.py: rule: epsilon = {eps:.3g} restarts from the seed-1 chain's state "
+                raise C.BadInput(f"rule: epsilon = {eps:.3g} restarts from the seed-1 chain's state "
                                  f"in {VALIDATION}, which is not on this machine")
             start = path if resumes else prev
             if a.dry_run:

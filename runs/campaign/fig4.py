@@ -151,20 +151,20 @@ def virtual_work(table, W, t, start, rule):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--W", type=float, default=100.0)
-    ap.add_argument("--t", type=float, nargs="*")
-    ap.add_argument("--points", type=int, default=8)
+    ap.add_argument("--W", type=C.positive(), default=100.0)
+    ap.add_argument("--t", type=C.positive(), nargs="*")
+    ap.add_argument("--points", type=C.positive(int), default=8)
     ap.add_argument("--order", choices=["widest-first", "spread"], default="widest-first",
                     help="cold starts only: 'spread' runs the points coarse to fine from the pinched end "
                          "(0, 4, 2, 6, 1, 5, 3, 7 of 8), so that an interrupted series still spans the regimes")
     ap.add_argument("--rule", choices=["paper", "gatol1e-06"], default="paper",
                     help="stop on the paper's rule (the hybrid: BQNLS, then Newton; default) or TAO's gatol 1e-6 (BQNLS)")
-    ap.add_argument("--newton-steps", type=int, default=40, help="the paper's rule: at most this many Newton steps")
+    ap.add_argument("--newton-steps", type=C.positive(int), default=40, help="the paper's rule: at most this many Newton steps")
     ap.add_argument("--only-first", action="store_true", help="one point per series (a cost estimate)")
     ap.add_argument("--continuation", action="store_true",
                     help="start each point from the previous (wider) one; default: every point from the flat "
                          "sheet (closing the gap by continuation traps too few wrinkles: docs/stamping.md)")
-    ap.add_argument("--timeout", type=float, default=None, help="seconds per point")
+    ap.add_argument("--timeout", type=C.positive(), default=None, help="seconds per point")
     ap.add_argument("--dry-run", action="store_true")
     ap.add_argument("--reanalyze", action="store_true", help="recompute the rows of finished points (no solve)")
     ap.add_argument("--provisional", action="store_true",
@@ -176,6 +176,8 @@ def main():
     if a.reclassify:
         return reclassify(C.Table(os.path.join(C.DOCS, "fig4.csv"), COLUMNS, KEY),
                           C.Table(os.path.join(C.DOCS, "fig4_annuli.csv"), ANNULI, KEY + ["r_over_W"]))
+    if a.points < 2:
+        raise C.BadInput(f"--points {a.points}: a series needs at least 2 (from 1.3 delta_c down to t)")
     W = a.W
     R = 5.0 * W
     ts = a.t or thicknesses(W)
@@ -235,7 +237,7 @@ def main():
             prev_of[t] = path
             continue
         if a.continuation and prev and st not in ("interrupted", "running") and C.file_status(prev) is None:
-            raise SystemExit(f"fig4.py: {path} continues from {prev}, which is neither on this machine nor kept "
+            raise C.BadInput(f"{path} continues from {prev}, which is neither on this machine nor kept "
                              "in runs/campaign/states/")
         load, date = C.load_average(), time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
         wall = C.solve(stamp_scene(W, R, t, kappa, d, gatol, solver=solver), path,
