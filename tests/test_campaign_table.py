@@ -2,6 +2,7 @@
 scripts that run at once."""
 import math
 import os
+import subprocess
 import sys
 
 import pytest
@@ -425,17 +426,28 @@ def test_a_kicked_start_is_the_state_plus_a_bounded_seeded_perturbation_and_noth
     ("fig2.py", ["bogus"], "unknown study 'bogus'"),
     ("fig2.py", ["kick-0.1a", "--W", "250", "--dry-run"], "no chain has"),
     ("fig2.py", ["series", "--W", "-300", "--dry-run"], "not a positive number"),
-    ("fig2.py", ["series", "--chi-inv", "78", "39", "--from", "x.h5", "--dry-run"], "continues one chain"),
+    ("fig2.py", ["series", "--chi-inv", "78", "39", "--from", "/", "--dry-run"], "not a finished result"),
     ("fig4.py", ["--W", "-3", "--dry-run"], "not a positive number"),
-    ("fig4.py", ["--points", "1", "--dry-run"], "at least 2"),
+    ("fig4.py", ["--points", "1", "--dry-run"], "at least 2 points"),
     ("fig4.py", ["--t", "nan", "--dry-run"], "not a positive number"),
+    ("fig4.py", ["--points", "1" + "0" * 400, "--dry-run"], "at most 64"),  # no overflow on the way
+    ("fig4.py", ["--W", "40", "--dry-run"], "no default thickness"),
+    ("fig4.py", ["--t", "50", "--dry-run"], "not above the pinched limit"),
+    ("fig2.py", ["seeds", "--chi-inv", "39", "--dry-run"], "no chain has"),
+    ("fig2.py", ["series", "--from", "/no/such.h5", "--chi-inv", "78", "--dry-run"], "not a finished result"),
+    ("fig2.py", ["import"], "no sweep directory"),
+    ("fig2.py", ["import", "/no/such/dir"], "no such file"),
+    ("fig2.py", ["import", "/", "--column", "wall_s"], "not NAME=VALUE"),
+    ("fig2.py", ["import", "/", "--column", "epsilon=3"], "a key column"),
+    ("probe.py", ["fig4", "--W", "40"], "no thickness"),
+    ("probe.py", ["fig2", "--W", "0"], "not a positive number"),
+    ("report.py", ["--bogus"], "unrecognized arguments"),
 ])
 def test_a_campaign_script_refuses_bad_input_in_one_line_with_status_2(script, args, says):
-    # The brief's rule for bad input, for the campaign's scripts too: a clear line and status
-    # 2, no traceback, and nothing run (these would have selected nothing, divided by zero or
-    # planned points at negative radii).
-    import subprocess
-
+    # README's rule for bad input, for the campaign's scripts too: a clear line and status 2,
+    # no traceback, and nothing run or written (these would have selected nothing or the
+    # wrong chains, divided by zero, planned points at negative radii or rising gaps,
+    # imported nothing with status 0, or rewritten the docs).
     here = os.path.join(os.path.dirname(__file__), os.pardir, "runs", "campaign")
     p = subprocess.run([sys.executable, os.path.join(here, script), *args], capture_output=True, text=True,
                        timeout=120)

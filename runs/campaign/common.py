@@ -109,18 +109,19 @@ class PointStopped(RuntimeError):
 
 class BadInput(ValueError):
     """What a campaign script was asked cannot be run as asked (an unknown study, a selection that
-    selects nothing, a start state not on this machine): one line, exit status 2, nothing solved."""
+    selects nothing, a start state on neither this machine nor in states/, a kept state of another
+    lattice): one line and exit status 2, with the rows of points already finished kept."""
 
 
 def positive(kind=float):
     """An argparse ``type``: a number of ``kind`` > 0 (argparse reports anything else, status 2)."""
     def parse(text):
         v = kind(text)
-        if not v > 0 or not math.isfinite(v):
+        if not v > 0 or (isinstance(v, float) and not math.isfinite(v)):  # an int is finite (and may overflow isfinite)
             raise argparse.ArgumentTypeError(f"{text!r} is not a positive number")
         return v
 
-    parse.__name__ = f"positive {kind.__name__}"
+    parse.__name__ = f"positive {kind.__name__}"  # argparse names it in "invalid ... value" (--points 1.5)
     return parse
 
 

@@ -4,6 +4,7 @@ report.py's own models.
 
     .venv/bin/python runs/campaign/extrapolation.py
 """
+import argparse
 import os
 import sys
 
@@ -12,6 +13,7 @@ import report  # noqa: E402
 
 
 def main():
+    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args()  # no options: --help, or refuse
     f2 = report.read("fig2.csv")
     by = report.best_depth(report.depth_check(f2)[1])  # the remaining table's depth
     print("\n".join(report.extrapolation_lines(report.extrapolation(f2, report.read("probes.csv"), by))))

@@ -148,9 +148,17 @@ def tables():
 def import_sweep(directory, study, columns=None):
     """Rows from a finished sweep directory (the wall time is TAO's: the sweep's own overhead is
     not known), or from one result file, with ``columns`` (name -> value) set on its row."""
+    for key in columns or {}:
+        if key not in COLUMNS or key in KEY:
+            raise C.BadInput(f"--column {key}: not a column, or a key column")
+    if not directory or not os.path.exists(directory):
+        raise C.BadInput(f"import: {directory or 'no sweep directory or result file given'}"
+                         + (": no such file or directory" if directory else ""))
     table, annuli = tables()
     one = directory.endswith(".h5")
     paths = [directory] if one else sorted(glob.glob(os.path.join(directory, "[0-9][0-9][0-9]_*.h5")))
+    if not paths:
+        raise C.BadInput(f"import: {directory} holds no sweep point (NNN_*.h5)")
     for path in paths:
         if C.file_status(path) not in C.DONE:
             print("  skipped (not finished):", path)
@@ -159,10 +167,7 @@ def import_sweep(directory, study, columns=None):
         seed = int(re.search(r"seed = (\d+)", text).group(1))
         row, ann = row_of(path, study, seed, _rule(path, text) if one else "gatol1e-06")
         row.update(wall_s=row["solve_s"], date="", commit=C.commit(), load="", restart_from="")
-        for key, value in (columns or {}).items():
-            if key not in COLUMNS or key in KEY:
-                raise C.BadInput(f"--column {key}: not a column, or a key column")
-            row[key] = value
+        row.update(columns or {})
         table.put(row)
         annuli.replace(ann, by=KEY)
         print(f"  {os.path.basename(path)}: L/W = {row['L_over_W']:.3g}, lambda = {row['lambda_over_a']:.3g}a")
@@ -187,12 +192,19 @@ def _scene(path):
     return s.decode() if isinstance(s, bytes) else str(s)
 
 
+def name_value(text):
+    """An argparse ``type``: ``NAME=VALUE`` as the pair (name, value)."""
+    if "=" not in text:
+        raise argparse.ArgumentTypeError(f"{text!r} is not NAME=VALUE")
+    return tuple(text.split("=", 1))
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("study")
     ap.add_argument("source", nargs="?", help="import: the sweep directory")
     ap.add_argument("--study-name", default="validation", help="import: the study column")
-    ap.add_argument("--column", action="append", default=[], metavar="NAME=VALUE",
+    ap.add_argument("--column", action="append", default=[], metavar="NAME=VALUE", type=name_value,
                     help="import FILE: set a column of its row (e.g. wall_s, the sum over its pieces)")
     ap.add_argument("--chi-inv", type=C.positive(), nargs="*", help="series: these chi^-1 only")
     ap.add_argument("--W", type=C.positive(), nargs="*", help="these sheet radii only (in a)")
@@ -209,10 +221,13 @@ def main():
                     help="continue a chain whose last finished state is lost from this result instead")
     a = ap.parse_args()
     if a.study == "import":
-        return import_sweep(a.source, a.study_name, dict(c.split("=", 1) for c in a.column))
+        return import_sweep(a.source, a.study_name, dict(a.column))
+    if a.from_file and C.file_status(a.from_file) not in C.DONE:
+        raise C.BadInput(f"--from {a.from_file}: not a finished result file on this machine")
     table, annuli = tables()
     selected = [c for c in chains(a.study, a.chi_inv)
-                if not ((a.W and c[0] not in a.W) or (a.seed and c[3] not in a.seed))]
+                if not ((a.W and c[0] not in a.W) or (a.seed and c[3] not in a.seed)
+                        or (a.chi_inv and c[2] not in a.chi_inv))]
     if not selected:
         raise C.BadInput(f"{a.study}: no chain has the --W, --seed or --chi-inv asked for")
     if a.from_file and len(selected) != 1:

@@ -176,11 +176,19 @@ def main():
     if a.reclassify:
         return reclassify(C.Table(os.path.join(C.DOCS, "fig4.csv"), COLUMNS, KEY),
                           C.Table(os.path.join(C.DOCS, "fig4_annuli.csv"), ANNULI, KEY + ["r_over_W"]))
-    if a.points < 2:
-        raise C.BadInput(f"--points {a.points}: a series needs at least 2 (from 1.3 delta_c down to t)")
+    if not 2 <= a.points <= 64:
+        raise C.BadInput(f"--points {a.points if a.points < 10**6 else '> 1e6'}: a series has at least 2 points (from 1.3 delta_c down to t) "
+                         "and at most 64")
     W = a.W
     R = 5.0 * W
     ts = a.t or thicknesses(W)
+    if not ts:
+        raise C.BadInput(f"--W {W:g}: no default thickness has delta_c below the flat-fit limit W^2/(4R) "
+                         "(thicknesses()); give --t")
+    wide = [t for t in ts if 1.3 * W * math.sqrt(t / R) <= t]
+    if wide:
+        raise C.BadInput(f"--t {wide[0]:g}: at W = {W:g}a the gap's widest point 1.3 delta_c = "
+                         f"{1.3 * W * math.sqrt(wide[0] / R):.3g}a is not above the pinched limit delta = t")
     table = C.Table(os.path.join(C.DOCS, "fig4.csv"), COLUMNS, KEY)
     annuli = C.Table(os.path.join(C.DOCS, "fig4_annuli.csv"), ANNULI, KEY + ["r_over_W"])
     # The Newton stage capped: next to detachment (delta -> delta_c) the landscape is soft
@@ -214,7 +222,7 @@ def main():
             # finished: its row stands, also where its file is not on this machine
             if a.continuation and C.file_status(path) is None:
                 C.restore(path, statuses=C.DONE, write=not a.dry_run)  # the next point starts from it
-            if a.reanalyze and C.file_status(path) in C.DONE and not C.is_stashed(path):
+            if a.reanalyze and not a.dry_run and C.file_status(path) in C.DONE and not C.is_stashed(path):
                 row, ann = row_of(path, W, R, t, kappa, d, gatol, start, a.rule)
                 row.update({k: old[k] for k in C.TIMING})
                 table.put(row)

@@ -26,14 +26,16 @@ COLUMNS = ["study", "W", "nprocs", "n_vertices", "iterations", "solve_s", "s_per
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("study", choices=["fig2", "fig4"])
-    ap.add_argument("--W", type=float, required=True)
-    ap.add_argument("--iterations", type=int, default=100)
+    ap.add_argument("--W", type=C.positive(), required=True)
+    ap.add_argument("--iterations", type=C.positive(int), default=100)
     a = ap.parse_args()
     W = a.W
     if a.study == "fig2":
         text = fig2.winkler_scene(W, 10 * W, 78.0, 1e-5, 1, 1e-6)
     else:
         R = 5 * W
+        if not fig4.thicknesses(W):
+            raise C.BadInput(f"fig4 --W {W:g}: no thickness of fig4.thicknesses() at this W")
         t = fig4.thicknesses(W)[0]
         text = fig4.stamp_scene(W, R, t, t * t / 8, W * math.sqrt(t / R), 1e-6)
     path = os.path.join(C.OUT, "probe", f"{a.study}_W{W:g}_np{C.nprocs()}.h5")
@@ -54,4 +56,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    C.main_guarded(main, "probe.py")

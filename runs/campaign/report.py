@@ -8,6 +8,7 @@ figures to docs/campaign/*.png and replaces every block
 ``<!-- report:NAME -->`` ... ``<!-- /report:NAME -->`` of docs/campaign.md by the
 table NAME.  No solve, no result file: everything comes from the CSVs.
 """
+import argparse
 import csv
 import math
 import os
@@ -716,6 +717,7 @@ def probe_table(probes):
 
 
 def main():
+    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args()  # no options: --help, or refuse
     f2, a2, f4, pr = read("fig2.csv"), read("fig2_annuli.csv"), read("fig4.csv"), read("probes.csv")
     figs = plot_fig2(f2, a2) + plot_fig4(f4)
     depth_lines, depth_rms = depth_check(f2)
