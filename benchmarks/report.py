@@ -260,33 +260,40 @@ def place_labels(ax, points, fontsize=8):
 
 
 def pareto(rows, path):
+    """The trade, one column per knob (small multiples: in one frame the knobs' points sat on
+    one another at the error floor and their labels overlapped); the reference in each."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(1, 2, figsize=(12, 5), dpi=120)
-    markers = {"resolution W/a": "o", "gatol": "s", "history": "^", "solver": "D", "hybrid, gatol": "P",
-               "reference": "*"}
-    labels = [[], []]
-    for knob, mk in markers.items():
+    markers = {"resolution W/a": "o", "gatol": "s", "history": "^", "solver": "D", "hybrid, gatol": "P"}
+    knobs = [k for k in markers if any(x["knob"] == k for x in rows)]
+    ref = [x for x in rows if x["knob"] == "reference"]
+    fig, ax = plt.subplots(2, len(knobs), figsize=(3.0 * len(knobs), 6.4), dpi=120, sharex=True, sharey="row",
+                           squeeze=False)
+    n = rows[0].get("nprocs", 2)
+    labels = {}
+    for j, knob in enumerate(knobs):
         sel = [x for x in rows if x["knob"] == knob]
-        if not sel:
-            continue
         for i, key in enumerate(("err_L_over_W", "err_U_over_U_bare")):
-            xs = [x["solve_s"] for x in sel]
-            ys = [max(x.get(key) or 0.0, 1e-5) if x.get(key) == x.get(key) else float("nan") for x in sel]
-            ax[i].plot(xs, ys, mk, label=knob, ms=7, alpha=0.8)
-            labels[i] += [(x, y, str(s["value"])) for x, y, s in zip(xs, ys, sel)]
-    for i, lab in enumerate(("relative error of L/W", "relative error of U/U_bare")):
-        ax[i].set_xscale("log")
-        ax[i].set_yscale("log")
-        n = rows[0].get("nprocs", 2)
-        ax[i].set_xlabel(f"wall time to solution, {n} rank{'s' if n > 1 else ''} (s)")
-        ax[i].set_ylabel(lab + " (floor 1e-5)")
-        ax[i].legend(fontsize=8, loc="lower left")
+            a = ax[i][j]
+            for group, mk, c in ((sel, markers[knob], f"C{j}"), (ref, "*", "C5")):
+                xs = [x["solve_s"] for x in group]
+                ys = [max(x.get(key) or 0.0, 1e-5) if x.get(key) == x.get(key) else float("nan") for x in group]
+                a.plot(xs, ys, mk, color=c, ms=7, alpha=0.8)
+                labels.setdefault((i, j), []).extend((x, y, str(s["value"])) for x, y, s in zip(xs, ys, group))
+            a.set_xscale("log")
+            a.set_yscale("log")
+            if i == 0:
+                a.set_title(knob, fontsize=9)
+            if i == 1:
+                a.set_xlabel(f"wall time, {n} rank{'s' if n > 1 else ''} (s)", fontsize=8)
+            if j == 0:
+                a.set_ylabel(("relative error of L/W", "relative error of U/U_bare")[i] + " (floor 1e-5)", fontsize=8)
+            a.tick_params(labelsize=8)
     fig.tight_layout()
-    for i in range(2):
-        place_labels(ax[i], labels[i])
+    for (i, j), pts in labels.items():
+        place_labels(ax[i][j], pts)
     fig.savefig(path)
     plt.close(fig)

@@ -108,3 +108,33 @@ def test_an_annulus_counts_as_wrinkled_by_the_excess_length_it_takes_up():
     strong = P.classify(rr, ll, fs, contact, np.full(25, 9.0), 35.0, R, 100.0)
     assert weak["regime"] == "no wrinkles" and strong["regime"] == "curvature-limited"
     assert strong["L2"] == pytest.approx(40.0) and weak["L2"] == pytest.approx(100.0)
+
+
+@pytest.mark.parametrize("eps, chi_inv", [(1e-5, 78.0), (4e-6, 156.0), (3e-8, 39.0)])
+def test_exact_bending_substrate_energy_is_the_wrinkled_zone_integral(eps, chi_inv):
+    # Brute force from the moduli themselves (not e): 2 sqrt(B K_eff) Delta(r) over L < r < W,
+    # Delta = 1 - (R/r) sin(r/R), K_eff = K_sub + Y/R^2 (theory.K_eff), by adaptive quadrature.
+    from scipy.integrate import quad
+
+    Y, W, R = 1.1, 300.0, 3000.0
+    chi = 1 / chi_inv
+    B = eps * Y * W**4 / R**2
+    K_sub = Y / (chi * R**2)
+    L = T.core_radius(eps, chi, W)
+    c = 2 * math.sqrt(B * T.K_eff(K_sub, Y, R))
+    ref, _ = quad(lambda r: c * (1 - R / r * math.sin(r / R)) * 2 * math.pi * r, L, W, epsabs=0, epsrel=1e-12)
+    assert T.U_bend_plus_sub_exact(eps, chi, Y, W, R) == pytest.approx(ref, rel=1e-9)
+    assert math.isnan(T.U_bend_plus_sub_exact(T.WRINKLING_THRESHOLD * chi, chi, Y, W, R))
+
+
+def test_exact_bending_substrate_energy_tends_to_the_leading_form_with_the_fourth_power():
+    # Small angle (W/R = 1e-3) and chi -> 0: (pi Y W^6/R^4) sqrt(e)/6 [1 - (L/W)^4], where
+    # the printed Eq. UReg has (L/W)^3 -- which this limit must tell apart (L/W ~ 0.5 here).
+    Y, W, R, chi = 1.0, 300.0, 3.0e5, 1e-9
+    eps = 1e-4 * chi
+    e = eps / chi
+    l = T.core_radius(eps, chi, W) / W
+    scale = math.pi * Y * W**6 / R**4
+    got = T.U_bend_plus_sub_exact(eps, chi, Y, W, R)
+    assert got == pytest.approx(scale * math.sqrt(e) / 6 * (1 - l**4), rel=1e-6)
+    assert abs(got / (scale * math.sqrt(e) / 6 * (1 - l**3)) - 1) > 0.05

@@ -455,3 +455,24 @@ def test_a_campaign_script_refuses_bad_input_in_one_line_with_status_2(script, a
     err = p.stderr.strip().splitlines()
     assert says in err[-1] and "Traceback" not in p.stderr, p.stderr
     assert "to run:" not in p.stdout
+
+
+def test_report_energies_use_the_rows_own_modulus_and_fit_the_shortfall():
+    # report.bend_sub_exact recovers Y from the row's U_bare (pi Y W^6/(384 R^4)); the energies
+    # block fits 1 - measured/UReg as a power of eps/chi: rows built on 0.5 (eps/chi)^(1/3) give 1/3.
+    import report
+    from petsheet.post import theory as T
+
+    W, R, Y = 300.0, 3000.0, 1.3
+    rows = []
+    for eps in (1e-6, 1e-7, 1e-8):
+        chi = 1 / 78
+        th = T.energies(eps, chi, Y, W, R)
+        short = 0.5 * (eps / chi) ** (1 / 3)
+        rows.append({"study": "series", "W": W, "R": R, "chi_inv": 78, "epsilon": eps, "eps_over_chi": eps / chi,
+                     "U_bare": T.U_bare(Y, W, R), "U_bend": (1 - short) * th["U_bend_plus_sub"] / 2,
+                     "U_sub": (1 - short) * th["U_bend_plus_sub"] / 2, "U_bend_sub_itft": th["U_bend_plus_sub"],
+                     "U_strain": th["U_strain"], "U_strain_itft": th["U_strain"], "U_strain_numeric": math.nan})
+    assert report.bend_sub_exact(rows[0]) == pytest.approx(T.U_bend_plus_sub_exact(1e-6, 1 / 78, Y, W, R), rel=1e-12)
+    text = "\n".join(report.energies(rows))
+    assert "0.5 (ε/χ)^0.33 (± 0.00) over all 3 points" in text

@@ -39,7 +39,18 @@ units of :math:`\pi Y W^6/R^4`, with :math:`e = \epsilon/\chi`:
   :math:`2\sqrt e(W/r - 1)` and :math:`-2\sqrt e` outside), plus the oscillatory radial
   stress :math:`Y (2/m) r\sqrt{\Delta}\cos m\theta/R`, :math:`\Delta = r^2/(6R^2)`,
   :math:`m = 2\pi r/\lambda`, over the wrinkled zone only:
-  :math:`\tfrac1{12}\sqrt{\epsilon\chi}\,[1 - (L/W)^4]`.
+  :math:`\tfrac1{12}\sqrt{\epsilon\chi}\,[1 - (L/W)^4]`;
+* ``U_bend_plus_sub_exact``: the leading bending + substrate integral (Appendix Eq.
+  limit-energy, :math:`\int 2\sqrt{B K}\,\Delta\,dA`) over the wrinkled zone
+  :math:`L < r < W` only, without its truncations: the excess length of a hoop of
+  geodesic radius :math:`r` exactly, :math:`\Delta = 1 - (R/r)\sin(r/R)` (not
+  :math:`r^2/6R^2`), and :math:`K_\mathrm{eff} = K_\mathrm{sub}(1 + \chi)` (not
+  :math:`K_\mathrm{sub}`).  In closed form,
+  :math:`4\pi\sqrt{B K_\mathrm{eff}}\,[(W^2 - L^2)/2 + R^2(\cos(W/R) - \cos(L/R))]`,
+  whose small-angle limit is :math:`\tfrac16\sqrt e\,[1 - (L/W)^4]` at :math:`\chi \to 0`:
+  the core's excluded area takes :math:`(L/W)^4`, where Eq. UReg prints :math:`(L/W)^3`
+  (its text's own order, :math:`O(e^{7/6})` for the :math:`L`-dependent part, is that of
+  :math:`\sqrt e\,(L/W)^4`; :math:`\sqrt e\,(L/W)^3` would be :math:`O(e)`).
 
 **Stamping** (main text): :math:`\bar\delta = W^{3/5} R^{-3/10} t^{7/10}`,
 :math:`\delta_c = W\sqrt{t/R}`, the curvature-limited wavelength :math:`\sqrt{Rt}`,
@@ -170,6 +181,33 @@ def U_strain_numeric(epsilon: float, chi: float, Y: float, W: float, R: float, n
     return Y * W**4 / R**4 * total + scale * math.sqrt(epsilon * chi) / 12.0 * (1.0 - (L / W) ** 4)
 
 
+def U_bend_plus_sub_exact(epsilon: float, chi: float, Y: float, W: float, R: float) -> float:
+    """Leading bending + substrate energy over the wrinkled zone, untruncated (module docstring).
+
+    ``2 sqrt(B K_eff) Delta(r)`` integrated over ``L < r < W`` with the exact excess length
+    ``Delta = 1 - (R/r) sin(r/R)`` and ``K_eff = K_sub (1 + chi)``; nan above the threshold.
+
+    Parameters
+    ----------
+    epsilon, chi : float
+        Bendability and confinement groups.
+    Y, W, R : float
+        Stretching modulus, sheet radius, sphere radius.
+    """
+    e = epsilon / chi
+    if not e < WRINKLING_THRESHOLD:
+        return math.nan
+    L = core_radius(epsilon, chi, W)
+    # sqrt(B K_sub) = Y W^2 sqrt(e) / R^2 (the definitions of epsilon and chi)
+    sqrt_BK = Y * W**2 * math.sqrt(e) * math.sqrt(1.0 + chi) / R**2
+    # int (r - R sin(r/R)) dr = R^2 (cos x - 1 + x^2/2), x = r/R, an O(x^4) value: its
+    # Taylor series below x = 0.01, where the cosine's terms would cancel to few digits.
+    def F(r):
+        x = r / R
+        return R**2 * (math.cos(x) - 1.0 + x * x / 2.0) if x > 1e-2 else R**2 * x**4 / 24.0 * (1 - x * x / 30.0)
+    return 4.0 * math.pi * sqrt_BK * (F(W) - F(L))
+
+
 def winkler(Y, B, K_sub, R, W) -> dict:
     """Every Winkler prediction for one parameter set (empty without B, K_sub or curvature)."""
     if not (B > 0 and K_sub > 0 and math.isfinite(R)):
@@ -180,6 +218,7 @@ def winkler(Y, B, K_sub, R, W) -> dict:
            "wrinkling_threshold_eps_over_chi": WRINKLING_THRESHOLD, "U_bare": U_bare(Y, W, R)}
     out.update(energies(epsilon, chi, Y, W, R))
     out["U_strain_numeric"] = U_strain_numeric(epsilon, chi, Y, W, R)
+    out["U_bend_plus_sub_exact"] = U_bend_plus_sub_exact(epsilon, chi, Y, W, R)
     return out
 
 

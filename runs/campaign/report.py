@@ -86,10 +86,63 @@ def fig2_points(rows):
                                                                        num(r["lambda_itft_over_W"]) * num(r["W"])),
                     f(num(r["U_strain"]) / ub), f(num(r["U_strain_itft"]) / ub), f(num(r["U_strain_numeric"]) / ub),
                     f((num(r["U_bend"]) + num(r["U_sub"])) / ub), f(num(r["U_bend_sub_itft"]) / ub),
-                    r["iterations"], f(r["wall_s"], "{:.0f}"), r["reason"].replace("CONVERGED_", "")])
+                    f(bend_sub_exact(r) / ub), r["iterations"], f(r["wall_s"], "{:.0f}"),
+                    r["reason"].replace("CONVERGED_", "")])
     return table(["study", "W/a", "χ⁻¹", "ε", "ε/χ", "seed", "rule", "L/W ± ½FWHM", "L/W ITFT", "ΔL", "λ/a (edge)",
                   "λ_fit/a (m = s r)", "free fit m(r)", "λ/a ITFT", "Δλ", "U_s/U_bare", "ITFT 2-term", "ITFT numeric",
-                  "(U_b+U_sub)/U_bare", "ITFT", "iterations", "wall (s)", "stop"], out)
+                  "(U_b+U_sub)/U_bare", "ITFT (Eq. UReg)", "ITFT exact", "iterations", "wall (s)", "stop"], out)
+
+
+def bend_sub_exact(r):
+    """A row's untruncated ITFT bending + substrate energy (``theory.U_bend_plus_sub_exact``), in the row's units.
+
+    Computed here from the row's parameters (epsilon, chi, W, R; Y from its U_bare), not read
+    from the CSV: the column came after most rows, whose result files are gone.
+    """
+    W, R = num(r["W"]), num(r["R"])
+    Y = num(r["U_bare"]) / T.U_bare(1.0, W, R)
+    return T.U_bend_plus_sub_exact(num(r["epsilon"]), 1.0 / num(r["chi_inv"]), Y, W, R)
+
+
+def _energy_rows(rows, W=300.0):
+    """The wrinkled W = 300a series and paper rows, deepest last per chain."""
+    return sorted((r for r in rows if r["study"] in ("series", "paper") and num(r["W"]) == W
+                   and math.isfinite(num(r["U_bend_sub_itft"]))),
+                  key=lambda r: (num(r["chi_inv"]), r["study"], -num(r["eps_over_chi"])))
+
+
+def energies(rows):
+    """Fig. 2H in numbers: each W = 300a wrinkled point's energies against ITFT's full expressions.
+
+    Ends with the pooled fit of the bending + substrate shortfall, 1 - measured/ITFT (Eq.
+    UReg), as a power of eps/chi: how fast the measured energy approaches the asymptote.
+    """
+    out, x, y = [], [], []
+    for r in _energy_rows(rows):
+        ub = num(r["U_bare"])
+        bs = num(r["U_bend"]) + num(r["U_sub"])
+        out.append([r["study"], f(r["chi_inv"], "{:g}"), f(r["epsilon"]), f(r["eps_over_chi"]),
+                    f(num(r["U_strain"]) / ub, "{:.4f}"), f(num(r["U_strain_itft"]) / ub, "{:.4f}"),
+                    pct(r["U_strain"], r["U_strain_itft"]), pct(r["U_strain"], r["U_strain_numeric"]),
+                    f(bs / ub, "{:.4f}"), f(num(r["U_bend_sub_itft"]) / ub, "{:.4f}"), f(bend_sub_exact(r) / ub, "{:.4f}"),
+                    f(bs / num(r["U_bend_sub_itft"]), "{:.2f}"), f(bs / bend_sub_exact(r), "{:.2f}")])
+        if r["study"] == "series" and bs < num(r["U_bend_sub_itft"]):
+            x.append(num(r["eps_over_chi"]))
+            y.append(1 - bs / num(r["U_bend_sub_itft"]))
+    lines = table(["study", "χ⁻¹", "ε", "ε/χ", "U_s/U_bare", "ITFT 2-term", "Δ (2-term)", "Δ (numeric)",
+                   "(U_b+U_sub)/U_bare", "ITFT (Eq. UReg)", "ITFT exact", "measured/UReg", "measured/exact"], out)
+    fits = []
+    for cut in (math.inf, 1e-4):  # all the points, and the deep ones alone: is it one power?
+        xs = [a for a in x if a < cut]
+        p, dp = loglog_slope(xs, [b for a, b in zip(x, y) if a < cut])
+        if math.isfinite(p):
+            _, c, _ = loglog_fit(xs, [b for a, b in zip(x, y) if a < cut])
+            fits.append(f"{math.exp(c):.3g} (ε/χ)^{p:.2f} (± {dp:.2f}) over {'all ' if cut == math.inf else ''}"
+                        f"{len(xs)} points" + ("" if cut == math.inf else f" at ε/χ < {cut:g}"))
+    if fits:
+        lines += ["", "Bending + substrate, the wrinkled series points below Eq. UReg: 1 − measured/UReg = "
+                  + "; ".join(fits) + "."]
+    return lines
 
 
 def agreement(rows):
@@ -226,7 +279,46 @@ def plot_fig2(rows, annuli):
     ax.set_ylabel(r"$\lambda(r)/\lambda_\mathrm{ITFT}$; dashed: $2\pi/s$ of the fit $m = s r$", fontsize=FONT)
     ax.legend(fontsize=FONT, loc="center left", bbox_to_anchor=(1.01, 0.5))  # outside: the points fill the frame
     p2 = save(fig, "fig2_lambda_r.png")
-    return [p1, p2]
+    return [p1, p2, plot_fig2h(rows, style)]
+
+
+def plot_fig2h(rows, style):
+    """Fig. 2H: the W = 300a energies (bending + substrate, strain) against ITFT's full expressions."""
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    pts = _energy_rows(rows)
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(9, 4.2), dpi=130)
+    e = np.geomspace(min([num(r["eps_over_chi"]) for r in pts] or [1e-6]) / 1.5, T.WRINKLING_THRESHOLD, 120)
+    W, R = 300.0, 3000.0
+    ub = T.U_bare(1.0, W, R)
+    for ci in sorted({num(r["chi_inv"]) for r in pts}):
+        rs = [r for r in pts if num(r["chi_inv"]) == ci]
+        ser = [r for r in rs if r["study"] == "series"]
+        c, mk = style[("series", W, ci, ser[0]["gtol_rule"])] if ser else ("k", "*")
+        chi = 1.0 / ci
+        for r in rs:  # the paper's scene: a star in the chain's colour
+            m = "*" if r["study"] == "paper" else mk
+            u = num(r["U_bare"])
+            ax.plot(num(r["eps_over_chi"]), (num(r["U_bend"]) + num(r["U_sub"])) / u, m, color=c, ms=5 if m == "*" else 4)
+            bx.plot(num(r["eps_over_chi"]), num(r["U_strain"]) / u, m, color=c, ms=5 if m == "*" else 4)
+        ax.plot(e, [T.U_bend_plus_sub_exact(x * chi, chi, 1.0, W, R) / ub for x in e], ":", color=c, lw=1)
+        bx.plot(e, [T.energies(x * chi, chi, 1.0, W, R)["U_strain"] / ub for x in e], "-", color=c, lw=1,
+                label=f"χ⁻¹ = {ci:g}")
+        bx.plot(e, [T.U_strain_numeric(x * chi, chi, 1.0, W, R) / ub for x in e], ":", color=c, lw=1)
+    ax.plot(e, [T.energies(x, 1.0, 1.0, W, R)["U_bend_plus_sub"] / ub for x in e], "k-", lw=1,
+            label=r"ITFT, Eq. UReg: $64\sqrt{e}\,[1-(L/W)^3]$")
+    ax.plot([], [], "k:", lw=1, label="ITFT exact (per χ⁻¹)")
+    ax.plot([], [], "k*", ms=5, label="the paper's scene (to its rule)")
+    bx.plot([], [], "k:", lw=1, label="ITFT numeric (per χ⁻¹)")
+    for a, lab in ((ax, r"$(U_\mathrm{bend}+U_\mathrm{sub})/U_\mathrm{bare}$"),
+                   (bx, r"$U_\mathrm{strain}/U_\mathrm{bare}$; lines: Eq. Ustrain-2, both terms")):
+        a.set_xscale("log")
+        a.set_yscale("log")
+        a.set_xlabel(r"$e = \epsilon/\chi$  (W = 300a, R = 3000a)", fontsize=FONT)
+        a.set_ylabel(lab, fontsize=FONT)
+        a.legend(fontsize=FONT, loc="upper left" if a is ax else "lower right")  # where no point lies
+    return save(fig, "fig2_energies.png")
 
 
 # ---------------------------------------------------------------------------------------------- Fig. 4
@@ -722,6 +814,7 @@ def main():
     figs = plot_fig2(f2, a2) + plot_fig4(f4)
     depth_lines, depth_rms = depth_check(f2)
     blocks = {"fig2-agreement": agreement(f2), "fig2-points": fig2_points(f2), "fig2-spread": spread(f2),
+              "fig2-energies": energies(f2),
               "fig4-points": fig4_points(f4), "fig4-phase": phase_table(f4),
               "fig4-scaling": scaling_table(f4), "cost": cost(f2, f4),
               "remaining": remaining(f2, f4, pr, best_depth(depth_rms)), "depth": depth_lines, "probes": probe_table(pr),
