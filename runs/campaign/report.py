@@ -26,6 +26,7 @@ import fig4  # noqa: E402
 DOC = os.path.join(C.ROOT, "docs", "campaign.md")
 VALIDATION_DOC = os.path.join(C.ROOT, "docs", "validation.md")  # its block paper-point
 FONT = 8  # legends and labels (the issue: no font size 6)
+YMAX_LAMBDA_R = 1.5  # fig2_lambda_r's frame in lambda/lambda_ITFT; the rare annuli above are marked at its top
 
 
 def read(name):
@@ -260,6 +261,7 @@ def plot_fig2(rows, annuli):
     p1 = save(fig, "fig2_L_lambda.png", layout=False)
     # lambda(r) per annulus and the fitted m(r), for the deepest point of each group.
     fig, ax = plt.subplots(figsize=(9.5, 4), dpi=130)
+    offscale = []
     for (study, W, ci, rule), rs in sorted(groups.items()):
         r = min(rs, key=lambda r: num(r["epsilon"]))
         k = tuple(C._norm(r[c]) for c in fig2.KEY)
@@ -269,12 +271,21 @@ def plot_fig2(rows, annuli):
         x = np.array([num(a["r_over_W"]) for a in ann])
         lam = np.array([num(a["lambda"]) for a in ann])
         c, mk = style[(study, W, ci, rule)]
-        line, = ax.plot(x, lam / num(ann[0]["lambda_itft"]), mk, color=c, ms=3,
+        y = lam / num(ann[0]["lambda_itft"])
+        off = y > YMAX_LAMBDA_R  # a few core-side annuli with a low mode; drawn at the frame's top
+        offscale += [(xi, yi) for xi, yi in zip(x[off], y[off])]
+        ax.plot(x[off], np.full(off.sum(), YMAX_LAMBDA_R * 0.985), "^", color=c, ms=4)
+        line, = ax.plot(x[~off], y[~off], mk, color=c, ms=3,
                         label=f"{study}, W = {W:g}a, χ⁻¹ = {ci:g}, ε = {f(r['epsilon'])}")
         if math.isfinite(num(r["lambda_fit_over_a"])):
             ax.axhline(num(r["lambda_fit_over_a"]) / num(ann[0]["lambda_itft"]), color=line.get_color(), lw=0.8,
                        ls="--")
     ax.axhline(1, color="k", lw=1)
+    ax.set_ylim(0.5, YMAX_LAMBDA_R)
+    if offscale:
+        ax.plot([], [], "^", color="0.4", ms=4, label=f"off scale ({len(offscale)}: up to "
+                                                      f"{max(y for _, y in offscale):.1f} at r/W = "
+                                                      f"{max(offscale, key=lambda p: p[1])[0]:.2f})")
     ax.set_xlabel("r/W", fontsize=FONT)
     ax.set_ylabel(r"$\lambda(r)/\lambda_\mathrm{ITFT}$; dashed: $2\pi/s$ of the fit $m = s r$", fontsize=FONT)
     ax.legend(fontsize=FONT, loc="center left", bbox_to_anchor=(1.01, 0.5))  # outside: the points fill the frame
