@@ -189,10 +189,8 @@ def U_bend_plus_sub_exact(epsilon: float, chi: float, Y: float, W: float, R: flo
 
     Parameters
     ----------
-    epsilon, chi : float
-        Bendability and confinement groups.
-    Y, W, R : float
-        Stretching modulus, sheet radius, sphere radius.
+    epsilon, chi, Y, W, R : float
+        As for :func:`U_strain_numeric`.
     """
     e = epsilon / chi
     if not e < WRINKLING_THRESHOLD:
