@@ -366,6 +366,7 @@ def test_the_extrapolation_block_prices_the_series_left_from_the_fit(monkeypatch
     assert ci3 != ci2 and (y["chi_last"], y["x_last"]) == (ci3, x3)
     z = report.extrapolation(rows + [done(ci, e) for ci, epss in chains for e in epss])
     assert z["x_last"] is None and z["hours"] == 0 and "deepest point left" not in report.extrapolation_lines(z)[0]
+    assert "The series are complete" in report.extrapolation_lines(z)[0] and " h" not in report.extrapolation_lines(z)[0]
     # one chain: nothing to hold out, and the block says so instead of fitting q to nothing
     assert report.extrapolation(rows[:3]) is None and report.extrapolation_lines(None)[0].startswith("—")
 

@@ -694,12 +694,15 @@ def extrapolation_lines(x):
             f"where the ε/χ fit puts {x['n_last']:,.0f} iterations ({x['h_last']:.1f} h); a slope steeper by 0.2, "
             f"pivoting about the middle of the measured points (ε/χ = {x['middle']:.2g}), makes it "
             f"{x['steeper']:.1f}× more.")
-    return [f"The pooled fit in ε/χ over {x['points']} wrinkled series points of {x['chains']} chains: "
-            f"n = {x['n0']:.3g} (ε/χ)^{x['p']:.2f}.  The *remaining* table prices the series' points left by "
+    head = (f"The pooled fit in ε/χ over {x['points']} wrinkled series points of {x['chains']} chains: "
+            f"n = {x['n0']:.3g} (ε/χ)^{x['p']:.2f}.  ")
+    held = (f"Each chain's points, measured over predicted by the ε/χ fit to the other chains: {held}.  With a "
+            f"χ⁻¹ term, n = n₀ (ε/χ)^p (χ⁻¹)^q: p = {x['p_q']:.2f}, q = {x['q']:.2f}")
+    if x["x_last"] is None:  # every series point has its row: the model only describes, prices nothing
+        return [head + "**The series are complete: no point left to price.**  " + held + "."]
+    return [head + f"The *remaining* table prices the series' points left by "
             f"the pooled fit in {by}, at the median {x['s_per_iteration']:.3f} s per iteration: "
-            f"**{x['hours']:.1f} h**.  Each chain's points, measured over predicted by the ε/χ fit to the other "
-            f"chains: {held}.  With a χ⁻¹ term, n = n₀ (ε/χ)^p (χ⁻¹)^q: p = {x['p_q']:.2f}, q = {x['q']:.2f}, and "
-            f"{x['hours_q']:.1f} h." + last
+            f"**{x['hours']:.1f} h**.  " + held + f", and {x['hours_q']:.1f} h." + last
             + (f"  If no point deeper than ε/χ = {DEEP:g} takes more than the most a measured one did "
                f"({x['cap']:,.0f}), the series left takes {x['hours_cap']:.1f} h." if math.isfinite(x["cap"]) else "")]
 
