@@ -269,6 +269,8 @@ def pareto(rows, path):
 
     markers = {"resolution W/a": "o", "gatol": "s", "history": "^", "solver": "D", "hybrid, gatol": "P"}
     knobs = [k for k in markers if any(x["knob"] == k for x in rows)]
+    if not knobs:  # nothing measured against the reference: no figure
+        return
     ref = [x for x in rows if x["knob"] == "reference"]
     fig, ax = plt.subplots(2, len(knobs), figsize=(3.0 * len(knobs), 6.4), dpi=120, sharex=True, sharey="row",
                            squeeze=False)

@@ -110,21 +110,51 @@ def test_an_annulus_counts_as_wrinkled_by_the_excess_length_it_takes_up():
     assert strong["L2"] == pytest.approx(40.0) and weak["L2"] == pytest.approx(100.0)
 
 
-@pytest.mark.parametrize("eps, chi_inv", [(1e-5, 78.0), (4e-6, 156.0), (3e-8, 39.0)])
-def test_exact_bending_substrate_energy_is_the_wrinkled_zone_integral(eps, chi_inv):
-    # Brute force from the moduli themselves (not e): 2 sqrt(B K_eff) Delta(r) over L < r < W,
-    # Delta = 1 - (R/r) sin(r/R), K_eff = K_sub + Y/R^2 (theory.K_eff), by adaptive quadrature.
+def _x_minus_sin(x):
+    """x - sin x without cancellation: its alternating series below 0.5 (first term dominant)."""
+    if x >= 0.5:
+        return x - math.sin(x)
+    term, total, k = x**3 / 6.0, 0.0, 1
+    while abs(term) > 1e-18 * x**3:
+        total += term
+        term *= -x * x / ((2 * k + 2) * (2 * k + 3))
+        k += 1
+    return total
+
+
+@pytest.mark.parametrize("eps, chi_inv, R", [(1e-5, 78.0, 3000.0), (4e-6, 156.0, 3000.0), (3e-8, 39.0, 3000.0),
+                                             (1e-5, 10.0, 30000.0), (1e-6, 78.0, 1000.0)])
+def test_exact_bending_substrate_energy_is_the_wrinkled_zone_integral(eps, chi_inv, R):
+    # Brute force from the moduli themselves (not e): the wrinkles of Eq. 14's wavenumber,
+    # q^4 = K_eff/B (theory.K_eff = K_sub + Y/R^2), with the amplitude that takes up the exact
+    # excess length, A^2 = 4 Delta/q^2, Delta = 1 - (R/r) sin(r/R), store (B q^4 + K_sub) A^2/4
+    # in bending and substrate; adaptive quadrature over L < r < W.  W/R = 0.01, 0.1, 0.3: the
+    # antiderivative's Taylor branch, both branches, and the cosine's.
     from scipy.integrate import quad
 
-    Y, W, R = 1.1, 300.0, 3000.0
+    Y, W = 1.1, 300.0
     chi = 1 / chi_inv
     B = eps * Y * W**4 / R**2
     K_sub = Y / (chi * R**2)
+    q2 = math.sqrt(T.K_eff(K_sub, Y, R) / B)
     L = T.core_radius(eps, chi, W)
-    c = 2 * math.sqrt(B * T.K_eff(K_sub, Y, R))
-    ref, _ = quad(lambda r: c * (1 - R / r * math.sin(r / R)) * 2 * math.pi * r, L, W, epsabs=0, epsrel=1e-12)
-    assert T.U_bend_plus_sub_exact(eps, chi, Y, W, R) == pytest.approx(ref, rel=1e-9)
+
+    def density(r):
+        delta = R * _x_minus_sin(r / R) / r
+        return (B * q2**2 + K_sub) * (4 * delta / q2) / 4 * 2 * math.pi * r
+
+    ref, _ = quad(density, L, W, epsabs=0, epsrel=1e-13, limit=200)
+    assert T.U_bend_plus_sub_exact(eps, chi, Y, W, R) / ref == pytest.approx(1, abs=1e-10)
     assert math.isnan(T.U_bend_plus_sub_exact(T.WRINKLING_THRESHOLD * chi, chi, Y, W, R))
+
+
+def test_exact_bending_substrate_energy_is_smooth_across_its_taylor_switch():
+    # The antiderivative switches from its Taylor series to the cosine form at W/R = 0.1:
+    # R one part in 1e9 either side of it moves the energy by ~1e-9 of itself, not by a jump.
+    eps, chi, Y, W = 1e-5, 1 / 78, 1.0, 300.0
+    lo = T.U_bend_plus_sub_exact(eps, chi, Y, W, W / 0.1 * (1 + 1e-9))
+    hi = T.U_bend_plus_sub_exact(eps, chi, Y, W, W / 0.1 * (1 - 1e-9))
+    assert hi / lo - 1 == pytest.approx(0, abs=2e-8)
 
 
 def test_exact_bending_substrate_energy_tends_to_the_leading_form_with_the_fourth_power():
@@ -135,6 +165,6 @@ def test_exact_bending_substrate_energy_tends_to_the_leading_form_with_the_fourt
     e = eps / chi
     l = T.core_radius(eps, chi, W) / W
     scale = math.pi * Y * W**6 / R**4
-    got = T.U_bend_plus_sub_exact(eps, chi, Y, W, R)
-    assert got == pytest.approx(scale * math.sqrt(e) / 6 * (1 - l**4), rel=1e-6)
-    assert abs(got / (scale * math.sqrt(e) / 6 * (1 - l**3)) - 1) > 0.05
+    got = T.U_bend_plus_sub_exact(eps, chi, Y, W, R) / scale
+    assert got / (math.sqrt(e) / 6 * (1 - l**4)) == pytest.approx(1, abs=1e-6)
+    assert abs(got / (math.sqrt(e) / 6 * (1 - l**3)) - 1) > 0.05

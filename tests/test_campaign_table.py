@@ -366,7 +366,7 @@ def test_the_extrapolation_block_prices_the_series_left_from_the_fit(monkeypatch
     assert ci3 != ci2 and (y["chi_last"], y["x_last"]) == (ci3, x3)
     z = report.extrapolation(rows + [done(ci, e) for ci, epss in chains for e in epss])
     assert z["x_last"] is None and z["hours"] == 0 and "deepest point left" not in report.extrapolation_lines(z)[0]
-    assert "The series are complete" in report.extrapolation_lines(z)[0] and " h" not in report.extrapolation_lines(z)[0]
+    assert "The series are complete" in report.extrapolation_lines(z)[0] and "**0.0 h**" not in report.extrapolation_lines(z)[0]
     # one chain: nothing to hold out, and the block says so instead of fitting q to nothing
     assert report.extrapolation(rows[:3]) is None and report.extrapolation_lines(None)[0].startswith("—")
 
@@ -476,4 +476,4 @@ def test_report_energies_use_the_rows_own_modulus_and_fit_the_shortfall():
                      "U_strain": th["U_strain"], "U_strain_itft": th["U_strain"], "U_strain_numeric": math.nan})
     assert report.bend_sub_exact(rows[0]) == pytest.approx(T.U_bend_plus_sub_exact(1e-6, 1 / 78, Y, W, R), rel=1e-12)
     text = "\n".join(report.energies(rows))
-    assert "0.5 (ε/χ)^0.33 (± 0.00) over all 3 points" in text
+    assert "0.5 (ε/χ)^0.33 (± " in text and "over all 3 points" in text

@@ -27,7 +27,8 @@ sheet wrinkles for :math:`\epsilon/\chi < 2^{-8}` (where :math:`L < W`).  Energi
 units of :math:`\pi Y W^6/R^4`, with :math:`e = \epsilon/\chi`:
 
 * :math:`U_\mathrm{bend} + U_\mathrm{sub} = \tfrac16\sqrt e\,[1 - (L/W)^3]` (leading term
-  and the core's excluded area, Appendix Eqs. limit-energy and UReg);
+  and the core's excluded area, Appendix Eqs. limit-energy and UReg as printed; the
+  power 3 is suspect, see ``U_bend_plus_sub_exact``);
 * :math:`U_\mathrm{strain} = \tfrac23 e\,[-\ln e + 1 - 8\ln 2] + \tfrac1{12}\sqrt{\epsilon\chi}`
   (Appendix Eq. Ustrain-2, both terms);
 * its leading asymptote :math:`\tfrac23 e\,(-\ln e)` is kept as ``U_strain_leading``;
@@ -40,17 +41,28 @@ units of :math:`\pi Y W^6/R^4`, with :math:`e = \epsilon/\chi`:
   stress :math:`Y (2/m) r\sqrt{\Delta}\cos m\theta/R`, :math:`\Delta = r^2/(6R^2)`,
   :math:`m = 2\pi r/\lambda`, over the wrinkled zone only:
   :math:`\tfrac1{12}\sqrt{\epsilon\chi}\,[1 - (L/W)^4]`;
-* ``U_bend_plus_sub_exact``: the leading bending + substrate integral (Appendix Eq.
-  limit-energy, :math:`\int 2\sqrt{B K}\,\Delta\,dA`) over the wrinkled zone
-  :math:`L < r < W` only, without its truncations: the excess length of a hoop of
-  geodesic radius :math:`r` exactly, :math:`\Delta = 1 - (R/r)\sin(r/R)` (not
-  :math:`r^2/6R^2`), and :math:`K_\mathrm{eff} = K_\mathrm{sub}(1 + \chi)` (not
-  :math:`K_\mathrm{sub}`).  In closed form,
-  :math:`4\pi\sqrt{B K_\mathrm{eff}}\,[(W^2 - L^2)/2 + R^2(\cos(W/R) - \cos(L/R))]`,
-  whose small-angle limit is :math:`\tfrac16\sqrt e\,[1 - (L/W)^4]` at :math:`\chi \to 0`:
-  the core's excluded area takes :math:`(L/W)^4`, where Eq. UReg prints :math:`(L/W)^3`
-  (its text's own order, :math:`O(e^{7/6})` for the :math:`L`-dependent part, is that of
-  :math:`\sqrt e\,(L/W)^4`; :math:`\sqrt e\,(L/W)^3` would be :math:`O(e)`).
+* ``U_bend_plus_sub_exact``: the leading bending + substrate energy (Appendix Eq.
+  limit-energy) over the wrinkled zone :math:`L < r < W` only, without its truncations.
+  Each hoop's wrinkles, of wavenumber :math:`q = (K_\mathrm{eff}/B)^{1/4}` (Eq. 14) and
+  amplitude :math:`A` set by the excess length :math:`\Delta = q^2A^2/4`, store
+  :math:`(Bq^4 + K_\mathrm{sub})A^2/4 = \sqrt B\,(K_\mathrm{eff} + K_\mathrm{sub})\,
+  \Delta/\sqrt{K_\mathrm{eff}} = 2\sqrt{BK_\mathrm{sub}}\,\Delta\,(1 + \chi/2)/\sqrt{1 + \chi}`
+  per area in bending and substrate; the rest of :math:`2\sqrt{BK_\mathrm{eff}}\Delta`,
+  the curvature's :math:`(Y/R^2)A^2/4`, is strain (Eq. Ustrain-2's
+  :math:`\sqrt{\epsilon\chi}/12` term) and is not counted here.  The excess length of a
+  hoop of geodesic radius :math:`r` is taken exactly, :math:`\Delta = 1 - (R/r)\sin(r/R)`
+  (not :math:`r^2/6R^2`).  In closed form,
+  :math:`4\pi\sqrt{BK_\mathrm{sub}}\,\tfrac{1 + \chi/2}{\sqrt{1+\chi}}\,
+  [(W^2 - L^2)/2 + R^2(\cos(W/R) - \cos(L/R))]`, whose small-angle limit is
+  :math:`\tfrac16\sqrt e\,[1 - (L/W)^4]` at :math:`\chi \to 0`: the core's excluded area
+  takes :math:`(L/W)^4`, where Eq. UReg prints :math:`(L/W)^3` (and :math:`(L/W)^3` in
+  its :math:`\sqrt{\epsilon\chi}` term, where ``U_strain_numeric`` integrates to the
+  fourth power too).  The printed cube contradicts the appendix's own text: it states
+  the :math:`L`-dependent part of :math:`U_\mathrm{reg}` to be :math:`O(e^{7/6})`, the
+  order of :math:`\sqrt e\,(L/W)^4` (:math:`\sqrt e\,(L/W)^3` is :math:`O(e)`), and its
+  remark that balancing this correction against :math:`U_\mathrm{core} \propto L^6`
+  would give :math:`L \sim e^{1/4}` holds for the fourth power only (the cube gives
+  :math:`e^{1/6}`).  ``energies`` keeps the printed form, as Eq. UReg.
 
 **Stamping** (main text): :math:`\bar\delta = W^{3/5} R^{-3/10} t^{7/10}`,
 :math:`\delta_c = W\sqrt{t/R}`, the curvature-limited wavelength :math:`\sqrt{Rt}`,
@@ -184,8 +196,9 @@ def U_strain_numeric(epsilon: float, chi: float, Y: float, W: float, R: float, n
 def U_bend_plus_sub_exact(epsilon: float, chi: float, Y: float, W: float, R: float) -> float:
     """Leading bending + substrate energy over the wrinkled zone, untruncated (module docstring).
 
-    ``2 sqrt(B K_eff) Delta(r)`` integrated over ``L < r < W`` with the exact excess length
-    ``Delta = 1 - (R/r) sin(r/R)`` and ``K_eff = K_sub (1 + chi)``; nan above the threshold.
+    ``2 sqrt(B K_sub) Delta(r) (1 + chi/2)/sqrt(1 + chi)`` (the wrinkles' bending and
+    substrate energy at Eq. 14's wavelength) integrated over ``L < r < W`` with the exact
+    excess length ``Delta = 1 - (R/r) sin(r/R)``; nan above the threshold.
 
     Parameters
     ----------
@@ -196,14 +209,19 @@ def U_bend_plus_sub_exact(epsilon: float, chi: float, Y: float, W: float, R: flo
     if not e < WRINKLING_THRESHOLD:
         return math.nan
     L = core_radius(epsilon, chi, W)
-    # sqrt(B K_sub) = Y W^2 sqrt(e) / R^2 (the definitions of epsilon and chi)
-    sqrt_BK = Y * W**2 * math.sqrt(e) * math.sqrt(1.0 + chi) / R**2
-    # int (r - R sin(r/R)) dr = R^2 (cos x - 1 + x^2/2), x = r/R, an O(x^4) value: its
-    # Taylor series below x = 0.01, where the cosine's terms would cancel to few digits.
+    # sqrt(B K_sub) = Y W^2 sqrt(e) / R^2 (the definitions of epsilon and chi); bending and
+    # substrate take (1 + chi/2)/sqrt(1 + chi) of 2 sqrt(B K_sub) Delta at q^4 = K_eff/B.
+    c = 2.0 * Y * W**2 * math.sqrt(e) / R**2 * (1.0 + chi / 2.0) / math.sqrt(1.0 + chi)
+
+    # int (r - R sin(r/R)) dr = R^2 (cos x - 1 + x^2/2), x = r/R, an O(x^4) value: its Taylor
+    # series below x = 0.1, where the cosine's O(1) terms would cancel to few digits (both
+    # sides ~1e-11 relative at the switch).
     def F(r):
         x = r / R
-        return R**2 * (math.cos(x) - 1.0 + x * x / 2.0) if x > 1e-2 else R**2 * x**4 / 24.0 * (1 - x * x / 30.0)
-    return 4.0 * math.pi * sqrt_BK * (F(W) - F(L))
+        if x >= 0.1:
+            return R**2 * (math.cos(x) - 1.0 + x * x / 2.0)
+        return R**2 * x**4 / 24.0 * (1.0 - x * x / 30.0 + x**4 / 1680.0)
+    return 2.0 * math.pi * c * (F(W) - F(L))
 
 
 def winkler(Y, B, K_sub, R, W) -> dict:

@@ -26,7 +26,7 @@ import fig4  # noqa: E402
 DOC = os.path.join(C.ROOT, "docs", "campaign.md")
 VALIDATION_DOC = os.path.join(C.ROOT, "docs", "validation.md")  # its block paper-point
 FONT = 8  # legends and labels (the issue: no font size 6)
-YMAX_LAMBDA_R = 1.5  # fig2_lambda_r's frame in lambda/lambda_ITFT; the rare annuli above are marked at its top
+YMIN_LAMBDA_R, YMAX_LAMBDA_R = 0.5, 1.5  # fig2_lambda_r's frame in lambda/lambda_ITFT; rare annuli outside: marked at its edge
 
 
 def read(name):
@@ -100,14 +100,19 @@ def bend_sub_exact(r):
     Computed here from the row's parameters (epsilon, chi, W, R; Y from its U_bare), not read
     from the CSV: the column came after most rows, whose result files are gone.
     """
-    W, R = num(r["W"]), num(r["R"])
+    W, R, ci = num(r["W"]), num(r["R"]), num(r["chi_inv"])
+    if not (math.isfinite(R) and math.isfinite(W) and ci > 0):  # no sphere or no substrate: no ITFT
+        return math.nan
     Y = num(r["U_bare"]) / T.U_bare(1.0, W, R)
-    return T.U_bend_plus_sub_exact(num(r["epsilon"]), 1.0 / num(r["chi_inv"]), Y, W, R)
+    return T.U_bend_plus_sub_exact(num(r["epsilon"]), 1.0 / ci, Y, W, R)
 
 
-def _energy_rows(rows, W=300.0):
-    """The wrinkled W = 300a series and paper rows, deepest last per chain."""
-    return sorted((r for r in rows if r["study"] in ("series", "paper") and num(r["W"]) == W
+ENERGY_W, ENERGY_R = 300.0, 3000.0  # Fig. 2H's sheet and sphere: the rows drawn and the theory's curves
+
+
+def _energy_rows(rows, W=ENERGY_W, R=ENERGY_R):
+    """The wrinkled series and paper rows at W and R, deepest last per chain."""
+    return sorted((r for r in rows if r["study"] in ("series", "paper") and num(r["W"]) == W and num(r["R"]) == R
                    and math.isfinite(num(r["U_bend_sub_itft"]))),
                   key=lambda r: (num(r["chi_inv"]), r["study"], -num(r["eps_over_chi"])))
 
@@ -138,7 +143,7 @@ def energies(rows):
         p, dp = loglog_slope(xs, [b for a, b in zip(x, y) if a < cut])
         if math.isfinite(p):
             _, c, _ = loglog_fit(xs, [b for a, b in zip(x, y) if a < cut])
-            fits.append(f"{math.exp(c):.3g} (ε/χ)^{p:.2f} (± {dp:.2f}) over {'all ' if cut == math.inf else ''}"
+            fits.append(f"{math.exp(c):.3g} (ε/χ)^{p:.2f} (± {dp:.1g}) over {'all ' if cut == math.inf else ''}"
                         f"{len(xs)} points" + ("" if cut == math.inf else f" at ε/χ < {cut:g}"))
     if fits:
         lines += ["", "Bending + substrate, the wrinkled series points below Eq. UReg: 1 − measured/UReg = "
@@ -272,20 +277,22 @@ def plot_fig2(rows, annuli):
         lam = np.array([num(a["lambda"]) for a in ann])
         c, mk = style[(study, W, ci, rule)]
         y = lam / num(ann[0]["lambda_itft"])
-        off = y > YMAX_LAMBDA_R  # a few core-side annuli with a low mode; drawn at the frame's top
+        off = (y > YMAX_LAMBDA_R) | (y < YMIN_LAMBDA_R)  # a few core-side annuli with a low mode
         offscale += [(xi, yi) for xi, yi in zip(x[off], y[off])]
-        ax.plot(x[off], np.full(off.sum(), YMAX_LAMBDA_R * 0.985), "^", color=c, ms=4)
+        hi = y > YMAX_LAMBDA_R  # drawn at the frame's edge they left by
+        ax.plot(x[hi], np.full(hi.sum(), YMAX_LAMBDA_R * 0.985), "^", color=c, ms=4)
+        ax.plot(x[off & ~hi], np.full((off & ~hi).sum(), YMIN_LAMBDA_R * 1.015), "v", color=c, ms=4)
         line, = ax.plot(x[~off], y[~off], mk, color=c, ms=3,
                         label=f"{study}, W = {W:g}a, χ⁻¹ = {ci:g}, ε = {f(r['epsilon'])}")
         if math.isfinite(num(r["lambda_fit_over_a"])):
             ax.axhline(num(r["lambda_fit_over_a"]) / num(ann[0]["lambda_itft"]), color=line.get_color(), lw=0.8,
                        ls="--")
     ax.axhline(1, color="k", lw=1)
-    ax.set_ylim(0.5, YMAX_LAMBDA_R)
+    ax.set_ylim(YMIN_LAMBDA_R, YMAX_LAMBDA_R)
     if offscale:
-        ax.plot([], [], "^", color="0.4", ms=4, label=f"off scale ({len(offscale)}: up to "
-                                                      f"{max(y for _, y in offscale):.1f} at r/W = "
-                                                      f"{max(offscale, key=lambda p: p[1])[0]:.2f})")
+        top = max(offscale, key=lambda p: p[1])
+        ax.plot([], [], "^", color="0.4", ms=4, label=f"off scale, at the frame's edge ({len(offscale)} annuli; "
+                                                      f"the largest {top[1]:.1f} at r/W = {top[0]:.2f})")
     ax.set_xlabel("r/W", fontsize=FONT)
     ax.set_ylabel(r"$\lambda(r)/\lambda_\mathrm{ITFT}$; dashed: $2\pi/s$ of the fit $m = s r$", fontsize=FONT)
     ax.legend(fontsize=FONT, loc="center left", bbox_to_anchor=(1.01, 0.5))  # outside: the points fill the frame
@@ -301,7 +308,7 @@ def plot_fig2h(rows, style):
     pts = _energy_rows(rows)
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(9, 4.2), dpi=130)
     e = np.geomspace(min([num(r["eps_over_chi"]) for r in pts] or [1e-6]) / 1.5, T.WRINKLING_THRESHOLD, 120)
-    W, R = 300.0, 3000.0
+    W, R = ENERGY_W, ENERGY_R
     ub = T.U_bare(1.0, W, R)
     for ci in sorted({num(r["chi_inv"]) for r in pts}):
         rs = [r for r in pts if num(r["chi_inv"]) == ci]
@@ -685,7 +692,7 @@ def extrapolation_lines(x):
     def ratios(v):
         return f"{v[0]:.2f}× (1 point)" if len(v) == 1 else f"{min(v):.2f}–{max(v):.2f}× ({len(v)} points)"
 
-    held = "; ".join(f"χ⁻¹ = {ci:g}: {ratios(v)}" for ci, v in sorted(x["held"].items()))
+    per_chain = "; ".join(f"χ⁻¹ = {ci:g}: {ratios(v)}" for ci, v in sorted(x["held"].items()))
     by = {"eps/chi": "ε/χ", "N": "the wrinkle count N"}[x["by"]]
     where = (f"lies {x['below_deepest']:.0f}× below the deepest measured ({x['deepest']:.2g})"
              if x["below_deepest"] > 1.5 else f"is within the measured depths (deepest {x['deepest']:.2g})")
@@ -696,7 +703,7 @@ def extrapolation_lines(x):
             f"{x['steeper']:.1f}× more.")
     head = (f"The pooled fit in ε/χ over {x['points']} wrinkled series points of {x['chains']} chains: "
             f"n = {x['n0']:.3g} (ε/χ)^{x['p']:.2f}.  ")
-    held = (f"Each chain's points, measured over predicted by the ε/χ fit to the other chains: {held}.  With a "
+    held = (f"Each chain's points, measured over predicted by the ε/χ fit to the other chains: {per_chain}.  With a "
             f"χ⁻¹ term, n = n₀ (ε/χ)^p (χ⁻¹)^q: p = {x['p_q']:.2f}, q = {x['q']:.2f}")
     if x["x_last"] is None:  # every series point has its row: the model only describes, prices nothing
         return [head + "**The series are complete: no point left to price.**  " + held + "."]
