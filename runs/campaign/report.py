@@ -318,8 +318,9 @@ def plot_fig2h(rows, style):
         for r in rs:  # the paper's scene: a star in the chain's colour
             m = "*" if r["study"] == "paper" else mk
             u = num(r["U_bare"])
-            ax.plot(num(r["eps_over_chi"]), (num(r["U_bend"]) + num(r["U_sub"])) / u, m, color=c, ms=5 if m == "*" else 4)
-            bx.plot(num(r["eps_over_chi"]), num(r["U_strain"]) / u, m, color=c, ms=5 if m == "*" else 4)
+            kw = dict(ms=10, mec="k", mew=0.6, zorder=5) if m == "*" else dict(ms=4)  # on top: a chain point is beside it
+            ax.plot(num(r["eps_over_chi"]), (num(r["U_bend"]) + num(r["U_sub"])) / u, m, color=c, **kw)
+            bx.plot(num(r["eps_over_chi"]), num(r["U_strain"]) / u, m, color=c, **kw)
         ax.plot(e, [T.U_bend_plus_sub_exact(x * chi, chi, 1.0, W, R) / ub for x in e], ":", color=c, lw=1)
         bx.plot(e, [T.energies(x * chi, chi, 1.0, W, R)["U_strain"] / ub for x in e], "-", color=c, lw=1,
                 label=f"χ⁻¹ = {ci:g}")
@@ -327,7 +328,7 @@ def plot_fig2h(rows, style):
     ax.plot(e, [T.energies(x, 1.0, 1.0, W, R)["U_bend_plus_sub"] / ub for x in e], "k-", lw=1,
             label=r"ITFT, Eq. UReg: $64\sqrt{e}\,[1-(L/W)^3]$")
     ax.plot([], [], "k:", lw=1, label="ITFT exact (per χ⁻¹)")
-    ax.plot([], [], "k*", ms=5, label="the paper's scene (to its rule)")
+    ax.plot([], [], "*", color="0.6", mec="k", mew=0.6, ms=10, label="the paper's scene (to its rule)")
     bx.plot([], [], "k:", lw=1, label="ITFT numeric (per χ⁻¹)")
     for a, lab in ((ax, r"$(U_\mathrm{bend}+U_\mathrm{sub})/U_\mathrm{bare}$"),
                    (bx, r"$U_\mathrm{strain}/U_\mathrm{bare}$; lines: Eq. Ustrain-2, both terms")):
