@@ -435,8 +435,8 @@ def scaling_table(rows):
         d = [num(r["delta"]) for r in rs]
         p, dp = loglog_slope(d, [num(r["U"]) for r in rs])
         q, dq = loglog_slope(d, [num(r["F_reaction"]) for r in rs])
-        out.append([f"{W:g}", f"{t:g}", start, rule, len(rs), f"{d[0]:g}–{d[-1]:g}",
-                    f"{p:.2f} ± {dp:.2f}", f"{q:.2f} ± {dq:.2f}",
+        slope = lambda v, dv: f"{v:.2f} ± {dv:.2f}" if math.isfinite(v) else "— (below 3 points)"
+        out.append([f"{W:g}", f"{t:g}", start, rule, len(rs), f"{d[0]:g}–{d[-1]:g}", slope(p, dp), slope(q, dq),
                     f(num(rs[0]["U_over_U_bare"]), "{:.3g}"), f(num(rs[-1]["U_over_U_bare"]), "{:.3g}")])
     return table(["W/a", "t/a", "start", "rule", "points (t ≤ δ ≤ δ_c)", "δ/a", "U ∝ δ^p: p (ITFT −2)",
                   "F ∝ δ^q: q (ITFT −3)", "U/U_bare at δ = t", "at the widest"], out)
