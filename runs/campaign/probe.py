@@ -34,9 +34,10 @@ def main():
         text = fig2.winkler_scene(W, 10 * W, 78.0, 1e-5, 1, 1e-6)
     else:
         R = 5 * W
-        if not fig4.thicknesses(W):
+        ts = fig4.thicknesses(W)
+        if not ts:
             raise C.BadInput(f"fig4 --W {W:g}: no thickness of fig4.thicknesses() at this W")
-        t = fig4.thicknesses(W)[0]
+        t = ts[0]
         text = fig4.stamp_scene(W, R, t, t * t / 8, W * math.sqrt(t / R), 1e-6)
     path = os.path.join(C.OUT, "probe", f"{a.study}_W{W:g}_np{C.nprocs()}.h5")
     if os.path.exists(path):

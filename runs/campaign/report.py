@@ -123,26 +123,25 @@ def energies(rows):
     Ends with the pooled fit of the bending + substrate shortfall, 1 - measured/ITFT (Eq.
     UReg), as a power of eps/chi: how fast the measured energy approaches the asymptote.
     """
-    out, x, y = [], [], []
+    out, shortfall = [], []
     for r in _energy_rows(rows):
         ub = num(r["U_bare"])
-        bs = num(r["U_bend"]) + num(r["U_sub"])
+        bs, ureg, exact = num(r["U_bend"]) + num(r["U_sub"]), num(r["U_bend_sub_itft"]), bend_sub_exact(r)
         out.append([r["study"], f(r["chi_inv"], "{:g}"), f(r["epsilon"]), f(r["eps_over_chi"]),
                     f(num(r["U_strain"]) / ub, "{:.4f}"), f(num(r["U_strain_itft"]) / ub, "{:.4f}"),
                     pct(r["U_strain"], r["U_strain_itft"]), pct(r["U_strain"], r["U_strain_numeric"]),
-                    f(bs / ub, "{:.4f}"), f(num(r["U_bend_sub_itft"]) / ub, "{:.4f}"), f(bend_sub_exact(r) / ub, "{:.4f}"),
-                    f(bs / num(r["U_bend_sub_itft"]), "{:.2f}"), f(bs / bend_sub_exact(r), "{:.2f}")])
-        if r["study"] == "series" and bs < num(r["U_bend_sub_itft"]):
-            x.append(num(r["eps_over_chi"]))
-            y.append(1 - bs / num(r["U_bend_sub_itft"]))
+                    f(bs / ub, "{:.4f}"), f(ureg / ub, "{:.4f}"), f(exact / ub, "{:.4f}"),
+                    f(bs / ureg, "{:.2f}"), f(bs / exact, "{:.2f}")])
+        if r["study"] == "series" and bs < ureg:
+            shortfall.append((num(r["eps_over_chi"]), 1 - bs / ureg))
     lines = table(["study", "χ⁻¹", "ε", "ε/χ", "U_s/U_bare", "ITFT 2-term", "Δ (2-term)", "Δ (numeric)",
                    "(U_b+U_sub)/U_bare", "ITFT (Eq. UReg)", "ITFT exact", "measured/UReg", "measured/exact"], out)
     fits = []
     for cut in (math.inf, 1e-4):  # all the points, and the deep ones alone: is it one power?
-        xs = [a for a in x if a < cut]
-        p, dp = loglog_slope(xs, [b for a, b in zip(x, y) if a < cut])
+        xs, ys = [a for a, _ in shortfall if a < cut], [b for a, b in shortfall if a < cut]
+        p, dp = loglog_slope(xs, ys)
         if math.isfinite(p):
-            _, c, _ = loglog_fit(xs, [b for a, b in zip(x, y) if a < cut])
+            _, c, _ = loglog_fit(xs, ys)
             fits.append(f"{math.exp(c):.3g} (ε/χ)^{p:.2f} (± {dp:.1g}) over {'all ' if cut == math.inf else ''}"
                         f"{len(xs)} points" + ("" if cut == math.inf else f" at ε/χ < {cut:g}"))
     if fits:
@@ -429,13 +428,15 @@ def scaling_table(rows):
     for r in phase_points(rows):
         if num(r["t"]) * 0.999 <= num(r["delta"]) <= num(r["delta_c"]) and num(r["F_reaction"]) > 0:
             series[_series_key(r)].append(r)
+    def slope(v, dv):
+        return f"{v:.2f} ± {dv:.2f}" if math.isfinite(v) else "— (below 3 points)"
+
     out = []
     for (W, t, start, rule), rs in sorted(series.items()):
         rs.sort(key=lambda r: num(r["delta"]))
         d = [num(r["delta"]) for r in rs]
         p, dp = loglog_slope(d, [num(r["U"]) for r in rs])
         q, dq = loglog_slope(d, [num(r["F_reaction"]) for r in rs])
-        slope = lambda v, dv: f"{v:.2f} ± {dv:.2f}" if math.isfinite(v) else "— (below 3 points)"
         out.append([f"{W:g}", f"{t:g}", start, rule, len(rs), f"{d[0]:g}–{d[-1]:g}", slope(p, dp), slope(q, dq),
                     f(num(rs[0]["U_over_U_bare"]), "{:.3g}"), f(num(rs[-1]["U_over_U_bare"]), "{:.3g}")])
     return table(["W/a", "t/a", "start", "rule", "points (t ≤ δ ≤ δ_c)", "δ/a", "U ∝ δ^p: p (ITFT −2)",
