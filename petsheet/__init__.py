@@ -11,5 +11,58 @@ The data flows one way, and the tree follows it:
 
 :mod:`petsheet.app` runs the chain for one scene, :mod:`petsheet.sweep` for a
 parameter sweep, and :mod:`petsheet.cli` is the command line.
+
+The Python API (:mod:`petsheet.api`), which the command line itself calls::
+
+    import petsheet
+    scene = petsheet.load_scene("runs/stamp.toml", overrides={"sheet.W": 12})
+    result = petsheet.solve(scene, output="stamp.h5")   # a petsheet.Result
+
+Its names are loaded on first use, so ``import petsheet`` does not start PETSc;
+the typed records and Enums live in :mod:`petsheet.results`.
 """
 __version__ = "0.1.0"
+
+# name -> the module that defines it (imported on first access, PEP 562)
+_LAZY = {
+    "load_scene": "api", "analyze": "api", "stability": "api",
+    "Result": "results", "Energies": "results", "Status": "results", "Confinement": "results",
+    "SolverType": "results", "Analysis": "results", "Zones": "results", "Stability": "results",
+    "Verdict": "results",
+    "Scene": "model.scene", "PetsheetError": "errors",
+}
+__all__ = sorted(_LAZY)
+
+
+def __getattr__(name):
+    """The API's names, imported when first used."""
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'petsheet' has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(list(globals()) + list(_LAZY))
+
+
+# ``petsheet.solve`` names both the subpackage (problem, minimizer, observables) and the
+# API's :func:`petsheet.api.solve`: importing a subpackage binds its name on the parent,
+# so the package itself is made callable, calling the API's function.
+import types as _types
+
+from . import solve as _solve_package  # noqa: E402  (the package's __init__ imports nothing)
+
+
+class _CallableSolve(_types.ModuleType):
+    def __call__(self, *args, **kwargs):
+        import importlib
+
+        return importlib.import_module(f"{__name__}.api").solve(*args, **kwargs)
+
+
+_solve_package.__class__ = _CallableSolve

@@ -189,20 +189,126 @@ def check_memory(scene, ttype: str, nprocs: int, force: bool = False):
 
 def solve_scene(scene, comm=None, output=None, restart=None, backend=None, write=True, force=False,
                 escape=False):
-    """Minimise a scene and write its result.
+    """:func:`run_scene` with the older return value ``(result, totals, problem, q)``.
 
-    Everything that can be checked is checked before the sheet is built: the TAO
-    type, the output path (a file is created there) and the memory the run needs
-    (refused above the available memory unless ``force``).  With ``escape`` the restart
-    state is pushed along its lowest negative Hessian mode first (``run --escape``).
+    ``result`` is the minimizer's record (:class:`petsheet.solve.minimizer.Result`),
+    ``totals`` the ``/energy`` attributes written (None unless ``write``).  New code
+    takes :func:`run_scene`'s typed :class:`~petsheet.results.Result`.
+    """
+    res = run_scene(scene, comm=comm, output=output, restart=restart, backend=backend, write=write,
+                    force=force, escape=escape)
+    st = res._state
+    return st.solver_result, st.totals, st.problem, st.q
 
-    Returns ``(result, totals, problem, q)``.
+
+class SolvedState:
+    """The state a solve reached, behind :class:`petsheet.results.Result`'s ``save`` and
+    ``positions``: the scene, the problem (its distributed sheet), the solver
+    coordinates ``q`` and the minimizer's record.
+
+    Parameters
+    ----------
+    scene : Scene
+    problem : Problem
+    q : PETSc.Vec
+    solver_result : petsheet.solve.minimizer.Result
+    attrs : dict
+        The solver's root attributes of the result file (``Minimizer.result_attrs``).
+    totals : dict or None
+        The ``/energy`` attributes, once written.
+    """
+
+    def __init__(self, scene, problem, q, solver_result, attrs, totals=None):
+        self.scene, self.problem, self.q = scene, problem, q
+        self.solver_result, self.attrs, self.totals = solver_result, dict(attrs), totals
+
+    def write(self, path, xdmf):
+        """Write the state's result file at ``path`` (collective); returns the ``/energy`` totals."""
+        from .io.output import write_result
+        from .solve.observables import observe
+
+        self.totals = write_result(path, self.scene, self.problem, self.q, self.solver_result,
+                                   observe(self.problem, self.q), dict(self.attrs), xdmf=xdmf)
+        return self.totals
+
+    def save(self, path, result, xdmf=False):
+        """:meth:`petsheet.results.Result.save`: checked first, then written."""
+        from .io.output import check_writable
+
+        check_writable(path, self.problem.ds.mpi, protect=(self.scene.file, self.scene.mesh), xdmf=xdmf)
+        self.write(path, xdmf)
+        log.info("wrote %s", path)
+
+    def positions(self, root=0):
+        """:meth:`petsheet.results.Result.positions`: the whole array on ``root``, or the owned
+        rows in file order (``root`` None)."""
+        import numpy as np
+
+        ds = self.problem.ds
+        owned = self.problem.positions(self.q)
+        if root is None:
+            return ds.to_file_block(owned)
+        parts = ds.mpi.gather((ds.file_ids, owned), root=root)
+        if parts is None:
+            return None
+        out = np.empty((ds.n_global, 3))
+        for ids, rows in parts:
+            out[ids] = rows
+        return out
+
+    def release(self):
+        """Drop the vectors and the sheet."""
+        self.q.destroy()
+        self.problem = self.q = None
+
+
+def energies_of(totals):
+    """:class:`~petsheet.results.Energies` of a totals mapping (``/energy``)."""
+    from .results import Energies
+
+    return Energies.from_totals(totals)
+
+
+def run_scene(scene, comm=None, output=None, restart=None, backend=None, write=True, force=False,
+              escape=False):
+    """Minimise a scene and (with ``write``) write its result: the one solve path.
+
+    The command line (``petsheet run``), the Python API (:func:`petsheet.solve`), the
+    sweeps and the threshold searches all solve through here.  Everything that can be
+    checked is checked before the sheet is built: the TAO type, the output path (a
+    file is created there) and the memory the run needs (refused above the
+    available memory unless ``force``).  With ``escape`` the restart state is pushed
+    along its lowest negative Hessian mode first (``run --escape``).
+
+    Parameters
+    ----------
+    scene : Scene
+    comm : PETSc.Comm, optional
+        The ranks that solve together (default ``PETSc.COMM_WORLD``).
+    output : str, optional
+        The result file (default ``scene.output``); checkpoints go there too.
+    restart : str, optional
+        An earlier result whose state the solve starts from (default ``scene.restart``).
+    backend : {"c", "numpy"}, optional
+        The energy kernel (default the scene's).
+    write : bool
+        Write the result file (and checkpoints); without, nothing is written.
+    force : bool
+        Run above the estimated available memory.
+    escape : bool
+        Push the restart state off its saddle first.
+
+    Returns
+    -------
+    petsheet.results.Result
+        Its ``save`` and ``positions`` reach the solved state.
     """
     from petsc4py import PETSc
 
     import numpy as np
 
     from .errors import root_call
+    from .results import Confinement, Result as Outcome, Status
     from .solve.handlers import Handler
     from .solve.minimizer import Minimizer, Result, resolve_tao_type
     from .solve.observables import observe
@@ -213,7 +319,7 @@ def solve_scene(scene, comm=None, output=None, restart=None, backend=None, write
     comm = comm if comm is not None else PETSc.COMM_WORLD
     mpi = comm.tompi4py()
     output = scene.output if output is None else output
-    ttype, _ = resolve_tao_type(scene.solver, scene.confinement == "stamp")
+    ttype, _ = resolve_tao_type(scene.solver, scene.confinement == Confinement.STAMP)
     if escape and not (restart or scene.restart):
         raise PetsheetError("--escape pushes a saddle off: give it with --restart SADDLE.h5")
     if write:
@@ -244,7 +350,7 @@ def solve_scene(scene, comm=None, output=None, restart=None, backend=None, write
             push_off(problem, q, restart)
 
     def checkpoint(x, iteration):
-        partial = Result(status="running", reason="CHECKPOINT", iterations=iteration,
+        partial = Result(status=Status.RUNNING, reason="CHECKPOINT", iterations=iteration,
                          n_evals=problem.n_evals, wall=time.perf_counter() - t_solve, energy=math.nan,
                          gnorm=math.nan, history=np.array(minimizer.history).reshape(-1, 4))
         write_result(output, scene, problem, x, partial, observe(problem, x), minimizer.result_attrs(),
@@ -263,14 +369,20 @@ def solve_scene(scene, comm=None, output=None, restart=None, backend=None, write
     with stage("petsheet: solve"):
         result = minimizer.solve(q)
     minimizer.destroy()  # TAO's work vectors go before the output buffers come
-    totals = None
+    state = SolvedState(scene, problem, q, result, minimizer.result_attrs(result))
     if write:
         with stage("petsheet: output"):
-            totals = write_result(output, scene, problem, q, result, observe(problem, q),
-                                  minimizer.result_attrs(result), xdmf=scene.xdmf)
+            totals = state.write(output, scene.xdmf)
         log.info("energies: " + ", ".join(f"{k} = {v:.10g}" for k, v in totals.items() if np.ndim(v) == 0))
         log.info("wrote %s", output)
-    return result, totals, problem, q
+    else:
+        parts = problem.energy_parts(q)
+        totals = {**parts, "total": float(sum(parts.values()))}
+    return Outcome(status=result.status, reason=result.reason, iterations=result.iterations,
+                   evaluations=result.n_evals, wall_time=result.wall, energies=energies_of(totals),
+                   paper_gradient_sum=result.paper_gsum, gnorm=result.gnorm, tao_type=minimizer.ttype,
+                   path=output if write else None, scene=scene, history=result.history,
+                   n_hessians=result.n_hessians, n_krylov=result.n_krylov, _state=state)
 
 
 def _release_heap():

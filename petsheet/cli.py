@@ -12,6 +12,7 @@ import os
 import sys
 
 from .errors import PetsheetError, root_call
+from .results import Confinement, Status
 
 USAGE = """petsheet [run] [SCENE.toml] [-o OUT.h5] [--set key=value ...] [--restart OUT.h5 [--escape]] [--check-stability] [--force] [PETSc options]
        petsheet info SCENE.toml [--set key=value ...]
@@ -163,11 +164,10 @@ def parse_args(argv):
 
 
 def _load(args):
-    from .model.scene import default_scene_text, load_scene, parse_scene
+    """The scene the command names (the embedded default without one), with its ``--set``."""
+    from .api import load_scene
 
-    if args.target:
-        return load_scene(args.target, args.set)
-    return parse_scene(default_scene_text(), args.set, origin="default scene")
+    return load_scene(args.target, args.set)
 
 
 def main(argv=None) -> int:
@@ -243,7 +243,7 @@ def _dispatch(args, comm) -> int:
         from .app import describe, memory_line, resolution_warning, vertex_count
         from .solve.minimizer import resolve_tao_type
 
-        ttype, _ = resolve_tao_type(scene.solver, scene.confinement == "stamp")
+        ttype, _ = resolve_tao_type(scene.solver, scene.confinement == Confinement.STAMP)
         if comm.rank == 0:
             print(f"vertices: {vertex_count(scene)}")
             for line in describe(scene):
@@ -253,12 +253,12 @@ def _dispatch(args, comm) -> int:
             if warn:
                 print(warn)
         return 0
-    from .app import solve_scene
+    from .api import solve
 
-    result, _, problem, q = solve_scene(scene, output=args.output, restart=args.restart, backend=args.backend,
-                                        force=args.force, escape=args.escape)
+    result = solve(scene, comm, output=args.output or scene.output, restart=args.restart, backend=args.backend,
+                   force=args.force, escape=args.escape)
     if args.check_stability or args.escape:
-        _check_stability(result, problem, q, args.output or scene.output, args.k)
+        _check_stability(result, args.k)
     return exit_status(result)
 
 
@@ -282,28 +282,28 @@ def _stability(args) -> int:
     return 0
 
 
-def _check_stability(result, problem, q, output, k):
-    """``run --check-stability`` (and ``--escape``): /stability of the solved state."""
+def _check_stability(result, k):
+    """``run --check-stability`` (and ``--escape``): /stability of the solved state, in its file."""
     from .log import get_logger
     from .post.stability import check
 
-    if result.status not in ("converged", "stopped"):
+    if not result.status.done:
         get_logger(__name__).warning("stability not checked: the solve ended %s", result.status)
         return
-    if result.status == "stopped":
+    if result.status is Status.STOPPED:
         get_logger(__name__).warning("stability of a state that did not converge: not a stationary point")
-    check(problem, q, output, k)
+    check(result._state.problem, result._state.q, result.path, k)
 
 
 # converged and stopped (a limit, a line-search halt) succeed; the rest do not.
-EXIT_STATUS = {"converged": 0, "stopped": 0, "diverged": 3}
+EXIT_STATUS = {Status.CONVERGED: 0, Status.STOPPED: 0, Status.DIVERGED: 3}
 
 
 def exit_status(result) -> int:
     """The exit status of a run: 128 + the signal's number for an interrupted one (the shell's rule)."""
     if result.reason == "PETSC_ERROR":
         return 2  # bad input that PETSc read only inside the solve: the result is written
-    if result.status == "interrupted":
+    if result.status == Status.INTERRUPTED:
         import signal
 
         return 128 + int(signal.Signals[result.reason.removeprefix("INTERRUPTED_")])
