@@ -255,7 +255,7 @@ def _dispatch(args, comm) -> int:
         return 0
     from .api import solve
 
-    result = solve(scene, comm, output=args.output or scene.output, restart=args.restart, backend=args.backend,
+    result = solve(scene, comm, output=scene.output if args.output is None else args.output, restart=args.restart, backend=args.backend,
                    force=args.force, escape=args.escape)
     if args.check_stability or args.escape:
         _check_stability(result, args.k)

@@ -226,7 +226,7 @@ def write_result(path, scene, problem, q, result, obs, extra_attrs=None, xdmf=Tr
     lo, N = ds.lo, ds.n_global
     qa = q.getArray(readonly=True).reshape(-1, 3)
     w = Writer(path, comm)
-    status = result.status if result is not None else "initial"
+    status = str(result.status) if result is not None else "initial"  # an Enum's value: a plain str
     root = {
         "petsheet_version": __version__, "schema_version": SCHEMA_VERSION,
         "scene": scene.to_toml(), "nprocs": comm.size, "status": status,
