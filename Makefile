@@ -18,8 +18,11 @@ export OMP_NUM_THREADS := 1
 export OPENBLAS_NUM_THREADS := 1
 MPIRUN := mpirun --oversubscribe
 NP ?= 2
+# The user guide (`make docs`): Sphinx with MyST Markdown, numpydoc and the furo theme.
+DOC_PACKAGES := python3-sphinx python3-myst-parser python3-numpydoc furo
+SPHINXOPTS ?= -W --keep-going -n -q
 
-.PHONY: setup run test test-serial test-mpi bench bench-full mutate clean
+.PHONY: setup run test test-serial test-mpi bench bench-full mutate docs clean
 
 # Stamp files make set-up idempotent: each step runs once.
 .stamp-apt:
@@ -27,6 +30,14 @@ NP ?= 2
 	  echo "== installing Debian packages"; \
 	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive \
 	  apt-get install -y -qq --no-install-recommends $(APT_PACKAGES) >/dev/null; \
+	fi
+	@touch $@
+
+.stamp-apt-docs:
+	@if ! dpkg -s $(DOC_PACKAGES) >/dev/null 2>&1; then \
+	  echo "== installing Debian packages for the guide"; \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive \
+	  apt-get install -y -qq --no-install-recommends $(DOC_PACKAGES) >/dev/null; \
 	fi
 	@touch $@
 
@@ -57,5 +68,9 @@ bench-full: setup
 mutate: setup
 	$(PY) tools/mutate.py --doc docs/robustness.md
 
+# The guide, warnings as errors; HTML in docs/_build/html (index.html).
+docs: setup .stamp-apt-docs
+	$(PY) -m sphinx -b html $(SPHINXOPTS) -d docs/_build/doctrees docs docs/_build/html
+
 clean:
-	rm -rf $(VENV) .stamp-apt build *.egg-info petsheet/energy/*.so
+	rm -rf $(VENV) .stamp-apt .stamp-apt-docs docs/_build build *.egg-info petsheet/energy/*.so

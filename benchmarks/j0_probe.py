@@ -1,4 +1,4 @@
-"""A preconditioned quasi-Newton, measured (docs/newton.md): BLMVM whose initial Hessian J0
+"""A preconditioned quasi-Newton, measured (docs/notes/newton.md): BLMVM whose initial Hessian J0
 is petsheet's Gauss-Newton matrix (or the Hessian), applied through ``TaoLMVMSetH0`` and
 the J0 KSP (``TaoLMVMGetH0KSP``, options prefix ``j0_``), reassembled every N iterations.
 

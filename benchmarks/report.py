@@ -1,4 +1,4 @@
-"""Tables for docs/performance.md and docs/tradeoffs.md from benchmarks/results/*.json."""
+"""Tables for docs/notes/performance.md and docs/tradeoffs.md from benchmarks/results/*.json."""
 import json
 import math
 import os
@@ -162,7 +162,7 @@ def write_reports(results_dir):
                        "Counts do not depend on the machine's load; the times are from the run's own history "
                        "(when it first crossed each tolerance) and petsheet's log events (psEnergyGrad, psHessian).", ""]
             blocks += section_solvers(r)
-    write_doc("performance.md", blocks, "performance.md")
+    write_doc(os.path.join("notes", "performance.md"), blocks, "performance.md")
     write_tradeoffs(results_dir)
 
 
@@ -190,10 +190,9 @@ def write_tradeoffs(results_dir):
     t = r["tradeoffs"]
     rows, plan = t["rows"], t["plan"]
     m = r["machine"]
-    stamp = r.get("measured", {}).get("tradeoffs", m)  # when this section ran, not the last run of any
     lines = ["# The speed–accuracy trade", "",
-             f"Measured by `benchmarks/run.py --{mode}` (`make bench{'-full' if mode == 'full' else ''}`) on {m['cpu']}, "
-             f"{stamp['date']}, commit {stamp['commit']}; every solve on {rows[0].get('nprocs', 2)} rank"
+             f"Measured by `benchmarks/run.py --{mode}` (`make bench{'-full' if mode == 'full' else ''}`) on {m['cpu']} "
+             f"(the run's date and commit are in the JSON); every solve on {rows[0].get('nprocs', 2)} rank"
              f"{'s' if rows[0].get('nprocs', 2) > 1 else ''}; the table and the figure are drawn by `benchmarks/report.py` "
              f"(run at the end of `benchmarks/run.py`) from `benchmarks/results/{mode}.json`.", "",
              f"Physics fixed: W/R = 0.1, ε = {plan['eps']:g}, χ⁻¹ = {plan['chi_inv']:g}; base W = {plan['W_base']}a, "

@@ -20,7 +20,7 @@ Sections, each measured side by side in one run so that ratios are meaningful:
 7. tradeoffs  the speed-accuracy trade (resolution, tolerance, history, solver),
               reduced in quick mode; full tables in docs/tradeoffs.md.
 
-Results go to benchmarks/results/<mode>.json and the tables to docs/performance.md
+Results go to benchmarks/results/<mode>.json and the tables to docs/notes/performance.md
 and docs/tradeoffs.md, with the machine, the date and the commit.
 """
 import argparse

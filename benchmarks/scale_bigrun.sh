@@ -1,5 +1,5 @@
 #!/bin/sh
-# The 5.2M-vertex run of docs/scale.md: W = 1,200a on 2 ranks with the lean solver
+# The 5.2M-vertex run of docs/notes/scale.md: W = 1,200a on 2 ranks with the lean solver
 # (BLMVM, history 5, scalar J0), 100 iterations, written, then analysed on 2 ranks.
 # Memory of each rank sampled every second (rss_watch.py), log lines timestamped.
 #   sh benchmarks/scale_bigrun.sh OUTDIR

@@ -1,4 +1,4 @@
-"""The tables of docs/scale.md from benchmarks/results/scale_*.jsonl and partition_table.jsonl.
+"""The tables of docs/notes/scale.md from benchmarks/results/scale_*.jsonl and partition_table.jsonl.
 
     python benchmarks/scale_report.py memory|setup|partition
 """

@@ -1,5 +1,5 @@
 #!/bin/sh
-# The measurements of docs/scale.md (targets of issue 16), one JSON line each into
+# The measurements of docs/notes/scale.md (targets of issue 16), one JSON line each into
 # benchmarks/results/scale_*.jsonl:  sh benchmarks/scale_runs.sh [memory|setup]
 # Run niced, on a machine whose load is noted beside the numbers.
 set -e

@@ -21,7 +21,8 @@ The Python API (:mod:`petsheet.api`), which the command line itself calls::
 Its names are loaded on first use, so ``import petsheet`` does not start PETSc;
 the typed records and Enums live in :mod:`petsheet.results`.
 """
-__version__ = "0.1.0"
+#: Semantic version (CHANGELOG.md); pyproject.toml reads it from here.
+__version__ = "0.4.0"
 
 # name -> the module that defines it (imported on first access, PEP 562)
 _LAZY = {

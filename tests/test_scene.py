@@ -78,7 +78,7 @@ def test_validation_names_the_key(text, needle):
 @pytest.mark.parametrize("sets, expected", [
     ([], "bqnls"),
     (["solver.gatol=1e-9"], "bqnls"),
-    (["solver.paper_gtol=5e-7"], "hybrid"),  # the paper's rule: the measured winner (docs/newton.md)
+    (["solver.paper_gtol=5e-7"], "hybrid"),  # the paper's rule: the measured winner (docs/notes/newton.md)
     (["solver.paper_gtol=5e-7", "solver.type='bqnls'"], "bqnls"),  # a type given is kept
     (["solver.type='newton'"], "newton"),
 ])

@@ -128,9 +128,8 @@ def main(argv=None):
     table = ["| fault | file | result | first failing test | s |", "|---|---|---|---|---|"]
     table += [f"| {n} | `{p}` | {r} | `{t}` | {s} |" for n, p, r, t, s in rows]
     if args.doc:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
-                                text=True).stdout.strip()
-        stamp = f"Run {time.strftime('%Y-%m-%d')} at commit {commit} (`make mutate`, {os.uname().nodename})."
+        # A user page: it says how to rebuild the table, not when or at which commit it ran.
+        stamp = "Rebuilt by `make mutate` (`tools/mutate.py --doc docs/robustness.md`)."
         begin, end = "<!-- mutation:begin -->", "<!-- mutation:end -->"
         doc = open(args.doc).read()
         i, j = doc.index(begin) + len(begin), doc.index(end)

@@ -504,7 +504,7 @@ class _DirectWriter:
     scatters the blocks into them (``MatSeqAIJGetArray``, which also marks the matrix
     changed, so preconditioners refactor).  Only the rows this rank holds as ghosts go
     through ``MatSetValuesBlockedLocal`` and PETSc's stash to their owners.  Measured at
-    W = 100a on 1 rank: docs/newton.md.  Where libpetsc cannot be reached by ctypes,
+    W = 100a on 1 rank: docs/notes/newton.md.  Where libpetsc cannot be reached by ctypes,
     or the matrix is not (MPI)AIJ, :meth:`create` returns None and MatSetValues is used.
     """
 

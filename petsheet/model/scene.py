@@ -474,7 +474,7 @@ def build_scene(doc: dict, base: Optional[str] = None) -> Scene:
         if not isinstance(value, (str, int, float, bool)):
             _fail(f"'solver.options.{key}' = {value!r} has the wrong type: must be a string, number or boolean")
     if st.type == "auto":
-        # Measured (docs/newton.md): BQNLS is fastest to gatol 1e-6; the paper's rule it does
+        # Measured (docs/notes/newton.md): BQNLS is fastest to gatol 1e-6; the paper's rule it does
         # not reach at W >= 100a, where the hybrid does in minutes.
         st.type = "hybrid" if st.paper_gtol > 0 else "bqnls"
     s.solver = st

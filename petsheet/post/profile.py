@@ -61,7 +61,7 @@ def fit_m(r, m) -> dict:
 
 
 #: The least fraction of the excess length Delta(r) an annulus's wrinkles take up for it to
-#: count as wrinkled.  The stamped sheets of docs/campaign.md fall mostly in two groups, 0.04-1
+#: count as wrinkled.  The stamped sheets of docs/notes/campaign.md fall mostly in two groups, 0.04-1
 #: (wrinkles that fill the gap or follow the curvature) and below 5e-4 (the lattice's
 #: six-fold modes at f/delta <= 0.05, and noise); 0.01 lies between them.
 EXCESS_TAKEN_MIN = 0.01

@@ -33,7 +33,7 @@ unfound; Sylvester's law of inertia settles it: the factor's inertia counts the
 eigenvalues below :math:`\sigma`, and while they are more than the eigensolver found
 :math:`\sigma` is moved down (ten times, or to twice the lowest found) and the solve repeated.  (Krylov--Schur
 on :math:`H` itself, ``-stability_st_type shift -stability_eps_smallest_real``, needs
-~20,000 restarts on these clustered spectra: docs/stability.md.)
+~20,000 restarts on these clustered spectra: docs/notes/stability.md.)
 
 The lattice's symmetry makes many eigenvalues degenerate (the pairs :math:`\pm m` of
 the hexagonal group's two-dimensional representations), and a Krylov method sees one

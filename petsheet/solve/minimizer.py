@@ -18,7 +18,7 @@ Cholesky factorization (MUMPS) of the Hessian, shifted until the factor is posit
 definite (:mod:`petsheet.solve.newton`; the Hessian is indefinite while a sheet
 wrinkles); ``"hybrid"`` runs BQNLS down to ``solver.switch_gatol`` and then that
 Newton configuration, with at most 300 Krylov iterations per step.  Measurements:
-docs/newton.md.
+docs/notes/newton.md.
 
 The paper's stopping rule can be switched on (``solver.paper_gtol = 5e-7`` is the
 paper's value, :data:`PAPER_GTOL`): stop when
@@ -73,7 +73,7 @@ QUASI_NEWTON = ("bqnls", "blmvm", "lmvm", "bqnktr", "bqnktl", "bqnkls")
 # TAO types that call the Hessian: they get petsheet's exact, assembled one.
 NEWTON_TYPES = ("bnls", "bntr", "bntl", "nls", "ntr", "ntl", "tron")
 # ``solver.type = "newton"``: petsheet's measured-best Newton-Krylov configuration
-# (docs/newton.md).  Each option is a default: the command line and solver.options win.
+# (docs/notes/newton.md).  Each option is a default: the command line and solver.options win.
 NEWTON_ALIAS = "newton"
 # ``solver.type = "hybrid"``: BQNLS down to ``solver.switch_gatol``, then "newton".
 HYBRID = "hybrid"
@@ -241,7 +241,7 @@ class Result:
     paper_gsum: float = math.nan  # the paper's measure at the final state: sum_alpha |dE/dx_alpha|, k a
 
 
-# Measured (docs/performance.md, 2026-12-12): PETSc's diagonal J0 scaling reaches
+# Measured (docs/notes/performance.md, 2026-12-12): PETSc's diagonal J0 scaling reaches
 # gatol 1e-6 in 3.5-4.5x fewer iterations than scalar scaling on wrinkling sheets, but
 # below ~1e-7 its line searches grow long (64,091 evaluations for 11,214 iterations
 # at 1e-8 on the default scene, against 18,760 with scalar): so "auto" picks by tolerance.
@@ -333,7 +333,7 @@ class Minimizer:
             self.stages = [self._create_tao(first)]
             if settings.gatol < settings.switch_gatol or self.paper_tol > 0:
                 # Inexact Newton steps: capping STCG turned the W = 100a end phase from a
-                # loss against BQNLS into a tie (docs/newton.md).  The scene's options win.
+                # loss against BQNLS into a tie (docs/notes/newton.md).  The scene's options win.
                 opts = {**HYBRID_NEWTON_OPTIONS, **settings.options}
                 # newton_max_it caps the polish alone: in a soft landscape (a stamp near
                 # detachment) the Newton stage can creep for hundreds of steps.
@@ -376,7 +376,7 @@ class Minimizer:
                 from ..energy.hessian import Hessian
 
                 self.hessian = Hessian(self.problem)
-                # The preconditioner's matrix (docs/newton.md): by default the Hessian shifted
+                # The preconditioner's matrix (docs/notes/newton.md): by default the Hessian shifted
                 # until its factor is positive definite (solve.newton); or the Hessian itself;
                 # or its positive semi-definite Gauss-Newton part.
                 pm = "shifted" if settings.pc_matrix == "auto" else settings.pc_matrix
@@ -417,7 +417,7 @@ class Minimizer:
             if self.shift.refactor_every > 1:
                 # With an old factor a solve is capped at krylov_limit (STCG then returns its
                 # last iterate, still a descent step): one more iteration costs as much as
-                # 1/20 of a factorization (docs/newton.md), and the next step refactors.
+                # 1/20 of a factorization (docs/notes/newton.md), and the next step refactors.
                 ksp = tao.getKSP()
                 own = self._ksp_max_it.get(ksp.handle)
                 if own is None:  # this KSP's cap before petsheet touched it (the user's, or PETSc's)

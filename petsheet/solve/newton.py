@@ -23,7 +23,7 @@ One factorization may serve several Newton steps (``solver.refactor_every``): be
 factorizations :math:`P` is left untouched, so PETSc keeps its factor and STCG runs on
 the new exact Hessian preconditioned by the older factor; a solve with an old factor is
 capped at ``krylov_limit`` iterations, after which the next step refactors (measured at
-W = 100a: one factor per 4 steps took the Newton stage from 93 s to 60 s, docs/newton.md).
+W = 100a: one factor per 4 steps took the Newton stage from 93 s to 60 s, docs/notes/newton.md).
 This needs TAO's BNTR without bounds: with an active set BNK builds a new submatrix of
 :math:`P` every step (so it refactors anyway, from the older matrix), and BNLS/BNTL shift
 :math:`P` in place.  The shift therefore relaxes once per factorization, not once per step.
@@ -35,7 +35,7 @@ whole Newton step (the solve fails and TAO falls back to a gradient step), one t
 large only costs Krylov iterations on the exact Hessian, so the first shift errs high.  Measured at W = 100a: the
 Hessian at BQNLS's gatol-1e-5 state has 2 negative eigenvalues between
 :math:`-10^{-6}` and :math:`-10^{-7}` (MUMPS's inertia, INFOG(12)), none at the 1e-6
-state (docs/newton.md).
+state (docs/notes/newton.md).
 
 Where PETSc has no MUMPS (a PETSc built without it), the factorization falls back to
 block-Jacobi ICC(0), the configuration measured before it.

@@ -56,7 +56,7 @@ def rule_solver(rule, solver=None, extra=()):
     """The ``[solver]`` lines and gatol of a point solved to ``rule`` ("paper" or "gatol1e-06").
 
     For the paper's rule only that rule stops the solve (gatol far below what it implies),
-    with the hybrid (BQNLS, then Newton: docs/newton.md) unless ``solver`` names another
+    with the hybrid (BQNLS, then Newton: docs/notes/newton.md) unless ``solver`` names another
     type, and the ``extra`` ``[solver]`` lines; otherwise TAO's gatol 1e-6 with ``solver``
     or the scene's default (BQNLS).
     """
@@ -239,7 +239,7 @@ def kicked(src, dst, amplitude, seed):
     its solver coordinates (u, v, h), drawn from ``seed`` in global vertex order; returns ``dst``.
 
     A continuation step that starts from a kicked copy of the previous state is not bound to
-    that state's symmetry (docs/campaign.md, *the edge count*); ``src`` is left as it was.
+    that state's symmetry (docs/notes/campaign.md, *the edge count*); ``src`` is left as it was.
     """
     import shutil
 

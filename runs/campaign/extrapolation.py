@@ -1,4 +1,4 @@
-"""The numbers docs/campaign.md's "What remains" quotes about the series' extrapolation
+"""The numbers docs/notes/campaign.md's "What remains" quotes about the series' extrapolation
 (its block ``extrapolation``, which report.py rebuilds), printed from the committed fig2.csv by
 report.py's own models.
 

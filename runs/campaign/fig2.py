@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Fig. 2G/H at the paper's size and the spread of the results (docs/campaign.md).
+"""Fig. 2G/H at the paper's size and the spread of the results (docs/notes/campaign.md).
 
     nice -n 5 .venv/bin/python runs/campaign/fig2.py STUDY [--chi-inv 78 ...] [--only N] [--dry-run]
     nice -n 5 .venv/bin/python runs/campaign/fig2.py import SWEEPDIR [--study NAME]
@@ -9,7 +9,7 @@ Studies (each a list of continuation chains: a chain's points start from the pre
 * ``series``: W = 300a, R = 3000a, chi^-1 = 39, 78, 156, 340; epsilon from 1.6x the
   wrinkling threshold (epsilon/chi = 2^-8) down to the resolution limit (ITFT lambda = 10a),
   geometric, at least 6 points.
-* ``seeds``: W = 100a, chi^-1 = 78, the chain 1.6e-4 ... 5e-6 of docs/validation.md with
+* ``seeds``: W = 100a, chi^-1 = 78, the chain 1.6e-4 ... 5e-6 of docs/notes/validation.md with
   seeds 2 and 3 (seed 1 is the validation sweep, brought in by ``import``).
 * ``wconv``: epsilon = 1e-5, chi^-1 = 78 (fixed epsilon/chi) at W = 100, 200, 300a (R = 10W),
   each the chain 2e-5, 1e-5 from a flat start.
@@ -52,7 +52,7 @@ ANNULI = ["study", "W", "chi_inv", "epsilon", "seed", "gtol_rule", "r_over_W", "
           "lambda_itft"]
 # the kick studies: the amplitude (in a) added to the previous state at each continuation step
 KICKS = {"kick-0.01a": 0.01, "kick-0.1a": 0.1}
-# the W = 100a chain of docs/validation.md (seeds, and the kick studies)
+# the W = 100a chain of docs/notes/validation.md (seeds, and the kick studies)
 W100_EPSILONS = [1.6e-4, 8e-5, 4e-5, 2e-5, 1e-5, 5e-6]
 VALIDATION = os.path.join(C.ROOT, "out", "validation", "w100_chi78")  # runs/validation/run.sh's seed-1 chain (read-only)
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Fig. 4A/B: stamping sweeps, closing the gap, for 3-4 thicknesses (docs/campaign.md).
+"""Fig. 4A/B: stamping sweeps, closing the gap, for 3-4 thicknesses (docs/notes/campaign.md).
 
     nice -n 5 .venv/bin/python runs/campaign/fig4.py [--W 100] [--t 0.2 0.3 ...]
         [--points 8] [--rule paper|gatol1e-06] [--only-first] [--dry-run] [--reanalyze]
@@ -163,7 +163,7 @@ def main():
     ap.add_argument("--only-first", action="store_true", help="one point per series (a cost estimate)")
     ap.add_argument("--continuation", action="store_true",
                     help="start each point from the previous (wider) one; default: every point from the flat "
-                         "sheet (closing the gap by continuation traps too few wrinkles: docs/stamping.md)")
+                         "sheet (closing the gap by continuation traps too few wrinkles: docs/notes/stamping.md)")
     ap.add_argument("--timeout", type=C.positive(), default=None, help="seconds per point")
     ap.add_argument("--dry-run", action="store_true")
     ap.add_argument("--reanalyze", action="store_true", help="recompute the rows of finished points (no solve)")

@@ -7,7 +7,7 @@
 Solves the scene of the study at W (fig2: chi^-1 = 78, epsilon = 1e-5, R = 10W; fig4:
 t = t_min, delta = delta_c, R = 5W) for a fixed number of BQNLS iterations from the flat
 sheet and appends W, ranks, iterations, TAO seconds, load and date to
-docs/campaign/probes.csv.  Iteration counts are not estimated here: docs/campaign.md
+docs/campaign/probes.csv.  Iteration counts are not estimated here: docs/notes/campaign.md
 states how the report scales them.
 """
 import argparse

@@ -1,11 +1,11 @@
 #!/usr/bin/env python3
-"""Rebuild docs/campaign.md's tables and figures from the committed CSV summaries.
+"""Rebuild docs/notes/campaign.md's tables and figures from the committed CSV summaries.
 
     .venv/bin/python runs/campaign/report.py
 
 Reads docs/campaign/fig2.csv, fig2_annuli.csv, fig4.csv, fig4_annuli.csv; writes the
 figures to docs/campaign/*.png and replaces every block
-``<!-- report:NAME -->`` ... ``<!-- /report:NAME -->`` of docs/campaign.md by the
+``<!-- report:NAME -->`` ... ``<!-- /report:NAME -->`` of docs/notes/campaign.md by the
 table NAME.  No solve, no result file: everything comes from the CSVs.
 """
 import argparse
@@ -23,8 +23,10 @@ from petsheet.post import theory as T  # noqa: E402
 import fig2  # noqa: E402
 import fig4  # noqa: E402
 
-DOC = os.path.join(C.ROOT, "docs", "campaign.md")
-VALIDATION_DOC = os.path.join(C.ROOT, "docs", "validation.md")  # its block paper-point
+DOC = os.path.join(C.ROOT, "docs", "notes", "campaign.md")
+VALIDATION_DOC = os.path.join(C.ROOT, "docs", "notes", "validation.md")  # its block paper-point
+# The guide's Validation page: it carries whichever of these blocks it names (results, no history).
+GUIDE_DOC = os.path.join(C.ROOT, "docs", "validation.md")
 FONT = 8  # legends and labels (the issue: no font size 6)
 YMIN_LAMBDA_R, YMAX_LAMBDA_R = 0.5, 1.5  # fig2_lambda_r's frame in lambda/lambda_ITFT; rare annuli outside: marked at its edge
 
@@ -687,7 +689,7 @@ def extrapolation(f2, probes=(), by="eps/chi"):
 
 
 def extrapolation_lines(x):
-    """:func:`extrapolation` as the paragraph of docs/campaign.md's block ``extrapolation``."""
+    """:func:`extrapolation` as the paragraph of docs/notes/campaign.md's block ``extrapolation``."""
     if x is None:
         return ["— (fewer than two wrinkled series chains at W = 300a: nothing to extrapolate or hold out)"]
 
@@ -789,7 +791,7 @@ def remaining(f2, f4, probes=(), by=None):
     out, total = [], 0.0
     for study in ("series", "seeds", "wconv", "rule"):
         for W, R, ci, seed, rule, todo in todo_points(f2, study):
-            # The paper's rule: at least the hybrid's 596 s to gatol 1e-8 at W = 100a (docs/newton.md),
+            # The paper's rule: at least the hybrid's 596 s to gatol 1e-8 at W = 100a (docs/notes/newton.md),
             # the rule being tighter; elsewhere the cost model.
             if rule == "paper":
                 est = 596.0 * (W / 100.0) ** 3 * len(todo)
@@ -851,12 +853,15 @@ def main():
     else:
         for name, lines in blocks.items():
             print(f"<!-- report:{name} -->\n" + "\n".join(lines) + f"\n<!-- /report:{name} -->\n")
-    if os.path.exists(VALIDATION_DOC):
-        with open(VALIDATION_DOC) as fh:
-            text = fh.read()
-        with open(VALIDATION_DOC, "w") as fh:
-            fh.write(C.replace_blocks(text, {"paper-point": paper_point(f2)}, VALIDATION_DOC))
-        print(f"rebuilt {VALIDATION_DOC}")
+    blocks["paper-point"] = paper_point(f2)
+    for doc, names in ((VALIDATION_DOC, ["paper-point"]), (GUIDE_DOC, list(blocks))):
+        if os.path.exists(doc):
+            with open(doc) as fh:
+                text = fh.read()
+            chosen = {n: blocks[n] for n in names if f"<!-- report:{n} -->" in text}
+            with open(doc, "w") as fh:
+                fh.write(C.replace_blocks(text, chosen, doc))
+            print(f"rebuilt {doc}")
     for p in figs:
         print("wrote", p)
 

@@ -1,5 +1,5 @@
 #!/bin/bash
-# docs/newton.md, session 3: the W = 100a table (2 ranks; run on a quiet machine, one job at a time).
+# docs/notes/newton.md, session 3: the W = 100a table (2 ranks; run on a quiet machine, one job at a time).
 #   bash runs/newton/w100.sh OUTDIR
 # Needs the Makefile's environment (PETSC_DIR, OMPI_ALLOW_RUN_AS_ROOT...) and the venv's python as $PY.
 set -u

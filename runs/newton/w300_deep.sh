@@ -1,6 +1,6 @@
 #!/bin/bash
-# docs/newton.md, "Deep series points": Newton against BQNLS on the deepest W = 300a series point
-# of docs/campaign.md (chi^-1 = 340, epsilon = 2.7e-7, lambda_ITFT = 10a), to the campaign's rule
+# docs/notes/newton.md, "Deep series points": Newton against BQNLS on the deepest W = 300a series point
+# of docs/notes/campaign.md (chi^-1 = 340, epsilon = 2.7e-7, lambda_ITFT = 10a), to the campaign's rule
 # (gatol 1e-6), from the same state BQNLS started from: the chain's previous point (epsilon = 6.28e-7).
 # BQNLS's run is the campaign row (docs/campaign/fig2.csv: 29,479 iterations, 1,875 s of TAO).
 #   bash runs/newton/w300_deep.sh OUTDIR NAME [--set ...]          # one variant, e.g.

@@ -1,5 +1,5 @@
 #!/bin/bash
-# The cost table of docs/stability.md: a 10-mode `petsheet stability` per solver choice.
+# The cost table of docs/notes/stability.md: a 10-mode `petsheet stability` per solver choice.
 # W100: a converged W = 100a state (the validation sweep's w100_chi78/005_epsilon_5e-06.h5);
 # w300_partial.h5: runs/winkler_paper.toml interrupted after 793 iterations
 # (`petsheet run runs/winkler_paper.toml -o w300.h5 --set solver.max_it=3000`, SIGTERM).

@@ -1,4 +1,4 @@
-"""The W = 18a solver comparison of docs/stability.md: Krylov-Schur on H against shift and
+"""The W = 18a solver comparison of docs/notes/stability.md: Krylov-Schur on H against shift and
 invert at the test scene's saddle and minimum (run from the repository root, one rank)."""
 import os
 import sys

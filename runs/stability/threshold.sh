@@ -1,5 +1,5 @@
 #!/bin/bash
-# The thresholds of docs/stability.md (run from the repository root; nice, one rank each).
+# The thresholds of docs/notes/stability.md (run from the repository root; nice, one rank each).
 # W = 12a, 18a (chi^-1 = 10), the stamp (W = 20a), then W = 100a (the validation scenes).
 set -e
 O=${OUT:-out/stability}

@@ -1,10 +1,10 @@
 #!/usr/bin/env python3
-"""The tables and the figure of docs/stamping.md from the committed summaries (runs/stamping/study.py).
+"""The tables and the figure of docs/notes/stamping.md from the committed summaries (runs/stamping/study.py).
 
     .venv/bin/python runs/stamping/report.py
 
 Reads docs/stamping/{sweep,phase,penalty}.csv, replaces the blocks
-``<!-- report:NAME -->`` ... ``<!-- /report:NAME -->`` of docs/stamping.md (sweep, phase,
+``<!-- report:NAME -->`` ... ``<!-- /report:NAME -->`` of docs/notes/stamping.md (sweep, phase,
 penalty) and redraws docs/stamping_U_F.png (petsheet.post.plots.stamp_sweep_plots).
 """
 import csv
@@ -21,7 +21,7 @@ sys.path.insert(0, ROOT)
 import common as C  # noqa: E402
 
 CSV = os.path.join(ROOT, "docs", "stamping")
-DOC = os.path.join(ROOT, "docs", "stamping.md")
+DOC = os.path.join(ROOT, "docs", "notes", "stamping.md")
 
 
 def read(part):

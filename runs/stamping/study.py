@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""The stamping study of docs/stamping.md: F(delta) and U(delta), zones, a small phase grid, penalty walls.
+"""The stamping study of docs/notes/stamping.md: F(delta) and U(delta), zones, a small phase grid, penalty walls.
 
     .venv/bin/python runs/stamping/study.py [OUTDIR] [--part sweep|phase|penalty ...]
     (PETSHEET_NP=1 for one rank per solve)
@@ -7,7 +7,7 @@
 Every solve runs on PETSHEET_NP ranks (default 2) through the petsheet command line;
 result files go to OUTDIR (default out/stamping, not committed) and each part's
 summary to docs/stamping/<part>.csv (committed), from which runs/stamping/report.py
-rebuilds the tables and the figure of docs/stamping.md.  The sheet is small (W = 40a):
+rebuilds the tables and the figure of docs/notes/stamping.md.  The sheet is small (W = 40a):
 this study checks the machinery; the resolved sweeps are runs/campaign/fig4.py.
 """
 import argparse

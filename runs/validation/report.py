@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Tables and Fig. 2G/H-style plots for docs/validation.md from the validation sweeps.
+"""Tables and Fig. 2G/H-style plots for docs/notes/validation.md from the validation sweeps.
 
     .venv/bin/python runs/validation/report.py            # from the committed summaries
     .venv/bin/python runs/validation/report.py OUTDIR     # copy OUTDIR/*/summary.csv first

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The validation sweeps of docs/validation.md (Fig. 2G/H at reduced size), 2 ranks each.
+# The validation sweeps of docs/notes/validation.md (Fig. 2G/H at reduced size), 2 ranks each.
 # Usage: runs/validation/run.sh [OUTDIR]   (default out/validation); resumable.
 set -euo pipefail
 cd "$(dirname "$0")/../.."

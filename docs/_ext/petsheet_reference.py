@@ -1,0 +1,191 @@
+"""The guide's generated reference pages: scene keys from the scene schema, the command
+line from petsheet's argparse parser.
+
+Each page is Markdown written into ``docs/reference/_generated/`` when the build starts
+(``builder-inited``) and pulled into a hand-written page by MyST's ``{include}``, so
+the reference is never written twice: a key added to the schema or a flag added to the
+parser appears in the guide on the next ``make docs``.  ``tests/test_docs.py`` imports
+this module to check that nothing the schema or the parser knows is missing.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import os
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+GENERATED = os.path.join(os.path.dirname(HERE), "reference", "_generated")
+
+
+def _cell(text) -> str:
+    """A Markdown table cell: pipes escaped, one line."""
+    return str(text).replace("|", "\\|").replace("\n", " ").strip()
+
+
+def _sentence(text) -> str:
+    """``text`` as a sentence: first letter capital, one full stop."""
+    text = (text or "").strip().rstrip(".")
+    return text[:1].upper() + text[1:] + "." if text else ""
+
+
+def _code(value) -> str:
+    return f"`{value}`" if value not in ("", None) else "—"
+
+
+# --------------------------------------------------------------------------------------
+# Scene keys
+def scene_keys():
+    """Every scene key as ``(section, key, type, default, meaning)`` rows.
+
+    From :func:`petsheet.model.scene.key_table` when the schema provides one, else from
+    ``SCHEMA`` (type, meaning) and the :class:`~petsheet.model.scene.Scene` and
+    :class:`~petsheet.model.scene.SolverSettings` dataclasses (defaults).
+    """
+    from petsheet.model import scene as sc
+
+    if hasattr(sc, "key_table"):
+        rows = []
+        for r in sc.key_table():
+            get = (lambda n, d=None: r.get(n, d)) if isinstance(r, dict) else (lambda n, d=None: getattr(r, n, d))
+            section, key = get("section", ""), get("key", get("name"))
+            if "." in str(key) and not section:
+                section, key = str(key).rsplit(".", 1)
+            typ = get("type")
+            rows.append((section or "", key, getattr(typ, "__name__", typ), get("default"),
+                         get("meaning", get("description", get("doc", "")))))
+        return rows
+    scene_fields = {f.name: f for f in dataclasses.fields(sc.Scene)}
+    solver_fields = {f.name: f for f in dataclasses.fields(sc.SolverSettings)}
+    aliases = {("output", "path"): "output"}
+    rows = []
+    for section, keys in sc.SCHEMA.items():
+        for key, (typ, meaning) in keys.items():
+            if section == "" and typ is dict:
+                continue  # the tables themselves
+            fields = solver_fields if section == "solver" else scene_fields
+            f = fields.get(aliases.get((section, key), key))
+            default = None
+            if f is not None:
+                default = f.default if f.default is not dataclasses.MISSING else (
+                    f.default_factory() if f.default_factory is not dataclasses.MISSING else None)
+            rows.append((section, key, typ.__name__, default, meaning))
+    return rows
+
+
+def _default_text(value) -> str:
+    if value is None:
+        return "—"
+    if isinstance(value, float) and math.isinf(value):
+        return "`inf`"
+    if isinstance(value, bool):
+        return "`true`" if value else "`false`"
+    if isinstance(value, str):
+        return f'`"{value}"`'
+    if isinstance(value, (list, tuple)):
+        return "`[" + ", ".join(f'"{v}"' if isinstance(v, str) else str(v) for v in value) + "]`"
+    if isinstance(value, dict):
+        return "`{}`" if not value else _code(value)
+    return f"`{value:g}`" if isinstance(value, float) else f"`{value}`"
+
+
+def scene_keys_markdown() -> str:
+    """The scene-key tables, one per section."""
+    out = []
+    rows = scene_keys()
+    for section in dict.fromkeys(r[0] for r in rows):
+        title = f"`[{section}]`" if section else "Top level"
+        out += [f"## {title}", "", "| key | type | default | meaning |", "|---|---|---|---|"]
+        for sec, key, typ, default, meaning in rows:
+            if sec == section:
+                full = f"{sec}.{key}" if sec else key
+                out.append(f"| `{full}` | {_cell(typ)} | {_cell(_default_text(default))} | {_cell(meaning)} |")
+        out.append("")
+    return "\n".join(out)
+
+
+# --------------------------------------------------------------------------------------
+# Command line
+def parser() -> argparse.ArgumentParser:
+    """petsheet's argparse parser (whatever the CLI module calls its builder)."""
+    from petsheet import cli
+
+    for name in ("build_parser", "make_parser", "parser", "_parser"):
+        fn = getattr(cli, name, None)
+        if callable(fn):
+            return fn()
+    raise RuntimeError("petsheet.cli has no parser builder")
+
+
+def subcommands(p: argparse.ArgumentParser):
+    """``[(name, help, subparser)]`` of the parser's subcommands."""
+    out = []
+    for action in p._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            helps = {a.dest: a.help for a in action._choices_actions}
+            for name, sub in action.choices.items():
+                out.append((name, helps.get(name, ""), sub))
+    return out
+
+
+def options(p: argparse.ArgumentParser):
+    """The parser's own arguments (help and the subcommand selector left out)."""
+    return [a for a in p._actions
+            if not isinstance(a, (argparse._HelpAction, argparse._SubParsersAction))]
+
+
+def _value(a: argparse.Action) -> str:
+    if a.nargs == 0:
+        return "—"
+    if a.choices:
+        return " \\| ".join(f"`{c}`" for c in a.choices)
+    meta = a.metavar or (a.dest.upper() if a.option_strings else a.dest)
+    if a.nargs in ("+", "*"):
+        return f"`{meta} …`"
+    if a.nargs == "?" and not a.option_strings:
+        return f"`[{meta}]`"
+    return f"`{meta}`"
+
+
+def _arg_default(a: argparse.Action) -> str:
+    if a.nargs == 0 or a.default in (None, [], argparse.SUPPRESS):
+        return "—"
+    return f"`{a.default}`"
+
+
+def cli_markdown() -> str:
+    """One section per subcommand: its arguments as a table."""
+    p = parser()
+    out = []
+    top = [a for a in options(p)]
+    if top:
+        out += ["## `petsheet`", "", "| argument | value | default | meaning |", "|---|---|---|---|"]
+        for a in top:
+            names = ", ".join(f"`{o}`" for o in a.option_strings) or f"`{a.dest}`"
+            out.append(f"| {names} | {_value(a)} | {_arg_default(a)} | {_cell(a.help or '')} |")
+        out.append("")
+    for name, help_, sub in subcommands(p):
+        out += [f"## `petsheet {name}`", "", _sentence(help_), "",
+                "| argument | value | default | meaning |", "|---|---|---|---|"]
+        for a in options(sub):
+            names = ", ".join(f"`{o}`" for o in a.option_strings) or f"`{a.metavar or a.dest}` (positional)"
+            out.append(f"| {names} | {_value(a)} | {_arg_default(a)} | {_cell(a.help or '')} |")
+        out.append("")
+    return "\n".join(out)
+
+
+# --------------------------------------------------------------------------------------
+def write_generated(app=None):
+    """Write the generated pages (only when their text changed, so Sphinx rebuilds little)."""
+    os.makedirs(GENERATED, exist_ok=True)
+    for name, text in (("scene_keys.md", scene_keys_markdown()), ("cli.md", cli_markdown())):
+        path = os.path.join(GENERATED, name)
+        old = open(path).read() if os.path.exists(path) else None
+        if old != text:
+            with open(path, "w") as fh:
+                fh.write(text)
+
+
+def setup(app):
+    app.connect("builder-inited", write_generated)
+    return {"parallel_read_safe": True, "parallel_write_safe": True}
