@@ -89,8 +89,8 @@ def vertex_count(scene) -> int:
     return scene.mesh_vertices if scene.mesh else count_lattice_vertices(scene.W, scene.a)
 
 
-# Peak resident memory per vertex, measured (docs/notes/performance.md, W = 300a on 2 ranks,
-# 2026-12-12) less the 72 MiB each process holds before any data: blmvm 1612 B at
+# Peak resident memory per vertex, measured (docs/notes/performance.md, W = 300a on 2 ranks)
+# less the 72 MiB each process holds before any data: blmvm 1612 B at
 # history 10 and 992 B at history 5 (so 124 B per history pair), bqnls 145 B more,
 # bncg 1015 B.  The set-up: each rank generates its own part of the lattice, 577 B per
 # vertex in all (measured at W = 1,000a on 1 rank, docs/notes/scale.md); an imported mesh is
@@ -115,7 +115,7 @@ def solver_bytes_per_vertex(ttype: str, history: int, n_vertices: int) -> float:
     return _CG_BYTES
 
 
-# A Newton stage's peak bytes per vertex, summed over ranks (docs/notes/newton.md, session 3):
+# A Newton stage's peak bytes per vertex, summed over ranks (measured: docs/notes/newton.md):
 # MUMPS's Cholesky factor of the shifted Hessian, with the Hessian and its shifted copy
 # (peak resident: W = 100a hybrid 32.5 kB, W = 300a Newton 31.7 kB per vertex on 2 ranks);
 # block-Jacobi ICC(0): H, P and the factor (1.39 + 1.39 + 0.71 kB) plus the vectors.

@@ -241,7 +241,7 @@ class Result:
     paper_gsum: float = math.nan  # the paper's measure at the final state: sum_alpha |dE/dx_alpha|, k a
 
 
-# Measured (docs/notes/performance.md, 2026-12-12): PETSc's diagonal J0 scaling reaches
+# Measured (docs/notes/performance.md): PETSc's diagonal J0 scaling reaches
 # gatol 1e-6 in 3.5-4.5x fewer iterations than scalar scaling on wrinkling sheets, but
 # below ~1e-7 its line searches grow long (64,091 evaluations for 11,214 iterations
 # at 1e-8 on the default scene, against 18,760 with scalar): so "auto" picks by tolerance.
