@@ -112,7 +112,7 @@ def solve(scene, comm=None, restart: Optional[str] = None, output: Optional[str]
         An earlier result file to start from (default: the scene's ``sheet.restart``).
     output : str, optional
         The result file to write when the solve ends (checkpoints, if the scene asks
-        for them, go there too).  None writes nothing: :meth:`Result.save` writes later.
+        for them, go there too).  None writes nothing: :meth:`~petsheet.results.Result.save` writes later.
     backend : {"c", "numpy"}, optional
         The energy kernel (default: the scene's).
     force : bool

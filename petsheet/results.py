@@ -64,7 +64,7 @@ DONE = (Status.CONVERGED, Status.STOPPED)
 
 
 class Confinement(_StrEnum):
-    """The scene's ``confinement``: none, a stamp (two hard shells, |h| <= delta, as
+    """The scene's ``confinement``: none, a stamp (two hard shells, ``|h| <= delta``, as
     variable bounds), or penalty walls (a one-sided quadratic energy)."""
 
     NONE = "none"
@@ -190,7 +190,7 @@ class Result:
         Returns
         -------
         str
-            ``path``, which becomes :attr:`path`.
+            ``path``, which becomes the ``path`` attribute.
         """
         self._need_state("save").save(path, self, xdmf)
         self.path = path
