@@ -1,8 +1,8 @@
 """The user guide (docs/, built by ``make docs``) cannot rot.
 
 * every command of the getting-started page and the tutorials runs, as written or at
-  the reduced size a page declares (``<!-- test: reduced size: replace "A" with "B" -->``),
-  and each ends with status 0;
+  the reduced size a page declares (``<!-- test: reduced size: replace "A" with "B" -->``,
+  applied to its commands and to the files it writes), and each ends with status 0;
 * every scene key of the schema and every subcommand and flag of the parser is in the
   generated reference;
 * the guide and the README carry no dates, numbered work logs or commit hashes (those
@@ -32,7 +32,7 @@ RUNNABLE = ["getting-started.md"] + sorted(
 
 _FENCE = re.compile(r"^```(\w*)\s*$")
 _MARK = re.compile(r"<!--\s*(file|test):\s*(.*?)\s*-->")
-_REPLACE = re.compile(r'reduced size: replace "(.*?)" with "(.*?)"')
+_REPLACE = re.compile(r"""reduced size: replace (["'])(.*?)\1 with (["'])(.*?)\3""")
 _EXPECT = re.compile(r'output contains "(.*?)"')
 
 
@@ -47,7 +47,7 @@ def blocks(text):
         for kind, arg in _MARK.findall(line):
             m = _REPLACE.fullmatch(arg)
             if kind == "test" and m:
-                subs.append(m.groups())
+                subs.append((m.group(2), m.group(4)))
             else:
                 pending.append((kind, arg))
         fence = _FENCE.match(line)
@@ -64,10 +64,12 @@ def blocks(text):
 
 
 def test_the_block_parser_reads_markers_and_substitutions():
-    page = ('<!-- test: reduced size: replace "W=100" with "W=20" -->\n\n<!-- file: a.toml -->\n```toml\nx = 1\n```\n'
+    page = ('<!-- test: reduced size: replace "W=100" with "W=20" -->\n'
+            "<!-- test: reduced size: replace '\"W\": 1' with '\"W\": 2' -->\n\n"
+            '<!-- file: a.toml -->\n```toml\nx = 1\n```\n'
             'text\n<!-- test: output contains "ok" -->\n```sh\necho ok\n```\n\n```text\nshown only\n```\n')
     got, subs = blocks(page)
-    assert subs == [("W=100", "W=20")]
+    assert subs == [("W=100", "W=20"), ('"W": 1', '"W": 2')]
     assert got == [("toml", "x = 1\n", [("file", "a.toml")]), ("sh", "echo ok\n", [("test", 'output contains "ok"')]),
                    ("text", "shown only\n", [])]
 
@@ -82,6 +84,8 @@ def test_every_command_of_the_page_runs(page, tmp_path):
                OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1", OMP_NUM_THREADS="1",
                OMPI_MCA_rmaps_base_oversubscribe="1", MPLBACKEND="Agg")
     for lang, body, marks in found:
+        for old, new in subs:
+            body = body.replace(old, new)
         files = [arg for kind, arg in marks if kind == "file"]
         if files:
             (tmp_path / files[0]).write_text(body)
@@ -90,8 +94,6 @@ def test_every_command_of_the_page_runs(page, tmp_path):
             pytest.fail(f"{page}: a {lang} block that is neither run nor a file:\n{body}")
         if lang != "sh":
             continue  # output shown, not a command
-        for old, new in subs:
-            body = body.replace(old, new)
         said = ""
         for cmd in [c for c in body.splitlines() if c.strip() and not c.lstrip().startswith("#")]:
             p = subprocess.run(["bash", "-c", cmd], cwd=tmp_path, env=env, capture_output=True, text=True,
@@ -109,22 +111,45 @@ def test_reduced_sizes_apply():
     for page in RUNNABLE:
         text = open(os.path.join(DOCS, page)).read()
         found, subs = blocks(text)
-        commands = "".join(body for lang, body, _ in found if lang == "sh")
+        commands = "".join(body for lang, body, marks in found if lang == "sh" or marks)
         for old, _ in subs:
             assert old in commands, f"{page}: the substitution of {old!r} matches no command"
 
 
 # --------------------------------------------------------------------------------------
-def test_every_scene_key_is_in_the_reference():
-    from petsheet.model.scene import SCHEMA
+def schema_keys():
+    """Every scene key, read from the schema itself (its key table when it has one)."""
+    from petsheet.model import scene as sc
 
-    md = ref.scene_keys_markdown()
-    keys = [f"{sec}.{key}" if sec else key for sec, table in SCHEMA.items() for key, (typ, _) in table.items()
+    if hasattr(sc, "key_table"):
+        return [r["key"] for r in sc.key_table()]
+    return [f"{sec}.{key}" if sec else key for sec, table in sc.SCHEMA.items() for key, (typ, _) in table.items()
             if not (sec == "" and typ is dict)]
+
+
+def test_every_scene_key_is_in_the_reference():
+    md = ref.scene_keys_markdown()
+    keys = schema_keys()
     assert len(keys) > 30
     missing = [k for k in keys if f"| `{k}` |" not in md]
     assert not missing, f"scene keys not in the reference: {missing}"
     assert "_generated/scene_keys.md" in open(os.path.join(DOCS, "reference", "scene.md")).read()
+
+
+def test_every_key_petsheet_keys_lists_is_in_the_reference():
+    from petsheet import cli
+
+    if "keys" not in cli.COMMANDS:
+        pytest.skip("this petsheet has no `petsheet keys`")
+    p = subprocess.run([os.path.join(os.path.dirname(sys.executable), "petsheet"), "keys"], capture_output=True,
+                       text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    lines = p.stdout.splitlines()[1:]  # a header, then one key per line, the key first
+    listed = [ln.split()[0] for ln in lines if ln.strip()]
+    assert len(listed) > 30
+    md = ref.scene_keys_markdown()
+    missing = [k for k in listed if f"| `{k}` |" not in md]
+    assert not missing, f"keys `petsheet keys` lists that are not in the reference: {missing}"
 
 
 def _walk(parser, path=()):
@@ -152,6 +177,24 @@ def test_every_subcommand_and_flag_is_in_the_reference():
         if opt is not None:
             assert f"`{opt}`" in sections[name], f"`petsheet {name}` {opt} is not in the reference"
     assert "_generated/cli.md" in open(os.path.join(DOCS, "reference", "cli.md")).read()
+
+
+def test_every_argument_says_what_it_means():
+    # The reference's "meaning" column is the parser's help: an argument without one is
+    # a row that tells the reader nothing.
+    def actions(parser, path=()):
+        for a in parser._actions:
+            if isinstance(a, argparse._SubParsersAction):
+                helps = {c.dest: c.help for c in a._choices_actions}
+                for name, sub in a.choices.items():
+                    yield path + (name,), f"subcommand {name}", helps.get(name)
+                    yield from actions(sub, path + (name,))
+            elif not isinstance(a, argparse._HelpAction):
+                yield path, "/".join(a.option_strings) or a.dest, a.help
+
+    silent = [f"petsheet {' '.join(p)} {name}".replace("  ", " ") for p, name, h in actions(ref.parser())
+              if not (h or "").strip()]
+    assert not silent, f"arguments without help (add help= in petsheet/cli.py): {silent}"
 
 
 # --------------------------------------------------------------------------------------

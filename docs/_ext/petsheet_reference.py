@@ -29,38 +29,33 @@ def _sentence(text) -> str:
     return text[:1].upper() + text[1:] + "." if text else ""
 
 
-def _code(value) -> str:
-    return f"`{value}`" if value not in ("", None) else "—"
-
-
 # --------------------------------------------------------------------------------------
 # Scene keys
 def scene_keys():
-    """Every scene key as ``(section, key, type, default, meaning)`` rows.
+    """Every scene key as ``(section, key, type, default, allowed, meaning)`` rows.
 
     From :func:`petsheet.model.scene.key_table` when the schema provides one, else from
-    ``SCHEMA`` (type, meaning) and the :class:`~petsheet.model.scene.Scene` and
-    :class:`~petsheet.model.scene.SolverSettings` dataclasses (defaults).
+    ``SCHEMA`` (type, allowed values) and the :class:`~petsheet.model.scene.Scene` and
+    :class:`~petsheet.model.scene.SolverSettings` dataclasses (defaults).  ``default`` is
+    the TOML text of the default, or None for a key without one.
     """
     from petsheet.model import scene as sc
 
     if hasattr(sc, "key_table"):
         rows = []
         for r in sc.key_table():
-            get = (lambda n, d=None: r.get(n, d)) if isinstance(r, dict) else (lambda n, d=None: getattr(r, n, d))
-            section, key = get("section", ""), get("key", get("name"))
-            if "." in str(key) and not section:
-                section, key = str(key).rsplit(".", 1)
-            typ = get("type")
-            rows.append((section or "", key, getattr(typ, "__name__", typ), get("default"),
-                         get("meaning", get("description", get("doc", "")))))
+            key = r["key"]
+            section, _, name = key.rpartition(".")
+            toml = r.get("default_toml")
+            default = (toml if toml not in (None, "", "(none)") else None) if "default_toml" in r else _default_text(r.get("default"))
+            rows.append((section, name, r.get("type", ""), default, r.get("allowed", ""), r.get("meaning", "")))
         return rows
     scene_fields = {f.name: f for f in dataclasses.fields(sc.Scene)}
     solver_fields = {f.name: f for f in dataclasses.fields(sc.SolverSettings)}
     aliases = {("output", "path"): "output"}
     rows = []
     for section, keys in sc.SCHEMA.items():
-        for key, (typ, meaning) in keys.items():
+        for key, (typ, allowed) in keys.items():
             if section == "" and typ is dict:
                 continue  # the tables themselves
             fields = solver_fields if section == "solver" else scene_fields
@@ -69,37 +64,44 @@ def scene_keys():
             if f is not None:
                 default = f.default if f.default is not dataclasses.MISSING else (
                     f.default_factory() if f.default_factory is not dataclasses.MISSING else None)
-            rows.append((section, key, typ.__name__, default, meaning))
+            rows.append((section, key, typ.__name__, _default_text(default), allowed, ""))
     return rows
 
 
-def _default_text(value) -> str:
+def _default_text(value):
+    """A default as TOML text (None: the key has no default)."""
     if value is None:
-        return "—"
+        return None
     if isinstance(value, float) and math.isinf(value):
-        return "`inf`"
+        return "inf"
     if isinstance(value, bool):
-        return "`true`" if value else "`false`"
+        return "true" if value else "false"
     if isinstance(value, str):
-        return f'`"{value}"`'
+        return f'"{value}"'
     if isinstance(value, (list, tuple)):
-        return "`[" + ", ".join(f'"{v}"' if isinstance(v, str) else str(v) for v in value) + "]`"
+        return "[" + ", ".join(f'"{v}"' if isinstance(v, str) else str(v) for v in value) + "]"
     if isinstance(value, dict):
-        return "`{}`" if not value else _code(value)
-    return f"`{value:g}`" if isinstance(value, float) else f"`{value}`"
+        return "{}" if not value else str(value)
+    return f"{value:g}" if isinstance(value, float) else str(value)
 
 
 def scene_keys_markdown() -> str:
-    """The scene-key tables, one per section."""
+    """The scene-key tables, one per section (a column no key fills is left out)."""
     out = []
     rows = scene_keys()
+    cols = [("allowed", 4), ("meaning", 5)]
+    cols = [(name, i) for name, i in cols if any(str(r[i]).strip() for r in rows)]
+    head = "| key | type | default | " + " | ".join(n for n, _ in cols) + " |"
+    rule = "|---|---|---|" + "---|" * len(cols)
     for section in dict.fromkeys(r[0] for r in rows):
         title = f"`[{section}]`" if section else "Top level"
-        out += [f"## {title}", "", "| key | type | default | meaning |", "|---|---|---|---|"]
-        for sec, key, typ, default, meaning in rows:
-            if sec == section:
-                full = f"{sec}.{key}" if sec else key
-                out.append(f"| `{full}` | {_cell(typ)} | {_cell(_default_text(default))} | {_cell(meaning)} |")
+        out += [f"## {title}", "", head, rule]
+        for r in rows:
+            if r[0] == section:
+                full = f"{r[0]}.{r[1]}" if r[0] else r[1]
+                shown = f"`{r[3]}`" if r[3] is not None else "—"
+                cells = [f"`{full}`", _cell(r[2]), _cell(shown)] + [_cell(r[i]) for _, i in cols]
+                out.append("| " + " | ".join(cells) + " |")
         out.append("")
     return "\n".join(out)
 
