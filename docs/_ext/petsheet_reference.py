@@ -177,10 +177,26 @@ def cli_markdown() -> str:
 
 
 # --------------------------------------------------------------------------------------
+#: The top-level pages the index names itself; any other top-level page is a study page.
+INDEXED = ("index", "getting-started", "validation", "robustness", "tradeoffs", "hdf5", "changelog")
+
+
+def study_pages_markdown() -> str:
+    """A toctree of the top-level pages the index does not name (pages added beside the
+    guide's own, such as a study's), so that a new page is in the guide at once; empty
+    when there is none."""
+    docs = os.path.dirname(HERE)
+    extra = sorted(f[:-3] for f in os.listdir(docs) if f.endswith(".md") and f[:-3] not in INDEXED)
+    if not extra:
+        return ""
+    return "\n".join(["```{toctree}", ":maxdepth: 1", ":caption: Studies", ""] + extra + ["```", ""])
+
+
 def write_generated(app=None):
     """Write the generated pages (only when their text changed, so Sphinx rebuilds little)."""
     os.makedirs(GENERATED, exist_ok=True)
-    for name, text in (("scene_keys.md", scene_keys_markdown()), ("cli.md", cli_markdown())):
+    for name, text in (("scene_keys.md", scene_keys_markdown()), ("cli.md", cli_markdown()),
+                       ("study_pages.md", study_pages_markdown())):
         path = os.path.join(GENERATED, name)
         old = open(path).read() if os.path.exists(path) else None
         if old != text:
