@@ -5,12 +5,16 @@ The data flows one way, and the tree follows it:
 * :mod:`petsheet.model`: scene -> reference sheet (lattice or mesh);
 * :mod:`petsheet.discretize`: the distributed sheet and the solver's chart;
 * :mod:`petsheet.energy`: the terms (numpy reference and compiled kernel);
-* :mod:`petsheet.solve`: problem, minimizer (TAO) and the post-solve measurements;
-* :mod:`petsheet.io`: the HDF5 result file, restarts, export;
-* :mod:`petsheet.post`: theory, analysis and figures.
+* :mod:`petsheet.solve`: problem, minimizer (TAO), the post-solve measurements, the
+  eigen-solve and the escape step;
+* :mod:`petsheet.io`: the HDF5 result file, restarts, the added groups, export;
+* :mod:`petsheet.post`: analysis, figures and the post-processing commands.
 
+Two leaves serve every layer: :mod:`petsheet.theory` (the bare state, ITFT, the
+stamping scalings) and :mod:`petsheet.azimuth` (azimuthal bins and Fourier sums).
 :mod:`petsheet.app` runs the chain for one scene, :mod:`petsheet.sweep` for a
-parameter sweep, and :mod:`petsheet.cli` is the command line.
+parameter sweep, :mod:`petsheet.study` the threshold search, and :mod:`petsheet.cli`
+is the command line.  Nothing imports upwards (``tests/test_imports.py``).
 
 The Python API (:mod:`petsheet.api`), which the command line itself calls::
 

@@ -8,47 +8,11 @@ from __future__ import annotations
 import math
 import time
 
+from .discretize.dmesh import build_sheet, distribute_scene  # noqa: F401  (the run's set-up; kept importable here)
 from .errors import PetsheetError
-from .profiling import event
 from .log import get_logger
 
 log = get_logger(__name__)
-
-
-def _check_mesh(scene, sheet):
-    if not math.isinf(scene.R) and sheet.W >= scene.R:
-        raise PetsheetError(f"mesh {scene.mesh!r}: radius {sheet.W:g} must be < R = {scene.R:g}")
-    return sheet
-
-
-@event("psSheet")
-def build_sheet(scene):
-    """The scene's whole sheet: the lattice, or the meshio file it names (one process)."""
-    from .model.sheet import build_lattice, read_mesh
-
-    if scene.mesh:
-        return _check_mesh(scene, read_mesh(scene.mesh))
-    return build_lattice(scene.W, scene.a)
-
-
-@event("psSheet")
-def distribute_scene(scene, comm):
-    """The scene's distributed sheet, without any rank holding the whole lattice (``psSheet`` in -log_view).
-
-    The lattice: every rank generates its own rows and their ghosts
-    (:meth:`~petsheet.discretize.dmesh.DistributedSheet.from_lattice`).  A mesh file is
-    read once, on rank 0, which sends every rank its part
-    (:meth:`~petsheet.discretize.dmesh.DistributedSheet.from_root`).
-    """
-    from .discretize.dmesh import DistributedSheet
-    from .io.reader import agree
-    from .model.sheet import read_mesh
-
-    if not scene.mesh:
-        return DistributedSheet.from_lattice(scene.W, scene.a, comm)
-    mpi = comm.tompi4py()
-    sheet = agree(mpi, lambda: _check_mesh(scene, read_mesh(scene.mesh)) if mpi.rank == 0 else None)
-    return DistributedSheet.from_root(sheet, comm)
 
 
 def describe(scene) -> list:
@@ -312,7 +276,8 @@ def run_scene(scene, comm=None, output=None, restart=None, backend=None, write=T
     from .solve.handlers import Handler
     from .solve.minimizer import Minimizer, Result, resolve_tao_type
     from .solve.observables import observe
-    from .io.output import check_writable, read_state, write_result
+    from .io.output import check_writable, write_result
+    from .io.reader import read_state
     from .solve.problem import Problem
     from .profiling import stage
 
@@ -345,7 +310,7 @@ def run_scene(scene, comm=None, output=None, restart=None, backend=None, write=T
         log.info("kernel: %s", "c (compiled)" if problem.kernel == "c" else "numpy (the reference, ~19x slower)")
         q = problem.initial_state(q_restart)
         if escape:
-            from .post.stability import escape as push_off
+            from .solve.escape import escape as push_off
 
             push_off(problem, q, restart)
 

@@ -266,26 +266,28 @@ def _stability(args) -> int:
     """``petsheet stability OUT.h5`` and ``petsheet stability --threshold SCENE``."""
     from petsc4py import PETSc
 
-    from .post import stability
+    from .post.commands import stability
 
     if args.k < 1:
         raise PetsheetError(f"-k {args.k}: must be >= 1")
     if args.threshold:
         if not args.param:
             raise PetsheetError("--threshold needs --param (epsilon, or delta for a stamp)")
-        stability.threshold(args.threshold, args.param, args.values, args.output or "threshold", args.set,
+        from .study import threshold
+
+        threshold(args.threshold, args.param, args.values, args.output or "threshold", args.set,
                             PETSc.COMM_WORLD, k=args.k, rtol=args.rtol, force=args.force)
         return 0
     if not args.target:
         raise PetsheetError("stability needs a result file: petsheet stability OUT.h5 [-k K]")
-    stability.run(args.target, args.k, PETSc.COMM_WORLD, args.plots)
+    stability(args.target, args.k, PETSc.COMM_WORLD, args.plots)
     return 0
 
 
 def _check_stability(result, k):
     """``run --check-stability`` (and ``--escape``): /stability of the solved state, in its file."""
     from .log import get_logger
-    from .post.stability import check
+    from .post.commands import check
 
     if not result.status.done:
         get_logger(__name__).warning("stability not checked: the solve ended %s", result.status)
@@ -312,13 +314,13 @@ def exit_status(result) -> int:
 
 def _analyze(args, comm) -> int:
     """``petsheet analyze``: every rank reads and analyses its own slab; rank 0 writes /analysis."""
-    from .post.analysis import run
+    from .post.commands import analyze
 
     if not args.target:
         raise PetsheetError("analyze needs a result file: petsheet analyze OUT.h5")
-    run(args.target, comm, args.plots, args.json)
+    analyze(args.target, comm, args.plots, args.json)
     if not args.json and comm.rank == 0:
-        from .post.stability import summary_line
+        from .io.stability import summary_line
 
         line = summary_line(args.target)  # the saddle/minimum verdict of /stability, if stored
         if line:

@@ -1,7 +1,8 @@
 """User-facing errors.
 
 A :class:`PetsheetError` is a problem with the input (a scene, a file, an option):
-the command line reports it as one line and exits with status 2.
+the command line reports it as one line and exits with status 2.  :func:`root_call` and
+:func:`agree` make a check that runs on one rank or on all fail on every rank alike.
 """
 
 
@@ -33,6 +34,24 @@ def root_call(comm, fn, *args, **kwargs):
             err = str(exc)
     if comm.size > 1:
         value, err = comm.bcast((value, err), root=0)
+    if err is not None:
+        raise PetsheetError(err)
+    return value
+
+
+def agree(comm, fn, *args, **kwargs):
+    """Run ``fn`` on every rank; if it raises PetsheetError on any rank, raise it on all.
+
+    The first rank's message wins, so every rank says the same.  ``comm`` may be None (serial).
+    """
+    value, err = None, None
+    try:
+        value = fn(*args, **kwargs)
+    except PetsheetError as exc:
+        err = str(exc)
+    if comm is not None and comm.size > 1:
+        errs = [e for e in comm.allgather(err) if e is not None]
+        err = errs[0] if errs else None
     if err is not None:
         raise PetsheetError(err)
     return value

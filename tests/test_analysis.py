@@ -8,7 +8,7 @@ import pytest
 
 from conftest import BARE, run_cli, solve
 from petsheet.post import analysis as A
-from petsheet.post import theory as T
+from petsheet import theory as T
 from petsheet.model.sheet import build_lattice
 
 

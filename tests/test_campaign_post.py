@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from petsheet.post import profile as P
-from petsheet.post import theory as T
+from petsheet import theory as T
 
 
 def test_fit_m_recovers_a_constant_wavelength():

@@ -53,7 +53,7 @@ def test_a_kept_state_restarts_the_solve_it_was_kept_from(tmp_path, monkeypatch)
     import numpy as np
 
     from conftest import BARE, solve
-    from petsheet.io.output import read_state
+    from petsheet.io.reader import read_state
 
     out = tmp_path / "out" / "campaign"
     monkeypatch.setattr(common, "OUT", str(out))
@@ -462,7 +462,7 @@ def test_report_energies_use_the_rows_own_modulus_and_fit_the_shortfall():
     # report.bend_sub_exact recovers Y from the row's U_bare (pi Y W^6/(384 R^4)); the energies
     # block fits 1 - measured/UReg as a power of eps/chi: rows built on 0.5 (eps/chi)^(1/3) give 1/3.
     import report
-    from petsheet.post import theory as T
+    from petsheet import theory as T
 
     W, R, Y = 300.0, 3000.0, 1.3
     rows = []

@@ -28,7 +28,7 @@ def dense(P, q, free=None):
 
 @pytest.mark.parametrize("text", [WINKLER, STAMP], ids=["winkler", "stamp"])
 def test_eigenvalues_against_a_dense_eigensolver(text):
-    from petsheet.post.stability import analyse, free_coordinates
+    from petsheet.solve.eigen import analyse, free_coordinates
 
     res, P, q, _ = solve(text)
     assert res.status == "converged"
@@ -50,7 +50,7 @@ def test_eigenvalues_against_a_dense_eigensolver(text):
 def test_axisymmetric_state_past_the_threshold_is_a_saddle_and_the_wrinkled_one_a_minimum():
     # epsilon/chi = 1.5e-3 < 2^-8 (lambda = 7a): the axisymmetric state (no perturbation: the solver keeps
     # the lattice's symmetry) is unstable to wrinkling; the wrinkled state from noise is not.
-    from petsheet.post.stability import analyse
+    from petsheet.solve.eigen import analyse
 
     text = ("[sheet]\nW = 18\nperturbation = {p}\n[physics]\nW_over_R = 0.1\nchi_inv = 10\nepsilon = 1.5e-4\n"
             "[solver]\ngatol = 1e-9\nmax_it = 30000\n")
@@ -68,7 +68,7 @@ def test_the_same_eigenvalues_on_several_ranks(nprocs):
     from petsheet.discretize.dmesh import DistributedSheet
     from petsheet.model.scene import parse_scene
     from petsheet.model.sheet import build_lattice
-    from petsheet.post.stability import analyse
+    from petsheet.solve.eigen import analyse
     from petsheet.solve.problem import Problem
 
     res, P1, q1, _ = solve(WINKLER)  # one process, then the same state on every rank
@@ -128,7 +128,7 @@ def rotation_tangents(P, q, theta=1e-5):
 
 @pytest.mark.parametrize("text", [WINKLER, STAMP], ids=["winkler", "stamp"])
 def test_the_rigid_modes_are_the_rotations_about_the_centre(text):
-    from petsheet.post.stability import analyse, free_coordinates
+    from petsheet.solve.eigen import analyse, free_coordinates
 
     res, P, q, _ = solve(text)
     st = analyse(P, q, k=2)
@@ -157,7 +157,7 @@ def asymmetry_of(path):
     """How far the state of a result file breaks the lattice's symmetry (0 for the bare state)."""
     from mpi4py import MPI
 
-    from petsheet.post.stability import asymmetry
+    from petsheet.azimuth import asymmetry
 
     with h5py.File(path) as f:
         return asymmetry(f["sheet/reference_positions"][...], f["state/q"][:, 2], MPI.COMM_SELF)
@@ -236,7 +236,7 @@ def test_the_threshold_against_a_dense_root_finder(tmp_path):
 
     from petsc4py import PETSc
 
-    from petsheet.post.stability import threshold
+    from petsheet.study import threshold
 
     scene = tmp_path / "t.toml"
     scene.write_text(THRESHOLD)

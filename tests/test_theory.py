@@ -7,7 +7,7 @@ import pytest
 from scipy.integrate import quad
 from scipy.optimize import minimize_scalar
 
-from petsheet.post import theory as T
+from petsheet import theory as T
 
 W, R = 100.0, 1000.0
 

@@ -412,3 +412,39 @@ class DistributedSheet:
         """Max over mean of owned vertices per rank."""
         counts = np.diff(self.ranges)
         return float(counts.max() / counts.mean())
+
+
+# --------------------------------------------------------------------------- a scene's sheet
+def _check_mesh(scene, sheet):
+    if not math.isinf(scene.R) and sheet.W >= scene.R:
+        raise PetsheetError(f"mesh {scene.mesh!r}: radius {sheet.W:g} must be < R = {scene.R:g}")
+    return sheet
+
+
+@event("psSheet")
+def build_sheet(scene):
+    """The scene's whole sheet: the lattice, or the meshio file it names (one process)."""
+    from ..model.sheet import build_lattice, read_mesh
+
+    if scene.mesh:
+        return _check_mesh(scene, read_mesh(scene.mesh))
+    return build_lattice(scene.W, scene.a)
+
+
+@event("psSheet")
+def distribute_scene(scene, comm):
+    """The scene's distributed sheet, without any rank holding the whole lattice (``psSheet`` in -log_view).
+
+    The lattice: every rank generates its own rows and their ghosts
+    (:meth:`DistributedSheet.from_lattice`).  A mesh file is
+    read once, on rank 0, which sends every rank its part
+    (:meth:`DistributedSheet.from_root`).
+    """
+    from ..errors import agree
+    from ..model.sheet import read_mesh
+
+    if not scene.mesh:
+        return DistributedSheet.from_lattice(scene.W, scene.a, comm)
+    mpi = comm.tompi4py()
+    sheet = agree(mpi, lambda: _check_mesh(scene, read_mesh(scene.mesh)) if mpi.rank == 0 else None)
+    return DistributedSheet.from_root(sheet, comm)

@@ -9,7 +9,6 @@ always whole.  An XDMF sidecar lets ParaView open the mesh.
 """
 from __future__ import annotations
 
-import math
 import os
 import time
 
@@ -17,19 +16,11 @@ import numpy as np
 
 from .. import __version__
 from ..errors import PetsheetError, root_call
-from ..solve.observables import RANK_COLUMNS, RANK_UNITS
 from ..profiling import event
 from ..log import get_logger
+from .schema import RANK_COLUMNS, RANK_UNITS, SCHEMA_VERSION, h5py_parallel
 
 log = get_logger(__name__)
-SCHEMA_VERSION = 2  # 2: vertex/substrate, vertex/wall, vertex/reaction (was vertex/contact); /ranks by quantity
-
-
-def h5py_parallel() -> bool:
-    """True when h5py can write one file from many ranks (mpio driver)."""
-    import h5py
-
-    return bool(h5py.get_config().mpi)
 
 
 def temp_name(path: str) -> str:
@@ -312,81 +303,3 @@ def write_xdmf(path: str, n_vertices: int, n_triangles: int, xdmf_path: str | No
     with open(xdmf_path, "w") as fh:
         fh.write(text)
     return xdmf_path
-
-
-def check_schema(f, path: str, what: str = "") -> None:
-    """Raise PetsheetError unless the open HDF5 file ``f`` is a petsheet result of this schema.
-
-    Parameters
-    ----------
-    f : h5py.File
-    path : str
-        Its name, for the message.
-    what : str
-        A prefix for the message (``"restart "``).
-    """
-    v = f.attrs.get("schema_version")
-    if v is None:
-        raise PetsheetError(f"{what}{path!r}: not a petsheet result file")
-    v = v.item() if hasattr(v, "item") else v
-    if isinstance(v, bytes):
-        v = v.decode(errors="replace")
-    if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
-        raise PetsheetError(f"{what}{path!r}: schema version {v!r} is not an integer: "
-                            "not a petsheet result file")
-    if int(v) != SCHEMA_VERSION:
-        raise PetsheetError(f"{what}{path!r}: schema version {int(v)}, "
-                            f"this petsheet reads version {SCHEMA_VERSION}")
-
-
-def read_state(path: str, X: np.ndarray, R: float, a: float, lo: int = 0, n: int | None = None, comm=None):
-    """Solver coordinates ``q`` stored in an earlier result, rows ``[lo, lo + len(X))`` (for restarts).
-
-    Each rank reads only its own slab (:class:`~petsheet.io.reader.ResultFile`): the
-    file must hold the scene's sheet, the same vertex count ``n``, the same reference
-    positions (checked on each rank's slab; they fix the lattice spacing too) and the same R.
-
-    Parameters
-    ----------
-    path : str
-    X : (n_rows, 2) array
-        The scene's reference positions of the rows read, in global vertex order.
-    R, a : float
-        The scene's sphere radius and lattice spacing.
-    lo, n : int
-        The first row read and the scene's vertex count (default: all of ``X``).
-    comm : mpi4py communicator, optional
-        The ranks reading together; a failure on any rank is raised on all.
-    """
-    from .reader import ResultFile, agree
-
-    where = f"restart {path!r}"
-    n = len(X) if n is None else n
-    hi = lo + len(X)
-    f = agree(comm, ResultFile, path, comm, "restart ")
-
-    def check():
-        f.require("state/q", "sheet/reference_positions", "parameters")
-        shape = f.shape("state/q")
-        if len(shape) != 2 or shape[0] != n:
-            raise PetsheetError(f"{where}: has {shape[0] if shape else 0} vertices, the scene has {n}")
-        if shape != (n, 3):
-            raise PetsheetError(f"{where}: state/q has shape {shape}, expected ({n}, 3) (u, v, h per vertex)")
-        p = f.params
-        old_R, old_a = (p.get(k, math.nan) for k in ("R", "a"))
-        if old_R != R:
-            raise PetsheetError(f"{where}: was solved at R = {old_R}, the scene has R = {R}")
-        if old_a != a:
-            raise PetsheetError(f"{where}: was solved with lattice spacing a = {old_a}, the scene has a = {a}")
-        q, X_old = f.slab("state/q", lo, hi), f.slab("sheet/reference_positions", lo, hi)
-        scale = max(1.0, float(np.abs(X).max())) if len(X) else 1.0
-        if X_old.shape != X.shape or not np.allclose(X_old, X, rtol=0.0, atol=1e-9 * scale):
-            raise PetsheetError(f"{where}: its reference sheet differs from the scene's (another mesh or lattice)")
-        if not np.all(np.isfinite(q)):
-            raise PetsheetError(f"{where}: state/q holds NaN or Inf")
-        return q
-
-    try:
-        return agree(comm, check)
-    finally:
-        f.close()

@@ -12,27 +12,12 @@ the file; :func:`agree` makes a check that may fail on one rank fail on all.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from ..errors import PetsheetError
-
-
-def agree(comm, fn, *args, **kwargs):
-    """Run ``fn`` on every rank; if it raises PetsheetError on any rank, raise it on all.
-
-    The first rank's message wins, so every rank says the same.  ``comm`` may be None (serial).
-    """
-    value, err = None, None
-    try:
-        value = fn(*args, **kwargs)
-    except PetsheetError as exc:
-        err = str(exc)
-    if comm is not None and comm.size > 1:
-        errs = [e for e in comm.allgather(err) if e is not None]
-        err = errs[0] if errs else None
-    if err is not None:
-        raise PetsheetError(err)
-    return value
+from ..errors import PetsheetError, agree
+from .schema import check_schema, h5py_parallel
 
 
 def _plain(v):
@@ -54,8 +39,6 @@ class ResultFile:
 
     def __init__(self, path: str, comm=None, what: str = ""):
         import h5py
-
-        from .output import check_schema, h5py_parallel
 
         self.path, self.comm, self.what = path, comm, what
         try:
@@ -141,3 +124,54 @@ class ResultFile:
         if hi - lo <= 4 * len(u) + 1024:  # nearly contiguous: one slab is cheapest
             return self._read(name, slice(lo, hi))[u - lo][inv]
         return self._read(name, u)[inv]  # h5py's point selection wants increasing indices
+
+
+def read_state(path: str, X: np.ndarray, R: float, a: float, lo: int = 0, n: int | None = None, comm=None):
+    """Solver coordinates ``q`` stored in an earlier result, rows ``[lo, lo + len(X))`` (for restarts).
+
+    Each rank reads only its own slab (:class:`~petsheet.io.reader.ResultFile`): the
+    file must hold the scene's sheet, the same vertex count ``n``, the same reference
+    positions (checked on each rank's slab; they fix the lattice spacing too) and the same R.
+
+    Parameters
+    ----------
+    path : str
+    X : (n_rows, 2) array
+        The scene's reference positions of the rows read, in global vertex order.
+    R, a : float
+        The scene's sphere radius and lattice spacing.
+    lo, n : int
+        The first row read and the scene's vertex count (default: all of ``X``).
+    comm : mpi4py communicator, optional
+        The ranks reading together; a failure on any rank is raised on all.
+    """
+    where = f"restart {path!r}"
+    n = len(X) if n is None else n
+    hi = lo + len(X)
+    f = agree(comm, ResultFile, path, comm, "restart ")
+
+    def check():
+        f.require("state/q", "sheet/reference_positions", "parameters")
+        shape = f.shape("state/q")
+        if len(shape) != 2 or shape[0] != n:
+            raise PetsheetError(f"{where}: has {shape[0] if shape else 0} vertices, the scene has {n}")
+        if shape != (n, 3):
+            raise PetsheetError(f"{where}: state/q has shape {shape}, expected ({n}, 3) (u, v, h per vertex)")
+        p = f.params
+        old_R, old_a = (p.get(k, math.nan) for k in ("R", "a"))
+        if old_R != R:
+            raise PetsheetError(f"{where}: was solved at R = {old_R}, the scene has R = {R}")
+        if old_a != a:
+            raise PetsheetError(f"{where}: was solved with lattice spacing a = {old_a}, the scene has a = {a}")
+        q, X_old = f.slab("state/q", lo, hi), f.slab("sheet/reference_positions", lo, hi)
+        scale = max(1.0, float(np.abs(X).max())) if len(X) else 1.0
+        if X_old.shape != X.shape or not np.allclose(X_old, X, rtol=0.0, atol=1e-9 * scale):
+            raise PetsheetError(f"{where}: its reference sheet differs from the scene's (another mesh or lattice)")
+        if not np.all(np.isfinite(q)):
+            raise PetsheetError(f"{where}: state/q holds NaN or Inf")
+        return q
+
+    try:
+        return agree(comm, check)
+    finally:
+        f.close()

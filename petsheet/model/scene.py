@@ -13,7 +13,7 @@ converted to the other:
 
 and the sheet thickness :math:`t = \sqrt{12(1-\nu^2) B / Y}` with the lattice's
 :math:`\nu = 1/3`.  The predictions a scene reports (the bare energy, ITFT's wavelength
-and core radius) come from :mod:`petsheet.post.theory`.
+and core radius) come from :mod:`petsheet.theory`.
 
 Every problem is a :class:`~petsheet.errors.PetsheetError` whose message names
 the key and the allowed range.
@@ -32,7 +32,7 @@ try:  # Python >= 3.11
 except ModuleNotFoundError:  # pragma: no cover
     import tomli as tomllib
 
-from ..post import theory
+from .. import theory
 from ..errors import PetsheetError
 
 TERMS = ("strain", "bend", "substrate")

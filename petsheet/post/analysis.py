@@ -38,34 +38,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import theory as T
+from .. import theory as T
 from ..errors import PetsheetError
+from ..azimuth import EDGE_TOL, azimuth_bin  # noqa: F401  (the binning's one definition)
 from ..io.groups import store_group, write_group
+from .geometry import comm_or_self as _comm, pole_frame, polar_coordinates, reduce_array as _reduce  # noqa: F401
 
 ANNULUS = 0.04  # annulus width in units of W (the paper's)
 # What the analysis reads from a result file.
 NEEDS = ("sheet/reference_positions", "state/positions", "state/deflection", "sheet/triangles", "vertex/bend",
          "energy", "parameters")
-
-
-def _comm(comm):
-    if comm is None:
-        from mpi4py import MPI
-
-        return MPI.COMM_SELF
-    return comm
-
-
-def _reduce(mpi, a, op="sum"):
-    """Elementwise sum (min, max) of the array ``a`` over the ranks."""
-    from mpi4py import MPI
-
-    a = np.ascontiguousarray(a, dtype=float)
-    if mpi.size == 1:
-        return a
-    out = np.empty_like(a)
-    mpi.Allreduce(a, out, op={"sum": MPI.SUM, "min": MPI.MIN, "max": MPI.MAX}[op])
-    return out
 
 
 def _owner(ranges, g):
@@ -176,45 +158,6 @@ def _gather_rows(res: Result, idx, own, far):
 
 
 # ---------------------------------------------------------------------------------------
-def pole_frame(x: np.ndarray, R: float, comm=None):
-    """The map to the sheet's own frame (collective): positions in, positions out.
-
-    On the sphere, the rotation taking the sheet's mean direction to the pole (the
-    Winkler energy leaves rigid rotations free); flat, the identity.  Returns
-    ``(to_pole, centre)``, ``centre`` the in-plane centroid (flat) or zero.
-    """
-    mpi = _comm(comm)
-    tot = _reduce(mpi, np.append(x.sum(axis=0), len(x)))
-    mean = tot[:3] / max(tot[3], 1.0)
-    if math.isinf(R):
-        return (lambda y: y), mean[:2]
-    d = mean / np.linalg.norm(mean)
-    z = np.array([0.0, 0.0, 1.0])
-    v = np.cross(d, z)
-    s, c = np.linalg.norm(v), float(d @ z)
-    Rm = np.eye(3)
-    if s > 1e-15:  # Rodrigues rotation taking d onto z
-        K = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]]) / s
-        Rm = np.eye(3) + s * K + (1 - c) * K @ K
-    return (lambda y: y @ Rm.T), np.zeros(2)
-
-
-def polar_coordinates(x: np.ndarray, R: float, comm=None):
-    """Arc radius, azimuth and pole-frame positions of ``x`` (sphere centre at the origin; collective).
-
-    The sheet's mean direction is rotated to the pole first.  Flat: plain polar
-    coordinates about the centroid.
-    """
-    to_pole, centre = pole_frame(x, R, comm)
-    xr = to_pole(x)
-    if math.isinf(R):
-        c = xr[:, :2] - centre
-        return np.hypot(c[:, 0], c[:, 1]), np.arctan2(c[:, 1], c[:, 0]), xr
-    rho = np.linalg.norm(xr, axis=1)
-    r = R * np.arccos(np.clip(xr[:, 2] / rho, -1.0, 1.0))
-    return r, np.arctan2(xr[:, 1], xr[:, 0]), xr
-
-
 def annuli(W, width=ANNULUS):
     """Edges of the annuli of the given width (units of W) covering [0, W]."""
     n = int(round(1.0 / width))
@@ -307,27 +250,6 @@ def percentiles(k, v, n, cnt, qs, comm=None):
     t = h - f
     with np.errstate(invalid="ignore"):  # empty groups: inf - inf
         return np.where(t >= 0.5, b - (b - a) * (1 - t), a + (b - a) * t)  # numpy's lerp
-
-
-#: A point within this fraction of a bin of a bin's edge is on the edge: round-off in the
-#: azimuth is ~1e-16 rad, i.e. <= 1e-13 of a bin for the 4096 bins of a W = 300a annulus.
-EDGE_TOL = 1e-9
-
-
-def azimuth_bin(theta, n):
-    """The bin ``floor((theta + pi) / (2 pi) n)`` of each azimuth, periodic, and fixed on an edge.
-
-    A symmetric state puts vertices exactly on the lattice's mirror lines (theta = 0,
-    +-pi/2, pi lie on bin edges), where ulp-level differences in theta would pick the
-    bin: numpy's ``arctan2`` takes its SIMD or its C-library path depending on where the
-    output lands in memory (the two differ by up to 2 ulp), and a reduction's order
-    depends on the rank count.  So a point goes to the bin above an edge it lies on
-    within :data:`EDGE_TOL`, and theta = pi and -pi to the same bin 0.
-    """
-    u = (np.asarray(theta, dtype=float) + math.pi) / (2 * math.pi) * n
-    k = np.rint(u)
-    u = np.where(np.abs(u - k) <= EDGE_TOL, k, u)
-    return np.mod(np.floor(u).astype(np.int64), n)
 
 
 def azimuthal_spectrum(k, theta, d, n_bins, comm=None):
@@ -558,7 +480,7 @@ def stress_components(res: Result, to_pole, centre, k, R):
 
 # ---------------------------------------------------------------------------------------
 def theory(p: dict) -> dict:
-    """ITFT and bare-state predictions for the parameters ``p`` of a result file (:mod:`petsheet.post.theory`)."""
+    """ITFT and bare-state predictions for the parameters ``p`` of a result file (:mod:`petsheet.theory`)."""
     return T.winkler(p["Y"], p["B"], p["K_sub"], p["R"], p["W"])
 
 
@@ -683,7 +605,7 @@ def stamp_zones(r, active, profile, W, frac=0.01, comm=None):
 
 
 def theory_stamp(p: dict) -> dict:
-    """The paper's stamping scalings for the parameters ``p`` (:mod:`petsheet.post.theory`)."""
+    """The paper's stamping scalings for the parameters ``p`` (:mod:`petsheet.theory`)."""
     return T.stamp(p["W"], p["R"], p["delta"], p["thickness"])
 
 
@@ -695,45 +617,6 @@ def write_analysis(path: str, out: dict):
 def store_analysis(path: str, out: dict):
     """Store ``/analysis`` in ``path`` unless the file is read-only (None, or why not)."""
     return store_group(path, "analysis", out)
-
-
-def run(path: str, comm=None, plots: str | None = None, as_json: bool = False) -> dict:
-    """``petsheet analyze``: every rank analyses its slab; rank 0 plots, prints and stores ``/analysis``.
-
-    Analysed, plotted and printed first, then stored: nothing shown is lost to a failed
-    write.  The figures need the whole sheet: with ``plots``, rank 0 reads the file whole.
-    """
-    from ..errors import root_call
-    from ..io.reader import agree
-    from ..log import get_logger
-
-    mpi = _comm(comm)
-
-    def check_plots():
-        if plots and os.path.exists(plots) and not os.path.isdir(plots):
-            raise PetsheetError(f"--plots {plots!r}: is a file, not a directory")
-
-    agree(mpi, check_plots)
-    res = load(path, mpi if mpi.size > 1 else None)
-    out = analyze(res)
-
-    def on_root():
-        if plots:
-            from .plots import analysis_plots
-
-            try:
-                out["plots"] = analysis_plots(res if mpi.size == 1 else load(path), out, plots)
-            except OSError as exc:
-                raise PetsheetError(f"--plots {plots!r}: {exc.strerror or exc}") from None
-        text = to_json(out) if as_json else table(out)
-        why = store_analysis(path, out)
-        print(text)
-        if why:
-            get_logger(__name__).warning("/analysis was not stored in %s: %s (the analysis above is complete)",
-                                         path, why)
-
-    root_call(mpi, on_root)
-    return out
 
 
 def _ratio(a: float, b: float) -> float:

@@ -6,10 +6,12 @@ import os
 
 import numpy as np
 
-from . import theory as T
+from .. import theory as T
+from .geometry import polar_coordinates
 
 
-def _plt():
+def pyplot():
+    """matplotlib's pyplot on the Agg backend (files only, no display)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -18,7 +20,7 @@ def _plt():
     return plt
 
 
-def _save(fig, path):
+def save_figure(fig, path):
     """Lay out, write and close a figure; return its path."""
     fig.tight_layout()
     fig.savefig(path)
@@ -30,8 +32,7 @@ def _save(fig, path):
 
 def top_view(res, out, path):
     """Top view of the sheet coloured by the deflection from the sphere (Fig. 2A-C)."""
-    plt = _plt()
-    from .analysis import polar_coordinates
+    plt = pyplot()
 
     r, th, xr = polar_coordinates(res.x, out["R"])
     W = out["W"]
@@ -51,12 +52,12 @@ def top_view(res, out, path):
     p = out["parameters"]
     ax.set_title(rf"$\epsilon$ = {p['epsilon']:.3g}, $\chi^{{-1}}$ = {1 / p['chi']:.3g}, "
                  rf"$\lambda_{{edge}}/W$ = {out['wavelength_edge'] / W:.3g}", fontsize=10)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def stress_profiles(out, path):
     """Radial and hoop stress against r with the ITFT and bare-state curves (Fig. 2D-F)."""
-    plt = _plt()
+    plt = pyplot()
 
     sp = out["stress_profile"]
     r = np.array(sp["r"])
@@ -77,7 +78,7 @@ def stress_profiles(out, path):
     ax.set_xlabel("r / W")
     ax.set_ylabel(r"stress / $Y(W/R)^2$")
     ax.legend(fontsize=8, ncol=2)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def analysis_plots(res, out, outdir, stem=None):
@@ -90,7 +91,7 @@ def analysis_plots(res, out, outdir, stem=None):
 
 def sweep_plots(rows, outdir):
     """L/W and lambda/W against epsilon/chi with ITFT lines (Fig. 2G); energies (Fig. 2H)."""
-    plt = _plt()
+    plt = pyplot()
     os.makedirs(outdir, exist_ok=True)
     ec = np.array([r["epsilon_over_chi"] for r in rows])
     o = np.argsort(ec)
@@ -113,7 +114,7 @@ def sweep_plots(rows, outdir):
     ax[1].set_xlabel(r"$\epsilon/\chi$")
     ax[1].set_ylabel(r"$\lambda$ / W")
     ax[1].legend(fontsize=8)
-    p1 = _save(fig, os.path.join(outdir, "sweep_L_lambda.png"))
+    p1 = save_figure(fig, os.path.join(outdir, "sweep_L_lambda.png"))
     fig, ax = plt.subplots(figsize=(5.6, 4.0), dpi=130)
     ax.plot(ec, get("U_bend_plus_sub_over_U_bare"), "o", color="tab:red", label=r"$(U_{bend}+U_{sub})/U_{bare}$")
     ax.plot(ec, get("U_strain_over_U_bare"), "o", color="tab:blue", label=r"$U_{strain}/U_{bare}$")
@@ -130,13 +131,13 @@ def sweep_plots(rows, outdir):
     ax.set_xlabel(r"$\epsilon/\chi$")
     ax.set_ylabel(r"energy / $U_{bare}$")
     ax.legend(fontsize=8)
-    p2 = _save(fig, os.path.join(outdir, "sweep_energies.png"))
+    p2 = save_figure(fig, os.path.join(outdir, "sweep_energies.png"))
     return [p1, p2]
 
 
 def stamp_sweep_plots(rows, outdir):
     """U/U_bare and the stamping force against delta/t (Fig. 4A), both force estimates."""
-    plt = _plt()
+    plt = pyplot()
     os.makedirs(outdir, exist_ok=True)
     rows = sorted((r for r in rows if "delta" in r), key=lambda r: r["delta"])
     x = np.array([r["delta_over_t"] for r in rows])
@@ -152,4 +153,22 @@ def stamp_sweep_plots(rows, outdir):
     ax[1].set_xlabel(r"$\delta/t$")
     ax[1].set_ylabel(r"stamping force F [$k a$]")
     ax[1].legend(fontsize=8)
-    return [_save(fig, os.path.join(outdir, "stamp_U_F.png"))]
+    return [save_figure(fig, os.path.join(outdir, "stamp_U_F.png"))]
+
+
+def mode_views(st, modes: np.ndarray, X: np.ndarray, outdir: str, count: int = 4) -> list:
+    """PNG top views of the radial component of the lowest non-rigid modes (rank 0, whole sheet)."""
+    plt = pyplot()
+    os.makedirs(outdir, exist_ok=True)
+    paths = []
+    idx = [i for i in range(len(st.eigenvalues)) if not st.rigid[i]][:count]
+    for n, i in enumerate(idx):
+        dh = modes[i][:, 2]
+        fig, ax = plt.subplots(figsize=(4.2, 4.0), dpi=120)
+        lim = np.abs(dh).max() or 1.0
+        sc = ax.scatter(X[:, 0], X[:, 1], c=dh, s=2, cmap="RdBu_r", vmin=-lim, vmax=lim)
+        ax.set_aspect("equal")
+        ax.set_title(f"mode {n + 1}: λ = {st.eigenvalues[i]:.3g}, m = {st.m[i]}", fontsize=9)
+        fig.colorbar(sc, ax=ax, label="δh")
+        paths.append(save_figure(fig, os.path.join(outdir, f"stability_mode{n + 1}.png")))
+    return paths

@@ -32,7 +32,7 @@ import math
 
 import numpy as np
 
-from . import theory as T
+from .. import theory as T
 
 
 def fit_m(r, m) -> dict:

@@ -23,11 +23,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-#: The per-rank table's columns and their units.
-RANK_COLUMNS = ("rank", "n_owned", "strain", "bend", "substrate", "wall", "reaction_bottom", "reaction_top")
-RANK_UNITS = ("", "vertices", "k a^2", "k a^2", "k a^2", "k a^2", "k a", "k a")
-
-
 @dataclass
 class Observables:
     """What is measured on one state (owned vertices; totals over all ranks)."""

@@ -285,7 +285,7 @@ def restore(path, statuses=None, write=True):
         return None
     if not write:
         return status
-    from petsheet.io.output import SCHEMA_VERSION
+    from petsheet.io.schema import SCHEMA_VERSION
     from petsheet.model.sheet import lattice_vertices
 
     _, X = lattice_vertices(float(z["W"]), float(z["a"]))

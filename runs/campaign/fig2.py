@@ -70,7 +70,7 @@ def winkler_scene(W, R, chi_inv, epsilon, seed, gatol, solver=()):
 
 def series_epsilons(chi_inv, W=300.0, R=3000.0, n_min=6):
     """From 1.6x the threshold down to the ITFT lambda = 10a, geometric, >= n_min points (3 digits)."""
-    from petsheet.post import theory as T
+    from petsheet import theory as T
 
     chi = 1.0 / chi_inv
     top = 1.6 * chi * T.WRINKLING_THRESHOLD

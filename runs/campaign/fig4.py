@@ -71,7 +71,7 @@ def thicknesses(W):
 def row_of(path, W, R, t, kappa, delta, gatol, start, rule):
     from petsheet.post.analysis import analyze, load
     from petsheet.post import profile as P
-    from petsheet.post import theory as T
+    from petsheet import theory as T
 
     res = load(path)
     a = analyze(res)

@@ -19,7 +19,7 @@ from collections import defaultdict
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 import common as C  # noqa: E402
-from petsheet.post import theory as T  # noqa: E402
+from petsheet import theory as T  # noqa: E402
 import fig2  # noqa: E402
 import fig4  # noqa: E402
 

@@ -8,7 +8,7 @@ from petsc4py import PETSc
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "..", "tests"))
 from conftest import solve  # noqa: E402
 
-from petsheet.post.stability import analyse  # noqa: E402
+from petsheet.solve.eigen import analyse  # noqa: E402
 
 text = open(os.path.join(os.path.dirname(__file__), "w18.toml")).read()
 opts = PETSc.Options()

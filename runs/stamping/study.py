@@ -51,7 +51,8 @@ def petsheet(*args, np_=int(os.environ.get("PETSHEET_NP", "2"))):
 
 
 sys.path.insert(0, ROOT)
-from petsheet.post import profile, theory  # noqa: E402
+from petsheet import theory  # noqa: E402
+from petsheet.post import profile  # noqa: E402
 
 
 def analyze(path):

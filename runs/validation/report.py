@@ -9,7 +9,7 @@ given they are copied into docs/validation/data/<series>.csv (committed, so the 
 and figures rebuild from the repository alone) and the deepest points' top views and
 stress profiles are drawn from the result files.  Prints the Markdown table and writes
 docs/validation_fig2g.png and docs/validation_fig2h.png.  Theory curves come from
-:mod:`petsheet.post.theory` (the appendix's full energy expressions).
+:mod:`petsheet.theory` (the appendix's full energy expressions).
 """
 import csv
 import glob
@@ -21,7 +21,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
 sys.path.insert(0, ROOT)
 
-from petsheet.post import theory as T  # noqa: E402
+from petsheet import theory as T  # noqa: E402
 
 
 def num(x):
@@ -112,7 +112,7 @@ def plots(series):
         ec = [num(r["epsilon_over_chi"]) for r in rows]
         ax.plot(ec, [num(r["U_bend_plus_sub_over_U_bare"]) for r in rows], mk, color="tab:red", mfc="none" if "156" in name else "tab:red", label=f"(U_bend+U_sub)/U_bare {name}")
         ax.plot(ec, [num(r["U_strain_over_U_bare"]) for r in rows], mk, color="tab:blue", mfc="none" if "156" in name else "tab:blue", label=f"U_strain/U_bare {name}")
-    # The appendix's full expressions (petsheet.post.theory.energies), per chi of a series.
+    # The appendix's full expressions (petsheet.theory.energies), per chi of a series.
     for chi_inv, ls in sorted({(round(1 / num(r["chi"])), "-" if round(1 / num(r["chi"])) == 78 else ":")
                                for rows in series.values() for r in rows}):
         th = [T.energies(e / chi_inv, 1.0 / chi_inv, 1.0, 1.0, 1.0) for e in g]

@@ -83,7 +83,7 @@ def check_restart(comm, tmpdir):
 
     from petsheet.discretize.dmesh import DistributedSheet
     from petsheet.errors import PetsheetError
-    from petsheet.io.output import read_state
+    from petsheet.io.reader import read_state
     from petsc4py import PETSc
 
     s, path = _solved_file(comm, tmpdir, SCENES["winkler"], "r.h5")
@@ -148,7 +148,7 @@ def check_curve_files(comm, tmpdir):
 
     from petsheet.app import solve_scene
     from petsheet.discretize.dmesh import DistributedSheet
-    from petsheet.io.output import read_state
+    from petsheet.io.reader import read_state
     from petsheet.model.scene import parse_scene
 
     text = SCENES["winkler"] + "[solver]\nmax_it = 5\n"

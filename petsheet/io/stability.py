@@ -1,0 +1,75 @@
+"""The ``/stability`` group of a result file: written from an eigen-solve, read back for a summary or an escape.
+
+The group (``docs/hdf5.md``) holds the eigenvalues (rigid modes first), the modes in
+global vertex order (``(K, N, 3)``), their rigid flags and azimuthal numbers, and the
+verdict, the lowest non-rigid eigenvalue and its tolerance :math:`\\tau` as attributes.
+A mode's eigenvalue :math:`\\lambda` is negative when :math:`\\lambda < -\\tau`.
+Nothing here solves: the eigen-solve is :mod:`petsheet.solve.eigen`.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import PetsheetError
+from .groups import store_group
+
+GROUP = "stability"
+
+
+def to_group(st, ds) -> dict:
+    """``/stability`` as a mapping for the group writer, the modes gathered in global vertex order (rank 0).
+
+    ``st`` is an eigen-solve's outcome (:class:`petsheet.solve.eigen.Stability`), ``ds``
+    the distributed sheet it was computed on (collective: the modes are gathered).
+    """
+    modes = [ds.mpi.gather(md, root=0) for md in st.modes]
+    if ds.mpi.rank != 0:
+        return {}
+    return {"eigenvalues": st.eigenvalues, "modes": np.array([np.concatenate(p) for p in modes]),
+            "rigid": st.rigid.astype(np.int8), "m": st.m, "verdict": st.verdict, "lowest": st.lowest,
+            "tolerance": st.tolerance, "n_free": st.n_free, "n_held": st.n_held,
+            "iterations": st.iterations, "n_converged": st.n_converged, "method": st.method,
+            "shift": st.shift, "below_shift": st.below_shift, "wall_time": st.wall}
+
+
+def store(path: str, group: dict):
+    """Write ``/stability`` into ``path`` (rank 0); None when stored, else why not."""
+    return store_group(path, GROUP, group)
+
+
+def summary_line(path: str) -> str | None:
+    """One line on the ``/stability`` a result file holds, None when it holds none (rank 0)."""
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            if GROUP not in f:
+                return None
+            a = f[GROUP].attrs
+            return (f"stability: {a['verdict']} (lowest non-rigid eigenvalue {float(a['lowest']):.4g}, "
+                    f"tolerance {float(a['tolerance']):.2g})")
+    except (OSError, KeyError):
+        return None
+
+
+def stored_negative_mode(path: str, lo: int, hi: int):
+    """The lowest negative non-rigid mode stored in ``/stability`` of ``path``, rows ``[lo, hi)``.
+
+    Returns ``(rows, eigenvalue)``, ``(None, lowest)`` when the stored state is a minimum,
+    or None when the file holds no modes.  Raises PetsheetError when the group is unreadable.
+    """
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            if GROUP not in f or "modes" not in f[GROUP]:
+                return None
+            g = f[GROUP]
+            lam, rigid = g["eigenvalues"][...], g["rigid"][...].astype(bool)
+            tau = float(g.attrs["tolerance"])
+            neg = [i for i in np.argsort(lam) if not rigid[i] and lam[i] < -tau]
+            if not neg:
+                return None, float(g.attrs["lowest"])
+            return g["modes"][neg[0], lo:hi, :], float(lam[neg[0]])
+    except (OSError, KeyError) as exc:
+        raise PetsheetError(f"--escape: cannot read /stability of {path!r}: {exc}") from None
