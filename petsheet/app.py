@@ -24,7 +24,7 @@ def describe(scene) -> list:
         f"W = {g['W']:.6g}, a = {g['a']:.6g}" + (f", delta = {g['delta']:.6g}" if "delta" in g else ""),
         f"moduli: Y = {g['Y']:.6g}, B = {g['B']:.6g}, K_sub = {g['K_sub']:.6g}, t = {g['thickness']:.6g}",
         f"groups: epsilon = {g['epsilon']:.6g}, chi = {g['chi']:.6g} (chi^-1 = {g['chi_inv']:.6g}), "
-        f"epsilon/chi = {g['epsilon'] / g['chi'] if 0 < g['chi'] < math.inf else math.nan:.6g}, "
+        f"epsilon/chi = {g['epsilon_over_chi']:.6g}, "
         f"W/R = {g['W_over_R']:.6g}, U_bare = {g['U_bare']:.6g}",
     ]
     if "chi_inv_stamp" in g:

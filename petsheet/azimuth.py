@@ -20,6 +20,11 @@ import math
 import numpy as np
 
 
+def azimuth(x, y) -> np.ndarray:
+    """The azimuth ``atan2(y, x)`` in (-pi, pi] of points about the origin: the one every measure here takes."""
+    return np.arctan2(y, x)
+
+
 #: A point within this fraction of a bin of a bin's edge is on the edge: round-off in the
 #: azimuth is ~1e-16 rad, i.e. <= 1e-13 of a bin for the 4096 bins of a W = 300a annulus.
 EDGE_TOL = 1e-9
@@ -42,10 +47,15 @@ def azimuth_bin(theta, n):
 
 
 def fourier(X: np.ndarray, f: np.ndarray, comm, ms: np.ndarray) -> np.ndarray:
-    """``sum_alpha f_alpha exp(-i m theta_alpha)`` over the whole sheet, the centre left out (its
-    azimuth is undefined: it would add its value to every m) (collective)."""
+    """``sum_alpha f_alpha exp(-i m theta_alpha)`` over the whole sheet, the centre left out (collective).
+
+    The centre's azimuth is undefined (it would add its value to every m).  No bin-edge
+    guard is needed here, unlike :func:`azimuth_bin`: the sum is continuous in theta, so
+    the ulp-level differences of ``arctan2`` move ``c_m`` by as little, where a bin index
+    jumps by one.
+    """
     off = np.hypot(X[:, 0], X[:, 1]) > 1e-9 * max(float(np.abs(X).max(initial=0.0)), 1.0)
-    th = np.arctan2(X[off, 1], X[off, 0])
+    th = azimuth(X[off, 0], X[off, 1])
     c = np.exp(-1j * np.outer(ms, th)) @ f[off] if off.any() else np.zeros(len(ms), dtype=complex)
     return comm.allreduce(c)
 

@@ -84,10 +84,49 @@ import numpy as np
 WRINKLING_THRESHOLD = 2.0**-8
 
 
+def stretching_modulus(k: float) -> float:
+    """``Y = 2k/sqrt(3)``: the triangular lattice's 2D Young modulus from its spring constant."""
+    return 2.0 * k / math.sqrt(3.0)
+
+
+def bending_modulus(kappa: float) -> float:
+    """``B = sqrt(3) kappa / 2``: the continuum bending modulus from the hinge stiffness."""
+    return math.sqrt(3.0) * kappa / 2.0
+
+
+def substrate_stiffness(K: float, a: float = 1.0) -> float:
+    """``K_sub = 2K/(sqrt(3) a^2)``: the Winkler stiffness per area from the per-vertex ``K``."""
+    return 2.0 * K / (math.sqrt(3.0) * a**2)
+
+
+def hinge_stiffness(B: float) -> float:
+    """``kappa = 2B/sqrt(3)``, the inverse of :func:`bending_modulus`."""
+    return 2.0 * B / math.sqrt(3.0)
+
+
+def vertex_stiffness(K_sub: float, a: float = 1.0) -> float:
+    """``K = sqrt(3) a^2 K_sub / 2``, the inverse of :func:`substrate_stiffness`."""
+    return math.sqrt(3.0) * a**2 * K_sub / 2.0
+
+
 def moduli(k: float, kappa: float, K: float, a: float = 1.0) -> dict:
     """The continuum moduli ``Y``, ``B`` and ``K_sub`` of the lattice constants."""
-    return {"Y": 2.0 * k / math.sqrt(3.0), "B": math.sqrt(3.0) * kappa / 2.0,
-            "K_sub": 2.0 * K / (math.sqrt(3.0) * a**2)}
+    return {"Y": stretching_modulus(k), "B": bending_modulus(kappa), "K_sub": substrate_stiffness(K, a)}
+
+
+def bendability(B: float, Y: float, R: float, W: float) -> float:
+    """``epsilon = B R^2/(Y W^4)`` (inf when flat)."""
+    return B * R**2 / (Y * W**4) if math.isfinite(R) else math.inf
+
+
+def confinement(Y: float, K_sub: float, R: float) -> float:
+    """``chi = Y/(K_sub R^2)`` (inf without a substrate, 0 when flat)."""
+    return Y / (K_sub * R**2) if K_sub != 0 else math.inf
+
+
+def epsilon_over_chi(epsilon: float, chi: float) -> float:
+    """``epsilon/chi``, the one group ITFT's core radius depends on (nan unless 0 < chi < inf)."""
+    return epsilon / chi if 0 < chi < math.inf else math.nan
 
 
 def U_bare(Y: float, W: float, R: float) -> float:
@@ -228,9 +267,9 @@ def winkler(Y, B, K_sub, R, W) -> dict:
     """Every Winkler prediction for one parameter set (empty without B, K_sub or curvature)."""
     if not (B > 0 and K_sub > 0 and math.isfinite(R)):
         return {}
-    epsilon, chi = B * R**2 / (Y * W**4), Y / (K_sub * R**2)
+    epsilon, chi = bendability(B, Y, R, W), confinement(Y, K_sub, R)
     out = {"wavelength": wavelength(B, K_sub, Y, R), "wavelength_leading": wavelength_leading(B, K_sub),
-           "core_radius": core_radius(epsilon, chi, W), "epsilon_over_chi": epsilon / chi,
+           "core_radius": core_radius(epsilon, chi, W), "epsilon_over_chi": epsilon_over_chi(epsilon, chi),
            "wrinkling_threshold_eps_over_chi": WRINKLING_THRESHOLD, "U_bare": U_bare(Y, W, R)}
     out.update(energies(epsilon, chi, Y, W, R))
     out["U_strain_numeric"] = U_strain_numeric(epsilon, chi, Y, W, R)

@@ -91,8 +91,8 @@ def test_zone_finder_synthetic():
     active[r < L2 * W] = -1  # the smooth core lies on the bottom shell
     prof = A.wrinkle_profile(r, th, dz, W)
     z = A.stamp_zones(r, active, prof, W)
-    assert abs(z["L1"] / W - L1) <= 0.04 + 1e-9
-    assert abs(z["L2"] / W - L2) <= 0.04 + 1e-9
+    assert abs(z["L1_contact"] / W - L1) <= 0.04 + 1e-9
+    assert abs(z["L2_contact"] / W - L2) <= 0.04 + 1e-9
     assert z["zones"][0] == "core" and z["zones"][-1] == "gap"
     assert "curvature" in z["zones"]
 

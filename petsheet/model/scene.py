@@ -165,30 +165,28 @@ class Scene:
 
     @property
     def Y(self) -> float:
-        """Stretching modulus ``2k/sqrt(3)``."""
-        return 2.0 * self.k / math.sqrt(3.0)
+        """Stretching modulus ``2k/sqrt(3)`` (:func:`petsheet.theory.stretching_modulus`)."""
+        return theory.stretching_modulus(self.k)
 
     @property
     def B(self) -> float:
-        """Bending modulus ``sqrt(3) kappa / 2``."""
-        return math.sqrt(3.0) * self.kappa / 2.0
+        """Bending modulus ``sqrt(3) kappa / 2`` (:func:`petsheet.theory.bending_modulus`)."""
+        return theory.bending_modulus(self.kappa)
 
     @property
     def K_sub(self) -> float:
-        """Substrate stiffness per area ``2K/(sqrt(3) a^2)``."""
-        return 2.0 * self.K / (math.sqrt(3.0) * self.a**2)
+        """Substrate stiffness per area ``2K/(sqrt(3) a^2)`` (:func:`petsheet.theory.substrate_stiffness`)."""
+        return theory.substrate_stiffness(self.K, self.a)
 
     @property
     def epsilon(self) -> float:
         """Bendability ``B R^2/(Y W^4)`` (inf when flat)."""
-        return self.B * self.R**2 / (self.Y * self.W**4) if not self.flat else math.inf
+        return theory.bendability(self.B, self.Y, self.R, self.W)
 
     @property
     def chi(self) -> float:
         """Confinement ``Y/(K_sub R^2)`` (inf without a substrate, 0 when flat)."""
-        if self.K_sub == 0:
-            return math.inf
-        return self.Y / (self.K_sub * self.R**2)
+        return theory.confinement(self.Y, self.K_sub, self.R)
 
     @property
     def U_bare(self) -> float:
@@ -216,6 +214,7 @@ class Scene:
             "k": self.k, "kappa": self.kappa, "K": self.K, "R": self.R, "W": self.W,
             "a": self.a, "Y": self.Y, "B": self.B, "K_sub": self.K_sub,
             "epsilon": self.epsilon, "chi": self.chi,
+            "epsilon_over_chi": theory.epsilon_over_chi(self.epsilon, self.chi),
             "chi_inv": 1.0 / self.chi if self.chi not in (0.0, math.inf) else (math.inf if self.chi == 0 else 0.0),
             "W_over_R": self.W / self.R, "U_bare": self.U_bare, "thickness": self.thickness,
             "wavelength_itft": self.wavelength, "core_radius_itft": self.core_radius,
@@ -224,6 +223,7 @@ class Scene:
             d["K_w"] = self.K_w
         if self.delta is not None:
             d["delta"] = self.delta
+            d["delta_over_t"] = self.delta / self.thickness if self.thickness > 0 else math.nan
             if not self.flat:
                 depth = self.W**2 / (2.0 * self.R)
                 d["chi_inv_stamp"] = (depth / self.delta) ** 2
@@ -413,14 +413,14 @@ def build_scene(doc: dict, base: Optional[str] = None) -> Scene:
         s.R = s.W / wr if wr > 0 else math.inf
     if s.R <= s.W:
         _fail(f"'physics.R' = {s.R!r} is out of range: must be > W = {s.W!r} (W >= R is not a cap)")
-    Y = 2.0 * s.k / math.sqrt(3.0)
+    Y = theory.stretching_modulus(s.k)
     if "epsilon" in phys:
         eps = float(phys["epsilon"])
         _positive("physics.epsilon", eps, SCHEMA["physics"]["epsilon"][1])
         if s.flat:
             _fail("'physics.epsilon' needs a finite R: give kappa for a flat substrate")
         B = eps * Y * s.W**4 / s.R**2
-        s.kappa = 2.0 * B / math.sqrt(3.0)
+        s.kappa = theory.hinge_stiffness(B)
     else:
         s.kappa = float(phys.get("kappa", 0.0))
         _positive("physics.kappa", s.kappa, SCHEMA["physics"]["kappa"][1], allow_zero=True)
@@ -432,7 +432,7 @@ def build_scene(doc: dict, base: Optional[str] = None) -> Scene:
             _fail(f"'physics.{key}' needs a finite R: give K for a flat substrate")
         chi = val if key == "chi" else 1.0 / val
         K_sub = Y / (chi * s.R**2)
-        s.K = math.sqrt(3.0) * s.a**2 * K_sub / 2.0
+        s.K = theory.vertex_stiffness(K_sub, s.a)
     else:
         s.K = float(phys.get("K", 0.0))
         _positive("physics.K", s.K, SCHEMA["physics"]["K"][1], allow_zero=True)

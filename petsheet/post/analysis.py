@@ -42,6 +42,7 @@ from .. import theory as T
 from ..errors import PetsheetError
 from ..azimuth import EDGE_TOL, azimuth_bin  # noqa: F401  (the binning's one definition)
 from ..io.groups import store_group, write_group
+from . import profile as P
 from .geometry import comm_or_self as _comm, pole_frame, polar_coordinates, reduce_array as _reduce  # noqa: F401
 
 ANNULUS = 0.04  # annulus width in units of W (the paper's)
@@ -554,6 +555,13 @@ def analyze(res: Result) -> dict:
         rr = prof[:, 0]
         with np.errstate(divide="ignore"):
             z["wavelength_gap_itft"] = T.wavelength_gap(rr, p["delta"], R).tolist()
+        # L1, L2 and the regime from contact *and* wavelength (profile.classify): the one zoning
+        # the campaign's tables read too.  Contact alone counts a curvature-limited wrinkle whose
+        # crests graze the top shell, and a lattice mode that takes up none of the sphere's excess
+        # length, as gap-limited; stamp_zones' contact radii are kept beside them as *_contact.
+        c = P.classify(rr, prof[:, 2], prof[:, 6], z["zones"], np.asarray(z["wavelength_gap_itft"], float),
+                       T.wavelength_curvature(p["B"], p["Y"], R), R, W)
+        z["L1"], z["L2"], z["regime"] = c["L1"], c["L2"], c["regime"]
         z["theory"] = th_s
         out["stamp"] = z
         e = res.energy
@@ -569,9 +577,11 @@ def stamp_zones(r, active, profile, W, frac=0.01, comm=None):
 
     An annulus is *gap-limited* when it touches both shells (at least ``frac`` of its
     vertices on each), *curvature-limited* when it is wrinkled but touches only the
-    bottom shell, and *core* when it is not wrinkled.  L1 is the inner radius of the
-    outermost run of gap-limited annuli (W if there is none), L2 that of the outermost
-    run of wrinkled annuli (W if none).
+    bottom shell, and *core* when it is not wrinkled: the *contact* class of an annulus.
+    ``L1_contact`` is the inner radius of the outermost run of gap-limited annuli (W if
+    there is none), ``L2_contact`` that of the outermost run of wrinkled annuli (W if none).
+    The sheet's L1 and L2 take the wavelength into account too (:func:`analyze`, with
+    :func:`petsheet.post.profile.classify`).
     """
     edges = annuli(W)
     na = len(edges) - 1
@@ -601,7 +611,7 @@ def stamp_zones(r, active, profile, W, frac=0.01, comm=None):
 
     L1 = inner_edge([z == "gap" for z in zones])
     L2 = inner_edge([z in ("gap", "curvature") for z in zones])
-    return {"zones": zones, "top_fraction": top, "bottom_fraction": bot, "L1": L1, "L2": L2}
+    return {"zones": zones, "top_fraction": top, "bottom_fraction": bot, "L1_contact": L1, "L2_contact": L2}
 
 
 def theory_stamp(p: dict) -> dict:

@@ -13,6 +13,8 @@ import math
 
 import numpy as np
 
+from ..azimuth import azimuth
+
 
 def comm_or_self(comm):
     """``comm``, or MPI.COMM_SELF when it is None (one process)."""
@@ -68,7 +70,7 @@ def polar_coordinates(x: np.ndarray, R: float, comm=None):
     xr = to_pole(x)
     if math.isinf(R):
         c = xr[:, :2] - centre
-        return np.hypot(c[:, 0], c[:, 1]), np.arctan2(c[:, 1], c[:, 0]), xr
+        return np.hypot(c[:, 0], c[:, 1]), azimuth(c[:, 0], c[:, 1]), xr
     rho = np.linalg.norm(xr, axis=1)
     r = R * np.arccos(np.clip(xr[:, 2] / rho, -1.0, 1.0))
-    return r, np.arctan2(xr[:, 1], xr[:, 0]), xr
+    return r, azimuth(xr[:, 0], xr[:, 1]), xr

@@ -56,6 +56,7 @@ from petsc4py import PETSc
 from ..azimuth import azimuthal_number
 from ..errors import PetsheetError
 from ..log import get_logger
+from .options import OptionsManager
 
 log = get_logger(__name__)
 
@@ -136,9 +137,25 @@ def _mumps() -> bool:
     return bool(PETSc.Sys.hasExternalPackage("mumps"))
 
 
+#: The eigen-solver's options prefix: every EPS, ST, KSP and PC option of the stability solve.
+PREFIX = "stability_"
+
+
+def factor_options(sigma: float | None) -> dict:
+    """The options the shift-and-invert factor needs, under :data:`PREFIX` (none without a shift).
+
+    The factor's inertia needs MUMPS's null-pivot detection (24) and, in parallel, no
+    ScaLAPACK root (13).  They are in force only for the solve (an
+    :class:`~petsheet.solve.options.OptionsManager`: the database is put back as it was),
+    and the command line's values win.
+    """
+    if sigma is None:
+        return {}
+    return {f"{PREFIX}st_mat_mumps_icntl_{icntl}": 1 for icntl in ("24", "13")}
+
+
 def _configure(eps, SLEPc, sigma: float | None):
     """Shift and invert about ``sigma`` with a MUMPS Cholesky factor (None: smallest real on H)."""
-    opts = PETSc.Options()
     if sigma is None:
         eps.setWhichEigenpairs(SLEPc.EPS.Which.SMALLEST_REAL)
         return
@@ -151,12 +168,6 @@ def _configure(eps, SLEPc, sigma: float | None):
     pc = ksp.getPC()
     pc.setType(PETSc.PC.Type.CHOLESKY)
     pc.setFactorSolverType("mumps")
-    # The factor's inertia needs MUMPS's null-pivot detection (24) and, in parallel, no
-    # ScaLAPACK root (13): both set unless given.
-    for icntl in ("24", "13"):
-        name = f"stability_st_mat_mumps_icntl_{icntl}"
-        if not opts.hasName(name):
-            opts.setValue(name, 1)
 
 
 def _inertia(eps) -> int | None:
@@ -199,10 +210,11 @@ def analyse(problem, q: PETSc.Vec, k: int = 6, tol: float = 1e-9, max_it: int = 
         eps.setTolerances(tol=tol, max_it=max_it)
         if rigid:
             eps.setDeflationSpace(rigid)
-        eps.setOptionsPrefix("stability_")
+        eps.setOptionsPrefix(PREFIX)
         _configure(eps, SLEPc, sigma)
-        eps.setFromOptions()
-        eps.solve()
+        with OptionsManager(factor_options(sigma)).inserted():  # read by setFromOptions and the factor
+            eps.setFromOptions()
+            eps.solve()
         nconv = eps.getConverged()
         vals, vecs = [], []
         vr = Af.createVecRight()
@@ -258,7 +270,10 @@ def analyse(problem, q: PETSc.Vec, k: int = 6, tol: float = 1e-9, max_it: int = 
                      wall=time.perf_counter() - t0)
 
 
-def lowest_nonaxisymmetric(st: Stability):
-    """The lowest non-rigid eigenvalue of a mode with m != 0, and its m (nan, -1 when none was found)."""
+def lowest_nonaxisymmetric(st):
+    """The lowest non-rigid eigenvalue of a mode with m != 0, and its m (nan, -1 when none was found).
+
+    ``st``: a :class:`Stability`, or the spectrum a file stores (:class:`petsheet.io.stability.Spectrum`).
+    """
     idx = [i for i in np.argsort(st.eigenvalues) if not st.rigid[i] and st.m[i] != 0]
     return (float(st.eigenvalues[idx[0]]), int(st.m[idx[0]])) if idx else (math.nan, -1)

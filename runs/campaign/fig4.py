@@ -89,7 +89,7 @@ def row_of(path, W, R, t, kappa, delta, gatol, start, rule):
            "F_reaction": st["reaction_top"], "F_reaction_bottom": st["reaction_bottom"],
            "top_fraction": st["contact_fraction_top"], "bottom_fraction": st["contact_fraction_bottom"],
            "zones": sp["sequence"], "regime": sp["regime"], "n_zones": sp["n_zones"], "L1": sp["L1"],
-           "L2": sp["L2"], "L1_contact": st["L1"], "L2_contact": st["L2"], "L1_theory": th["L1"],
+           "L2": sp["L2"], "L1_contact": st["L1_contact"], "L2_contact": st["L2_contact"], "L1_theory": th["L1"],
            "L2_scaling": th["L2_scaling"], "lambda_gap": float(T.wavelength_gap(W, delta, R)),
            "lambda_curv": sp["lambda_curv"], "lambda_edge": a["wavelength_edge"], "m_edge": a["m_edge"],
            "m0_fit": fit["m0"], "m_slope_fit": fit["slope"], "half_height_edge_over_delta": hh[-2] / delta,
