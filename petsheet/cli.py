@@ -20,8 +20,8 @@ USAGE = """petsheet [run] [SCENE.toml] [-o OUT.h5] [--set key=value ...] [--rest
        petsheet sweep SCENE.toml --param kappa --values V1 V2 ... [--continuation] [-o DIR]
        petsheet export OUT.h5 [-o mesh.vtu]
        petsheet stability OUT.h5 [-k K] [--plots DIR]
-       petsheet stability --threshold SCENE.toml --param epsilon|delta [--values V1 V2 ...] [--rtol R] [-o DIR] [--set key=value ...]"""
-COMMANDS = ("run", "info", "analyze", "sweep", "export", "stability")
+       petsheet threshold SCENE.toml --param epsilon|delta [--values V1 V2 ...] [--rtol R] [-k K] [-o DIR] [--set key=value ...]"""
+COMMANDS = ("run", "info", "analyze", "sweep", "export", "stability", "threshold")
 
 _OWN_WITH_VALUE = {"-o", "--output", "--set", "--restart", "--kernel", "--backend", "--plots", "--param", "-k",
                    "--threshold", "--rtol"}
@@ -117,12 +117,20 @@ def _parser():
     s.add_argument("target", nargs="?", metavar="OUT.h5", help="the result file whose state is checked")
     s.add_argument("-k", type=int, default=6, help="non-rigid eigenpairs (default 6)")
     s.add_argument("--plots", metavar="DIR", help="draw the lowest modes into DIR")
-    s.add_argument("--threshold", metavar="SCENE", help="where the bare state's lowest m != 0 eigenvalue crosses 0")
-    s.add_argument("--param", help="the parameter the threshold is followed along (epsilon, delta)")
-    s.add_argument("--values", nargs="+", type=float, default=[], help="the scan, stable side first")
-    s.add_argument("-o", "--output", metavar="DIR", help="the threshold's point files (default: threshold)")
-    s.add_argument("--rtol", type=float, default=1e-3, help="the threshold bracket's relative width (1e-3)")
-    s.add_argument("--force", action="store_true", help="run even above the estimated available memory")
+    # The old spelling of `petsheet threshold SCENE` (deprecated: it changed what the target means).
+    s.add_argument("--threshold", metavar="SCENE",
+                   help="deprecated: the old spelling of `petsheet threshold SCENE` (warns, then runs it)")
+    t = sub.add_parser("threshold", parents=[common, scene],
+                       help="where the bare state's lowest m != 0 eigenvalue crosses 0 (resumable)")
+    t.add_argument("target", nargs="?", metavar="SCENE", help="the scene file (its perturbation is set to 0)")
+    t.add_argument("-k", type=int, default=4, help="non-rigid eigenpairs per point (default 4)")
+    for parser in (s, t):
+        parser.add_argument("--param", help="the parameter the threshold is followed along (epsilon, delta)")
+        parser.add_argument("--values", nargs="+", type=float, default=[], help="the scan, stable side first")
+        parser.add_argument("-o", "--output", metavar="DIR", help="the threshold's point files (default: threshold)")
+        parser.add_argument("--rtol", type=float, default=1e-3,
+                            help="the threshold bracket's relative width (1e-3)")
+        parser.add_argument("--force", action="store_true", help="run even above the estimated available memory")
     e = sub.add_parser("export", parents=[common], help="a result as any mesh format meshio writes")
     e.add_argument("target", nargs="?", metavar="OUT.h5", help="the result file to export")
     e.add_argument("-o", "--output", metavar="MESH", help="the mesh file; its suffix picks the format (default: OUT.vtu)")
@@ -230,6 +238,8 @@ def _dispatch(args, comm) -> int:
         return _analyze(args, comm)
     if args.command == "stability":
         return _stability(args)
+    if args.command == "threshold":
+        return _threshold(args, args.target)
     if args.command == "sweep":
         from .sweep import run_sweep
 
@@ -271,16 +281,31 @@ def _stability(args) -> int:
     if args.k < 1:
         raise PetsheetError(f"-k {args.k}: must be >= 1")
     if args.threshold:
-        if not args.param:
-            raise PetsheetError("--threshold needs --param (epsilon, or delta for a stamp)")
-        from .study import threshold
+        from .log import get_logger
 
-        threshold(args.threshold, args.param, args.values, args.output or "threshold", args.set,
-                            PETSc.COMM_WORLD, k=args.k, rtol=args.rtol, force=args.force)
-        return 0
+        get_logger(__name__).warning("`petsheet stability --threshold SCENE` is deprecated: use "
+                                     "`petsheet threshold SCENE --param ...` (same options)")
+        return _threshold(args, args.threshold)
     if not args.target:
         raise PetsheetError("stability needs a result file: petsheet stability OUT.h5 [-k K]")
     stability(args.target, args.k, PETSc.COMM_WORLD, args.plots)
+    return 0
+
+
+def _threshold(args, scene_path) -> int:
+    """``petsheet threshold SCENE --param epsilon``: the threshold search (study driver, resumable)."""
+    from petsc4py import PETSc
+
+    from .study import threshold
+
+    if not scene_path:
+        raise PetsheetError("threshold needs a scene: petsheet threshold SCENE.toml --param epsilon")
+    if not args.param:
+        raise PetsheetError("threshold needs --param (epsilon, or delta for a stamp)")
+    if args.k < 1:
+        raise PetsheetError(f"-k {args.k}: must be >= 1")
+    threshold(scene_path, args.param, args.values, args.output or "threshold", args.set, PETSc.COMM_WORLD,
+              k=args.k, rtol=args.rtol, force=args.force)
     return 0
 
 

@@ -1,33 +1,298 @@
-r"""Studies that drive solves from above: the stability threshold search.
+r"""The study driver: series of solves along one scene parameter, resumable, and the threshold search on it.
 
-**Threshold** (``petsheet stability --threshold SCENE --param epsilon``): the bare
+A study is a sequence of *points*, each one solve of the scene with one parameter
+set (``key = value``) into one result file ``OUTDIR/NNN_<param>_<value>.h5``.  The
+driver (:class:`Study`) owns what happens at a point:
+
+* **Resume.**  Before a point is solved its file is examined (:func:`examine`): none,
+  it is solved (from ``restart``: the continuation's previous point, when given); a
+  finished one (``converged``/``stopped``) solved for this very scene is skipped and
+  logged as done; an interrupted or checkpointed one of this scene resumes from itself.
+* **Refusal.**  A file that is unreadable, not a petsheet result, finished but
+  incomplete, or solved for another scene (any setting but where it is written and how
+  often it reports: :func:`scene_difference`) is refused with one line saying what to
+  do, and never overwritten.
+* **Outcome.**  Every point gives a :class:`PointOutcome` (typed: its state before,
+  the solve's status and iterations, the restart used).
+
+``petsheet sweep`` (:mod:`petsheet.sweep`) runs a list of points on it;
+``runs/campaign`` examines its points with :func:`examine` too.
+
+**Threshold** (``petsheet threshold SCENE --param epsilon``, :func:`threshold`): the bare
 state (``perturbation = 0``: the solver keeps the lattice's symmetry) is followed along
 the parameter by continuation, and :math:`f(p)`, the lowest non-rigid eigenvalue of a
 mode with :math:`m \ne 0`, is bracketed where it changes sign and refined by regula
-falsi (Illinois) in :math:`\ln p`.
-
-Every point is one result file (with its ``/stability``) and a row of ``threshold.csv``.
+falsi (Illinois) in :math:`\ln p`.  Every point is one result file (with its
+``/stability``) and a row of ``threshold.csv``; rerun, the search reads its finished
+points back (the state and ``/stability``) instead of solving them again, so it takes
+the same steps and leaves their files as they were.
 """
 from __future__ import annotations
 
+import enum
 import math
 import os
-
-from petsc4py import PETSc
+from dataclasses import dataclass, field
 
 from .azimuth import BARE_TOL, WRINKLE_GROWTH, WRINKLE_TOL, asymmetry, edge_wrinkles
 from .errors import PetsheetError, root_call
 from .log import get_logger
-from .solve.eigen import lowest_nonaxisymmetric
 
 log = get_logger(__name__)
 
+#: The statuses of a finished solve: its file is kept, never solved again.
+DONE = ("converged", "stopped")
+#: The statuses of a solve that stopped part-way and left a state to resume from.
+RESUMABLE = ("interrupted", "running")
+
+
+class PointState(enum.Enum):
+    """What a point's file holds before the point is taken up."""
+
+    NEW = "new"  # no file: solve the point
+    RESUMABLE = "resumable"  # an interrupted or checkpointed solve of this scene: resume from it
+    DONE = "done"  # a finished solve of this scene: kept as it is
+
+
+@dataclass
+class PointOutcome:
+    """One point of a study, after the driver took it up."""
+
+    index: int
+    value: float
+    path: str
+    state: PointState  # before: NEW, RESUMABLE or DONE (skipped)
+    status: str  # the file's status after (``converged``, ``stopped``, ``diverged``, ...)
+    iterations: int
+    restart: str | None = None  # the file the solve started from (None: the scene's own start)
+
+    @property
+    def skipped(self) -> bool:
+        """True when the point was finished already and nothing was solved."""
+        return self.state is PointState.DONE
+
+
+def param_key(name: str) -> str:
+    """``kappa`` -> ``physics.kappa``; dotted names pass through."""
+    if "." in name:
+        return name
+    from .model.scene import SCHEMA
+
+    for sec, keys in SCHEMA.items():
+        if sec and name in keys:
+            return f"{sec}.{name}"
+    raise PetsheetError(f"sweep: unknown parameter {name!r}")
+
+
+def point_path(outdir, i, key, value):
+    """The result file of point ``i`` (``OUTDIR/NNN_<param>_<value>.h5``)."""
+    return os.path.join(outdir, f"{i:03d}_{key.split('.')[-1]}_{value:.6g}.h5")
+
+
+# Scene keys that do not change what a point solves (where it is written, how often it reports).
+_IRRELEVANT = {("sheet", "restart"), ("solver", "monitor_every"), ("solver", "monitor_seconds"),
+               ("output", "path"), ("output", "xdmf"), ("output", "checkpoint_every"),
+               ("output", "checkpoint_minutes")}
+
+
+def scene_difference(recorded: str, scene, ignore=()) -> str | None:
+    """The first setting in which the scene a point file recorded differs from ``scene``, or None.
+
+    Parameters
+    ----------
+    recorded : str
+        The ``scene`` attribute of the point file (TOML).
+    scene : Scene
+    ignore : set of (section, key)
+        Keys a study may change between the pieces of one point, on top of those that
+        never change what a point solves (where it is written, how often it reports).
+    """
+    skip = _IRRELEVANT | set(ignore)
+    from .model.scene import tomllib
+
+    def flat(doc):
+        out = {}
+        for k, v in doc.items():
+            for kk, vv in (v.items() if isinstance(v, dict) else [(None, v)]):
+                if (k, kk) not in skip:
+                    out[f"{k}.{kk}" if kk else k] = vv
+        return out
+
+    try:
+        old = flat(tomllib.loads(recorded))
+    except (tomllib.TOMLDecodeError, TypeError):
+        return "its recorded scene is unreadable"
+    new = flat(tomllib.loads(scene.to_toml()))
+    for key in sorted(set(old) | set(new)):
+        if old.get(key) != new.get(key):
+            return f"{key} = {old.get(key)!r} in the file, {new.get(key)!r} now"
+    return None
+
+
+def examine(path: str, scene, needs=None, what: str = "sweep point ", fix: str | None = None,
+            ignore=()) -> PointState:
+    """What the point file ``path`` holds for ``scene`` (one process).
+
+    Raises PetsheetError for a file that cannot be resumed or kept: unreadable, not a
+    petsheet result, solved for another scene, or finished but lacking one of ``needs``
+    (by default what the analysis reads).  Such a file is never overwritten: the message
+    says what to do.  ``ignore``: scene keys this study may change between pieces of a point.
+    """
+    from .io.reader import ResultFile
+    from .post.analysis import NEEDS
+
+    if not os.path.exists(path):
+        return PointState.NEW
+    fix = fix or "remove it to solve the point again, or sweep into another directory (-o)"
+    try:
+        with ResultFile(path, what=what) as f:
+            attrs = f.attrs
+            status, recorded = str(attrs.get("status", "")), attrs.get("scene", "")
+            if status in DONE:
+                f.require(*(NEEDS if needs is None else needs))  # what the study reads of a finished point
+    except PetsheetError as exc:
+        raise PetsheetError(f"{exc}: {fix}") from None
+    diff = scene_difference(str(recorded), scene, ignore)
+    if diff:
+        raise PetsheetError(f"{what}{path!r} was solved for another scene ({diff}): {fix}")
+    if status in DONE:
+        return PointState.DONE
+    if status in RESUMABLE:
+        return PointState.RESUMABLE
+    # A solve that ended otherwise (diverged, failed): solved again from its start.
+    return PointState.NEW
+
+
+def make_outdir(outdir):
+    """Create a study's directory (one process; a clear error when it cannot be)."""
+    try:
+        os.makedirs(outdir, exist_ok=True)
+    except OSError as exc:
+        raise PetsheetError(f"sweep: cannot create the directory {outdir!r}: {exc.strerror}") from None
+
+
+def file_status(path: str, comm=None) -> tuple:
+    """``(status, iterations)`` a point file records (collective over ``comm``: rank 0 reads)."""
+    from .io.reader import ResultFile
+
+    def read():
+        with ResultFile(path, what="point ") as f:
+            a = f.attrs
+        return str(a.get("status", "")), int(a.get("iterations", 0))
+
+    return read() if comm is None else root_call(comm, read)
+
+
+class Study:
+    """Points along ``key`` in ``outdir``, solved, resumed or kept (collective over ``comm``).
+
+    Parameters
+    ----------
+    key : str
+        The dotted scene key the points differ in.
+    outdir : str
+        The points' directory (created).
+    comm : petsc4py communicator, optional
+    force : bool
+        Passed to the solve (run above the memory estimate).
+    what : str
+        How messages name a point (``"sweep"``, ``"threshold"``).
+    needs : tuple of str, optional
+        What a finished point's file must hold (default: what the analysis reads).
+    """
+
+    def __init__(self, key: str, outdir: str, comm=None, force: bool = False, what: str = "sweep", needs=None):
+        from petsc4py import PETSc
+
+        self.key, self.outdir, self.force, self.what, self.needs = key, outdir, force, what, needs
+        self.comm = comm if comm is not None else PETSc.COMM_WORLD
+        self.mpi = self.comm.tompi4py()
+        root_call(self.mpi, make_outdir, outdir)
+
+    def path(self, index: int, value: float) -> str:
+        return point_path(self.outdir, index, self.key, value)
+
+    def examine(self, paths, scenes) -> list:
+        """The state of every point file, all checked before anything is solved (rank 0 reads)."""
+        return root_call(self.mpi, lambda: [examine(p, s, self.needs, f"{self.what} point ")
+                                            for p, s in zip(paths, scenes)])
+
+    def solve(self, index: int, value: float, scene, restart: str | None = None,
+              state: PointState | None = None, keep: bool = False):
+        """Take up point ``index``: skip it when done, resume it, or solve it from ``restart``.
+
+        Returns the :class:`PointOutcome`, and with ``keep`` also ``(problem, q)`` of the
+        point's state: solved, or read back from a finished file (distributed, read only).
+        """
+        path = self.path(index, value)
+        if state is None:
+            state = self.examine([path], [scene])[0]
+        label = f"{self.what} point {index} ({self.key} = {value:g})"
+        if state is PointState.DONE:
+            log.info("%s: done already, kept", label)
+            status, its = file_status(path, self.mpi)
+            out = PointOutcome(index, value, path, state, status, its)
+            if not keep:
+                return out
+            from .post.commands import load_state
+
+            _, problem, q = load_state(path, self.comm)
+            return out, problem, q
+        if state is PointState.RESUMABLE:
+            restart = path
+        if restart:
+            log.info("%s: starting from %s", label, restart)
+        res, problem, q = self._solve(scene, path, restart)
+        out = PointOutcome(index, value, path, state, res.status, int(res.iterations), restart)
+        return (out, problem, q) if keep else out
+
+    def resolve(self, outcome: PointOutcome, scene, restart: str | None = None):
+        """Solve a point this study has just solved once more, over its own file (``keep`` form)."""
+        res, problem, q = self._solve(scene, outcome.path, restart)
+        out = PointOutcome(outcome.index, outcome.value, outcome.path, outcome.state, res.status,
+                           int(res.iterations), restart)
+        return out, problem, q
+
+    def _solve(self, scene, path, restart):
+        from .app import solve_scene
+
+        res, _, problem, q = solve_scene(scene, comm=self.comm, output=path, restart=restart, force=self.force)
+        if res.status == "interrupted":
+            raise KeyboardInterrupt
+        return res, problem, q
+
+
+# --------------------------------------------------------------------------- threshold
 THRESHOLD_COLUMNS = ["index", "value", "epsilon_over_chi", "delta_over_t", "lowest", "m", "status", "iterations",
                      "asymmetry", "edge_wrinkles", "bare", "file"]
 
 
+@dataclass
+class Threshold:
+    """Where the bare state's lowest non-axisymmetric eigenvalue crosses zero."""
+
+    parameter: str
+    value: float  # the crossing, linear in ln p between the last bracket
+    bracket: tuple  # (stable side, unstable side)
+    m: int  # the azimuthal number of the unstable side's lowest non-axisymmetric mode
+    m_stable: int
+    epsilon_over_chi: float
+    delta_over_t: float
+    points: list = field(default_factory=list)  # every row of threshold.csv, in the order solved
+    outcomes: list = field(default_factory=list)  # the driver's PointOutcome of every point
+
+
+def _stored_lowest(path: str, comm):
+    """The lowest non-axisymmetric eigenvalue and its m from ``/stability`` of ``path`` (None: none stored)."""
+    from .io.stability import read_spectrum
+    from .solve.eigen import lowest_nonaxisymmetric
+
+    spec = root_call(comm, read_spectrum, path)
+    return None if spec is None else lowest_nonaxisymmetric(spec)
+
+
 def threshold(scene_path: str, param: str, values=(), outdir: str = "threshold", overrides=(), comm=None,
-              k: int = 4, rtol: float = 1e-3, max_refine: int = 16, force: bool = False) -> dict:
+              k: int = 4, rtol: float = 1e-3, max_refine: int = 16, force: bool = False) -> Threshold:
     """Where the bare state's lowest non-axisymmetric eigenvalue crosses zero along ``param`` (collective).
 
     Parameters
@@ -42,6 +307,8 @@ def threshold(scene_path: str, param: str, values=(), outdir: str = "threshold",
         sheet, a narrower one holds it on the shells).
     outdir : str
         One result file per point (with its ``/stability``) and ``threshold.csv``.
+        Finished points of the same scene are read back, not solved again; a point
+        file of another scene is refused.
     k : int
         Non-rigid eigenpairs per point.
     rtol : float
@@ -49,17 +316,12 @@ def threshold(scene_path: str, param: str, values=(), outdir: str = "threshold",
 
     Returns
     -------
-    dict
-        ``value`` (the crossing, linear in ln p between the last bracket), ``bracket``,
-        ``m``, ``epsilon_over_chi``, ``delta_over_t``, ``points`` (every row).
+    Threshold
     """
-    from .app import solve_scene
     from .model.scene import load_scene
     from .post.commands import check
-    from .sweep import _make_outdir, param_key, point_path
+    from .solve.eigen import lowest_nonaxisymmetric
 
-    comm = comm if comm is not None else PETSc.COMM_WORLD
-    mpi = comm.tompi4py()
     key = param_key(param)
     name = key.split(".")[-1]
     over = list(overrides) + ["sheet.perturbation=0"]
@@ -73,55 +335,60 @@ def threshold(scene_path: str, param: str, values=(), outdir: str = "threshold",
     values = [float(v) for v in values]
     if any(not v > 0 for v in values):
         raise PetsheetError("--threshold: the values must be positive (the refinement is in ln p)")
-    root_call(mpi, _make_outdir, outdir)
-    rows = []
+    study = Study(key, outdir, comm, force=force, what="threshold",
+                  needs=("state/q", "sheet/reference_positions", "parameters"))
+    mpi = study.mpi
+    rows, outcomes = [], []
     stable = None  # (row, path) of the last point on the stable bare branch
 
-    def solve_bare(scene, path, restart):
-        res, _, problem, q = solve_scene(scene, comm=comm, output=path, restart=restart, force=force)
-        if res.status == "interrupted":
-            raise KeyboardInterrupt
+    def measure(scene, problem, q):
         ds = problem.ds
         h = q.getArray(readonly=True)[2::3]
         asym = math.nan if scene.mesh else asymmetry(ds.X_owned, h, ds.mpi)
         wr = math.nan if scene.mesh else edge_wrinkles(ds.X_owned, h, ds.mpi)
-        return res, problem, q, asym, wr
+        return asym, wr
 
     def point(v, restart):
         scene = load_scene(scene_path, over + [f"{key}={v!r}"])
-        path = point_path(outdir, len(rows), key, v)
-        log.info("threshold point %d: %s = %.6g%s", len(rows), key, v, f" (from {restart})" if restart else "")
-        res, problem, q, asym, wr = solve_bare(scene, path, restart)
+        i = len(rows)
+        log.info("threshold point %d: %s = %.6g%s", i, key, v, f" (from {restart})" if restart else "")
+        out, problem, q = study.solve(i, v, scene, restart, keep=True)
+        asym, wr = measure(scene, problem, q)
         ref = stable[0]["edge_wrinkles"] if stable else math.inf
         held = lambda asym, wr: asym <= BARE_TOL and wr <= max(WRINKLE_GROWTH * ref, WRINKLE_TOL)  # noqa: E731
-        if restart and not held(asym, wr):
+        if not out.skipped and restart and not held(asym, wr):
             # Past the threshold the bare state is a saddle, and the rounding of a state started
             # near it can grow into wrinkles; the flat sheet keeps the lattice's symmetry longer.
             log.info("threshold point %d left the bare state (asymmetry %.2g, edge wrinkles %.2g): solving "
-                     "again from the flat sheet", len(rows), asym, wr)
-            res, problem, q, asym, wr = solve_bare(scene, path, None)
+                     "again from the flat sheet", i, asym, wr)
+            out, problem, q = study.resolve(out, scene, None)
+            asym, wr = measure(scene, problem, q)
         bare = scene.mesh is not None or held(asym, wr)
         if not bare:
             # Not even from the flat sheet: the bare state cannot be held here (it is unstable
             # within the symmetric states, to a wrinkle of m a multiple of 6): past the threshold.
             log.warning("threshold point %d: the bare state cannot be held at %s = %g (asymmetry %.2g, edge "
-                        "wrinkles %.2g): counted as past the threshold", len(rows), key, v, asym, wr)
-        if res.status != "converged":
+                        "wrinkles %.2g): counted as past the threshold", i, key, v, asym, wr)
+        if out.status != "converged":
             log.warning("threshold point %d did not converge (%s): its eigenvalues are not those of a "
-                        "stationary state", len(rows), res.status)
-        st = check(problem, q, path, k)
-        lam, m = lowest_nonaxisymmetric(st)
+                        "stationary state", i, out.status)
+        stored = _stored_lowest(out.path, mpi) if out.skipped else None
+        if stored is None:  # solved now, or finished without /stability: the eigen-solve stores it
+            lam, m = lowest_nonaxisymmetric(check(problem, q, out.path, k))
+        else:
+            lam, m = stored
+            log.info("threshold point %d: /stability read from %s", i, out.path)
         g = scene.groups()
-        row = {"index": len(rows), "value": v, "lowest": lam, "m": m, "status": res.status,
-               "iterations": res.iterations, "asymmetry": asym, "edge_wrinkles": wr, "bare": bare,
-               "file": os.path.basename(path),
-               "epsilon_over_chi": g["epsilon"] / g["chi"] if 0 < g["chi"] < math.inf else math.nan,
-               "delta_over_t": g["delta"] / g["thickness"] if "delta" in g and g["thickness"] > 0 else math.nan}
+        row = {"index": i, "value": v, "lowest": lam, "m": m, "status": out.status,
+               "iterations": out.iterations, "asymmetry": asym, "edge_wrinkles": wr, "bare": bare,
+               "file": os.path.basename(out.path), "epsilon_over_chi": g["epsilon_over_chi"],
+               "delta_over_t": g.get("delta_over_t", math.nan)}
         rows.append(row)
+        outcomes.append(out)
         root_call(mpi, _write_rows, rows, outdir)
         log.info("threshold point %d: %s = %.6g, lowest non-axisymmetric eigenvalue %.4g (m = %d)",
                  row["index"], key, v, lam, m)
-        return row, path
+        return row, out.path
 
     unstable = None
     for v in values:
@@ -168,15 +435,13 @@ def threshold(scene_path: str, param: str, values=(), outdir: str = "threshold",
         r.pop("_w", None)
     a, b = stable[0], unstable[0]
     value = crossing(a, b)
-    scene = load_scene(scene_path, over + [f"{key}={value!r}"])
-    g = scene.groups()
-    out = {"parameter": key, "value": value, "bracket": (a["value"], b["value"]), "m": b["m"], "m_stable": a["m"],
-           "epsilon_over_chi": g["epsilon"] / g["chi"] if 0 < g["chi"] < math.inf else math.nan,
-           "delta_over_t": g["delta"] / g["thickness"] if "delta" in g and g["thickness"] > 0 else math.nan,
-           "points": rows}
-    log.info("threshold: %s = %.6g (bracket %.6g .. %.6g, %d solves), epsilon/chi = %.4g (ITFT 2^-8 = %.4g), "
-             "delta/t = %.4g, m = %d", key, value, a["value"], b["value"], len(rows), out["epsilon_over_chi"],
-             2.0**-8, out["delta_over_t"], out["m"])
+    g = load_scene(scene_path, over + [f"{key}={value!r}"]).groups()
+    out = Threshold(parameter=key, value=value, bracket=(a["value"], b["value"]), m=b["m"], m_stable=a["m"],
+                    epsilon_over_chi=g["epsilon_over_chi"], delta_over_t=g.get("delta_over_t", math.nan),
+                    points=rows, outcomes=outcomes)
+    log.info("threshold: %s = %.6g (bracket %.6g .. %.6g, %d points, %d solved), epsilon/chi = %.4g "
+             "(ITFT 2^-8 = %.4g), delta/t = %.4g, m = %d", key, value, a["value"], b["value"], len(rows),
+             sum(not o.skipped for o in outcomes), out.epsilon_over_chi, 2.0**-8, out.delta_over_t, out.m)
     return out
 
 
@@ -191,3 +456,4 @@ def _write_rows(rows, outdir):
         for r in rows:
             w.writerow(r)
     os.replace(tmp, path)
+

@@ -16,7 +16,8 @@ import os
 
 import numpy as np
 
-from .errors import PetsheetError, root_call
+from . import theory as T
+from .errors import PetsheetError, agree, root_call
 from .log import get_logger
 
 log = get_logger(__name__)
@@ -32,85 +33,6 @@ COLUMNS = ["index", "value", "epsilon", "chi", "epsilon_over_chi", "status", "it
 DONE = ("converged", "stopped")
 
 
-def param_key(name: str) -> str:
-    """``kappa`` -> ``physics.kappa``; dotted names pass through."""
-    if "." in name:
-        return name
-    from .model.scene import SCHEMA
-
-    for sec, keys in SCHEMA.items():
-        if sec and name in keys:
-            return f"{sec}.{name}"
-    raise PetsheetError(f"sweep: unknown parameter {name!r}")
-
-
-def point_path(outdir, i, key, value):
-    return os.path.join(outdir, f"{i:03d}_{key.split('.')[-1]}_{value:.6g}.h5")
-
-
-# Scene keys that do not change what a point solves (where it is written, how often it reports).
-_IRRELEVANT = {("sheet", "restart"), ("solver", "monitor_every"), ("solver", "monitor_seconds"),
-               ("output", "path"), ("output", "xdmf"), ("output", "checkpoint_every"),
-               ("output", "checkpoint_minutes")}
-
-
-def scene_difference(recorded: str, scene) -> str | None:
-    """The first setting in which the scene a point file recorded differs from ``scene``, or None.
-
-    Parameters
-    ----------
-    recorded : str
-        The ``scene`` attribute of the point file (TOML).
-    scene : Scene
-    """
-    from .model.scene import tomllib
-
-    def flat(doc):
-        out = {}
-        for k, v in doc.items():
-            for kk, vv in (v.items() if isinstance(v, dict) else [(None, v)]):
-                if (k, kk) not in _IRRELEVANT:
-                    out[f"{k}.{kk}" if kk else k] = vv
-        return out
-
-    try:
-        old = flat(tomllib.loads(recorded))
-    except (tomllib.TOMLDecodeError, TypeError):
-        return "its recorded scene is unreadable"
-    new = flat(tomllib.loads(scene.to_toml()))
-    for key in sorted(set(old) | set(new)):
-        if old.get(key) != new.get(key):
-            return f"{key} = {old.get(key)!r} in the file, {new.get(key)!r} now"
-    return None
-
-
-def point_status(path, scene):
-    """The status of a sweep point's file, None when there is none.
-
-    Raises PetsheetError for a file that cannot be resumed or kept: unreadable, not a
-    petsheet result, solved for another scene, or finished but incomplete.  Such a
-    file is never overwritten: the message says what to do.
-    """
-    from .io.reader import ResultFile
-    from .post.analysis import NEEDS
-
-    if not os.path.exists(path):
-        return None
-    fix = "remove it to solve the point again, or sweep into another directory (-o)"
-    try:
-        with ResultFile(path, what="sweep point ") as f:
-            attrs = f.attrs
-            status, recorded = str(attrs.get("status", "")), attrs.get("scene", "")
-            if status in DONE:
-                f.require(*NEEDS)  # a finished point must hold everything its summary row reads
-    except PetsheetError as exc:
-        raise PetsheetError(f"{exc}: {fix}") from None
-    diff = scene_difference(str(recorded), scene)
-    if diff:
-        raise PetsheetError(f"sweep point {path!r} was solved for another scene ({diff}): {fix}")
-    return status
-
-
 def summary_row(path, i, value, comm=None):
     """One summary row from a result file (its analysis; collective over ``comm``, each rank its slab)."""
     from .post.analysis import analyze, load
@@ -121,7 +43,7 @@ def summary_row(path, i, value, comm=None):
     W = p["W"]
     row = {
         "index": i, "value": value, "epsilon": p["epsilon"], "chi": p["chi"],
-        "epsilon_over_chi": p["epsilon"] / p["chi"] if p["chi"] not in (0.0, math.inf) else math.nan,
+        "epsilon_over_chi": T.epsilon_over_chi(p["epsilon"], p["chi"]),
         "status": res.attrs.get("status"), "iterations": int(res.attrs.get("iterations", 0)),
         "function_evaluations": int(res.attrs.get("function_evaluations", 0)),
         "wall_time": float(res.attrs.get("wall_time", 0.0)), "has_wrinkles": out["has_wrinkles"],
@@ -197,56 +119,37 @@ def write_summary(rows, outdir, key):
 
 def run_sweep(scene_path, param, values, outdir, continuation=False, overrides=(), comm=None,
               plots=True, force=False):
-    """Run (or resume) a sweep; returns the summary rows (on every rank).
+    """Run (or resume) a sweep on the study driver; returns the summary rows (on every rank).
 
-    Every point file already there is checked before anything is solved (see
-    :func:`point_status`); the work of rank 0 alone (checks, summaries, plots)
+    Every point file already there is checked before anything is solved
+    (:func:`petsheet.study.examine`: a finished point is kept, an interrupted one resumes, a
+    damaged or stale one is refused); the work of rank 0 alone (checks, summaries, plots)
     reports its errors on every rank, so no rank waits for one that has left.
     """
-    from petsc4py import PETSc
-
-    from .app import solve_scene
-    from .io.reader import agree
     from .model.scene import default_scene_text, load_scene, parse_scene
+    from .study import Study, param_key
 
-    comm = comm if comm is not None else PETSc.COMM_WORLD
-    mpi = comm.tompi4py()
     key = param_key(param)
     if not values:
         raise PetsheetError("sweep: give --values")
-    root_call(mpi, _make_outdir, outdir)
+    study = Study(key, outdir, comm, force=force, what="sweep")
+    mpi = study.mpi
     scenes, paths = [], []
     for i, v in enumerate(values):
         ov = list(overrides) + [f"{key}={v!r}"]
         scenes.append(load_scene(scene_path, ov) if scene_path else parse_scene(default_scene_text(), ov))
-        paths.append(point_path(outdir, i, key, v))
-    statuses = root_call(mpi, lambda: [point_status(p, sc) for p, sc in zip(paths, scenes)])
+        paths.append(study.path(i, v))
+    states = study.examine(paths, scenes)
     rows, previous = [], None
-    for i, (v, scene, path, status) in enumerate(zip(values, scenes, paths, statuses)):
-        if status in DONE:
-            log.info("sweep point %d (%s = %g): done already, kept", i, key, v)
-        else:
-            restart = path if status in ("interrupted", "running") else (
-                previous if continuation and previous else None)
-            if restart:
-                log.info("sweep point %d (%s = %g): starting from %s", i, key, v, restart)
-            log.info("sweep point %d of %d: %s = %g", i + 1, len(values), key, v)
-            res, *_ = solve_scene(scene, comm=comm, output=path, restart=restart, force=force)
-            if res.status == "interrupted":
-                raise KeyboardInterrupt
-        rows.append(agree(mpi, summary_row, path, i, v, mpi if mpi.size > 1 else None))
+    for i, (v, scene, state) in enumerate(zip(values, scenes, states)):
+        log.info("sweep point %d of %d: %s = %g", i + 1, len(values), key, v)
+        out = study.solve(i, v, scene, restart=previous if continuation else None, state=state)
+        rows.append(agree(mpi, summary_row, out.path, i, v, mpi if mpi.size > 1 else None))
         root_call(mpi, write_summary, rows, outdir, key)
-        previous = path
+        previous = out.path
     if plots:
         root_call(mpi, _plots, rows, outdir)
     return rows
-
-
-def _make_outdir(outdir):
-    try:
-        os.makedirs(outdir, exist_ok=True)
-    except OSError as exc:
-        raise PetsheetError(f"sweep: cannot create the directory {outdir!r}: {exc.strerror}") from None
 
 
 def _plots(rows, outdir):

@@ -242,7 +242,7 @@ def test_the_threshold_against_a_dense_root_finder(tmp_path):
     scene.write_text(THRESHOLD)
     out = tmp_path / "thr"
     res = threshold(str(scene), "epsilon", [1e-4, 5e-5], str(out), comm=PETSc.COMM_SELF, k=4)
-    found, m = res["value"], res["m"]
+    found, m = res.value, res.m
     # The reference: Brent's method on LAPACK's lowest eigenvalue, each a fresh solve.
     seen = {}
 
@@ -255,15 +255,98 @@ def test_the_threshold_against_a_dense_root_finder(tmp_path):
     nearest = min(seen, key=lambda e: abs(e - ref))
     assert m == seen[nearest][1] and m > 6
     rows = (out / "threshold.csv").read_text().splitlines()
-    assert len(rows) == len(res["points"]) + 1 and rows[0].startswith("index,value")
-    assert res["bracket"][0] > found > res["bracket"][1]
+    assert len(rows) == len(res.points) + 1 and rows[0].startswith("index,value")
+    assert res.bracket[0] > found > res.bracket[1]
 
 
 def test_the_threshold_command_line_refuses_bad_input(tmp_path):
     scene = tmp_path / "t.toml"
     scene.write_text(THRESHOLD)
-    for args, why in ((["--threshold", str(scene)], "--param"),
-                      (["--threshold", str(scene), "--param", "nonsense"], "unknown parameter"),
-                      (["--threshold", str(scene), "--param", "epsilon", "--values", "-1"], "positive")):
-        r = run_cli("stability", *args, "-o", str(tmp_path / "thr"), np_=2)
+    for args, why in (([str(scene)], "--param"),
+                      ([str(scene), "--param", "nonsense"], "unknown parameter"),
+                      ([str(scene), "--param", "epsilon", "--values", "-1"], "positive"),
+                      ([], "needs a scene")):
+        r = run_cli("threshold", *args, "-o", str(tmp_path / "thr"), np_=2)
         assert r.returncode == 2 and why in r.stderr and "Traceback" not in r.stderr, r.stderr[-1500:]
+    # The old spelling still works, and says it is deprecated.
+    r = run_cli("stability", "--threshold", str(scene), "--param", "nonsense", "-o", str(tmp_path / "thr"))
+    assert r.returncode == 2 and "deprecated" in r.stderr and "unknown parameter" in r.stderr, r.stderr[-1500:]
+
+
+def test_a_threshold_rerun_keeps_its_finished_points_and_refuses_a_changed_scene(tmp_path):
+    """Rerun over its finished points, the search solves nothing: each point is logged as done, every
+    file stays byte for byte as it was, and the outcome is the same; a changed scene is refused."""
+    import logging
+
+    from petsheet.errors import PetsheetError
+    from petsheet.study import PointState, threshold
+
+    scene = tmp_path / "t.toml"
+    scene.write_text(THRESHOLD)
+    out = tmp_path / "thr"
+    first = threshold(str(scene), "epsilon", [1e-4, 5e-5], str(out), comm=PETSc.COMM_SELF, k=4, rtol=0.05)
+    assert all(o.state is PointState.NEW for o in first.outcomes) and len(first.outcomes) >= 3
+    files = sorted(p for p in out.iterdir() if p.suffix == ".h5")
+    assert len(files) == len(first.outcomes)
+    before = {p.name: p.read_bytes() for p in files}
+    stamps = {p.name: p.stat().st_mtime_ns for p in files}
+    logger, seen = logging.getLogger("petsheet"), []
+    handler = logging.Handler(logging.INFO)
+    handler.emit = lambda record: seen.append(record.getMessage())
+    level = logger.level
+    logger.addHandler(handler)
+    logger.setLevel(logging.INFO)
+    try:
+        again = threshold(str(scene), "epsilon", [1e-4, 5e-5], str(out), comm=PETSc.COMM_SELF, k=4, rtol=0.05)
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(level)
+    assert [o.state for o in again.outcomes] == [PointState.DONE] * len(first.outcomes)
+    assert sum("done already, kept" in m for m in seen) == len(first.outcomes)
+    assert {p.name: p.read_bytes() for p in files} == before
+    assert {p.name: p.stat().st_mtime_ns for p in files} == stamps
+    assert (again.value, again.bracket, again.m) == (first.value, first.bracket, first.m)
+    assert again.points == first.points
+    # Another scene over the same directory: refused, nothing solved or written.
+    with pytest.raises(PetsheetError, match="solved for another scene"):
+        threshold(str(scene), "epsilon", [1e-4, 5e-5], str(out), overrides=["physics.chi_inv=12"],
+                  comm=PETSc.COMM_SELF, k=4, rtol=0.05)
+    assert {p.name: p.read_bytes() for p in files} == before
+
+
+# ---------------------------------------------------------------- a stored state, read back distributed
+@pytest.mark.parametrize("nprocs", [pytest.param(n, marks=pytest.mark.parallel(nprocs=n), id=f"np{n}")
+                                    for n in (2, 3)])
+def test_a_stored_state_is_read_back_distributed(nprocs, tmp_path, monkeypatch):
+    """``petsheet stability OUT.h5`` builds no whole sheet: each rank holds its owned rows and their
+    ghosts only (the run's distributed set-up), and reads back exactly the state that was solved."""
+    from mpi4py import MPI
+
+    import petsheet.discretize.dmesh as dmesh
+    import petsheet.model.sheet as msheet
+    from petsheet.app import solve_scene
+    from petsheet.model.sheet import count_lattice_vertices
+    from petsheet.post.commands import check, load_state
+
+    comm = MPI.COMM_WORLD
+    assert comm.size == nprocs
+    path = os.path.join(comm.bcast(str(tmp_path), root=0), "w.h5")
+    scene = scene_from(WINKLER.replace("W = 6", "W = 12"))
+    _, _, P0, q0 = solve_scene(scene, comm=PETSc.COMM_WORLD, output=path)
+    solved = q0.getArray(readonly=True).copy()
+
+    def whole(*args, **kwargs):
+        raise AssertionError("the whole sheet was built")
+
+    monkeypatch.setattr(msheet, "build_lattice", whole)
+    monkeypatch.setattr(dmesh, "build_sheet", whole)
+    _, P, q = load_state(path, PETSc.COMM_WORLD)
+    ds, N = P.ds, count_lattice_vertices(12.0, 1.0)
+    assert ds.n_global == N and comm.allreduce(ds.n_owned) == N
+    assert len(ds.X_owned) == ds.n_owned == ds.hi - ds.lo
+    # Owned plus at most two lattice rows of ghosts on either side (a row: <= 2W/a + 1 vertices).
+    assert ds.n_owned < ds.n_local <= ds.n_owned + 2 * 2 * (2 * 12 + 1) < N
+    assert len(P._x) == ds.n_local
+    assert np.array_equal(q.getArray(readonly=True), solved)  # the same partition: bit for bit
+    st = check(P, q, None, k=3)
+    assert st.verdict == "minimum"

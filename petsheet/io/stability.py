@@ -8,6 +8,8 @@ Nothing here solves: the eigen-solve is :mod:`petsheet.solve.eigen`.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from ..errors import PetsheetError
@@ -30,6 +32,33 @@ def to_group(st, ds) -> dict:
             "tolerance": st.tolerance, "n_free": st.n_free, "n_held": st.n_held,
             "iterations": st.iterations, "n_converged": st.n_converged, "method": st.method,
             "shift": st.shift, "below_shift": st.below_shift, "wall_time": st.wall}
+
+
+@dataclass
+class Spectrum:
+    """The eigenvalues ``/stability`` holds, their rigid flags and azimuthal numbers (rigid modes first)."""
+
+    eigenvalues: np.ndarray
+    rigid: np.ndarray  # bool
+    m: np.ndarray  # int
+    tolerance: float
+    verdict: str
+
+
+def read_spectrum(path: str) -> Spectrum | None:
+    """The spectrum stored in ``/stability`` of ``path``, None when it holds none (one process)."""
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            if GROUP not in f:
+                return None
+            g = f[GROUP]
+            return Spectrum(eigenvalues=g["eigenvalues"][...], rigid=g["rigid"][...].astype(bool),
+                            m=g["m"][...].astype(int), tolerance=float(g.attrs["tolerance"]),
+                            verdict=str(g.attrs["verdict"]))
+    except (OSError, KeyError) as exc:
+        raise PetsheetError(f"{path!r}: cannot read /stability ({exc})") from None
 
 
 def store(path: str, group: dict):

@@ -131,30 +131,53 @@ def main_guarded(main, name):
     Rows already finished are in the tables (each is put as its point finishes), and an
     interrupted point's checkpoint resumes on the next run, so nothing computed is lost
     (status 1).  Input it cannot run as asked (:class:`BadInput`) ends it with one line and
-    status 2, as argparse's own errors do."""
+    status 2, as argparse's own errors do; so does a point file the study driver refuses
+    (damaged, or solved for another scene: :class:`petsheet.errors.PetsheetError`)."""
+    from petsheet.errors import PetsheetError
+
     try:
         main()
     except PointStopped as e:
         print(f"{name}: stopped: {e}; run it again to resume (finished rows are kept)", file=sys.stderr)
         raise SystemExit(1)
-    except BadInput as e:
+    except (BadInput, PetsheetError) as e:
         print(f"{name}: {e}", file=sys.stderr)
         raise SystemExit(2)
 
 
+#: Scene keys a campaign point may change between its pieces (petsheet.study.scene_difference).
+CAMPAIGN_IRRELEVANT = {("solver", "max_it")}
+
+
 def solve(scene_text, path, restart=None, sets=(), timeout=None, log=None):
     """Solve one point into ``path``; returns the elapsed seconds of the command.
+
+    Whether it solves, resumes or keeps the file is the study driver's decision
+    (:func:`petsheet.study.examine`): a finished file of this scene is kept (its pieces'
+    seconds returned), a file of another scene refused (PetsheetError), never overwritten.
 
     ``restart``: the file to start from (the previous point); an interrupted or
     checkpointed ``path`` resumes from itself instead, and the seconds returned are then
     the sum over the point's pieces (:func:`legs`, kept next to the file and with its
     stashed state), as are the counts :func:`file_counts` gives for it.
     """
+    from petsheet.model.scene import parse_scene
+    from petsheet.study import PointState, examine
+
     os.makedirs(os.path.dirname(path), exist_ok=True)
+    # The study driver's rule for a point's file: a finished one of this scene is kept, an
+    # interrupted or checkpointed one resumes itself, one of another scene is refused.
+    # The campaign caps a piece's iterations (solver.max_it) and resumes it uncapped: the
+    # cap does not change what the point solves.
+    state = examine(path, parse_scene(scene_text, list(sets)), needs=(), what="campaign point ",
+                    fix="move it aside to solve the point again", ignore=CAMPAIGN_IRRELEVANT)
+    if state is PointState.DONE:
+        print(f"  {rel(path)}: done already, kept", flush=True)
+        return sum(leg["wall_s"] for leg in legs(path))
     scene = path[:-3] + ".toml"
     with open(scene, "w") as fh:
         fh.write(scene_text)
-    if file_status(path) in ("running", "interrupted"):
+    if state is PointState.RESUMABLE:
         restart, pieces = path, legs(path)
     else:
         pieces = []
