@@ -37,13 +37,17 @@ from dataclasses import dataclass, field
 from .azimuth import BARE_TOL, WRINKLE_GROWTH, WRINKLE_TOL, asymmetry, edge_wrinkles
 from .errors import PetsheetError, root_call
 from .log import get_logger
+from .results import Status
 
 log = get_logger(__name__)
 
-#: The statuses of a finished solve: its file is kept, never solved again.
-DONE = ("converged", "stopped")
-#: The statuses of a solve that stopped part-way and left a state to resume from.
-RESUMABLE = ("interrupted", "running")
+
+def _status(text: str):
+    """A file's ``status`` attribute as a :class:`~petsheet.results.Status` (None if it is none of them)."""
+    try:
+        return Status(text)
+    except ValueError:
+        return None
 
 
 class PointState(enum.Enum):
@@ -62,7 +66,7 @@ class PointOutcome:
     value: float
     path: str
     state: PointState  # before: NEW, RESUMABLE or DONE (skipped)
-    status: str  # the file's status after (``converged``, ``stopped``, ``diverged``, ...)
+    status: Status  # the file's status after
     iterations: int
     restart: str | None = None  # the file the solve started from (None: the scene's own start)
 
@@ -147,17 +151,17 @@ def examine(path: str, scene, needs=None, what: str = "sweep point ", fix: str |
     try:
         with ResultFile(path, what=what) as f:
             attrs = f.attrs
-            status, recorded = str(attrs.get("status", "")), attrs.get("scene", "")
-            if status in DONE:
+            status, recorded = _status(str(attrs.get("status", ""))), attrs.get("scene", "")
+            if status is not None and status.done:
                 f.require(*(NEEDS if needs is None else needs))  # what the study reads of a finished point
     except PetsheetError as exc:
         raise PetsheetError(f"{exc}: {fix}") from None
     diff = scene_difference(str(recorded), scene, ignore)
     if diff:
         raise PetsheetError(f"{what}{path!r} was solved for another scene ({diff}): {fix}")
-    if status in DONE:
+    if status is not None and status.done:
         return PointState.DONE
-    if status in RESUMABLE:
+    if status is not None and status.resumable:
         return PointState.RESUMABLE
     # A solve that ended otherwise (diverged, failed): solved again from its start.
     return PointState.NEW
@@ -178,7 +182,7 @@ def file_status(path: str, comm=None) -> tuple:
     def read():
         with ResultFile(path, what="point ") as f:
             a = f.attrs
-        return str(a.get("status", "")), int(a.get("iterations", 0))
+        return _status(str(a.get("status", ""))), int(a.get("iterations", 0))
 
     return read() if comm is None else root_call(comm, read)
 
@@ -254,12 +258,12 @@ class Study:
         return out, problem, q
 
     def _solve(self, scene, path, restart):
-        from .app import solve_scene
+        from .api import solve
 
-        res, _, problem, q = solve_scene(scene, comm=self.comm, output=path, restart=restart, force=self.force)
-        if res.status == "interrupted":
+        res = solve(scene, comm=self.comm, restart=restart, output=path, force=self.force)
+        if res.status is Status.INTERRUPTED:
             raise KeyboardInterrupt
-        return res, problem, q
+        return res, res._state.problem, res._state.q  # the state, to measure it in place
 
 
 # --------------------------------------------------------------------------- threshold
@@ -369,7 +373,7 @@ def threshold(scene_path: str, param: str, values=(), outdir: str = "threshold",
             # within the symmetric states, to a wrinkle of m a multiple of 6): past the threshold.
             log.warning("threshold point %d: the bare state cannot be held at %s = %g (asymmetry %.2g, edge "
                         "wrinkles %.2g): counted as past the threshold", i, key, v, asym, wr)
-        if out.status != "converged":
+        if out.status is not Status.CONVERGED:
             log.warning("threshold point %d did not converge (%s): its eigenvalues are not those of a "
                         "stationary state", i, out.status)
         stored = _stored_lowest(out.path, mpi) if out.skipped else None
