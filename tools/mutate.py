@@ -57,6 +57,8 @@ FAULTS = [
      "        gi[2] = ng + K * h;\n", "        gi[2] = ng - K * h;\n"),
     ("stamping zones: the excess-length test dropped", "petsheet/post/profile.py",
      "if not (x > 0) or not (e >= EXCESS_TAKEN_MIN):", "if not (x > 0):"),
+    ("a study's finished point solved again (resume check dropped)", "petsheet/study.py",
+     "        if state is PointState.DONE:\n", "        if state is None:\n"),
 ]
 
 # Fast, physics-heavy files first: a surviving fault costs the whole suite.
