@@ -169,8 +169,11 @@ def solve(scene_text, path, restart=None, sets=(), timeout=None, log=None):
     # interrupted or checkpointed one resumes itself, one of another scene is refused.
     # The campaign caps a piece's iterations (solver.max_it) and resumes it uncapped: the
     # cap does not change what the point solves.
-    state = examine(path, parse_scene(scene_text, list(sets)), needs=(), what="campaign point ",
-                    fix="move it aside to solve the point again", ignore=CAMPAIGN_IRRELEVANT)
+    if os.path.exists(path) and is_stashed(path):  # a kept state (restore): a start, records no scene
+        state = PointState.RESUMABLE if file_status(path) in ("running", "interrupted") else PointState.NEW
+    else:
+        state = examine(path, parse_scene(scene_text, list(sets)), needs=(), what="campaign point ",
+                        fix="move it aside to solve the point again", ignore=CAMPAIGN_IRRELEVANT)
     if state is PointState.DONE:
         print(f"  {rel(path)}: done already, kept", flush=True)
         return sum(leg["wall_s"] for leg in legs(path))
