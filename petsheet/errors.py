@@ -1,8 +1,8 @@
 """User-facing errors.
 
 A :class:`PetsheetError` is a problem with the input (a scene, a file, an option):
-the command line reports it as one line and exits with status 2.  :func:`root_call` and
-:func:`agree` make a check that runs on one rank or on all fail on every rank alike.
+the command line reports it as one line and exits with status 2.  ``root_call`` and
+``agree`` make a check that runs on one rank or on all fail on every rank alike.
 """
 
 

@@ -8,7 +8,7 @@ opened collectively through the ``mpio`` driver (MPI-IO, what a parallel file
 system wants); else each rank opens it read-only on its own, which HDF5 allows.
 
 Every failure is a :class:`~petsheet.errors.PetsheetError` with one line that names
-the file; :func:`agree` makes a check that may fail on one rank fail on all.
+the file; ``agree`` (:mod:`petsheet.errors`) makes a check that may fail on one rank fail on all.
 """
 from __future__ import annotations
 
