@@ -147,7 +147,7 @@ def examine(path: str, scene, needs=None, what: str = "sweep point ", fix: str |
 
     if not os.path.exists(path):
         return PointState.NEW
-    fix = fix or "remove it to solve the point again, or sweep into another directory (-o)"
+    fix = fix or "remove it to solve the point again, or use another directory (-o)"
     try:
         with ResultFile(path, what=what) as f:
             attrs = f.attrs
