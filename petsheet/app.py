@@ -27,6 +27,10 @@ def describe(scene) -> list:
         f"epsilon/chi = {g['epsilon_over_chi']:.6g}, "
         f"W/R = {g['W_over_R']:.6g}, U_bare = {g['U_bare']:.6g}",
     ]
+    t = scene.target
+    if not t.flat:
+        lines.append(f"target: {t.kind}" + (f", R_target = {t.R_target:.6g}" if t.kind == "sphere" else
+                                            f", charge {t.charge:+d} ({t.n_sectors}-fold centre)"))
     if "chi_inv_stamp" in g:
         lines.append(f"stamp: chi^-1 = ((W^2/2R)/delta)^2 = {g['chi_inv_stamp']:.6g}, "
                      f"epsilon^-1 = ((W^2/2R)/t)^2 = {g['epsilon_inv_stamp']:.6g}")
@@ -50,7 +54,11 @@ def vertex_count(scene) -> int:
     """The scene's vertex count, without building the sheet."""
     from .model.sheet import count_lattice_vertices
 
-    return scene.mesh_vertices if scene.mesh else count_lattice_vertices(scene.W, scene.a)
+    if scene.mesh:
+        return scene.mesh_vertices
+    n = count_lattice_vertices(scene.W, scene.a)
+    # The disk is six-fold symmetric about its centre vertex: a disclination keeps n of six sectors.
+    return n if scene.target.kind != "disclination" else 1 + (n - 1) // 6 * scene.target.n_sectors
 
 
 # Peak resident memory per vertex, measured (docs/notes/performance.md, W = 300a on 2 ranks)
@@ -300,7 +308,8 @@ def run_scene(scene, comm=None, output=None, restart=None, backend=None, write=T
         ds = distribute_scene(scene, comm)
         restart = restart or scene.restart
         q_restart = (ds.from_file_block(read_state(restart, ds.to_file_block(ds.X_owned), scene.R, scene.a,
-                                                   lo=ds.lo, n=ds.n_global, comm=mpi)) if restart else None)
+                                                   lo=ds.lo, n=ds.n_global, comm=mpi, target=scene.target))
+                     if restart else None)
         counts = mpi.allreduce(np.array([len(ds.bonds), len(ds.hinges)]))
         log.info("sheet: %d vertices, %d triangles, %d bonds, %d hinges on %d ranks (balance %.4f); "
                  "set-up %.2f s", ds.n_global, ds.n_triangles, counts[0], counts[1], mpi.size, ds.balance(),

@@ -63,7 +63,7 @@ def summary_row(path, i, value, comm=None):
         ts = st["theory"]
         row.update(delta=p["delta"], delta_over_t=ts.get("delta_over_t", math.nan), thickness=p["thickness"],
                    U_elastic=en["strain"] + en["bend"],
-                   U_elastic_over_U_bare=(en["strain"] + en["bend"]) / p["U_bare"],
+                   U_elastic_over_U_bare=(en["strain"] + en["bend"]) / p["U_bare"] if p["U_bare"] > 0 else math.nan,
                    reaction_top=st["reaction_top"], reaction_bottom=st["reaction_bottom"],
                    contact_fraction_top=st["contact_fraction_top"],
                    contact_fraction_bottom=st["contact_fraction_bottom"], L1=st["L1"], L2=st["L2"],

@@ -14,7 +14,7 @@ from petsheet.model.sheet import build_lattice
 RANKS = [pytest.param(n, marks=pytest.mark.parallel(nprocs=n), id=f"np{n}") for n in (2, 3)]
 
 
-@pytest.mark.parametrize("check", ["evaluation", "hessian", "balance", "solve"])
+@pytest.mark.parametrize("check", ["evaluation", "hessian", "target", "balance", "solve"])
 @pytest.mark.parametrize("nprocs", RANKS)
 def test_rank_equivalence(nprocs, check, tmp_path):
     # Each check of tests/mpi/check_ranks.py is its own item, run under mpirun -n nprocs

@@ -55,6 +55,11 @@ FAULTS = [
      "own_b = (sheet.bonds[:, 0] >= lo) & (sheet.bonds[:, 0] <= hi)"),
     ("Winkler sign of h flipped (C pull-back)", "petsheet/energy/_ckernel.c",
      "        gi[2] = ng + K * h;\n", "        gi[2] = ng - K * h;\n"),
+    ("rest angles of a curved target sign-flipped", "petsheet/model/target.py",
+     'return np.arctan2(np.einsum("ij,ij->i", d, np.cross(na, nb)),',
+     'return np.arctan2(-np.einsum("ij,ij->i", d, np.cross(na, nb)),'),
+    ("rest angle's sine dropped (C bend kernel)", "petsheet/energy/_ckernel.c",
+     "const double c = c0[3 * t + k], sn = s0[3 * t + k];", "const double c = c0[3 * t + k], sn = 0.0 * s0[3 * t + k];"),
     ("stamping zones: the excess-length test dropped", "petsheet/post/profile.py",
      "if not (x > 0) or not (e >= EXCESS_TAKEN_MIN):", "if not (x > 0):"),
     ("a study's finished point solved again (resume check dropped)", "petsheet/study.py",
@@ -62,7 +67,7 @@ FAULTS = [
 ]
 
 # Fast, physics-heavy files first: a surviving fault costs the whole suite.
-ORDER = ["test_exact_states.py", "test_lattice.py", "test_energy.py", "test_chart.py", "test_physics.py",
+ORDER = ["test_exact_states.py", "test_target.py", "test_lattice.py", "test_energy.py", "test_chart.py", "test_physics.py",
          "test_mpi.py", "test_stamping.py", "test_analysis.py", "test_robustness.py", "test_scene.py",
          "test_properties.py", "test_sweep.py"]
 

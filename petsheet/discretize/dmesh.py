@@ -138,6 +138,9 @@ class DistributedSheet:
     triangles : (T, 3) local vertex triples: ``n_tri_owned`` owned triangles, then ghost ones.
     hinges : (H, 2) indices into ``triangles`` of owned hinges.
     tri_neighbors : (n_tri_owned, 3) edge-neighbours of owned triangles, -1 at the boundary.
+    hinge_theta0, nbr_theta0 : rest dihedral angles of the owned hinges and of each owned
+        triangle's neighbour slots (None: a flat sheet, all zero).
+    local_file_ids : (n_local,) int64 global vertex order (the files') of each local vertex.
     X_owned : reference positions of the owned vertices.
     tri_range, tri_slab : this rank's contiguous share of the global triangle list (for output).
     dm : PETSc.DMShell
@@ -157,7 +160,8 @@ class DistributedSheet:
 
     @classmethod
     @event("psDistribute")
-    def from_lattice(cls, W: float, a: float = 1.0, comm=None, partition: str | None = None) -> "DistributedSheet":
+    def from_lattice(cls, W: float, a: float = 1.0, comm=None, partition: str | None = None,
+                     target=None) -> "DistributedSheet":
         """Each rank generates its own part of the lattice and its ghost layer (O(N/p) memory).
 
         The row counts are analytic (:class:`~petsheet.model.sheet.LatticeRows`), so the
@@ -170,6 +174,9 @@ class DistributedSheet:
             rows, ~4W/a, whatever p).  ``curve``: blocks of the lattice's Hilbert order,
             compact patches whose ghosts are ~ their perimeter, ~sqrt(N/p).  Default: the
             PETSc option ``-petsheet_partition``, else ``rows``.
+        target : Target, optional
+            A curved target: each rank computes its own rest lengths and rest angles
+            (:func:`~petsheet.model.sheet.lattice_part`).
         """
         self = cls.__new__(cls)
         self._init_comm(comm)
@@ -183,7 +190,7 @@ class DistributedSheet:
             owned, is_owned = np.arange(lo, hi, dtype=np.int64), (lambda g: (g >= lo) & (g < hi))
         else:
             owned, is_owned = self._curve_blocks(rows, lo, hi)
-        part = lattice_part(rows, owned, is_owned)
+        part = lattice_part(rows, owned, is_owned, target)
         t0, t1 = rows.triangle_range(lo, hi)  # the triangles anchored in the file block: its slab
         tri_slab = part.tri_own if partition == "rows" else rows.triangles_at(np.arange(lo, hi))[1]
         self._setup(part, N, rows.n_triangles, (t0, t1), tri_slab, float(W), float(a))
@@ -298,7 +305,8 @@ class DistributedSheet:
         del gtri
         Ht = tri_local(part.pairs)
         # Hinges: each is evaluated by the owner of its lower triangle (hinge-wise reference).
-        self.hinges = Ht[Ht[:, 0] < self.n_tri_owned].astype(idx)
+        mine = Ht[:, 0] < self.n_tri_owned
+        self.hinges = Ht[mine].astype(idx)
         # Each owned triangle's edge-neighbours fill its slots 0, 1, 2 in hinge order.
         a_ = np.concatenate([Ht[:, 0], Ht[:, 1]])
         b_ = np.concatenate([Ht[:, 1], Ht[:, 0]])
@@ -307,16 +315,23 @@ class DistributedSheet:
         a_, b_ = a_[sel], b_[sel]
         order = np.argsort(a_, kind="stable")
         a_, b_ = a_[order], b_[order]
-        del order, sel
         first = np.searchsorted(a_, a_)
         nbr = np.full((self.n_tri_owned, 3), -1, dtype=idx)
         nbr[a_, np.arange(len(a_)) - first] = b_
         self.tri_neighbors = nbr
+        # Rest dihedral angles (None: all zero): per owned hinge, and per owned triangle's slot.
+        self.hinge_theta0 = self.nbr_theta0 = None
+        if part.theta0 is not None:
+            self.hinge_theta0 = np.ascontiguousarray(part.theta0[mine])
+            self.nbr_theta0 = np.zeros((self.n_tri_owned, 3))
+            self.nbr_theta0[a_, np.arange(len(a_)) - first] = np.concatenate([part.theta0, part.theta0])[sel][order]
+        del order, sel
         self.X_owned = np.ascontiguousarray(part.X_owned)
         self.n_triangles = T
         self.tri_range = (int(tri_range[0]), int(tri_range[1]))
         self.tri_slab = np.ascontiguousarray(tri_slab, dtype=np.int64)
         self.W, self.a = W, a
+        self.local_file_ids = self.local_to_global.copy()  # global vertex order (files) of each local vertex
         if not self.contiguous:  # from here on the global (PETSc) indices are the curve's
             self.ghosts = self._petsc_index(self.ghosts)
             self.local_to_global = np.concatenate([np.arange(self.lo, self.hi, dtype=np.int64), self.ghosts])
@@ -424,11 +439,20 @@ def _check_mesh(scene, sheet):
 @event("psSheet")
 def build_sheet(scene):
     """The scene's whole sheet: the lattice, or the meshio file it names (one process)."""
-    from ..model.sheet import build_lattice, read_mesh
+    return _whole_sheet(scene)
 
+
+def _whole_sheet(scene):
+    """:func:`build_sheet`, outside the profiling event (the distributed set-up nests it)."""
+    from ..model.sheet import build_lattice, read_mesh
+    from ..model.target import apply_target, build_disclination
+
+    target = scene.target
+    if target.kind == "disclination":
+        return build_disclination(scene.W, scene.a, target.charge)
     if scene.mesh:
-        return _check_mesh(scene, read_mesh(scene.mesh))
-    return build_lattice(scene.W, scene.a)
+        return apply_target(_check_mesh(scene, read_mesh(scene.mesh)), target)
+    return apply_target(build_lattice(scene.W, scene.a), target)
 
 
 @event("psSheet")
@@ -438,13 +462,14 @@ def distribute_scene(scene, comm):
     The lattice: every rank generates its own rows and their ghosts
     (:meth:`DistributedSheet.from_lattice`).  A mesh file is
     read once, on rank 0, which sends every rank its part
-    (:meth:`DistributedSheet.from_root`).
+    (:meth:`DistributedSheet.from_root`).  A spherical target's rest lengths and angles are
+    computed by each rank for its own part; the disclinated disk is not a disk of the
+    lattice, so it is built whole on rank 0 (O(N), as a mesh) and scattered the same way.
     """
     from ..errors import agree
-    from ..model.sheet import read_mesh
 
-    if not scene.mesh:
-        return DistributedSheet.from_lattice(scene.W, scene.a, comm)
+    if not scene.mesh and scene.target.kind != "disclination":
+        return DistributedSheet.from_lattice(scene.W, scene.a, comm, target=scene.target)
     mpi = comm.tompi4py()
-    sheet = agree(mpi, lambda: _check_mesh(scene, read_mesh(scene.mesh)) if mpi.rank == 0 else None)
+    sheet = agree(mpi, lambda: _whole_sheet(scene) if mpi.rank == 0 else None)
     return DistributedSheet.from_root(sheet, comm)

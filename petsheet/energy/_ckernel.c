@@ -72,6 +72,26 @@ static int64_t normals(int64_t nt, const idx_t *restrict tri, const double *rest
     return bad;
 }
 
+/* Back-propagate w = dE/dn of triangle tv (normal nn, inverse doubled area inv) into g:
+ * through n = N/|N| (the projector), then N = e1 x e2. */
+static inline void normal_backprop(const idx_t *restrict tv, const double *restrict x, const double *restrict nn,
+                                   double inv, double g0, double g1, double g2, double *restrict g)
+{
+    const idx_t i0 = tv[0], i1 = tv[1], i2 = tv[2];
+    const double *p0 = x + 3 * i0, *p1 = x + 3 * i1, *p2 = x + 3 * i2;
+    const double a0 = p1[0] - p0[0], a1 = p1[1] - p0[1], a2 = p1[2] - p0[2];
+    const double b0 = p2[0] - p0[0], b1 = p2[1] - p0[1], b2 = p2[2] - p0[2];
+    const double ng = nn[0] * g0 + nn[1] * g1 + nn[2] * g2;
+    /* gradient with respect to N = e1 x e2, through n = N/|N| */
+    const double G0 = (g0 - nn[0] * ng) * inv, G1 = (g1 - nn[1] * ng) * inv, G2 = (g2 - nn[2] * ng) * inv;
+    /* g_e1 = e2 x G, g_e2 = G x e1 */
+    const double u0 = b1 * G2 - b2 * G1, u1 = b2 * G0 - b0 * G2, u2 = b0 * G1 - b1 * G0;
+    const double v0 = G1 * a2 - G2 * a1, v1 = G2 * a0 - G0 * a2, v2 = G0 * a1 - G1 * a0;
+    g[3 * i1] += u0; g[3 * i1 + 1] += u1; g[3 * i1 + 2] += u2;
+    g[3 * i2] += v0; g[3 * i2 + 1] += v1; g[3 * i2 + 2] += v2;
+    g[3 * i0] -= u0 + v0; g[3 * i0 + 1] -= u1 + v1; g[3 * i0 + 2] -= u2 + v2;
+}
+
 /* One owned triangle t: back-propagates dE/dn_t into g, returns sum_s |n_t - n_s|^2. */
 static inline double bend_one(int64_t t, const idx_t *restrict tri, const idx_t *restrict nbr, double kappa,
                               const double *restrict x, const double *restrict n,
@@ -86,21 +106,7 @@ static inline double bend_one(int64_t t, const idx_t *restrict tri, const idx_t 
         E += d0 * d0 + d1 * d1 + d2 * d2;
         g0 += d0; g1 += d1; g2 += d2;
     }
-    g0 *= kappa; g1 *= kappa; g2 *= kappa;
-    const idx_t i0 = tri[3 * t], i1 = tri[3 * t + 1], i2 = tri[3 * t + 2];
-    const double *p0 = x + 3 * i0, *p1 = x + 3 * i1, *p2 = x + 3 * i2;
-    const double a0 = p1[0] - p0[0], a1 = p1[1] - p0[1], a2 = p1[2] - p0[2];
-    const double b0 = p2[0] - p0[0], b1 = p2[1] - p0[1], b2 = p2[2] - p0[2];
-    const double ng = nn[0] * g0 + nn[1] * g1 + nn[2] * g2;
-    const double inv = area2[t];
-    /* gradient with respect to N = e1 x e2, through n = N/|N| */
-    const double G0 = (g0 - nn[0] * ng) * inv, G1 = (g1 - nn[1] * ng) * inv, G2 = (g2 - nn[2] * ng) * inv;
-    /* g_e1 = e2 x G, g_e2 = G x e1 */
-    const double u0 = b1 * G2 - b2 * G1, u1 = b2 * G0 - b0 * G2, u2 = b0 * G1 - b1 * G0;
-    const double v0 = G1 * a2 - G2 * a1, v1 = G2 * a0 - G0 * a2, v2 = G0 * a1 - G1 * a0;
-    g[3 * i1] += u0; g[3 * i1 + 1] += u1; g[3 * i1 + 2] += u2;
-    g[3 * i2] += v0; g[3 * i2 + 1] += v1; g[3 * i2 + 2] += v2;
-    g[3 * i0] -= u0 + v0; g[3 * i0 + 1] -= u1 + v1; g[3 * i0 + 2] -= u2 + v2;
+    normal_backprop(tri + 3 * t, x, nn, area2[t], kappa * g0, kappa * g1, kappa * g2, g);
     return E;
 }
 
@@ -125,6 +131,74 @@ double ps_bend(int64_t nt, const idx_t *restrict tri, int64_t nt_owned, const id
     }
     if (nt_owned & 1) E0 += bend_one(nt_owned - 1, tri, nbr, kappa, x, n, area2, g);
     return 0.25 * kappa * (E0 + E1);
+}
+
+/* ---- Bending with rest dihedral angles (a curved target; petsheet/energy/terms.py states
+ * the form): per hinge kappa [1 - c0 n_a.n_b - s0 e.(n_a x n_b)], evaluated as
+ * kappa/2 |n_a - m_b|^2 with m_b = c0 n_b + s0 n_b x e, e the shared edge in a's
+ * counter-clockwise order (the same angle from either side). */
+
+/* One owned triangle t carrying half of each of its hinges: returns sum_s |n_t - m_s|^2, adds
+ * the whole of dE/dn_t back-propagated through n_t, and half of each hinge's edge term. */
+static inline double bend_rest_one(int64_t t, const idx_t *restrict tri, const idx_t *restrict nbr,
+                                   const double *restrict c0, const double *restrict s0, double kappa,
+                                   const double *restrict x, const double *restrict n,
+                                   const double *restrict area2, double *restrict g)
+{
+    const double *nn = n + 3 * t;
+    const idx_t *tv = tri + 3 * t;
+    double g0 = 0.0, g1 = 0.0, g2 = 0.0, E = 0.0;
+    for (int k = 0; k < 3; ++k) {
+        const idx_t s = nbr[3 * t + k];
+        if (s < 0) continue;
+        const idx_t *sv = tri + 3 * s;
+        int i = 0; /* the edge (tv[i], tv[i+1]) that s shares */
+        for (int c = 0; c < 3; ++c) {
+            const idx_t p = tv[c], q = tv[(c + 1) % 3];
+            const int hp = (p == sv[0]) | (p == sv[1]) | (p == sv[2]);
+            const int hq = (q == sv[0]) | (q == sv[1]) | (q == sv[2]);
+            if (hp && hq) { i = c; break; }
+        }
+        const idx_t p = tv[i], q = tv[(i + 1) % 3];
+        const double d0 = x[3 * q] - x[3 * p], d1 = x[3 * q + 1] - x[3 * p + 1], d2 = x[3 * q + 2] - x[3 * p + 2];
+        const double L = sqrt(d0 * d0 + d1 * d1 + d2 * d2), iL = 1.0 / L;
+        const double e0 = d0 * iL, e1 = d1 * iL, e2 = d2 * iL;
+        const double *ns = n + 3 * s;
+        const double c = c0[3 * t + k], sn = s0[3 * t + k];
+        /* m = c n_s + sn (n_s x e) */
+        const double m0 = c * ns[0] + sn * (ns[1] * e2 - ns[2] * e1);
+        const double m1 = c * ns[1] + sn * (ns[2] * e0 - ns[0] * e2);
+        const double m2 = c * ns[2] + sn * (ns[0] * e1 - ns[1] * e0);
+        const double D0 = nn[0] - m0, D1 = nn[1] - m1, D2 = nn[2] - m2;
+        E += D0 * D0 + D1 * D1 + D2 * D2;
+        g0 -= m0; g1 -= m1; g2 -= m2;
+        /* half the edge term: w = -kappa/2 s0 (n_t x n_s), through e = d/|d| */
+        const double hw = -0.5 * kappa * sn;
+        const double w0 = hw * (nn[1] * ns[2] - nn[2] * ns[1]);
+        const double w1 = hw * (nn[2] * ns[0] - nn[0] * ns[2]);
+        const double w2 = hw * (nn[0] * ns[1] - nn[1] * ns[0]);
+        const double ew = e0 * w0 + e1 * w1 + e2 * w2;
+        const double f0 = (w0 - e0 * ew) * iL, f1 = (w1 - e1 * ew) * iL, f2 = (w2 - e2 * ew) * iL;
+        g[3 * q] += f0; g[3 * q + 1] += f1; g[3 * q + 2] += f2;
+        g[3 * p] -= f0; g[3 * p + 1] -= f1; g[3 * p + 2] -= f2;
+    }
+    normal_backprop(tv, x, nn, area2[t], kappa * g0, kappa * g1, kappa * g2, g);
+    return E;
+}
+
+/* Triangle-wise bending with rest angles: as ps_bend, with c0, s0 (nt_owned x 3) the cosine and
+ * sine of the rest angle of each neighbour slot.  The gradient with respect to n_t of the
+ * hinge (t, s) is -kappa m_s whichever side holds it, so each triangle back-propagates its own. */
+double ps_bend_rest(int64_t nt, const idx_t *restrict tri, int64_t nt_owned, const idx_t *restrict nbr,
+                    const double *restrict c0, const double *restrict s0, double kappa,
+                    const double *restrict x, double *restrict n, double *restrict area2, double *restrict g,
+                    double inv_R, int64_t *bad)
+{
+    *bad = normals(nt, tri, x, n, area2, inv_R);
+    if (*bad) return INFINITY;
+    double E = 0.0;
+    for (int64_t t = 0; t < nt_owned; ++t) E += bend_rest_one(t, tri, nbr, c0, s0, kappa, x, n, area2, g);
+    return 0.25 * kappa * E;
 }
 
 /* Degenerate or inverted triangles among tri (for scenes without bending). */
@@ -299,6 +373,114 @@ void ps_hessian_cartesian(int64_t nb, const idx_t *restrict bonds, const double 
         if (!gauss_newton) {
             add_normal_second(&Ga, w, sa, 1.0, H);
             add_normal_second(&Gb, w, sb, -1.0, H);
+        }
+        const int64_t *p = ph + 16 * h;
+        for (int a = 0; a < 4; ++a)
+            for (int b = 0; b < 4; ++b) add_block(Hx + 9 * p[4 * a + b], H + 36 * a + 3 * b, 12, kappa);
+    }
+}
+
+/* ---- The Hessian of bending with rest angles (petsheet/energy/hessian.py, bend_rest_blocks,
+ * states it and is the reference): per hinge, with u = n_a, v = n_b, w = e (the shared edge in
+ * a's order) and their 3 x 12 Jacobians Du, Dv, Dw,
+ *   H/kappa = -c0 sym(Du^T Dv) - s0 sym(Du^T (-[w]x) Dv + Dv^T (-[u]x) Dw + Dw^T (-[v]x) Du)
+ *             - S_u(c0 v + s0 v x w) - S_v(c0 u + s0 w x u) - S_w(s0 u x v),
+ * gauss_newton: J^T J with J = Du - c0 Dv + s0 ([w]x Dv - [v]x Dw). */
+
+/* H += f (A^T B C + (A^T B C)^T), A, C: 3 x 12, B: 3 x 3 (NULL: the identity). */
+static void add_sym(const double *A, const double *B, const double *C, double f, double H[144])
+{
+    double BC[36];
+    for (int r = 0; r < 3; ++r)
+        for (int j = 0; j < 12; ++j)
+            BC[12 * r + j] = B ? B[3 * r] * C[j] + B[3 * r + 1] * C[12 + j] + B[3 * r + 2] * C[24 + j] : C[12 * r + j];
+    for (int i = 0; i < 12; ++i)
+        for (int j = 0; j < 12; ++j) {
+            const double v = f * (A[i] * BC[j] + A[12 + i] * BC[12 + j] + A[24 + i] * BC[24 + j]);
+            H[12 * i + j] += v;
+            H[12 * j + i] += v;
+        }
+}
+
+static inline void cross3(const double *a, const double *b, double *c)
+{
+    c[0] = a[1] * b[2] - a[2] * b[1]; c[1] = a[2] * b[0] - a[0] * b[2]; c[2] = a[0] * b[1] - a[1] * b[0];
+}
+
+void ps_hessian_bend_rest(int64_t nh, const idx_t *restrict tri, const idx_t *restrict ha, const idx_t *restrict hb,
+                          const idx_t *restrict slot, const double *restrict c0, const double *restrict s0,
+                          double kappa, const int64_t *restrict ph, const double *restrict x, int gauss_newton,
+                          double *restrict Hx)
+{
+    for (int64_t h = 0; h < nh; ++h) {
+        tri_geom Ga, Gb;
+        const idx_t *ta = tri + 3 * ha[h];
+        tri_geometry(ta, x, &Ga);
+        tri_geometry(tri + 3 * hb[h], x, &Gb);
+        const int sa[3] = {0, 1, 2}, sb[3] = {slot[3 * h], slot[3 * h + 1], slot[3 * h + 2]};
+        int shared[3] = {0, 0, 0};
+        for (int k = 0; k < 3; ++k)
+            if (sb[k] < 3) shared[sb[k]] = 1;
+        int ip = 0; /* the edge (ta[ip], ta[ip+1]) in alpha's order */
+        for (int i = 0; i < 3; ++i)
+            if (shared[i] && shared[(i + 1) % 3]) { ip = i; break; }
+        const int iq = (ip + 1) % 3;
+        const double *P0 = x + 3 * ta[ip], *P1 = x + 3 * ta[iq];
+        double e[3], d[3];
+        for (int c = 0; c < 3; ++c) d[c] = P1[c] - P0[c];
+        const double L = sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+        for (int c = 0; c < 3; ++c) e[c] = d[c] / L;
+        double Du[36] = {0.0}, Dv[36] = {0.0}, Dw[36] = {0.0}, H[144] = {0.0};
+        for (int i = 0; i < 3; ++i)
+            for (int r = 0; r < 3; ++r)
+                for (int c = 0; c < 3; ++c) {
+                    Du[12 * r + 3 * sa[i] + c] = Ga.D[i][3 * r + c];
+                    Dv[12 * r + 3 * sb[i] + c] = Gb.D[i][3 * r + c];
+                }
+        for (int r = 0; r < 3; ++r)
+            for (int c = 0; c < 3; ++c) {
+                const double pe = ((r == c) - e[r] * e[c]) / L;
+                Dw[12 * r + 3 * iq + c] += pe;
+                Dw[12 * r + 3 * ip + c] -= pe;
+            }
+        const double *u = Ga.n, *v = Gb.n, C0 = c0[h], S0 = s0[h];
+        double ex[9], ux[9], vx[9];
+        cross_mat(e, ex); cross_mat(u, ux); cross_mat(v, vx);
+        if (gauss_newton) {
+            double J[36];
+            for (int r = 0; r < 3; ++r)
+                for (int j = 0; j < 12; ++j) {
+                    double t = Du[12 * r + j] - C0 * Dv[12 * r + j];
+                    for (int m = 0; m < 3; ++m) t += S0 * (ex[3 * r + m] * Dv[12 * m + j] - vx[3 * r + m] * Dw[12 * m + j]);
+                    J[12 * r + j] = t;
+                }
+            for (int i = 0; i < 12; ++i)
+                for (int j = 0; j < 12; ++j) H[12 * i + j] = J[i] * J[j] + J[12 + i] * J[12 + j] + J[24 + i] * J[24 + j];
+        } else {
+            double mex[9], mux[9], mvx[9], wa[3], wb[3], y[3], t[3];
+            for (int k = 0; k < 9; ++k) { mex[k] = -ex[k]; mux[k] = -ux[k]; mvx[k] = -vx[k]; }
+            add_sym(Du, NULL, Dv, -C0, H);
+            add_sym(Du, mex, Dv, -S0, H);
+            add_sym(Dv, mux, Dw, -S0, H);
+            add_sym(Dw, mvx, Du, -S0, H);
+            cross3(v, e, t);
+            for (int c = 0; c < 3; ++c) wa[c] = C0 * v[c] + S0 * t[c];
+            cross3(e, u, t);
+            for (int c = 0; c < 3; ++c) wb[c] = C0 * u[c] + S0 * t[c];
+            add_normal_second(&Ga, wa, sa, -1.0, H);
+            add_normal_second(&Gb, wb, sb, -1.0, H);
+            cross3(u, v, t);
+            for (int c = 0; c < 3; ++c) y[c] = S0 * t[c];
+            /* the edge direction's second derivative with weight y: M on (p,p), (q,q), -M on (p,q), (q,p) */
+            const double ye = y[0] * e[0] + y[1] * e[1] + y[2] * e[2], iL2 = 1.0 / (L * L);
+            for (int i = 0; i < 3; ++i)
+                for (int j = 0; j < 3; ++j) {
+                    const double M = (3.0 * ye * e[i] * e[j] - y[i] * e[j] - e[i] * y[j] - (i == j) * ye) * iL2;
+                    H[12 * (3 * ip + i) + 3 * ip + j] -= M;
+                    H[12 * (3 * iq + i) + 3 * iq + j] -= M;
+                    H[12 * (3 * ip + i) + 3 * iq + j] += M;
+                    H[12 * (3 * iq + i) + 3 * ip + j] += M;
+                }
         }
         const int64_t *p = ph + 16 * h;
         for (int a = 0; a < 4; ++a)

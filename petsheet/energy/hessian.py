@@ -190,7 +190,10 @@ def hinge_vertices(tri: np.ndarray, ha: np.ndarray, hb: np.ndarray):
 
 def bend_blocks(term, x: np.ndarray, slot: np.ndarray, gauss_newton: bool = False) -> np.ndarray:
     """Per hinge the 12x12 Hessian of ``kappa/2 |n_alpha - n_beta|^2`` (vertex order
-    of :func:`hinge_vertices`); ``gauss_newton``: the first term only."""
+    of :func:`hinge_vertices`); ``gauss_newton``: the first term only.  With rest angles
+    (``term.theta0``): :func:`bend_rest_blocks`."""
+    if getattr(term, "theta0", None) is not None:
+        return bend_rest_blocks(term, x, slot, gauss_newton)
     n, area2, A, P, D = triangle_normals(x, term.tri)
     ha, hb = term.ha, term.hb
     nh = len(ha)
@@ -207,6 +210,77 @@ def bend_blocks(term, x: np.ndarray, slot: np.ndarray, gauss_newton: bool = Fals
     H[:, :9, :9] += normal_second(n[ha], area2[ha], A[ha], P[ha], delta)
     Sb = normal_second(n[hb], area2[hb], A[hb], P[hb], delta)
     H[rows[:, :, None], cols_b[:, :, None], cols_b[:, None, :]] -= Sb
+    return term.kappa * H
+
+
+def _sym(Xa, B, Xb):
+    """``Xa^T B Xb + (Xa^T B Xb)^T`` per hinge (Xa, Xb: (H, 3, 12); B: (H, 3, 3) or (3, 3))."""
+    M = np.einsum("hki,hkl,hlj->hij", Xa, np.broadcast_to(B, (len(Xa), 3, 3)), Xb, optimize=True)
+    return M + M.transpose(0, 2, 1)
+
+
+def bend_rest_blocks(term, x: np.ndarray, slot: np.ndarray, gauss_newton: bool = False) -> np.ndarray:
+    r"""Per hinge the 12x12 Hessian of :math:`\kappa[1 - c_0\, n_\alpha\cdot n_\beta
+    - s_0\, \hat e\cdot(n_\alpha\times n_\beta)]` (rest angles; vertex order of :func:`hinge_vertices`).
+
+    With :math:`u = n_\alpha`, :math:`v = n_\beta`, :math:`w = \hat e` and their Jacobians
+    :math:`D_u, D_v, D_w` (3x12; :math:`D_w = P_e (\partial e/\partial X)`,
+    :math:`P_e = (I - \hat e\hat e^\mathsf{T})/|e|`), the triple product
+    :math:`T = u\cdot(v\times w)` has :math:`\partial^2 T/\partial u\,\partial v = -[w]_\times`,
+    :math:`\partial^2 T/\partial v\,\partial w = -[u]_\times`,
+    :math:`\partial^2 T/\partial w\,\partial u = -[v]_\times`, so
+
+    .. math::  H/\kappa = -c_0\,\mathrm{sym}(D_u^\mathsf{T} D_v)
+               - s_0\,\mathrm{sym}\big(D_u^\mathsf{T}(-[w]_\times)D_v + D_v^\mathsf{T}(-[u]_\times)D_w
+               + D_w^\mathsf{T}(-[v]_\times)D_u\big)
+               - S_u(c_0 v + s_0\, v\times w) - S_v(c_0 u + s_0\, w\times u) - S_w(s_0\, u\times v),
+
+    :math:`\mathrm{sym}(M) = M + M^\mathsf{T}`, :math:`S_u(y) = \sum_c y_c\nabla^2 u_c`
+    (:func:`normal_second`; for :math:`\hat e = e/|e|` the same :math:`M` with :math:`|e|`, on
+    the blocks :math:`\pm` of the edge's two ends).  ``gauss_newton``: :math:`\kappa J^\mathsf{T}J`
+    of the square form :math:`\frac\kappa2|F|^2`, :math:`F = u - c_0 v - s_0\, v\times w`,
+    :math:`J = D_u - c_0 D_v + s_0([w]_\times D_v - [v]_\times D_w)`.
+    """
+    n, area2, A, P, D = triangle_normals(x, term.tri)
+    ha, hb = term.ha, term.hb
+    nh = len(ha)
+    rows = np.arange(nh)[:, None]
+    cols_b = (3 * slot[:, :, None] + np.arange(3)).reshape(nh, 9)
+    Du = np.zeros((nh, 3, 12))
+    Du[:, :, :9] = D[ha]
+    Dv = np.zeros((nh, 3, 12))
+    Dv[rows[:, :, None], np.arange(3)[None, :, None], cols_b[:, None, :]] = D[hb]
+    ta = term.tri[ha]
+    se = [np.argmax(ta == term.edge[:, c][:, None], axis=1) for c in range(2)]  # the edge's slots in alpha
+    d = x[term.edge[:, 1]] - x[term.edge[:, 0]]
+    L = np.sqrt(np.einsum("ij,ij->i", d, d))
+    e = d / L[:, None]
+    Pe = (np.eye(3) - np.einsum("ij,ik->ijk", e, e)) / L[:, None, None]
+    Dw = np.zeros((nh, 3, 12))
+    for c in range(3):
+        Dw[np.arange(nh), :, 3 * se[1] + c] += Pe[:, :, c]
+        Dw[np.arange(nh), :, 3 * se[0] + c] -= Pe[:, :, c]
+    u, v = n[ha], n[hb]
+    c0, s0 = term.c0[:, None, None], term.s0[:, None, None]
+    if gauss_newton:
+        J = Du - c0 * Dv + s0 * (_cross_matrix(e) @ Dv - _cross_matrix(v) @ Dw)
+        return term.kappa * np.einsum("hki,hkj->hij", J, J)
+    H = -c0 * _sym(Du, np.eye(3), Dv)
+    H -= s0 * (_sym(Du, -_cross_matrix(e), Dv) + _sym(Dv, -_cross_matrix(u), Dw) + _sym(Dw, -_cross_matrix(v), Du))
+    c0v, s0v = term.c0[:, None], term.s0[:, None]
+    H[:, :9, :9] -= normal_second(u, area2[ha], A[ha], P[ha], c0v * v + s0v * np.cross(v, e))
+    Sb = normal_second(v, area2[hb], A[hb], P[hb], c0v * u + s0v * np.cross(e, u))
+    H[rows[:, :, None], cols_b[:, :, None], cols_b[:, None, :]] -= Sb
+    y = s0v * np.cross(u, v)  # the edge direction's second derivative, weight y
+    yn = np.einsum("ij,ij->i", y, e)
+    M = 3.0 * yn[:, None, None] * np.einsum("ij,ik->ijk", e, e)
+    ye = np.einsum("ij,ik->ijk", y, e)
+    M -= ye + ye.transpose(0, 2, 1) + yn[:, None, None] * np.eye(3)
+    M /= (L * L)[:, None, None]
+    for p_, q_, sign in ((se[0], se[0], 1.0), (se[1], se[1], 1.0), (se[0], se[1], -1.0), (se[1], se[0], -1.0)):
+        for i in range(3):
+            for j in range(3):
+                H[np.arange(nh), 3 * p_ + i, 3 * q_ + j] -= sign * M[:, i, j]
     return term.kappa * H
 
 
@@ -280,10 +354,14 @@ class Hessian:
             st, bt = self._strain, self._bend
             self._c_strain = None if st is None else (
                 np.ascontiguousarray(np.column_stack([st.b0, st.b1]), dtype=np.int32), st.rest, st.k)
-            self._c_bend = None if bt is None else (
+            # Rest-angle hinges (a curved target) have a C loop of their own.
+            self._rest_bend = bt is not None and getattr(bt, "theta0", None) is not None
+            tables = None if bt is None else (
                 np.ascontiguousarray(bt.tri, dtype=np.int32), np.ascontiguousarray(bt.ha, dtype=np.int32),
-                np.ascontiguousarray(bt.hb, dtype=np.int32), np.ascontiguousarray(self._slot, dtype=np.int32),
-                bt.kappa)
+                np.ascontiguousarray(bt.hb, dtype=np.int32), np.ascontiguousarray(self._slot, dtype=np.int32))
+            self._c_bend = None if bt is None or self._rest_bend else tables + (bt.kappa,)
+            self._c_bend_rest = None if not self._rest_bend else tables + (
+                np.ascontiguousarray(bt.c0), np.ascontiguousarray(bt.s0), bt.kappa)
             self._pb = np.ascontiguousarray(inverse[:n_strain], dtype=np.int64)
             self._ph = np.ascontiguousarray(inverse[n_strain:len(inverse) - nown], dtype=np.int64)
             self._pr64, self._pc64 = self.pr.astype(np.int64), self.pc.astype(np.int64)
@@ -352,6 +430,8 @@ class Hessian:
 
             Hx = np.zeros((len(self.pr), 3, 3))
             kernel.hessian_cartesian(self._c_strain, self._c_bend, self._pb, self._ph, x, Hx, gauss_newton)
+            if self._rest_bend:
+                kernel.hessian_bend_rest(self._c_bend_rest, self._ph, x, Hx, gauss_newton)
             Hq = np.empty_like(Hx)
             kernel.hessian_pullback(self._pr64, self._pc64, J, Hx, Hq)
         else:

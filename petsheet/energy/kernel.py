@@ -2,7 +2,7 @@ r"""The compiled energy kernel: the same terms as :mod:`petsheet.energy.terms`, 
 
 :math:`E_\mathrm{strain} = \frac{k}{2}\sum (|x_a-x_b|-\ell_{ab})^2` and
 :math:`E_\mathrm{bend} = \frac{\kappa}{2}\sum |n_\alpha-n_\beta|^2` with their
-exact gradients, plus the chart map of :mod:`petsheet.discretize.chart`, computed in
+exact gradients (with rest dihedral angles, a curved target: ``ps_bend_rest``), plus the chart map of :mod:`petsheet.discretize.chart`, computed in
 ``petsheet/energy/_ckernel.c``.  pip compiles it when the package is installed; it is
 loaded with ctypes, so nothing is compiled at run time.  Work arrays are
 allocated once per term, so an evaluation allocates nothing large.
@@ -31,6 +31,8 @@ def _load():
         lib.ps_strain.argtypes = [I, P, P, D, P, P]
         lib.ps_strain.restype = D
         lib.ps_bend.argtypes = [I, P, I, P, D, P, P, P, P, D, P]
+        lib.ps_bend_rest.argtypes = [I, P, I, P, P, P, D, P, P, P, P, D, P]
+        lib.ps_bend_rest.restype = D
         lib.ps_count_bad.argtypes = [I, P, P, P, P, D]
         lib.ps_count_bad.restype = I
         lib.ps_bend.restype = D
@@ -40,6 +42,8 @@ def _load():
         lib.ps_chart_pullback.restype = D
         lib.ps_hessian_cartesian.argtypes = [I, P, P, D, P, I, P, P, P, P, D, P, P, ctypes.c_int, P]
         lib.ps_hessian_cartesian.restype = None
+        lib.ps_hessian_bend_rest.argtypes = [I, P, P, P, P, P, P, D, P, P, ctypes.c_int, P]
+        lib.ps_hessian_bend_rest.restype = None
         lib.ps_hessian_pullback.argtypes = [I, P, P, P, P, P]
         lib.ps_hessian_pullback.restype = None
         _lib = lib
@@ -96,20 +100,30 @@ class Bend(energy.Bend):
     edge-neighbours, -1 at the boundary), so the sum over ranks is the hinge sum.
     """
 
-    def __init__(self, kappa, triangles, hinges, neighbors, R=float("inf")):
-        super().__init__(kappa, _indices(triangles, "triangle"), hinges, R)
+    def __init__(self, kappa, triangles, hinges, neighbors, R=float("inf"), theta0=None, nbr_theta0=None):
+        super().__init__(kappa, _indices(triangles, "triangle"), hinges, R, theta0)
         self.tri32 = self.tri
         self.nbr = _indices(neighbors, "triangle-neighbour")
         nt = len(self.tri32)
         self._n = np.empty((nt, 3))
         self._a = np.empty(nt)
         self._bad = ctypes.c_int64(0)
+        if (theta0 is None) != (nbr_theta0 is None):
+            raise ValueError("compiled Bend: rest angles per hinge and per neighbour slot go together")
+        if nbr_theta0 is not None:  # cos and sin of each neighbour slot's rest angle
+            self._c0 = np.ascontiguousarray(np.cos(nbr_theta0), dtype=float)
+            self._s0 = np.ascontiguousarray(np.sin(nbr_theta0), dtype=float)
 
     def energy_gradient(self, x, g):
         _check(x, g)
-        E = _load().ps_bend(len(self.tri32), _ptr(self.tri32), len(self.nbr), _ptr(self.nbr),
-                            self.kappa, _ptr(x), _ptr(self._n), _ptr(self._a), _ptr(g),
-                            self.inv_R, ctypes.byref(self._bad))
+        if self.theta0 is None:
+            E = _load().ps_bend(len(self.tri32), _ptr(self.tri32), len(self.nbr), _ptr(self.nbr),
+                                self.kappa, _ptr(x), _ptr(self._n), _ptr(self._a), _ptr(g),
+                                self.inv_R, ctypes.byref(self._bad))
+        else:
+            E = _load().ps_bend_rest(len(self.tri32), _ptr(self.tri32), len(self.nbr), _ptr(self.nbr),
+                                     _ptr(self._c0), _ptr(self._s0), self.kappa, _ptr(x), _ptr(self._n),
+                                     _ptr(self._a), _ptr(g), self.inv_R, ctypes.byref(self._bad))
         self.n_bad = int(self._bad.value)
         return E
 
@@ -151,6 +165,16 @@ def hessian_cartesian(strain, bend, pb, ph, x, Hx, gauss_newton=False):
     nh = len(ha) if bend is not None else 0
     _load().ps_hessian_cartesian(nb, _ptr(bonds), _ptr(rest), k, _ptr(pb), nh, _ptr(tri), _ptr(ha), _ptr(hb),
                                  _ptr(slot), kappa, _ptr(ph), _ptr(x), int(gauss_newton), _ptr(Hx))
+
+
+def hessian_bend_rest(bend, ph, x, Hx, gauss_newton=False):
+    """Add the Hessian blocks of bending with rest angles into their pair slots ``Hx``, in C.
+
+    ``bend``: ``(tri, ha, hb, slot, c0, s0, kappa)`` contiguous int32/float64 arrays (``c0``,
+    ``s0``: cosine and sine of each hinge's rest angle); ``ph``: see :func:`hessian_cartesian`."""
+    tri, ha, hb, slot, c0, s0, kappa = bend
+    _load().ps_hessian_bend_rest(len(ha), _ptr(tri), _ptr(ha), _ptr(hb), _ptr(slot), _ptr(c0), _ptr(s0), kappa,
+                                 _ptr(ph), _ptr(x), int(gauss_newton), _ptr(Hx))
 
 
 def hessian_pullback(pr, pc, J, Hx, Hq):

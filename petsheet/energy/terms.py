@@ -9,7 +9,30 @@ are summed across ranks afterwards.
   with rest length :math:`\ell_{ab} = a` on the lattice.
 * :class:`Bend` -- dihedral bending,
   :math:`E_\mathrm{bend} = \frac{\kappa}{2}\sum_{\langle\alpha\beta\rangle}|n_\alpha - n_\beta|^2`
-  over pairs of edge-sharing triangles with unit normals :math:`n`.
+  over pairs of edge-sharing triangles with unit normals :math:`n`.  With rest
+  dihedral angles :math:`\theta^0` (a curved target, :mod:`petsheet.model.target`) it is
+  Seung and Nelson's general form
+
+  .. math::  E_\mathrm{bend} = \kappa\sum_{\langle\alpha\beta\rangle}\big[1 - \cos(\theta_{\alpha\beta}
+             - \theta^0_{\alpha\beta})\big] = \kappa\sum\big[1 - c_0\, n_\alpha\cdot n_\beta
+             - s_0\, \hat e\cdot(n_\alpha\times n_\beta)\big],
+
+  :math:`c_0 = \cos\theta^0`, :math:`s_0 = \sin\theta^0`, :math:`\hat e` the shared edge
+  in :math:`\alpha`'s counter-clockwise order, so that
+  :math:`\cos\theta = n_\alpha\cdot n_\beta` and :math:`\sin\theta = \hat e\cdot(n_\alpha\times n_\beta)`.
+  It is evaluated as :math:`\frac\kappa2|n_\alpha - m_\beta|^2` with
+  :math:`m_\beta = c_0 n_\beta + s_0\, n_\beta\times\hat e`, :math:`n_\beta` turned by
+  :math:`\theta^0` about the edge (equal, since :math:`|m_\beta| = 1` when
+  :math:`\hat e\perp n_\beta`): a square, with no cancellation at the rest state.
+  Why this form and not :math:`\frac\kappa2(\theta - \theta^0)^2`: it is the form of the
+  flat energy (at :math:`\theta^0 = 0` it *is* :math:`\frac\kappa2|n_\alpha - n_\beta|^2`;
+  the flat target keeps today's arithmetic, bit for bit), it needs no ``arccos`` (smooth
+  at :math:`\theta = 0`, polynomial in :math:`n_\alpha, n_\beta, \hat e`, so the Hessian
+  is too), and the two agree to :math:`O((\theta - \theta^0)^4)`.  Its gradient:
+  :math:`\partial E/\partial n_\alpha = -\kappa m_\beta`,
+  :math:`\partial E/\partial n_\beta = -\kappa(c_0 n_\alpha + s_0\,\hat e\times n_\alpha)`,
+  :math:`\partial E/\partial\hat e = -\kappa s_0\, n_\alpha\times n_\beta`, through
+  :math:`n = N/|N|` and :math:`\hat e = e/|e|` by their projectors.
 * :class:`PenaltyWall` -- one-sided stiff springs instead of exact stamp bounds (what
   MD codes do), :math:`\frac{K_w}{2}\sum_\alpha [\max(0, h_\alpha - \delta)^2
   + \max(0, -\delta - h_\alpha)^2]`, in chart coordinates.
@@ -118,12 +141,20 @@ class Bend(Term):
 
     name = "bend"
 
-    def __init__(self, kappa: float, triangles: np.ndarray, hinges: np.ndarray, R: float = np.inf):
+    def __init__(self, kappa: float, triangles: np.ndarray, hinges: np.ndarray, R: float = np.inf,
+                 theta0: np.ndarray | None = None):
         self.kappa = float(kappa)
         self.tri = np.ascontiguousarray(triangles)
         self.ha, self.hb = hinges[:, 0], hinges[:, 1]  # views: no copies of the table
         self.inv_R = 0.0 if np.isinf(R) else 1.0 / float(R)
         self.n_bad = 0
+        # Rest angles (None: the flat sheet, today's arithmetic): cos, sin and the shared edge.
+        self.theta0 = None if theta0 is None else np.ascontiguousarray(theta0, dtype=float)
+        if self.theta0 is not None:
+            from ..model.target import shared_edges
+
+            self.c0, self.s0 = np.cos(self.theta0), np.sin(self.theta0)
+            self.edge = shared_edges(self.tri[self.ha], self.tri[self.hb])
 
     def _normals(self, x):
         t = self.tri
@@ -133,18 +164,40 @@ class Bend(Term):
         area2 = np.sqrt(np.einsum("ij,ij->i", N, N))
         return e1, e2, N / area2[:, None], area2
 
+    def _rest_terms(self, x, n):
+        """Edge vector ``d``, its length, ``m_beta`` and ``Delta = n_alpha - m_beta`` per hinge (rest angles)."""
+        d = x[self.edge[:, 1]] - x[self.edge[:, 0]]
+        L = np.sqrt(np.einsum("ij,ij->i", d, d))
+        e = d / L[:, None]
+        na, nb = n[self.ha], n[self.hb]
+        m = self.c0[:, None] * nb + self.s0[:, None] * np.cross(nb, e)
+        return d, L, e, na, nb, m, na - m
+
     def energy_gradient(self, x, g):
         self.n_bad = count_bad(self.tri, x, self.inv_R)
         if self.n_bad:
             return np.inf
         e1, e2, n, area2 = self._normals(x)
-        dn = n[self.ha] - n[self.hb]
-        E = 0.5 * self.kappa * float(np.einsum("ij,ij->", dn, dn))
         nt = len(n)
         gn = np.empty_like(n)
-        for c in range(3):
-            w = self.kappa * dn[:, c]
-            gn[:, c] = np.bincount(self.ha, w, nt) - np.bincount(self.hb, w, nt)
+        if self.theta0 is None:
+            dn = n[self.ha] - n[self.hb]
+            E = 0.5 * self.kappa * float(np.einsum("ij,ij->", dn, dn))
+            for c in range(3):
+                w = self.kappa * dn[:, c]
+                gn[:, c] = np.bincount(self.ha, w, nt) - np.bincount(self.hb, w, nt)
+        else:
+            d, L, e, na, nb, m, dn = self._rest_terms(x, n)
+            E = 0.5 * self.kappa * float(np.einsum("ij,ij->", dn, dn))
+            wa = -self.kappa * m
+            wb = -self.kappa * (self.c0[:, None] * na + self.s0[:, None] * np.cross(e, na))
+            for c in range(3):
+                gn[:, c] = np.bincount(self.ha, wa[:, c], nt) + np.bincount(self.hb, wb[:, c], nt)
+            # The edge direction e = d/|d|: through its projector onto the edge vector.
+            we = -self.kappa * self.s0[:, None] * np.cross(na, nb)
+            gd = (we - e * np.einsum("ij,ij->i", e, we)[:, None]) / L[:, None]
+            _scatter_add(g, self.edge[:, 1], gd)
+            _scatter_add(g, self.edge[:, 0], -gd)
         # Through the normalisation n = N/|N| (projector onto the tangent plane) ...
         gN = (gn - n * np.einsum("ij,ij->i", n, gn)[:, None]) / area2[:, None]
         # ... and the cross product N = e1 x e2.
@@ -158,7 +211,7 @@ class Bend(Term):
 
     def vertex_energy(self, x):
         _, _, n, _ = self._normals(x)
-        dn = n[self.ha] - n[self.hb]
+        dn = n[self.ha] - n[self.hb] if self.theta0 is None else self._rest_terms(x, n)[-1]
         eh = 0.5 * self.kappa * np.einsum("ij,ij->i", dn, dn)
         nt = len(n)
         et = (np.bincount(self.ha, eh, nt) + np.bincount(self.hb, eh, nt)) / 6.0

@@ -230,6 +230,9 @@ def write_result(path, scene, problem, q, result, obs, extra_attrs=None, xdmf=Tr
         "n_vertices": N, "confinement": scene.confinement, "terms": ",".join(t.name for t in problem.terms),
         "kernel": problem.kernel,
     }
+    target = scene.target
+    if not target.flat:  # a flat sheet's file is as it always was
+        root.update(target.attrs())
     root.update(extra_attrs or {})
     w.attrs("/", root)
     w.attrs("parameters", {k: float(v) for k, v in scene.groups().items()})
@@ -240,6 +243,8 @@ def write_result(path, scene, problem, q, result, obs, extra_attrs=None, xdmf=Tr
     rows("sheet/reference_positions", ds.X_owned)
     T = ds.n_triangles
     w.slab("sheet/triangles", ds.tri_slab.astype(np.int64), ds.tri_range[0], T)
+    if not target.flat:
+        _write_rest_geometry(w, ds)
     rows("state/q", qa, {"columns": "u, v, h (gnomonic coordinates, radial offset)"})
     rows("state/positions", obs.positions, {"frame": "sphere centre at the origin" if not problem.chart.flat
                                             else "substrate plane z = 0"})
@@ -268,6 +273,33 @@ def write_result(path, scene, problem, q, result, obs, extra_attrs=None, xdmf=Tr
             log.warning("could not write the XDMF sidecar %r (%s); the result %r is complete",
                         sidecar_name(path), exc.strerror, path)
     return obs.totals
+
+
+def _write_rest_geometry(w, ds):
+    """The rest lengths of the bonds and the rest angles of the hinges (a non-flat target).
+
+    Each rank writes the elements it evaluates, in rank order: ``sheet/bonds`` and
+    ``sheet/rest_lengths``, ``sheet/hinge_edges`` (the shared edge, global vertex pairs,
+    sorted) and ``sheet/rest_angles`` (zero for a disclination).
+    """
+    from ..model.target import shared_edges
+
+    comm = ds.mpi
+    ids = ds.local_file_ids
+
+    def table(name, local, attrs):
+        start = comm.exscan(len(local)) or 0
+        w.slab(name, np.ascontiguousarray(local), start, comm.allreduce(len(local)), attrs)
+
+    table("sheet/bonds", ids[ds.bonds.astype(np.int64)], {"columns": "global vertex pair"})
+    table("sheet/rest_lengths", np.asarray(ds.rest, dtype=float), {"unit": "a", "rows": "sheet/bonds"})
+    T = ds.triangles
+    edges = np.sort(ids[shared_edges(T[ds.hinges[:, 0]], T[ds.hinges[:, 1]]).astype(np.int64)], axis=1)
+    table("sheet/hinge_edges", edges, {"columns": "global vertex pair of the hinge's shared edge"})
+    theta0 = ds.hinge_theta0 if ds.hinge_theta0 is not None else np.zeros(len(ds.hinges))
+    table("sheet/rest_angles", np.asarray(theta0, dtype=float),
+          {"unit": "rad", "rows": "sheet/hinge_edges",
+           "definition": "signed rest dihedral angle atan2(e.(n_a x n_b), n_a.n_b)"})
 
 
 def write_xdmf(path: str, n_vertices: int, n_triangles: int, xdmf_path: str | None = None):

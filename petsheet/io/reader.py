@@ -126,7 +126,8 @@ class ResultFile:
         return self._read(name, u)[inv]  # h5py's point selection wants increasing indices
 
 
-def read_state(path: str, X: np.ndarray, R: float, a: float, lo: int = 0, n: int | None = None, comm=None):
+def read_state(path: str, X: np.ndarray, R: float, a: float, lo: int = 0, n: int | None = None, comm=None,
+               target=None):
     """Solver coordinates ``q`` stored in an earlier result, rows ``[lo, lo + len(X))`` (for restarts).
 
     Each rank reads only its own slab (:class:`~petsheet.io.reader.ResultFile`): the
@@ -144,6 +145,8 @@ def read_state(path: str, X: np.ndarray, R: float, a: float, lo: int = 0, n: int
         The first row read and the scene's vertex count (default: all of ``X``).
     comm : mpi4py communicator, optional
         The ranks reading together; a failure on any rank is raised on all.
+    target : Target, optional
+        The scene's rest geometry: the file's (root attributes; flat when absent) must match.
     """
     where = f"restart {path!r}"
     n = len(X) if n is None else n
@@ -163,6 +166,16 @@ def read_state(path: str, X: np.ndarray, R: float, a: float, lo: int = 0, n: int
             raise PetsheetError(f"{where}: was solved at R = {old_R}, the scene has R = {R}")
         if old_a != a:
             raise PetsheetError(f"{where}: was solved with lattice spacing a = {old_a}, the scene has a = {a}")
+        if target is not None:
+            at = f.attrs
+            old_t = (str(at.get("target", "flat")), float(at.get("R_target", math.nan)), int(at.get("charge", 0)))
+            new_t = tuple(target.attrs().values())
+            same = old_t[0] == new_t[0] and old_t[2] == new_t[2] and (
+                old_t[1] == new_t[1] or (math.isnan(old_t[1]) and math.isnan(new_t[1])))
+            if not same:
+                raise PetsheetError(f"{where}: was solved for the target {old_t[0]} (R_target = {old_t[1]}, "
+                                    f"charge = {old_t[2]}), the scene's is {new_t[0]} (R_target = {new_t[1]}, "
+                                    f"charge = {new_t[2]})")
         q, X_old = f.slab("state/q", lo, hi), f.slab("sheet/reference_positions", lo, hi)
         scale = max(1.0, float(np.abs(X).max())) if len(X) else 1.0
         if X_old.shape != X.shape or not np.allclose(X_old, X, rtol=0.0, atol=1e-9 * scale):

@@ -60,6 +60,10 @@ SCHEMA: Dict[str, Dict[str, Any]] = {
         "perturbation": (float, ">= 0, in units of a"),
         "seed": (int, ">= 0"),
         "restart": (str, "a path to an earlier petsheet output file"),
+        "target": (str, "one of flat, sphere, disclination (the sheet's rest geometry)"),
+        "R_target": (float, "the target sphere's signed radius, |R_target| > W (target = 'sphere')"),
+        "charge": (int, "+1 (five-fold: a 60 degree wedge removed) or -1 (seven-fold: one inserted) "
+                        "(target = 'disclination')"),
     },
     "physics": {
         "k": (float, "> 0 (spring constant)"),
@@ -143,6 +147,9 @@ class Scene:
     perturbation: float = 0.0
     seed: int = 0
     restart: Optional[str] = None
+    target_kind: str = "flat"  # [sheet] target: the rest geometry (petsheet.model.target)
+    R_target: Optional[float] = None
+    charge: Optional[int] = None
     k: float = 1.0
     kappa: float = 0.0
     K: float = 0.0
@@ -158,6 +165,13 @@ class Scene:
     mesh_vertices: Optional[int] = None  # the mesh's vertex count (mesh scenes)
 
     # --- derived moduli and groups -------------------------------------------------
+    @property
+    def target(self):
+        """The sheet's rest geometry, a ``petsheet.model.target.Target``."""
+        from .target import Target
+
+        return Target(self.target_kind, self.R_target, self.charge)
+
     @property
     def flat(self) -> bool:
         """True for a flat substrate (R = inf)."""
@@ -237,7 +251,9 @@ class Scene:
             # A mesh's W is its radius, not a setting: it reloads from the mesh.
             "sheet": {k: v for k, v in (("W", None if self.mesh else self.W), ("a", self.a), ("mesh", self.mesh),
                       ("perturbation", self.perturbation), ("seed", self.seed),
-                      ("restart", self.restart)) if v is not None},
+                      ("restart", self.restart),
+                      ("target", None if self.target_kind == "flat" else self.target_kind),
+                      ("R_target", self.R_target), ("charge", self.charge)) if v is not None},
             "physics": {k: v for k, v in (("k", self.k), ("kappa", self.kappa), ("K", self.K),
                         ("R", self.R), ("delta", self.delta), ("K_w", self.K_w)) if v is not None},
             "solver": dataclasses.asdict(self.solver),
@@ -282,6 +298,33 @@ def _positive(where: str, value, desc: str, allow_zero=False, allow_inf=False):
     bad = value < 0 or (value == 0 and not allow_zero) or (math.isinf(value) and not allow_inf)
     if bad:
         _fail(f"'{where}' = {value!r} is out of range: must be {desc}")
+
+
+def _target(s: Scene, sheet: dict):
+    """``sheet.target`` and its parameters (``R_target`` for a sphere, ``charge`` for a disclination)."""
+    from .target import TARGETS
+
+    s.target_kind = sheet.get("target", "flat")
+    if s.target_kind not in TARGETS:
+        _fail(f"'sheet.target' = {s.target_kind!r} is invalid: must be one of {list(TARGETS)}")
+    needs = {"sphere": "R_target", "disclination": "charge"}
+    for key in ("R_target", "charge"):
+        if key in sheet and needs.get(s.target_kind) != key:
+            _fail(f"'sheet.{key}' is given but sheet.target is {s.target_kind!r}")
+    key = needs.get(s.target_kind)
+    if key is not None and key not in sheet:
+        _fail(f"'sheet.{key}' is required for sheet.target = '{s.target_kind}' "
+              f"(must be {SCHEMA['sheet'][key][1].split(' (')[0]})")
+    if s.target_kind == "disclination" and s.mesh is not None:
+        _fail("'sheet.target' = 'disclination' builds its own lattice: it cannot take sheet.mesh")
+    if s.target_kind == "sphere":
+        s.R_target = float(sheet["R_target"])
+        if not (math.isfinite(s.R_target) and abs(s.R_target) > s.W):
+            _fail(f"'sheet.R_target' = {s.R_target!r} is out of range: must be finite with |R_target| > W = {s.W!r}")
+    if s.target_kind == "disclination":
+        s.charge = sheet["charge"]
+        if s.charge not in (1, -1):
+            _fail(f"'sheet.charge' = {s.charge!r} is out of range: must be +1 or -1")
 
 
 def parse_scene(text: str, overrides: Optional[List[str]] = None, origin: str = "scene",
@@ -394,6 +437,7 @@ def build_scene(doc: dict, base: Optional[str] = None) -> Scene:
     if s.seed < 0:
         _fail(f"'sheet.seed' = {s.seed} is out of range: must be >= 0")
     s.restart = _resolve(sheet.get("restart") or None, base)
+    _target(s, sheet)
 
     # Parameters: each pair accepts one form, lattice or dimensionless.
     for pair in _PAIRS:

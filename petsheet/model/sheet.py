@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 
@@ -45,6 +46,9 @@ class Sheet:
         The shared edge ``(lo, hi)`` of every hinge.
     W, a : float
         Radius of the sheet and lattice spacing (mean rest length for meshes).
+    theta0 : (H,) float array or None
+        Rest dihedral angle of every hinge (:mod:`petsheet.model.target`); None: all zero,
+        the flat sheet.
     """
 
     X: np.ndarray
@@ -55,6 +59,7 @@ class Sheet:
     hinge_edges: np.ndarray
     W: float
     a: float
+    theta0: Optional[np.ndarray] = None
 
     @property
     def n_vertices(self) -> int:
@@ -417,6 +422,8 @@ class SheetPart:
     tid_ghost, tri_ghost : edge-neighbours of owned triangles owned elsewhere.
     pairs : (P, 2) int array
         Every hinge (lower, higher triangle) that touches an owned triangle.
+    theta0 : (P,) float array or None
+        The rest dihedral angle of each pair (None: all zero).
     """
 
     owned: np.ndarray
@@ -428,9 +435,10 @@ class SheetPart:
     tid_ghost: np.ndarray
     tri_ghost: np.ndarray
     pairs: np.ndarray
+    theta0: Optional[np.ndarray] = None
 
 
-def lattice_part(rows: LatticeRows, owned: np.ndarray, is_owned) -> SheetPart:
+def lattice_part(rows: LatticeRows, owned: np.ndarray, is_owned, target=None) -> SheetPart:
     """The share of the lattice anchored at the vertices ``owned``, from the analytic numbering.
 
     The same elements as :func:`build_lattice` builds, found from the axial indices of
@@ -447,6 +455,10 @@ def lattice_part(rows: LatticeRows, owned: np.ndarray, is_owned) -> SheetPart:
         Global indices of the owned vertices, sorted.
     is_owned : callable
         ``is_owned(g)`` is True where global vertex ``g`` is owned (the partition).
+    target : Target, optional
+        A curved target (:mod:`petsheet.model.target`): the rest lengths and rest angles
+        are its chords and dihedral angles, from the rest positions of the part's own
+        vertices and ghosts (they are functions of the axial indices alone).
     """
     owned = np.asarray(owned, dtype=np.int64)
     i, j = rows.ij(owned)
@@ -486,9 +498,28 @@ def lattice_part(rows: LatticeRows, owned: np.ndarray, is_owned) -> SheetPart:
     gi, gj, gk = gi[first], gj[first], gk[first]
     av, r_, u_, ul_ = vid(gi, gj), vid(gi + 1, gj), vid(gi, gj + 1), vid(gi - 1, gj + 1)
     tri_ghost = np.where((gk == 1)[:, None], np.stack([av, r_, u_], axis=1), np.stack([av, u_, ul_], axis=1))
-    return SheetPart(owned=owned, X_owned=rows.positions(i, j), bonds=bonds,
+    part = SheetPart(owned=owned, X_owned=rows.positions(i, j), bonds=bonds,
                      rest=np.broadcast_to(float(rows.a), (len(bonds),)), tid_own=tid_own, tri_own=tri_own,
                      tid_ghost=gt, tri_ghost=tri_ghost, pairs=pairs)
+    if target is not None and not target.flat:
+        _curve_part(rows, part, target)
+    return part
+
+
+def _curve_part(rows: LatticeRows, part: SheetPart, target):
+    """Rest lengths and rest angles of a lattice part for a curved ``target`` (in place)."""
+    from .target import dihedral_angles, rest_lengths
+
+    tid = np.concatenate([part.tid_own, part.tid_ghost])
+    tri = np.concatenate([part.tri_own, part.tri_ghost])
+    order = np.argsort(tid)
+    tid, tri = tid[order], tri[order]
+    verts = np.unique(np.concatenate([part.bonds.ravel(), tri.ravel()]))
+    P = target.embed(rows.positions(*rows.ij(verts)))
+    pos = {"bonds": np.searchsorted(verts, part.bonds), "tri": np.searchsorted(verts, tri)}
+    part.rest = rest_lengths(P, pos["bonds"])
+    ta, tb = (pos["tri"][np.searchsorted(tid, part.pairs[:, c])] for c in range(2))
+    part.theta0 = dihedral_angles(P, ta, tb)
 
 
 def sheet_part(sheet: Sheet, lo: int, hi: int) -> SheetPart:
@@ -508,7 +539,8 @@ def sheet_part(sheet: Sheet, lo: int, hi: int) -> SheetPart:
     return SheetPart(owned=np.arange(lo, hi, dtype=np.int64), X_owned=np.ascontiguousarray(sheet.X[lo:hi]),
                      bonds=sheet.bonds[own_b].astype(np.int64), rest=np.ascontiguousarray(sheet.rest[own_b]),
                      tid_own=tid_own, tri_own=sheet.triangles[tid_own].astype(np.int64),
-                     tid_ghost=tid_ghost, tri_ghost=sheet.triangles[tid_ghost].astype(np.int64), pairs=pairs)
+                     tid_ghost=tid_ghost, tri_ghost=sheet.triangles[tid_ghost].astype(np.int64), pairs=pairs,
+                     theta0=None if sheet.theta0 is None else np.ascontiguousarray(sheet.theta0[touch]))
 
 
 def check_orientation(sheet: Sheet) -> np.ndarray:

@@ -63,7 +63,9 @@ def make_terms(scene: Scene, ds: DistributedSheet, backend: str | None = None):
             terms.append(mod.Strain(scene.k, ds.bonds, ds.rest))
         elif name == "bend":
             extra = (ds.tri_neighbors,) if use_c else ()
-            terms.append(mod.Bend(scene.kappa, ds.triangles, ds.hinges, *extra, R=scene.R))
+            rest = {} if ds.hinge_theta0 is None else (
+                {"theta0": ds.hinge_theta0, "nbr_theta0": ds.nbr_theta0} if use_c else {"theta0": ds.hinge_theta0})
+            terms.append(mod.Bend(scene.kappa, ds.triangles, ds.hinges, *extra, R=scene.R, **rest))
         elif name == "substrate":  # radial: evaluated by the chart's pull-back, either back-end
             terms.append(energy.Substrate(scene.K))
     if scene.confinement == "penalty":
@@ -222,7 +224,8 @@ class Problem:
 
     # ---------------------------------------------------------------------------
     def initial_state(self, restart_q: np.ndarray | None = None) -> PETSc.Vec:
-        """The planar sheet projected orthographically onto the sphere.
+        """The planar sheet projected orthographically onto the sphere; a spherical
+        target starts as its own cap (:meth:`~petsheet.model.target.Target.embed`), charted.
 
         A seeded perturbation of amplitude ``scene.perturbation`` (uniform in
         ``[-1, 1]`` per coordinate, drawn in global vertex order so that it does
@@ -236,7 +239,8 @@ class Problem:
             rows = restart_q[ds.file_ids] if len(restart_q) == ds.n_global else restart_q
             q = np.array(rows)  # continue exactly: no new perturbation
         else:
-            q = self.chart.project_plane(X)
+            target = s.target
+            q = self.chart.from_cartesian(target.embed(X)) if target.kind == "sphere" else self.chart.project_plane(X)
             if s.perturbation > 0:
                 q += s.perturbation * ds.from_file_block(_global_uniform(s.seed, ds.lo, ds.hi))
         if self.bounded:

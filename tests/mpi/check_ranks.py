@@ -4,6 +4,8 @@
   P ranks and one rank (rank 0 recomputes on COMM_SELF), for every term;
 * ownership is balanced to one vertex (W = 100 disk);
 * a parallel solve written in parallel matches a one-rank solve entry by entry;
+* curved targets (a cap, a seven-fold disk): the distributed set-up gives the whole
+  sheet's rest lengths and angles, and the energy and gradient of one rank's sheet;
 * the assembled Hessian equals the one-rank matrix entry by entry, is symmetric,
   and its products match central differences of the parallel gradient.
 
@@ -21,6 +23,9 @@ SCENES = {
     "flat": "[sheet]\nW = 9\n[physics]\nR = inf\nkappa = 0.3\nK = 0.2\n",
     "stamp": 'terms = ["strain", "bend"]\nconfinement = "stamp"\n[sheet]\nW = 9\n'
              "[physics]\nR = 40\nkappa = 0.3\ndelta = 0.4\n",
+    # Curved targets: a cap of another radius on the Winkler sphere, a seven-fold disk on a plane.
+    "sphere": '[sheet]\nW = 9\ntarget = "sphere"\nR_target = -25\n[physics]\nR = 40\nkappa = 0.3\nK = 0.2\n',
+    "cone": '[sheet]\nW = 9\ntarget = "disclination"\ncharge = -1\n[physics]\nR = inf\nkappa = 0.3\nK = 0.2\n',
 }
 
 
@@ -29,13 +34,13 @@ def check_evaluation(comm):
 
     from petsheet.discretize.dmesh import DistributedSheet
     from petsheet.solve.problem import Problem
+    from petsheet.discretize.dmesh import build_sheet
     from petsheet.model.scene import parse_scene
-    from petsheet.model.sheet import build_lattice
 
     for name, text in SCENES.items():
         for backend in ("numpy", "c"):
             s = parse_scene(text)
-            sheet = build_lattice(s.W)
+            sheet = build_sheet(s)
             rng = np.random.default_rng(7)  # the same state on every rank, in global order
             from petsheet.discretize.chart import Chart
 
@@ -90,8 +95,8 @@ def check_hessian(comm):
     from petsheet.discretize.dmesh import DistributedSheet
     from petsheet.energy.hessian import Hessian
     from petsheet.solve.problem import Problem
+    from petsheet.discretize.dmesh import build_sheet
     from petsheet.model.scene import parse_scene
-    from petsheet.model.sheet import build_lattice
 
     # Each term alone, their sum (winkler), and the confinements.
     scenes = {t: f'terms = ["{t}"]\n' + SCENES["winkler"] for t in ("strain", "bend", "substrate")}
@@ -99,7 +104,7 @@ def check_hessian(comm):
                   "[physics]\nR = 40\nkappa = 0.3\ndelta = 0.05\nK_w = 20\n")
     for name, text in scenes.items():
         s = parse_scene(text)
-        sheet = build_lattice(s.W)
+        sheet = build_sheet(s)
         rng = np.random.default_rng(11)
         qfull = Chart(s.R).project_plane(sheet.X) + rng.normal(scale=0.1, size=(sheet.n_vertices, 3))
         dfull = rng.normal(size=qfull.shape)
@@ -131,6 +136,59 @@ def check_hessian(comm):
             assert np.abs(AG - G1).max() <= 1e-13 * np.abs(G1).max(), name
             print(f"ok hessian {name} on {comm.size} ranks: |H - H1|/|H1| = {diff:.1e}, "
                   f"FD {err:.1e}", flush=True)
+
+
+def check_target(comm):
+    """The distributed set-up of a curved target (each rank its own rows; the disclination
+    built on rank 0 and scattered) gives the rest lengths and angles of the whole sheet's,
+    and the same energy and gradient as one rank's whole sheet."""
+    from petsc4py import PETSc
+
+    from petsheet.discretize.dmesh import build_sheet, distribute_scene
+    from petsheet.discretize.dmesh import DistributedSheet
+    from petsheet.model.scene import parse_scene
+    from petsheet.model.target import shared_edges
+    from petsheet.solve.problem import Problem
+
+    def tables(ds):  # rest length per global bond, rest angle per global hinge edge, all ranks
+        ids = ds.local_file_ids
+        b = ids[ds.bonds.astype(np.int64)]
+        e = np.sort(ids[shared_edges(ds.triangles[ds.hinges[:, 0]], ds.triangles[ds.hinges[:, 1]])], axis=1)
+        th = ds.hinge_theta0 if ds.hinge_theta0 is not None else np.zeros(len(e))
+        parts = comm.allgather((b, np.asarray(ds.rest, float), e, th))
+        B = np.concatenate([p[0] for p in parts]); E = np.concatenate([p[2] for p in parts])
+        ob, oe = np.lexsort(B.T[::-1]), np.lexsort(E.T[::-1])
+        return (B[ob], np.concatenate([p[1] for p in parts])[ob], E[oe], np.concatenate([p[3] for p in parts])[oe])
+
+    for name in ("sphere", "cone"):
+        s = parse_scene(SCENES[name])
+        sheet = build_sheet(s)
+        ds = distribute_scene(s, PETSc.COMM_WORLD)
+        assert ds.n_global == sheet.n_vertices
+        got, want = tables(ds), tables(DistributedSheet(sheet, PETSc.COMM_WORLD))
+        assert np.array_equal(got[0], want[0]) and np.array_equal(got[2], want[2]), name
+        assert np.abs(got[1] - want[1]).max() <= 1e-14 and np.abs(got[3] - want[3]).max() <= 1e-14, name
+        rng = np.random.default_rng(5)
+        qfull = np.column_stack([sheet.X, np.zeros(sheet.n_vertices)]) + rng.normal(scale=0.1, size=(sheet.n_vertices, 3))
+        if not s.flat:
+            from petsheet.discretize.chart import Chart
+
+            qfull = Chart(s.R).project_plane(sheet.X) + rng.normal(scale=0.1, size=(sheet.n_vertices, 3))
+        P = Problem(s, ds, backend="c")
+        q = ds.from_global_array(qfull)
+        g = q.duplicate()
+        E = P.evaluate(q, g)
+        gfull = ds.gather(g)
+        if comm.rank == 0:
+            ds1 = DistributedSheet(sheet, PETSc.COMM_SELF)
+            P1 = Problem(s, ds1, backend="numpy")
+            q1 = ds1.from_global_array(qfull)
+            g1 = q1.duplicate()
+            E1 = P1.evaluate(q1, g1)
+            err = np.linalg.norm(gfull - g1.getArray().reshape(-1, 3)) / np.linalg.norm(g1.getArray())
+            assert abs(E - E1) <= 1e-12 * abs(E1) and err <= 1e-12, (name, E, E1, err)
+            print(f"ok target {name} on {comm.size} ranks (distributed set-up, C) vs 1 rank (numpy): "
+                  f"dE/E = {abs(E - E1) / abs(E1):.1e}, |dg|/|g| = {err:.1e}", flush=True)
 
 
 def check_balance(comm):
@@ -194,6 +252,7 @@ def main():
     outdir = sys.argv[1] if len(sys.argv) > 1 else "."
     check_evaluation(comm)
     check_hessian(comm)
+    check_target(comm)
     check_balance(comm)
     check_solve(comm, outdir)
     comm.Barrier()

@@ -1,0 +1,359 @@
+r"""Curved targets (``[sheet] target``) against references built independently of the code.
+
+* the disclinated disk against a brute force from the cone's metric (all pairs at geodesic
+  distance :math:`a` on a cone of total angle :math:`n\pi/3`, triangles the 3-cliques), and
+  the :math:`n = 6` construction against the plain lattice;
+* the cap's rest lengths against chords of spherical coordinates, its rest angles against
+  the circumcentre identity (the normal of a triangle inscribed in a sphere points from the
+  centre to its circumcentre);
+* a shell on its own sphere: zero strain and bending energy to round-off, and it stays;
+* the five-fold and seven-fold disk held flat: Seung and Nelson's :math:`Y s^2 W^2/(32\pi)`
+  plus a bounded core term;
+* a cap flattened on a plane against the flat disk on the sphere of the same radius, same
+  lattice: the same energy to :math:`O(W^2/R^2)`, bond tensions sign-reversed;
+* gradients and Hessian products against finite differences, C against numpy, per target.
+"""
+import math
+
+import numpy as np
+import pytest
+from petsc4py import PETSc
+
+from conftest import fd_gradient
+from lattice_reference import brute_force_lattice
+from petsheet.app import solve_scene
+from petsheet.discretize.dmesh import build_sheet
+from petsheet.discretize.dmesh import DistributedSheet
+from petsheet.energy.hessian import Hessian
+from petsheet.errors import PetsheetError
+from petsheet.model.scene import parse_scene
+from petsheet.model.sheet import build_lattice
+from petsheet.model.target import Target, build_disclination
+from petsheet.solve.problem import Problem
+
+EPS = np.finfo(float).eps
+Y_OF_K = 2.0 / math.sqrt(3.0)  # Y = 2k/sqrt(3), the lattice's stretching modulus (k = 1)
+
+
+def scene(sheet, physics="", terms=("strain", "bend", "substrate"), extra=""):
+    return parse_scene(f"terms = {list(terms)}\n{extra}\n[sheet]\n{sheet}\n[physics]\n{physics}\n")
+
+
+def problem(s, backend="c", comm=PETSc.COMM_SELF):
+    return Problem(s, DistributedSheet(build_sheet(s), comm), backend=backend)
+
+
+# --- the disclinated lattice ------------------------------------------------------------
+def brute_force_disclination(W, n, a=1.0):
+    """Vertices ``(r, Phi)`` of the cone of total angle ``n pi/3``: the lattice points within
+    ``W`` by their polar angle (below ``n pi/3``, those of ``[0, pi/3)`` again past ``2 pi`` for
+    n = 7); bonds at cone distance ``a``, triangles the 3-cliques.  Returns planar positions
+    of the flat disclination (angle scaled by 6/n), bonds and triangles as position sets."""
+    lat = brute_force_lattice(W, a)
+    X = lat.vertices
+    r = np.hypot(X[:, 0], X[:, 1])
+    phi = np.mod(np.arctan2(X[:, 1], X[:, 0]), 2 * math.pi)
+    phi[r == 0] = 0.0
+    total = n * math.pi / 3
+    keep = phi < min(total, 2 * math.pi) - 1e-9
+    R_, P_ = list(r[keep]), list(phi[keep])
+    if n == 7:
+        extra = (phi < math.pi / 3 - 1e-9) & (r > 0)
+        R_ += list(r[extra])
+        P_ += list(phi[extra] + 2 * math.pi)
+    R_, P_ = np.array(R_), np.array(P_)
+    dP = np.abs(P_[:, None] - P_[None, :])
+    dP = np.minimum(dP, total - dP)
+    d2 = R_[:, None] ** 2 + R_[None, :] ** 2 - 2 * R_[:, None] * R_[None, :] * np.cos(np.minimum(dP, math.pi))
+    nb = np.abs(np.sqrt(np.maximum(d2, 0)) - a) < 1e-6 * a
+    np.fill_diagonal(nb, False)
+    bonds = {tuple(sorted(p)) for p in zip(*np.nonzero(nb))}
+    adj = [set(np.flatnonzero(row)) for row in nb]
+    tris = {tuple(sorted((i, j, k))) for i, j in bonds for k in adj[i] & adj[j]}
+    ang = P_ * 6 / n
+    Xf = np.column_stack([R_ * np.cos(ang), R_ * np.sin(ang)])
+    return Xf, bonds, tris
+
+
+def _as_sets(sheet, Xf):
+    """The construction's bonds and triangles in the brute force's vertex numbering (by position)."""
+    d = np.linalg.norm(sheet.X[:, None, :] - Xf[None, :, :], axis=2)
+    m = d.argmin(axis=1)
+    assert np.all(d[np.arange(len(m)), m] < 1e-9) and len(set(m)) == len(m) == len(Xf)
+    return ({tuple(sorted(m[b])) for b in sheet.bonds}, {tuple(sorted(m[t])) for t in sheet.triangles})
+
+
+@pytest.mark.parametrize("charge", [1, -1])
+@pytest.mark.parametrize("W", [4.0, 6.5])
+def test_disclination_equals_brute_force(W, charge):
+    s = build_disclination(W, 1.0, charge)
+    Xf, bonds, tris = brute_force_disclination(W, 6 - charge)
+    got_b, got_t = _as_sets(s, Xf)
+    assert got_b == bonds and got_t == tris
+    assert np.all(s.rest == 1.0) and s.theta0 is None
+    centre = int(np.argmin(np.linalg.norm(s.X, axis=1)))
+    assert np.count_nonzero(s.bonds == centre) == 6 - charge  # five- or seven-fold
+    assert s.n_vertices - len(s.bonds) + len(s.triangles) == 1  # a disk
+    # Hinges: the triangle pairs sharing an edge, counted from the brute force's triangles.
+    from collections import Counter
+
+    edges = Counter(e for t in tris for e in ((t[0], t[1]), (t[0], t[2]), (t[1], t[2])))
+    assert len(s.hinges) == sum(1 for c in edges.values() if c == 2)
+
+
+def test_six_sectors_are_the_lattice():
+    # The gluing with six sectors (charge 0, which a scene cannot ask for) is the plain lattice.
+    from petsheet.model.target import _disclination_sectors
+
+    with pytest.raises(PetsheetError):
+        build_disclination(7.0, 1.0, 0)
+    lat, six = build_lattice(7.0), _disclination_sectors(7.0, 1.0, 6)
+    assert np.abs(six.X - lat.X).max() < 1e-12
+    assert {tuple(b) for b in six.bonds} == {tuple(b) for b in lat.bonds}
+    assert {tuple(sorted(t)) for t in six.triangles} == {tuple(sorted(t)) for t in lat.triangles}
+    assert len(six.hinges) == len(lat.hinges)
+
+
+# --- the spherical cap ------------------------------------------------------------------
+@pytest.mark.parametrize("R_t", [15.0, -15.0])
+def test_cap_rest_geometry_from_spherical_coordinates(R_t):
+    s = scene(f'W = 6\ntarget = "sphere"\nR_target = {R_t}', "kappa = 1.0")
+    sheet = build_sheet(s)
+    X = sheet.X
+    rho = np.hypot(X[:, 0], X[:, 1])
+    th, ps = np.arcsin(rho / abs(R_t)), np.arctan2(X[:, 1], X[:, 0])
+    C = np.array([0.0, 0.0, -R_t])  # the centre; R_t > 0 curves down from the pole
+    P = C + abs(R_t) * np.column_stack([np.sin(th) * np.cos(ps), np.sin(th) * np.sin(ps),
+                                        math.copysign(1.0, R_t) * np.cos(th)])
+    chords = np.linalg.norm(P[sheet.bonds[:, 1]] - P[sheet.bonds[:, 0]], axis=1)
+    assert np.abs(sheet.rest - chords).max() < 1e-13
+    T = sheet.triangles
+
+    def circumcentre(t):
+        A, B, Cc = P[t[:, 0]], P[t[:, 1]], P[t[:, 2]]
+        a, b = A - Cc, B - Cc
+        axb = np.cross(a, b)
+        num = np.cross(np.einsum("ij,ij->i", a, a)[:, None] * b - np.einsum("ij,ij->i", b, b)[:, None] * a, axb)
+        return Cc + num / (2 * np.einsum("ij,ij->i", axb, axb))[:, None]
+
+    ca, cb = circumcentre(T[sheet.hinges[:, 0]]) - C, circumcentre(T[sheet.hinges[:, 1]]) - C
+    cos = np.einsum("ij,ij->i", ca, cb) / np.linalg.norm(ca, axis=1) / np.linalg.norm(cb, axis=1)
+    expect = math.copysign(1.0, R_t) * np.arccos(np.clip(cos, -1, 1))
+    assert np.abs(sheet.theta0 - expect).max() < 1e-7  # arccos near 1 loses half the digits
+    # The small-angle value: adjacent equilateral triangles' circumcentres are a/sqrt(3) apart.
+    assert np.median(np.abs(sheet.theta0)) == pytest.approx(1 / (math.sqrt(3) * abs(R_t)), rel=0.05)
+
+
+@pytest.mark.parametrize("backend", ["c", "numpy"])
+@pytest.mark.parametrize("K,conf", [(0.0, "none"), (0.3, "none"), (0.0, "stamp")])
+def test_shell_on_its_own_sphere_is_at_rest(K, conf, backend):
+    # Round-off bound: every length and normal comes from coordinates of size <= W through a
+    # few tens of operations, so each residual is below ~100 eps W/a; the energies are sums of
+    # M (bonds) and H (hinges) squares of them.
+    R, W = 30.0, 9.0
+    extra = f'confinement = "{conf}"'
+    phys = f"R = {R}\nkappa = 0.8\n" + (f"K = {K}\n" if K else "") + ("delta = 0.2\n" if conf == "stamp" else "")
+    terms = ("strain", "bend") + (("substrate",) if K else ())
+    s = scene(f'W = {W}\ntarget = "sphere"\nR_target = {R}', phys, terms, extra)
+    s.solver.gatol = 1e-10
+    P = problem(s, backend)
+    q0 = P.initial_state()
+    parts = P.energy_parts(q0)
+    n_b, n_h = len(P.ds.bonds), len(P.ds.hinges)
+    bound = (n_b * 1.0 + n_h * 0.8) * (100 * EPS * W) ** 2
+    assert parts["strain"] <= bound and parts["bend"] <= bound and parts["substrate"] <= bound, parts
+    res, _, P2, q = solve_scene(s, comm=PETSc.COMM_SELF, write=False, backend=backend)
+    after = P2.energy_parts(q)
+    assert after["strain"] <= bound and after["bend"] <= bound, after
+
+
+def test_flat_target_is_todays_sheet():
+    plain = scene("W = 6", "kappa = 0.5\nK = 0.1\nR = 30")
+    flat = scene('W = 6\ntarget = "flat"', "kappa = 0.5\nK = 0.1\nR = 30")
+    assert flat.to_toml() == plain.to_toml()  # the resolved scene (and so the file) does not change
+    a, b = problem(plain), problem(flat)
+    assert a.ds.hinge_theta0 is None and b.ds.hinge_theta0 is None
+    qa = a.initial_state()
+    qa.getArray()[:] += 0.05 * np.sin(np.arange(qa.getLocalSize()))
+    assert a.energy_parts(qa) == b.energy_parts(qa.copy())
+
+
+# --- the disclination held flat ---------------------------------------------------------
+@pytest.mark.parametrize("charge", [1, -1])
+def test_flat_disclination_energy_seung_nelson(charge):
+    # Held flat (strain only, a planar start: the gradient has no z component), free edge:
+    # U = Y s^2 W^2/(32 pi) + a core term of order Y s^2 a^2 (Seung & Nelson 1988).  W is the
+    # radius of the disk with the sheet's rest area, T sqrt(3)/4 a^2 = (n/6) pi W^2, which
+    # removes the lattice boundary's O(W a) roughness; the core term is held to |.| <= Y s^2 a^2.
+    s_ = math.pi / 3
+    core = Y_OF_K * s_**2
+    for W in (12.0, 30.0):
+        s = scene(f'W = {W}\ntarget = "disclination"\ncharge = {charge}', "", ("strain",))
+        s.solver.gatol = 1e-9
+        res, _, P, q = solve_scene(s, comm=PETSc.COMM_SELF, write=False)
+        assert res.status == "converged"
+        assert np.abs(q.getArray().reshape(-1, 3)[:, 2]).max() == 0.0  # it stayed flat
+        T = build_disclination(W, 1.0, charge).triangles.shape[0]
+        W_eff2 = T * math.sqrt(3) / 4 / (math.pi * (6 - charge) / 6)
+        U_sn = Y_OF_K * s_**2 * W_eff2 / (32 * math.pi)
+        U = P.last_parts["strain"]
+        assert abs(U - U_sn) <= core, (W, U, U_sn)  # at W = 30a U_sn is 8.7 core units
+
+
+# --- the cap flattened against the disk on the sphere -----------------------------------
+def test_cap_on_plane_mirrors_disk_on_sphere():
+    # Same lattice, held exactly (stamps of half-gap 1e-9 a), strain only.  At linear order
+    # the two problems are one operator with opposite sources (the cap's rest chords are the
+    # disk-on-sphere's start lengths), so the bond tensions are opposite and the energies
+    # equal up to relative O(W^2/R^2).
+    W, R = 12.0, 80.0
+    common = 'confinement = "stamp"'
+    cap = scene(f'W = {W}\ntarget = "sphere"\nR_target = {R}', "R = inf\ndelta = 1e-9", ("strain",), common)
+    disk = scene(f"W = {W}", f"R = {R}\ndelta = 1e-9", ("strain",), common)
+    out = {}
+    for name, s in (("cap", cap), ("disk", disk)):
+        s.solver.gatol = 1e-11
+        res, _, P, q = solve_scene(s, comm=PETSc.COMM_SELF, write=False)
+        assert res.status == "converged", res.reason
+        x = P.chart.to_cartesian(q.getArray(readonly=True).reshape(-1, 3))
+        b = P.ds.bonds
+        L = np.linalg.norm(x[b[:, 1]] - x[b[:, 0]], axis=1)
+        out[name] = (P.last_parts["strain"], L - P.ds.rest)
+    (Ec, tc), (Ed, td) = out["cap"], out["disk"]
+    small = (W / R) ** 2
+    assert abs(Ec / Ed - 1) <= small, (Ec, Ed)
+    assert np.abs(tc + td).max() <= small * np.abs(td).max()
+    assert np.corrcoef(tc, td)[0, 1] < -0.99
+
+
+# --- derivatives, kernels ---------------------------------------------------------------
+TARGETS = {
+    "sphere": 'W = 6\ntarget = "sphere"\nR_target = -14\nperturbation = 0.15\nseed = 4',
+    "fivefold": 'W = 6\ntarget = "disclination"\ncharge = 1\nperturbation = 0.15\nseed = 4',
+    "sevenfold": 'W = 6\ntarget = "disclination"\ncharge = -1\nperturbation = 0.15\nseed = 4',
+}
+
+
+@pytest.mark.parametrize("R", [25.0, math.inf])
+@pytest.mark.parametrize("name", list(TARGETS))
+def test_gradient_and_hessian_products(name, R, rng):
+    s = scene(TARGETS[name], f"R = {R}\nkappa = 0.7\nK = 0.4")
+    Pc, Pn = problem(s, "c"), problem(s, "numpy")
+    q = Pc.initial_state()
+    gc, gn = q.duplicate(), q.duplicate()
+    Ec, En = Pc.evaluate(q, gc), Pn.evaluate(q.copy(), gn)
+    assert abs(Ec - En) <= 1e-12 * abs(En) and Pn.last_parts["bend"] > 0
+    assert (gc - gn).norm() <= 1e-12 * gn.norm()
+    for _ in range(2):
+        d = q.duplicate()
+        d.getArray()[:] = rng.normal(size=d.getLocalSize())
+        h = 1e-6
+        qp, qm = q.copy(), q.copy()
+        qp.axpy(h, d)
+        qm.axpy(-h, d)
+        fd = (Pn._evaluate(qp, q.duplicate()) - Pn._evaluate(qm, q.duplicate())) / (2 * h)
+        assert fd == pytest.approx(gn.dot(d), rel=1e-7)
+        for compiled in (False, True):
+            M = Hessian(Pn if not compiled else Pc, compiled=compiled).assemble(q)
+            Hd = q.duplicate()
+            M.mult(d, Hd)
+            ref = fd_gradient(Pn, q, d, 1e-5)
+            assert (Hd - ref).norm() <= 1e-6 * ref.norm()
+            assert M.isSymmetric(1e-14 * M.norm(PETSc.NormType.FROBENIUS))
+
+
+@pytest.mark.parametrize("gauss_newton", [False, True])
+@pytest.mark.parametrize("name", ["sphere", "fivefold"])
+def test_compiled_hessian_equals_the_reference(name, gauss_newton):
+    # The C loops (rest-angle hinges have their own) against this repository's numpy blocks.
+    s = scene(TARGETS[name], "R = 25.0\nkappa = 0.7\nK = 0.4")
+    P = problem(s, "c")
+    q = P.initial_state()
+    mats = []
+    for compiled in (True, False):
+        H = Hessian(P, compiled=compiled)
+        M = H.assemble(q, H.gauss_newton_matrix() if gauss_newton else None, gauss_newton=gauss_newton)
+        mats.append(M.convert("dense", PETSc.Mat()).getDenseArray().copy())
+    assert np.abs(mats[0] - mats[1]).max() <= 1e-13 * np.abs(mats[1]).max()
+
+
+# --- scenes, files ----------------------------------------------------------------------
+@pytest.mark.parametrize("sheet,msg", [
+    ('target = "sphere"', "R_target' is required"),
+    ('target = "sphere"\nR_target = 5.0', "|R_target| > W"),
+    ('target = "disclination"', "charge' is required"),
+    ('target = "disclination"\ncharge = 2', "+1 or -1"),
+    ('target = "cone"', "one of"),
+    ("R_target = 50.0", "is given but sheet.target is 'flat'"),
+])
+def test_bad_target_keys(sheet, msg):
+    with pytest.raises(PetsheetError, match=msg.replace("|", r"\|").replace("+", r"\+")):
+        scene(f"W = 10\n{sheet}")
+
+
+def test_result_records_the_target_and_restart_checks_it(tmp_path):
+    import h5py
+
+    text = 'terms = ["strain", "bend"]\n[sheet]\nW = 5\ntarget = "sphere"\nR_target = 20\n[physics]\nkappa = 0.5\n'
+    s = parse_scene(text)
+    path = str(tmp_path / "cap.h5")
+    solve_scene(s, comm=PETSc.COMM_SELF, output=path)
+    sheet = build_sheet(s)
+    with h5py.File(path) as f:
+        assert f.attrs["target"] == "sphere" and f.attrs["R_target"] == 20.0
+        b, L = f["sheet/bonds"][...], f["sheet/rest_lengths"][...]
+        e, th = f["sheet/hinge_edges"][...], f["sheet/rest_angles"][...]
+    assert np.array_equal(b, sheet.bonds) and np.array_equal(L, sheet.rest)
+    order = np.lexsort(np.sort(sheet.hinge_edges, axis=1).T[::-1])
+    got = np.lexsort(e.T[::-1])
+    assert np.array_equal(e[got], np.sort(sheet.hinge_edges, axis=1)[order])
+    assert np.abs(th[got] - sheet.theta0[order]).max() < 1e-15
+    other = parse_scene(text.replace("R_target = 20", "R_target = 25"))
+    with pytest.raises(PetsheetError, match="target sphere"):
+        solve_scene(other, comm=PETSc.COMM_SELF, restart=path, write=False)
+    res, _, _, _ = solve_scene(s, comm=PETSc.COMM_SELF, restart=path, write=False)
+    assert res.iterations <= 1
+
+
+def test_vertex_count_of_a_disclination_without_building_it():
+    from petsheet.app import vertex_count
+
+    for W in (3.0, 7.3, 15.0):
+        for charge in (1, -1):
+            s = scene(f'W = {W}\ntarget = "disclination"\ncharge = {charge}')
+            assert vertex_count(s) == build_disclination(W, 1.0, charge).n_vertices
+
+
+# --- buckling of the free disclinated disk ----------------------------------------------
+@pytest.mark.parametrize("charge", [1, -1])
+def test_free_disclination_buckles_above_gamma_154(charge):
+    # Seung & Nelson: the flat disk buckles (cone for +1, saddle for -1) above gamma = Y W^2/B
+    # of about 154.  Bracketed by a factor of two either side (gamma = 77 and 308): a bending
+    # modulus wrong by 2 moves one of the two charges' thresholds (measured at W = 15a: 114 and
+    # 159, docs/gic_cone.md) out of its bracket.  Below: the flat state is a minimum; above: a
+    # saddle of the Hessian, and a lifted start ends below it.
+    from petsheet.solve.eigen import analyse
+    from petsheet.solve.minimizer import Minimizer
+
+    W = 15.0
+
+    def at(gamma, terms=("strain", "bend")):
+        kappa = 2 * Y_OF_K * W * W / (math.sqrt(3) * gamma)
+        s = scene(f'W = {W}\ntarget = "disclination"\ncharge = {charge}', f"kappa = {kappa!r}", terms)
+        s.solver.type, s.solver.switch_gatol, s.solver.gatol = "hybrid", 1e-3, 1e-8
+        return s, problem(s)
+
+    s, P = at(154.0, ("strain",))  # held flat: strain alone from the planar start
+    s.solver.type = "bqnls"
+    q_flat = P.initial_state()
+    Minimizer(P, s.solver).solve(q_flat)
+    E_flat = P.energy_parts(q_flat)["strain"]
+    for gamma, verdict in ((77.0, "minimum"), (308.0, "saddle")):
+        s, P = at(gamma)
+        assert analyse(P, q_flat, k=3).verdict == verdict, gamma
+    X = P.ds.X_owned
+    r, phi = np.hypot(X[:, 0], X[:, 1]), np.arctan2(X[:, 1], X[:, 0])
+    q = P.initial_state(np.column_stack([X, 0.3 * r * (1.0 if charge == 1 else np.cos(2 * phi))]))
+    Minimizer(P, s.solver).solve(q)
+    parts = P.energy_parts(q)
+    assert parts["strain"] + parts["bend"] < 0.9 * E_flat
