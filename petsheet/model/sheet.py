@@ -502,24 +502,9 @@ def lattice_part(rows: LatticeRows, owned: np.ndarray, is_owned, target=None) ->
                      rest=np.broadcast_to(float(rows.a), (len(bonds),)), tid_own=tid_own, tri_own=tri_own,
                      tid_ghost=gt, tri_ghost=tri_ghost, pairs=pairs)
     if target is not None and not target.flat:
-        _curve_part(rows, part, target)
+        target.rest_part(rows, part)
     return part
 
-
-def _curve_part(rows: LatticeRows, part: SheetPart, target):
-    """Rest lengths and rest angles of a lattice part for a curved ``target`` (in place)."""
-    from .target import dihedral_angles, rest_lengths
-
-    tid = np.concatenate([part.tid_own, part.tid_ghost])
-    tri = np.concatenate([part.tri_own, part.tri_ghost])
-    order = np.argsort(tid)
-    tid, tri = tid[order], tri[order]
-    verts = np.unique(np.concatenate([part.bonds.ravel(), tri.ravel()]))
-    P = target.embed(rows.positions(*rows.ij(verts)))
-    pos = {"bonds": np.searchsorted(verts, part.bonds), "tri": np.searchsorted(verts, tri)}
-    part.rest = rest_lengths(P, pos["bonds"])
-    ta, tb = (pos["tri"][np.searchsorted(tid, part.pairs[:, c])] for c in range(2))
-    part.theta0 = dihedral_angles(P, ta, tb)
 
 
 def sheet_part(sheet: Sheet, lo: int, hi: int) -> SheetPart:

@@ -81,6 +81,21 @@ class Target:
             out[:, 2] = -rho2 / (R + math.copysign(1.0, R) * np.sqrt(R * R - rho2))
         return out
 
+    def rest_part(self, rows, part):
+        """Rest lengths and rest angles of a lattice part (:func:`~petsheet.model.sheet.lattice_part`),
+        in place, from the rest positions of its own vertices and ghosts (functions of the axial
+        indices alone, so each rank computes its own)."""
+        tid = np.concatenate([part.tid_own, part.tid_ghost])
+        tri = np.concatenate([part.tri_own, part.tri_ghost])
+        order = np.argsort(tid)
+        tid, tri = tid[order], tri[order]
+        verts = np.unique(np.concatenate([part.bonds.ravel(), tri.ravel()]))
+        P = self.embed(rows.positions(*rows.ij(verts)))
+        part.rest = rest_lengths(P, np.searchsorted(verts, part.bonds))
+        local = np.searchsorted(verts, tri)
+        ta, tb = (local[np.searchsorted(tid, part.pairs[:, c])] for c in range(2))
+        part.theta0 = dihedral_angles(P, ta, tb)
+
     def attrs(self) -> dict:
         """The target as HDF5 attributes (``target``, ``R_target``, ``charge``; nan/0 when unset)."""
         return {"target": self.kind, "R_target": float("nan") if self.R_target is None else float(self.R_target),
