@@ -431,7 +431,7 @@ class DistributedSheet:
 
 # --------------------------------------------------------------------------- a scene's sheet
 def _check_mesh(scene, sheet):
-    if not math.isinf(scene.R) and sheet.W >= scene.R:
+    if not math.isinf(scene.sphere_R) and sheet.W >= scene.R:
         raise PetsheetError(f"mesh {scene.mesh!r}: radius {sheet.W:g} must be < R = {scene.R:g}")
     return sheet
 

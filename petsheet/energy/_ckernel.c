@@ -244,6 +244,45 @@ double ps_chart_pullback(int64_t n, double R, const double *restrict q, double *
     return 0.5 * K * E;
 }
 
+/* ---- The quadric chart (petsheet/discretize/chart.py, QuadricChart, states the equations):
+ * x = S(u, v) + h n(u, v), S = (u, v, (a u^2 + b v^2)/2), n = N phi, N = (-a u, -b v, 1),
+ * phi = 1/|N|; a = 1/R1, b = 1/R2.  g (may be NULL) is zeroed on the way; inv_w (may be
+ * NULL) keeps phi per vertex for the pullback of the same q. */
+void ps_quadric_map(int64_t n, double a, double b, const double *restrict q, double *restrict x,
+                    double *restrict g, double *restrict inv_w)
+{
+    for (int64_t i = 0; i < n; ++i) {
+        if (g) { g[3 * i] = 0.0; g[3 * i + 1] = 0.0; g[3 * i + 2] = 0.0; }
+        const double u = q[3 * i], v = q[3 * i + 1], h = q[3 * i + 2];
+        const double au = a * u, bv = b * v, phi = 1.0 / sqrt(1.0 + au * au + bv * bv), hp = h * phi;
+        x[3 * i] = u - hp * au;
+        x[3 * i + 1] = v - hp * bv;
+        x[3 * i + 2] = 0.5 * (au * u + bv * v) + hp;
+        if (inv_w) inv_w[i] = phi;
+    }
+}
+
+/* g_q = J^T g in place (J = dx/dq of the quadric chart); with K > 0 the Winkler term
+ * K/2 h^2 (returned) in the same pass.  inv_w: phi from ps_quadric_map at the same q, or NULL. */
+double ps_quadric_pullback(int64_t n, double a, double b, const double *restrict q, double *restrict g,
+                           double K, const double *restrict inv_w)
+{
+    double E = 0.0;
+    for (int64_t i = 0; i < n; ++i) {
+        const double u = q[3 * i], v = q[3 * i + 1], h = q[3 * i + 2];
+        const double au = a * u, bv = b * v;
+        const double phi = inv_w ? inv_w[i] : 1.0 / sqrt(1.0 + au * au + bv * bv), hp = h * phi;
+        double *gi = g + 3 * i;
+        const double gx = gi[0], gy = gi[1], gz = gi[2];
+        const double gh = phi * (gz - au * gx - bv * gy), pgh = phi * gh;
+        gi[0] = gx + au * gz - hp * a * (gx + au * pgh);
+        gi[1] = gy + bv * gz - hp * b * (gy + bv * pgh);
+        gi[2] = gh + K * h;
+        E += h * h;
+    }
+    return 0.5 * K * E;
+}
+
 /* ---- The exact Hessian (petsheet/hessian.py states the equations; its numpy code
  * is the reference these loops are tested against). Cartesian 3x3 blocks are ADDED
  * into pair slots: element block (a, b) of bond e goes to Hx[9 * pb[4e + 2a + b]],

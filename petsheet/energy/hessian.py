@@ -71,55 +71,26 @@ import numpy as np
 import scipy.sparse as sp
 from petsc4py import PETSc
 
+from ..discretize.chart import Chart
 from ..profiling import event
 
 
 # --- the chart ------------------------------------------------------------------
+# The chart's derivatives are the chart's own (:mod:`petsheet.discretize.chart`: the
+# sphere's here above, the quadric's in QuadricChart); these name the sphere's by R.
 def chart_jacobian(R: float, q: np.ndarray) -> np.ndarray:
-    """``J[v, i, j] = dx_i/dq_j`` per vertex, shape (n, 3, 3)."""
-    n = len(q)
-    if math.isinf(R):
-        return np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
-    nh, s = _direction(R, q)
-    J = np.empty((n, 3, 3))
-    rho = (R + q[:, 2]) / s
-    for a in range(2):
-        J[:, :, a] = -rho[:, None] * nh * nh[:, a:a + 1]
-        J[:, a, a] += rho
-    J[:, :, 2] = nh
-    return J
+    """``J[v, i, j] = dx_i/dq_j`` per vertex of the sphere's chart, shape (n, 3, 3)."""
+    return Chart(R, compiled=False).jacobian(q)
 
 
 def chart_curvature(R: float, q: np.ndarray, g: np.ndarray) -> np.ndarray:
-    r"""``C[v] = sum_i g_i d^2 x_i/dq^2`` per vertex, shape (n, 3, 3) (zero when flat)."""
-    n = len(q)
-    C = np.zeros((n, 3, 3))
-    if math.isinf(R):
-        return C
-    nh, s = _direction(R, q)
-    gn = np.einsum("ij,ij->i", g, nh)
-    f = (R + q[:, 2]) / (s * s)
-    for a in range(2):
-        # g . x_ah = (g_a - (g.n) n_a)/s
-        C[:, a, 2] = C[:, 2, a] = (g[:, a] - gn * nh[:, a]) / s
-        for b in range(a, 2):
-            c = 3.0 * gn * nh[:, a] * nh[:, b] - g[:, a] * nh[:, b] - g[:, b] * nh[:, a]
-            if a == b:
-                c -= gn
-            C[:, a, b] = C[:, b, a] = f * c
-    return C
-
-
-def _direction(R, q):
-    s = np.sqrt(q[:, 0] ** 2 + q[:, 1] ** 2 + R * R)
-    nh = np.empty_like(q)
-    nh[:, 0], nh[:, 1], nh[:, 2] = q[:, 0] / s, q[:, 1] / s, R / s
-    return nh, s
+    r"""``C[v] = sum_i g_i d^2 x_i/dq^2`` per vertex of the sphere's chart, (n, 3, 3) (zero when flat)."""
+    return Chart(R, compiled=False).curvature(q, g)
 
 
 def chart_velocity(R: float, q: np.ndarray, xdot: np.ndarray) -> np.ndarray:
     """The solver-coordinate velocity ``qdot = J^-1 xdot`` of a Cartesian velocity field."""
-    return np.linalg.solve(chart_jacobian(R, q), xdot[:, :, None])[:, :, 0]
+    return Chart(R, compiled=False).velocity(q, xdot)
 
 
 # --- the Cartesian terms ----------------------------------------------------------
@@ -424,7 +395,7 @@ class Hessian:
     def pair_blocks(self, q_local: np.ndarray, gauss_newton: bool = False) -> np.ndarray:
         """The 3x3 blocks of every local pair in solver coordinates, this rank's share (P, 3, 3)."""
         x = self.problem.chart.to_cartesian(q_local)
-        J = chart_jacobian(self.R, q_local)
+        J = self.problem.chart.jacobian(q_local)
         if self.compiled:
             from . import kernel
 
@@ -440,7 +411,7 @@ class Hessian:
         qown = q_local[:nown]
         dg = Hq[self._diag]
         if self.problem.cart_terms and not gauss_newton:
-            dg += chart_curvature(self.R, qown, self.cartesian_gradient(x))
+            dg += self.problem.chart.curvature(qown, self.cartesian_gradient(x))
         for t in self.problem.terms:
             if t.space in ("chart", "radial"):
                 dg[:, 2, 2] += chart_term_diagonal(t, qown)
@@ -500,6 +471,13 @@ class Hessian:
         """
         qa = q.getArray(readonly=True).reshape(-1, 3)
         out = []
+        chart = self.problem.chart
+        if chart.kind == "quadric":  # the surface's own isometries (none on a saddle)
+            for xdot in chart.symmetries(chart.absolute(chart.to_cartesian(qa))):
+                v = q.duplicate()
+                v.getArray().reshape(-1, 3)[:] = chart.velocity(qa, xdot)
+                out.append(v)
+            return out
         if math.isinf(self.R):
             for e in ([1.0, 0.0, 0.0], [0.0, 1.0, 0.0]):
                 v = q.duplicate()
@@ -513,7 +491,7 @@ class Hessian:
         y = self.problem.chart.absolute(self.problem.chart.to_cartesian(qa))
         for axis in np.eye(3):
             v = q.duplicate()
-            v.getArray().reshape(-1, 3)[:] = chart_velocity(self.R, qa, np.cross(axis, y))
+            v.getArray().reshape(-1, 3)[:] = self.problem.chart.velocity(qa, np.cross(axis, y))
             out.append(v)
         return out
 
@@ -523,7 +501,7 @@ class Hessian:
         out = []
         for e in np.eye(3):
             v = q.duplicate()
-            v.getArray().reshape(-1, 3)[:] = chart_velocity(self.R, qa, np.broadcast_to(e, qa.shape))
+            v.getArray().reshape(-1, 3)[:] = self.problem.chart.velocity(qa, np.broadcast_to(e, qa.shape))
             out.append(v)
         return out
 
@@ -534,7 +512,8 @@ class Hessian:
         is soft against the springs, so for the preconditioner (GAMG) they are
         near-null.  The vectors are orthonormalised, as PETSc requires.
         """
-        vecs = self.rotation_modes(q) + (self.translation_modes(q) if rigid and not math.isinf(self.R) else [])
+        curved = not math.isinf(self.R) or self.problem.chart.kind == "quadric"
+        vecs = self.rotation_modes(q) + (self.translation_modes(q) if rigid and curved else [])
         basis = []
         for v in vecs:  # modified Gram-Schmidt, twice for safety
             for _ in range(2):

@@ -40,6 +40,10 @@ def _load():
         lib.ps_chart_map.restype = None
         lib.ps_chart_pullback.argtypes = [I, D, P, P, D, P]
         lib.ps_chart_pullback.restype = D
+        lib.ps_quadric_map.argtypes = [I, D, D, P, P, P, P]
+        lib.ps_quadric_map.restype = None
+        lib.ps_quadric_pullback.argtypes = [I, D, D, P, P, D, P]
+        lib.ps_quadric_pullback.restype = D
         lib.ps_hessian_cartesian.argtypes = [I, P, P, D, P, I, P, P, P, P, D, P, P, ctypes.c_int, P]
         lib.ps_hessian_cartesian.restype = None
         lib.ps_hessian_bend_rest.argtypes = [I, P, P, P, P, P, P, D, P, P, ctypes.c_int, P]
@@ -149,6 +153,20 @@ def chart_pullback(R: float, q: np.ndarray, g: np.ndarray, K: float = 0.0,
 
     ``inv_s``: the ``1/s`` that :func:`chart_map` kept at the same ``q`` (or None)."""
     return _load().ps_chart_pullback(len(q), R, _ptr(q), _ptr(g), K, None if inv_s is None else _ptr(inv_s))
+
+
+def quadric_map(a: float, b: float, q: np.ndarray, x: np.ndarray, zero: np.ndarray | None = None,
+                inv_w: np.ndarray | None = None):
+    """``x = chart(q)`` of the quadric chart (curvatures ``a = 1/R1``, ``b = 1/R2``), in C;
+    ``zero`` and ``inv_w`` (``1/|N|`` kept per vertex) as in :func:`chart_map`."""
+    _load().ps_quadric_map(len(q), a, b, _ptr(q), _ptr(x), None if zero is None else _ptr(zero),
+                           None if inv_w is None else _ptr(inv_w))
+
+
+def quadric_pullback(a: float, b: float, q: np.ndarray, g: np.ndarray, K: float = 0.0,
+                     inv_w: np.ndarray | None = None) -> float:
+    """The quadric chart's pull-back of ``g`` in place; with ``K`` add K/2 h^2 (returned)."""
+    return _load().ps_quadric_pullback(len(q), a, b, _ptr(q), _ptr(g), K, None if inv_w is None else _ptr(inv_w))
 
 
 def hessian_cartesian(strain, bend, pb, ph, x, Hx, gauss_newton=False):

@@ -40,6 +40,9 @@ CONFINEMENTS = ("none", "stamp", "penalty")
 NU_LATTICE = 1.0 / 3.0
 #: The implementations of the energy terms: the compiled kernel and the numpy reference.
 KERNELS = ("c", "numpy")
+#: The substrate's shapes (``[topography] kind``): the sphere of radius R (R = inf: flat),
+#: the plane, and the quadric z = x^2/(2 R1) + y^2/(2 R2) through the apex.
+TOPOGRAPHIES = ("sphere", "plane", "quadric")
 
 # key -> (type, description of the allowed range); the schema of a scene document.
 SCHEMA: Dict[str, Dict[str, Any]] = {
@@ -49,6 +52,7 @@ SCHEMA: Dict[str, Dict[str, Any]] = {
         "confinement": (str, f"one of {list(CONFINEMENTS)}"),
         "kernel": (str, f"one of {list(KERNELS)} (numpy: the reference, about 19x slower)"),
         "sheet": (dict, "a table"),
+        "topography": (dict, "a table"),
         "physics": (dict, "a table"),
         "solver": (dict, "a table"),
         "output": (dict, "a table"),
@@ -64,6 +68,12 @@ SCHEMA: Dict[str, Dict[str, Any]] = {
         "R_target": (float, "the target sphere's signed radius, |R_target| > W (target = 'sphere')"),
         "charge": (int, "+1 (five-fold: a 60 degree wedge removed) or -1 (seven-fold: one inserted) "
                         "(target = 'disclination')"),
+    },
+    "topography": {
+        "kind": (str, f"one of {list(TOPOGRAPHIES)}"),
+        "R": (float, "> W, or inf for a flat substrate (kind = 'sphere'; physics.R is its shorthand)"),
+        "R1": (float, "a signed principal radius, nonzero, or +-inf (kind = 'quadric')"),
+        "R2": (float, "a signed principal radius, nonzero, or +-inf (kind = 'quadric')"),
     },
     "physics": {
         "k": (float, "> 0 (spring constant)"),
@@ -154,6 +164,9 @@ class Scene:
     kappa: float = 0.0
     K: float = 0.0
     R: float = math.inf
+    topography: str = "sphere"  # [topography] kind; "plane" is the sphere's R = inf
+    R1: float = math.inf  # the quadric's signed principal radii (kind = "quadric")
+    R2: float = math.inf
     delta: Optional[float] = None
     K_w: Optional[float] = None
     solver: SolverSettings = field(default_factory=SolverSettings)
@@ -176,6 +189,30 @@ class Scene:
     def flat(self) -> bool:
         """True for a flat substrate (R = inf)."""
         return math.isinf(self.R)
+
+    @property
+    def quadric(self) -> bool:
+        """True for the quadric topography (its chart is :class:`~petsheet.discretize.chart.QuadricChart`)."""
+        return self.topography == "quadric"
+
+    @property
+    def sphere_R(self) -> float:
+        """The radius of the sphere the solver's gnomonic chart uses (inf: flat chart, or a quadric)."""
+        return math.inf if self.quadric else self.R
+
+    @property
+    def G_sub(self) -> float:
+        """The substrate's Gaussian curvature at the apex: 1/R^2, 1/(R1 R2), or 0."""
+        if self.quadric:
+            return (0.0 if math.isinf(self.R1) else 1.0 / self.R1) * (0.0 if math.isinf(self.R2) else 1.0 / self.R2)
+        return 0.0 if self.flat else 1.0 / self.R**2
+
+    @property
+    def itft(self) -> bool:
+        """True where the paper's ITFT predictions (L, lambda, the stress profiles) apply: a
+        sphere, or the quadric's umbilic paraboloid R1 = R2 (the sphere to O(W^2/R^2)).
+        The saddle and the cylinder have no such theory: nothing is compared there."""
+        return (not self.flat and not self.quadric) or (self.quadric and self.R1 == self.R2)
 
     @property
     def Y(self) -> float:
@@ -204,7 +241,12 @@ class Scene:
 
     @property
     def U_bare(self) -> float:
-        """Bare energy ``pi Y W^6/(384 R^4)`` of the disk forced onto the sphere."""
+        """Bare energy ``pi Y W^6 G^2/384`` of the disk forced onto the substrate (linear FvK:
+        the bare stress is sourced by the Gaussian curvature G alone; ``pi Y W^6/(384 R^4)``
+        on the sphere, 0 on a cylinder or a plane)."""
+        if self.quadric:
+            G = self.G_sub
+            return theory.U_bare(self.Y, self.W, abs(G) ** -0.5) if G != 0 else 0.0
         return theory.U_bare(self.Y, self.W, self.R)
 
     @property
@@ -215,12 +257,12 @@ class Scene:
     @property
     def wavelength(self) -> float:
         """ITFT wrinkle wavelength ``2 pi (B/K_eff)^(1/4)``, ``K_eff = K_sub + Y/R^2`` (nan without B, K_sub)."""
-        return theory.wavelength(self.B, self.K_sub, self.Y, self.R)
+        return theory.wavelength(self.B, self.K_sub, self.Y, self.R) if self.itft or self.flat else math.nan
 
     @property
     def core_radius(self) -> float:
         """ITFT unwrinkled core ``L = 2^(4/3) (epsilon/chi)^(1/6) W``."""
-        return theory.core_radius(self.epsilon, self.chi, self.W)
+        return theory.core_radius(self.epsilon, self.chi, self.W) if self.itft or self.flat else math.nan
 
     def groups(self) -> Dict[str, float]:
         """Every parameter, lattice and dimensionless, as one flat mapping."""
@@ -233,12 +275,14 @@ class Scene:
             "W_over_R": self.W / self.R, "U_bare": self.U_bare, "thickness": self.thickness,
             "wavelength_itft": self.wavelength, "core_radius_itft": self.core_radius,
         }
+        if self.quadric:
+            d.update(R1=self.R1, R2=self.R2, G_sub=self.G_sub)
         if self.K_w is not None:
             d["K_w"] = self.K_w
         if self.delta is not None:
             d["delta"] = self.delta
             d["delta_over_t"] = self.delta / self.thickness if self.thickness > 0 else math.nan
-            if not self.flat:
+            if not self.flat and not self.quadric:
                 depth = self.W**2 / (2.0 * self.R)
                 d["chi_inv_stamp"] = (depth / self.delta) ** 2
                 d["epsilon_inv_stamp"] = (depth / self.thickness) ** 2 if self.thickness > 0 else math.inf
@@ -255,7 +299,9 @@ class Scene:
                       ("target", None if self.target_kind == "flat" else self.target_kind),
                       ("R_target", self.R_target), ("charge", self.charge)) if v is not None},
             "physics": {k: v for k, v in (("k", self.k), ("kappa", self.kappa), ("K", self.K),
-                        ("R", self.R), ("delta", self.delta), ("K_w", self.K_w)) if v is not None},
+                        ("R", None if self.quadric else self.R), ("delta", self.delta), ("K_w", self.K_w))
+                        if v is not None},
+            **({"topography": {"kind": "quadric", "R1": self.R1, "R2": self.R2}} if self.quadric else {}),
             "solver": dataclasses.asdict(self.solver),
             "output": {"path": self.output, "xdmf": self.xdmf,
                        "checkpoint_every": self.checkpoint_every,
@@ -394,7 +440,7 @@ def build_scene(doc: dict, base: Optional[str] = None) -> Scene:
     if not isinstance(doc, dict):
         _fail("the document must be a table")
     _check_keys(doc, "")
-    for sec in ("sheet", "physics", "solver", "output"):
+    for sec in ("sheet", "topography", "physics", "solver", "output"):
         _check_keys(doc.get(sec, {}), sec)
     sheet, phys = doc.get("sheet", {}), doc.get("physics", {})
     solver_doc, out = doc.get("solver", {}), doc.get("output", {})
@@ -455,7 +501,8 @@ def build_scene(doc: dict, base: Optional[str] = None) -> Scene:
         if not (0 <= wr < 1):
             _fail(f"'physics.W_over_R' = {wr!r} is out of range: must be in [0, 1)")
         s.R = s.W / wr if wr > 0 else math.inf
-    if s.R <= s.W:
+    _topography(s, doc.get("topography"), phys)
+    if not s.quadric and s.R <= s.W:
         _fail(f"'physics.R' = {s.R!r} is out of range: must be > W = {s.W!r} (W >= R is not a cap)")
     Y = theory.stretching_modulus(s.k)
     if "epsilon" in phys:
@@ -488,7 +535,11 @@ def build_scene(doc: dict, base: Optional[str] = None) -> Scene:
         _positive("physics.K_w", s.K_w, SCHEMA["physics"]["K_w"][1])
     if s.confinement in ("stamp", "penalty") and s.delta is None:
         _fail(f"'physics.delta' is required for confinement = '{s.confinement}' (must be > 0)")
-    if s.delta is not None and not s.flat and s.delta >= s.R:
+    if s.delta is not None and s.quadric and s.delta >= min(abs(s.R1), abs(s.R2)):
+        _fail(f"'physics.delta' = {s.delta!r} is out of range: must be < min(|R1|, |R2|) = "
+              f"{min(abs(s.R1), abs(s.R2))!r} (the surface's smallest focal distance, at the apex: "
+              "beyond it the normal offset |h| <= delta is not one-to-one)")
+    if s.delta is not None and not s.flat and not s.quadric and s.delta >= s.R:
         _fail(f"'physics.delta' = {s.delta!r} is out of range: must be < R = {s.R!r} "
               "(the inner shell's radius R - delta must be positive)")
     if s.confinement == "none" and s.delta is not None:
@@ -530,6 +581,58 @@ def build_scene(doc: dict, base: Optional[str] = None) -> Scene:
         _fail(f"'output.checkpoint_every' = {s.checkpoint_every} is out of range: must be >= 0")
     _positive("output.checkpoint_minutes", s.checkpoint_minutes, ">= 0", allow_zero=True)
     return s
+
+
+def _topography(s: Scene, topo: Optional[dict], phys: dict):
+    r"""Resolve ``[topography]`` (validated keys) into ``s.topography``, ``s.R``, ``s.R1``, ``s.R2``.
+
+    Without the table the substrate is the sphere of ``physics.R`` (or ``W_over_R``; none:
+    flat).  A scene names one topography: a sphere's radius is given once (``physics.R``
+    is the shorthand of ``topography.R``), and the plane and the quadric take no
+    ``physics.R``.  For the quadric ``s.R`` is the radius of the dimensionless groups
+    (epsilon, chi): :math:`|G_\mathrm{sub}|^{-1/2}` at the apex, or on a cylinder its
+    one finite radius.
+    """
+    if topo is None:
+        s.topography = "plane" if s.flat else "sphere"
+        return
+    kind = topo.get("kind", "sphere")
+    if kind not in TOPOGRAPHIES:
+        close = difflib.get_close_matches(str(kind), TOPOGRAPHIES, n=1)
+        hint = f" (did you mean '{close[0]}'?)" if close else ""
+        _fail(f"'topography.kind' = {kind!r} is invalid{hint}: must be one of {list(TOPOGRAPHIES)}")
+    given = [k for k in ("R", "W_over_R") if k in phys]
+    if kind != "sphere" and given:
+        _fail(f"'physics.{given[0]}' is given with topography.kind = '{kind}': it is the sphere's radius "
+              "(a scene names one topography)")
+    for key in ("R", "R1", "R2"):
+        needs = "sphere" if key == "R" else "quadric"
+        if key in topo and kind != needs:
+            _fail(f"'topography.{key}' is given with kind = '{kind}': it belongs to kind = '{needs}'")
+    s.topography = kind
+    if kind == "plane":
+        s.R = math.inf
+    elif kind == "sphere":
+        if "R" in topo:
+            if given:
+                _fail(f"'topography.R' and 'physics.{given[0]}' are both given: give the sphere's radius once")
+            s.R = float(topo["R"])
+            if not (s.R > 0):
+                _fail(f"'topography.R' = {s.R!r} is out of range: must be {SCHEMA['topography']['R'][1]}")
+        if math.isinf(s.R):
+            s.topography = "plane"
+    else:
+        for key in ("R1", "R2"):
+            if key not in topo:
+                _fail(f"'topography.{key}' is required for kind = 'quadric' "
+                      f"(must be {SCHEMA['topography'][key][1]})")
+            val = float(topo[key])
+            if val == 0:
+                _fail(f"'topography.{key}' = {val!r} is out of range: must be {SCHEMA['topography'][key][1]}")
+        s.R1, s.R2 = float(topo["R1"]), float(topo["R2"])
+        if math.isinf(s.R1) and math.isinf(s.R2):
+            _fail("'topography.R1' and 'topography.R2' are both infinite: that is kind = 'plane'")
+        s.R = abs(s.G_sub) ** -0.5 if s.G_sub != 0 else min(abs(s.R1), abs(s.R2))
 
 
 def load_scene(path: str, overrides: Optional[List[str]] = None) -> Scene:

@@ -47,6 +47,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from petsc4py import PETSc
 
+from ..discretize.chart import Chart
 from ..errors import PetsheetError
 from ..log import get_logger
 from .newton import InertiaShift, factor_options, shift_unit
@@ -190,37 +191,9 @@ def resolve_tao_type(settings, bounded: bool):
 
 
 def cartesian_gradient(R: float, q: np.ndarray, gq: np.ndarray) -> np.ndarray:
-    r"""The Cartesian gradient :math:`J^{-T} g_q` per vertex, from the gradient in ``q = (u, v, h)``.
-
-    The chart's pullback (:mod:`petsheet.discretize.chart`) is
-    :math:`g_h = \hat n\cdot G`, :math:`(g_u, g_v) = \frac{R+h}{s}(T_x, T_y)` with
-    :math:`T = G - (\hat n\cdot G)\hat n` the tangential part; :math:`T\cdot\hat n = 0`
-    gives :math:`T_z = -(u T_x + v T_y)/R`, so :math:`G = g_h \hat n + T`.  Flat
-    (:math:`R = \infty`): the identity.
-
-    Parameters
-    ----------
-    R : float
-    q, gq : (n, 3) arrays
-        Solver coordinates and the gradient in them (all terms, Winkler included:
-        its Cartesian gradient :math:`K h \hat n` is radial, as :math:`g_h` has it).
-
-    Returns
-    -------
-    (n, 3) array
-    """
-    if math.isinf(R):
-        return np.array(gq, dtype=float)
-    u, v, h = q[:, 0], q[:, 1], q[:, 2]
-    s = np.sqrt(u * u + v * v + R * R)
-    f = s / (R + h)
-    G = np.empty_like(gq)
-    tx, ty = gq[:, 0] * f, gq[:, 1] * f
-    gh = gq[:, 2] / s
-    G[:, 0] = tx + gh * u
-    G[:, 1] = ty + gh * v
-    G[:, 2] = gh * R - (u * tx + v * ty) / R
-    return G
+    r"""The Cartesian gradient :math:`J^{-T} g_q` per vertex of the sphere's chart of radius ``R``
+    (:meth:`petsheet.discretize.chart.Chart.cartesian_gradient`; a solve uses its own chart's)."""
+    return Chart(R, compiled=False).cartesian_gradient(q, gq)
 
 
 @dataclass
@@ -504,7 +477,7 @@ class Minimizer:
                 lo, hi = bounds[0][i:i + _BLOCK], bounds[1][i:i + _BLOCK]
                 ga[(xa <= lo) & (ga > 0)] = 0.0
                 ga[(xa >= hi) & (ga < 0)] = 0.0
-            G = cartesian_gradient(self.problem.scene.R, xa, ga)
+            G = self.problem.chart.cartesian_gradient(xa, ga)
             local += float(np.sqrt((G * G).sum(axis=1)).sum())
         return self.problem.ds.mpi.allreduce(local)
 

@@ -19,7 +19,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from ..energy import terms as energy
-from ..discretize.chart import Chart
+from ..discretize.chart import make_chart
 from ..discretize.dmesh import DistributedSheet
 from ..errors import PetsheetError
 from ..log import get_logger
@@ -65,7 +65,7 @@ def make_terms(scene: Scene, ds: DistributedSheet, backend: str | None = None):
             extra = (ds.tri_neighbors,) if use_c else ()
             rest = {} if ds.hinge_theta0 is None else (
                 {"theta0": ds.hinge_theta0, "nbr_theta0": ds.nbr_theta0} if use_c else {"theta0": ds.hinge_theta0})
-            terms.append(mod.Bend(scene.kappa, ds.triangles, ds.hinges, *extra, R=scene.R, **rest))
+            terms.append(mod.Bend(scene.kappa, ds.triangles, ds.hinges, *extra, R=scene.sphere_R, **rest))
         elif name == "substrate":  # radial: evaluated by the chart's pull-back, either back-end
             terms.append(energy.Substrate(scene.K))
     if scene.confinement == "penalty":
@@ -89,7 +89,7 @@ class Problem:
         self.scene, self.ds = scene, ds
         self.kernel = resolve_kernel(scene, backend)
         self.terms = make_terms(scene, ds, self.kernel)
-        self.chart = Chart(scene.R, compiled=self.kernel == "c")
+        self.chart = make_chart(scene, compiled=self.kernel == "c")
         self.cart_terms = [t for t in self.terms if t.space == "cartesian"]
         # The Winkler term rides on the pull-back's pass over the owned vertices.
         self._sub = next((t for t in self.terms if t.space == "radial"), None)
@@ -106,7 +106,8 @@ class Problem:
         self.last_parts = {}
         # Without a bending term the triangles are still checked for inversion.
         self._bend = next((t for t in self.cart_terms if t.name == "bend"), None)
-        self._inv_R = 0.0 if math.isinf(scene.R) else 1.0 / scene.R
+        # Inverted: normal into the sphere; on a quadric (a graph z(u, v)) N_z <= 0.
+        self._inv_R = 0.0 if math.isinf(scene.sphere_R) else 1.0 / scene.sphere_R
         from ..energy import kernel
 
         self._count_bad = kernel.count_bad if self.kernel == "c" else energy.count_bad
@@ -268,16 +269,15 @@ class Problem:
         bottom shell, < 0 from the top).  For exact bounds it is the KKT multiplier,
         the energy gradient ``dE/dh`` at an active bound (``g`` must be the gradient
         at ``q``); for penalty walls it is the wall force ``-K_w`` times the
-        penetration.  ``normal`` is the radial unit vector (3-vectors).
+        penetration.  ``normal`` is the shells' unit normal (3-vectors): radial on the
+        sphere, the surface normal n(u, v) on a quadric.
         """
         qa = q.getArray(readonly=True).reshape(-1, 3)
         h = qa[:, 2]
         n = len(h)
         active = np.zeros(n, dtype=np.int8)
         reaction = np.zeros(n)
-        x = self.chart.to_cartesian(qa)
-        normal = np.tile([0.0, 0.0, 1.0], (n, 1)) if self.chart.flat else self.chart.absolute(x)
-        normal /= np.linalg.norm(normal, axis=1)[:, None]
+        normal = self.chart.normals(qa)
         s = self.scene
         if s.confinement == "stamp":
             gh = g.getArray(readonly=True).reshape(-1, 3)[:, 2]
@@ -293,7 +293,7 @@ class Problem:
         return active, reaction, normal
 
     def positions(self, q: PETSc.Vec) -> np.ndarray:
-        """Owned Cartesian positions, sphere centre at the origin (flat: plane z = 0)."""
+        """Owned Cartesian positions, sphere centre at the origin (flat: plane z = 0; quadric: the apex)."""
         return self.chart.absolute(self.chart.to_cartesian(q.getArray(readonly=True).reshape(-1, 3)))
 
 

@@ -1,0 +1,286 @@
+"""Topographies: the quadric's normal-offset chart (map, pull-back, Jacobian and second
+derivatives against finite differences; C against numpy), the energy's gradient and the
+exact Hessian on every kind, the sphere left as it was, and the scene's [topography] table.
+
+Finite-difference tolerances: a central difference with step e of a function of size F
+carries a rounding error ~ eps_mach F / e and a truncation error ~ e^2 F''' / 6; with
+|q| <= 15, e = 1e-5 and curvatures 1/R <= 1/10 the rounding term (~3e-10 on entries
+of order 1) dominates, so 1e-8 is a bound with margin, not a fit.
+"""
+import math
+
+import numpy as np
+import pytest
+from petsc4py import PETSc
+
+from conftest import fd_gradient
+from petsheet.discretize.chart import Chart, QuadricChart, make_chart
+from petsheet.discretize.dmesh import DistributedSheet
+from petsheet.energy.hessian import Hessian
+from petsheet.errors import PetsheetError
+from petsheet.model.scene import parse_scene
+from petsheet.model.sheet import build_lattice
+from petsheet.solve.problem import Problem
+
+INF = math.inf
+#: (R1, R2): saddle, cylinder, umbilic paraboloid, general elliptic, a downward cylinder along y
+KINDS = [(30.0, -30.0), (30.0, INF), (25.0, 25.0), (20.0, 45.0), (INF, -18.0)]
+
+QUADRIC = """
+terms = {terms}
+confinement = "{conf}"
+[sheet]
+W = {W}
+perturbation = 0.2
+seed = 3
+[topography]
+kind = "quadric"
+R1 = {R1}
+R2 = {R2}
+[physics]
+kappa = 0.7
+K = 0.4
+{extra}
+"""
+
+
+def toml(x):
+    return ("inf" if x > 0 else "-inf") if math.isinf(x) else repr(x)
+
+
+def quadric_scene(R1, R2, terms=("strain", "bend", "substrate"), conf="none", W=7, extra=""):
+    return parse_scene(QUADRIC.format(terms=list(terms), conf=conf, W=W, R1=toml(R1), R2=toml(R2), extra=extra))
+
+
+def make(R1, R2, backend="numpy", **kw):
+    s = quadric_scene(R1, R2, **kw)
+    ds = DistributedSheet(build_lattice(s.W), PETSc.COMM_SELF)
+    return Problem(s, ds, backend=backend)
+
+
+def random_q(rng, n=80, span=15.0, hmax=2.0):
+    return np.column_stack([rng.uniform(-span, span, (n, 2)), rng.uniform(-hmax, hmax, n)])
+
+
+# --- the chart --------------------------------------------------------------------------
+@pytest.mark.parametrize("compiled", [False, True])
+@pytest.mark.parametrize("R1,R2", KINDS)
+def test_offset_is_the_normal_distance(R1, R2, compiled, rng):
+    # x - S(u, v) is h times the unit normal: the Winkler deflection and the stamp's gap
+    # coordinate are the exact normal distance.  Round trip by the foot point.
+    c = QuadricChart(R1, R2, compiled=compiled)
+    q = random_q(rng)
+    x = c.to_cartesian(q)
+    S, Su, Sv, n = c.surface(q[:, :2])
+    d = x - S
+    assert np.allclose(np.linalg.norm(d, axis=1), np.abs(q[:, 2]), rtol=0, atol=1e-13)
+    assert np.allclose(d, q[:, 2:3] * n, rtol=0, atol=1e-13)
+    assert np.abs(np.einsum("ij,ij->i", n, Su)).max() < 1e-15 * 30
+    assert np.abs(np.einsum("ij,ij->i", n, Sv)).max() < 1e-15 * 30
+    assert np.allclose(c.from_cartesian(x), q, rtol=0, atol=1e-11)
+
+
+@pytest.mark.parametrize("R1,R2", KINDS)
+def test_jacobian_and_second_derivatives_finite_difference(R1, R2, rng):
+    c = QuadricChart(R1, R2, compiled=False)
+    q = random_q(rng)
+    g = rng.normal(size=q.shape)
+    J, C = c.jacobian(q), c.curvature(q, g)
+    e = 1e-5
+    for j in range(3):
+        dq = np.zeros(3)
+        dq[j] = e
+        Jfd = (c.to_cartesian(q + dq) - c.to_cartesian(q - dq)) / (2 * e)
+        assert np.abs(J[:, :, j] - Jfd).max() < 1e-8
+        # d/dq_j (J^T g) = sum_i g_i d^2 x_i / dq dq_j, the curvature term's column j
+        Cfd = (np.einsum("nij,ni->nj", c.jacobian(q + dq), g) - np.einsum("nij,ni->nj", c.jacobian(q - dq), g)) / (2 * e)
+        assert np.abs(C[:, :, j] - Cfd).max() < 1e-8
+    assert np.array_equal(C, C.transpose(0, 2, 1))
+    # the Cartesian gradient inverts the pull-back
+    gq = g.copy()
+    c.pullback(q, gq)
+    assert np.allclose(c.cartesian_gradient(q, gq), g, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("R1,R2", KINDS)
+def test_compiled_chart_matches_reference(R1, R2, rng):
+    # Map, pull-back (plain, cached, Winkler fused) and J^T g, C against numpy.
+    n_, c_ = QuadricChart(R1, R2, compiled=False), QuadricChart(R1, R2, compiled=True)
+    q = random_q(rng)
+    g0 = rng.normal(size=q.shape)
+    zero = np.ones_like(q)
+    xn, xc = n_.to_cartesian(q), c_.to_cartesian(q, zero=zero, keep=True)
+    assert not zero.any()
+    assert np.abs(xn - xc).max() <= 1e-14 * np.abs(xn).max()
+    gn, gc, gk = g0.copy(), g0.copy(), g0.copy()
+    En = n_.pullback(q, gn, K=0.3)
+    Ec = c_.pullback(q, gc, K=0.3, cached=True)
+    Ek = QuadricChart(R1, R2, compiled=True).pullback(q, gk, K=0.3)
+    assert np.abs(gn - gc).max() <= 1e-14 * np.abs(gn).max()
+    assert np.array_equal(gc, gk)
+    assert En == pytest.approx(Ec, rel=1e-14) and Ec == Ek
+    assert En == pytest.approx(0.15 * float(q[:, 2] @ q[:, 2]), rel=1e-14)
+    # the pull-back is J^T g, and the fused Winkler term adds K h to g_h
+    gq = g0.copy()
+    n_.pullback(q, gq)
+    assert np.allclose(gq, np.einsum("nij,ni->nj", n_.jacobian(q), g0), rtol=0, atol=1e-13)
+    gq[:, 2] += 0.3 * q[:, 2]
+    assert np.allclose(gq, gn, rtol=0, atol=1e-13)
+
+
+def test_sphere_chart_unchanged():
+    # kind = "sphere" builds today's gnomonic chart; topography.R is physics.R's long form.
+    a = parse_scene("[physics]\nR = 60.0\n")
+    b = parse_scene("[topography]\nkind = 'sphere'\nR = 60.0\n")
+    assert a == b and type(make_chart(b)) is Chart and make_chart(b).R == 60.0
+    p = parse_scene("[topography]\nkind = 'plane'\n")
+    assert p.flat and p.topography == "plane" and make_chart(p).flat
+    assert parse_scene("").topography == "plane" and parse_scene("[physics]\nR = 9e9\n").topography == "sphere"
+
+
+def test_umbilic_paraboloid_chart_against_sphere_chart(rng):
+    # The sphere's positions are measured from its pole with the centre below (z = -R):
+    # its cap is z = R - sqrt(R^2 - r^2), so it is osculated at the apex by the quadric
+    # R1 = R2 = -R (and R1 = R2 = R is the mirror image z -> -z, of equal energies).  At
+    # the same footprint (u, v) and h the positions differ by the sphere's quartic,
+    # r^4/(8 R^3) + O(r^6/R^5), and the normals by r^3/(2 R^3) + O(r^5/R^5).
+    R = 200.0
+    sph, par = Chart(R, compiled=False), QuadricChart(-R, -R, compiled=False)
+    uv = rng.uniform(-10, 10, (50, 2))
+    h = rng.uniform(-1, 1, 50)
+    r = np.linalg.norm(uv, axis=1)
+    # The sphere's point above the footprint uv: gnomonic (u, v) = uv R / Z, Z = sqrt(R^2 - r^2).
+    qs = sph.project_plane(uv)
+    qs[:, 2] = h
+    qp = np.column_stack([uv, h])
+    xs, xp = sph.to_cartesian(qs), par.to_cartesian(qp)
+    # h = 0: same footprint, heights R - Z against r^2/(2R): differ by r^4/(8 R^3) + O(r^6/R^5)
+    xs0, xp0 = sph.to_cartesian(sph.project_plane(uv)), par.to_cartesian(np.column_stack([uv, 0 * h]))
+    assert np.allclose(xs0[:, :2], xp0[:, :2], rtol=0, atol=1e-12)
+    dz = (xp0[:, 2] - xs0[:, 2]) / (r**4 / (8 * R**3))
+    assert np.all(np.abs(dz - 1) <= (r / R) ** 2 + 1e-9)  # the next term: r^6/(16 R^5), relative r^2/(2 R^2)
+    # the offset directions agree to O(r^3/R^3): |n_s - n_p| <= (r/R)^3 (the leading term is r^3/(2R^3))
+    ns = sph.normals(qs)
+    npar = par.normals(qp)
+    assert np.all(np.linalg.norm(ns - npar, axis=1) <= (r / R) ** 3 + 1e-14)
+    assert np.all(np.linalg.norm(xs - xp, axis=1) <= r**4 / (8 * R**3) * 1.1 + np.abs(h) * (r / R) ** 3 + 1e-12)
+
+
+# --- energy, gradient, Hessian on every kind ------------------------------------------
+def fd_check(P, q, rng, h=1e-5):
+    g = q.duplicate()
+    P.evaluate(q, g)
+    worst = 0.0
+    for _ in range(3):
+        d = q.duplicate()
+        d.getArray()[:] = rng.normal(size=d.getLocalSize())
+        dd = g.dot(d)
+        qp, qm = q.copy(), q.copy()
+        qp.axpy(h, d)
+        qm.axpy(-h, d)
+        fd = (P.evaluate(qp, qp.duplicate()) - P.evaluate(qm, qm.duplicate())) / (2 * h)
+        worst = max(worst, abs(fd - dd) / abs(dd))
+    return worst
+
+
+@pytest.mark.parametrize("backend", ["numpy", "c"])
+@pytest.mark.parametrize("R1,R2", KINDS)
+def test_gradient_finite_difference(R1, R2, backend, rng):
+    P = make(R1, R2, backend=backend)
+    q = P.initial_state()
+    assert fd_check(P, q, rng) < 1e-7  # the tolerance of tests/test_energy.py's sphere checks
+    assert P.n_domain_errors == 0
+
+
+@pytest.mark.parametrize("R1,R2", KINDS)
+def test_compiled_energy_matches_reference(R1, R2, rng):
+    Pn, Pc = make(R1, R2, backend="numpy"), make(R1, R2, backend="c")
+    for _ in range(3):
+        q = Pn.initial_state()
+        q.getArray()[:] += rng.normal(scale=0.1, size=q.getLocalSize())
+        gn, gc = q.duplicate(), q.duplicate()
+        En, Ec = Pn.evaluate(q, gn), Pc.evaluate(q, gc)
+        assert math.isfinite(En) and Pn.n_domain_errors == 0
+        assert abs(En - Ec) <= 1e-12 * abs(En)
+        assert (gn - gc).norm() <= 1e-12 * gn.norm()
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+@pytest.mark.parametrize("R1,R2", KINDS)
+def test_hessian_finite_difference(R1, R2, compiled, rng):
+    # The tolerance of tests/test_hessian.py: H d against differences of the gradient.
+    P = make(R1, R2)
+    q = P.initial_state()
+    M = Hessian(P, compiled=compiled).assemble(q)
+    for _ in range(3):
+        d = q.duplicate()
+        d.getArray()[:] = rng.normal(size=d.getLocalSize())
+        Hd = q.duplicate()
+        M.mult(d, Hd)
+        fd = fd_gradient(P, q, d, 1e-5).getArray()
+        assert np.linalg.norm(Hd.getArray() - fd) / np.linalg.norm(fd) < 1e-6
+    assert M.isSymmetric(1e-14 * M.norm(PETSc.NormType.FROBENIUS))
+
+
+def test_hessian_penalty_walls_on_a_saddle(rng):
+    P = make(30.0, -30.0, terms=("strain", "bend"), conf="penalty", extra="delta = 0.1\nK_w = 50.0")
+    q = P.initial_state()
+    M = Hessian(P).assemble(q)
+    d = q.duplicate()
+    d.getArray()[:] = rng.normal(size=d.getLocalSize())
+    Hd = q.duplicate()
+    M.mult(d, Hd)
+    fd = fd_gradient(P, q, d, 1e-5).getArray()
+    assert np.linalg.norm(Hd.getArray() - fd) / np.linalg.norm(fd) < 1e-6
+
+
+def test_symmetry_modes_are_null_directions_of_the_energy():
+    # The surface's own isometries (a translation along a cylinder's axis, the rotation
+    # of the umbilic paraboloid) leave every term unchanged: H r = 0 needs only
+    # stationarity, so check the exact statement instead: the energy's first-order
+    # change along r is zero at any state, g . r = 0.
+    for R1, R2, count in [(30.0, INF, 1), (25.0, 25.0, 1), (30.0, -30.0, 0), (INF, -18.0, 1)]:
+        P = make(R1, R2)
+        q = P.initial_state()
+        g = q.duplicate()
+        P.evaluate(q, g)
+        modes = Hessian(P).rotation_modes(q)
+        assert len(modes) == count
+        for r in modes:
+            assert abs(g.dot(r)) <= 1e-10 * g.norm() * r.norm()
+
+
+# --- scene ----------------------------------------------------------------------------
+@pytest.mark.parametrize("text,msg", [
+    ("[topography]\nkind = 'saddle'\n", "topography.kind"),
+    ("[topography]\nkind = 'quadric'\nR1 = 30.0\n", "topography.R2' is required"),
+    ("[topography]\nkind = 'quadric'\nR1 = 30.0\nR2 = 0.0\n", "topography.R2' = 0.0 is out of range"),
+    ("[topography]\nkind = 'quadric'\nR1 = inf\nR2 = -inf\n", "kind = 'plane'"),
+    ("[topography]\nkind = 'quadric'\nR1 = 30.0\nR2 = -30.0\n[physics]\nR = 30.0\n", "physics.R' is given"),
+    ("[topography]\nkind = 'plane'\nR = 30.0\n", "topography.R' is given with kind = 'plane'"),
+    ("[topography]\nkind = 'sphere'\nR1 = 30.0\n", "topography.R1' is given with kind = 'sphere'"),
+    ("[topography]\nkind = 'sphere'\nR = 50.0\n[physics]\nR = 50.0\n", "both given"),
+    ("[topography]\nkind = 'quadric'\nR1 = 30.0\nR2 = -12.0\n[physics]\ndelta = 12.0\n"
+     "confinement = 'stamp'\n", None),
+    ("[topography]\nkind = 'quadric'\nR = 30.0\n", "topography.R' is given with kind = 'quadric'"),
+    ("[topography]\nkind = 'quadric'\nR1 = 30.0\nR2 = -30.0\nR3 = 1.0\n", "unknown key 'topography.R3'"),
+])
+def test_scene_refusals(text, msg):
+    if msg is None:  # (the stamp case: confinement must be top-level)
+        text = "confinement = 'stamp'\n" + text.replace("confinement = 'stamp'\n", "")
+        msg = "smallest focal distance"
+    with pytest.raises(PetsheetError, match=msg.replace("(", r"\(").replace(")", r"\)")):
+        parse_scene(text)
+
+
+def test_scene_groups_of_a_quadric():
+    s = quadric_scene(30.0, -30.0)
+    assert s.quadric and not s.flat and not s.itft and s.G_sub == -1 / 900.0 and s.R == 30.0
+    assert s.U_bare == pytest.approx(parse_scene("[physics]\nR = 30.0\n[sheet]\nW = 7\n").U_bare, rel=1e-15)
+    assert math.isnan(s.wavelength) and math.isnan(s.core_radius)
+    c = quadric_scene(30.0, INF)
+    assert c.G_sub == 0 and c.U_bare == 0 and c.R == 30.0
+    assert quadric_scene(25.0, 25.0).itft
+    # the resolved scene reloads to itself
+    assert parse_scene(s.to_toml()) == s
+    assert parse_scene(c.to_toml()) == c
