@@ -308,7 +308,8 @@ def run_scene(scene, comm=None, output=None, restart=None, backend=None, write=T
         ds = distribute_scene(scene, comm)
         restart = restart or scene.restart
         q_restart = (ds.from_file_block(read_state(restart, ds.to_file_block(ds.X_owned), scene.R, scene.a,
-                                                   lo=ds.lo, n=ds.n_global, comm=mpi, target=scene.target))
+                                                   lo=ds.lo, n=ds.n_global, comm=mpi, target=scene.target,
+                                                   R1=scene.R1, R2=scene.R2))
                      if restart else None)
         counts = mpi.allreduce(np.array([len(ds.bonds), len(ds.hinges)]))
         log.info("sheet: %d vertices, %d triangles, %d bonds, %d hinges on %d ranks (balance %.4f); "

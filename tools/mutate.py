@@ -60,6 +60,10 @@ FAULTS = [
      'return np.arctan2(-np.einsum("ij,ij->i", d, np.cross(na, nb)),'),
     ("rest angle's sine dropped (C bend kernel)", "petsheet/energy/_ckernel.c",
      "const double c = c0[3 * t + k], sn = s0[3 * t + k];", "const double c = c0[3 * t + k], sn = 0.0 * s0[3 * t + k];"),
+    ("quadric chart: the pull-back's normal-offset term dropped (C)", "petsheet/energy/_ckernel.c",
+     "        gi[0] = gx + au * gz - hp * a * (gx + au * pgh);\n", "        gi[0] = gx + au * gz;\n"),
+    ("quadric chart: the Hessian's curvature term loses h n_uu", "petsheet/discretize/chart.py",
+     "C[:, 0, 0] = a * g[:, 2] + h * (2.0 * gNu * phu + Ng * phuu)", "C[:, 0, 0] = a * g[:, 2]"),
     ("stamping zones: the excess-length test dropped", "petsheet/post/profile.py",
      "if not (x > 0) or not (e >= EXCESS_TAKEN_MIN):", "if not (x > 0):"),
     ("a study's finished point solved again (resume check dropped)", "petsheet/study.py",
@@ -67,7 +71,8 @@ FAULTS = [
 ]
 
 # Fast, physics-heavy files first: a surviving fault costs the whole suite.
-ORDER = ["test_exact_states.py", "test_target.py", "test_lattice.py", "test_energy.py", "test_chart.py", "test_physics.py",
+ORDER = ["test_exact_states.py", "test_target.py", "test_lattice.py", "test_energy.py", "test_chart.py", "test_topography.py",
+         "test_physics.py",
          "test_mpi.py", "test_stamping.py", "test_analysis.py", "test_robustness.py", "test_scene.py",
          "test_properties.py", "test_sweep.py"]
 

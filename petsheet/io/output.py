@@ -235,7 +235,7 @@ def write_result(path, scene, problem, q, result, obs, extra_attrs=None, xdmf=Tr
         root.update(target.attrs())
     root.update(extra_attrs or {})
     w.attrs("/", root)
-    w.attrs("parameters", {k: float(v) for k, v in scene.groups().items()})
+    w.attrs("parameters", {**{k: float(v) for k, v in scene.groups().items()}, "topography": scene.topography})
 
     def rows(name, owned, attrs=None):  # the owned rows, as this rank's block [lo, hi) of the global order
         w.slab(name, ds.to_file_block(np.ascontiguousarray(owned)), lo, N, attrs)
@@ -245,10 +245,15 @@ def write_result(path, scene, problem, q, result, obs, extra_attrs=None, xdmf=Tr
     w.slab("sheet/triangles", ds.tri_slab.astype(np.int64), ds.tri_range[0], T)
     if not target.flat:
         _write_rest_geometry(w, ds)
-    rows("state/q", qa, {"columns": "u, v, h (gnomonic coordinates, radial offset)"})
-    rows("state/positions", obs.positions, {"frame": "sphere centre at the origin" if not problem.chart.flat
-                                            else "substrate plane z = 0"})
-    rows("state/deflection", qa[:, 2].copy(), {"definition": "|x| - R (flat: z)"})
+    if scene.quadric:
+        rows("state/q", qa, {"columns": "u, v, h (Monge footprint, normal offset from the quadric)"})
+        rows("state/positions", obs.positions, {"frame": "the quadric's apex at the origin"})
+        rows("state/deflection", qa[:, 2].copy(), {"definition": "normal distance from the quadric"})
+    else:
+        rows("state/q", qa, {"columns": "u, v, h (gnomonic coordinates, radial offset)"})
+        rows("state/positions", obs.positions, {"frame": "sphere centre at the origin" if not problem.chart.flat
+                                                else "substrate plane z = 0"})
+        rows("state/deflection", qa[:, 2].copy(), {"definition": "|x| - R (flat: z)"})
     for name in ("strain", "bend", "substrate", "wall"):
         rows(f"vertex/{name}", obs.vertex[name], {"unit": "k a^2"})
     if obs.confined:

@@ -71,9 +71,18 @@ class ResultFile:
 
     @property
     def params(self) -> dict:
-        """``/parameters`` as floats."""
+        """``/parameters`` as floats (its one string, the topography's kind, is :attr:`topography`)."""
         self.require("parameters")
-        return {k: float(v) for k, v in self.f["parameters"].attrs.items()}
+        return {k: float(v) for k, v in self.f["parameters"].attrs.items() if not isinstance(v, (str, bytes))}
+
+    @property
+    def topography(self) -> str:
+        """The substrate's kind, ``/parameters`` attribute ``topography`` (files from before the
+        topographies: "sphere", or "plane" for R = inf)."""
+        kind = self.f["parameters"].attrs.get("topography") if "parameters" in self.f else None
+        if kind is None:
+            return "plane" if math.isinf(self.params.get("R", math.inf)) else "sphere"
+        return _plain(kind)
 
     @property
     def energy(self) -> dict:
@@ -127,7 +136,7 @@ class ResultFile:
 
 
 def read_state(path: str, X: np.ndarray, R: float, a: float, lo: int = 0, n: int | None = None, comm=None,
-               target=None):
+               target=None, R1: float = math.inf, R2: float = math.inf):
     """Solver coordinates ``q`` stored in an earlier result, rows ``[lo, lo + len(X))`` (for restarts).
 
     Each rank reads only its own slab (:class:`~petsheet.io.reader.ResultFile`): the
@@ -141,6 +150,8 @@ def read_state(path: str, X: np.ndarray, R: float, a: float, lo: int = 0, n: int
         The scene's reference positions of the rows read, in global vertex order.
     R, a : float
         The scene's sphere radius and lattice spacing.
+    R1, R2 : float
+        The scene's quadric radii (inf for a sphere or a plane).
     lo, n : int
         The first row read and the scene's vertex count (default: all of ``X``).
     comm : mpi4py communicator, optional
@@ -164,6 +175,10 @@ def read_state(path: str, X: np.ndarray, R: float, a: float, lo: int = 0, n: int
         old_R, old_a = (p.get(k, math.nan) for k in ("R", "a"))
         if old_R != R:
             raise PetsheetError(f"{where}: was solved at R = {old_R}, the scene has R = {R}")
+        old_q = tuple(p.get(k, math.inf) for k in ("R1", "R2"))
+        if old_q != (R1, R2):
+            raise PetsheetError(f"{where}: was solved on the quadric R1, R2 = {old_q[0]}, {old_q[1]}, the scene "
+                                f"has R1, R2 = {R1}, {R2} (inf, inf: a sphere or a plane)")
         if old_a != a:
             raise PetsheetError(f"{where}: was solved with lattice spacing a = {old_a}, the scene has a = {a}")
         if target is not None:

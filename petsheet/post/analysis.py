@@ -102,6 +102,14 @@ class Result:
     far: np.ndarray = field(default=None, repr=False)
     X_far: np.ndarray = field(default=None, repr=False)
     x_far: np.ndarray = field(default=None, repr=False)
+    topography: str = "sphere"  # the substrate's kind (/parameters): sphere, plane or quadric
+
+    @property
+    def curvatures(self):
+        """A quadric's apex curvatures ``(1/R1, 1/R2)`` (None for a sphere or a plane)."""
+        if self.topography != "quadric":
+            return None
+        return tuple(0.0 if math.isinf(self.params[k]) else 1.0 / self.params[k] for k in ("R1", "R2"))
 
 
 def load(path: str, comm=None) -> Result:
@@ -128,7 +136,7 @@ def load(path: str, comm=None) -> Result:
         r = Result(path=path, X=f.slab("sheet/reference_positions", lo, hi), x=f.slab("state/positions", lo, hi),
                    dz=f.slab("state/deflection", lo, hi), triangles=f.slab("sheet/triangles", t0, t1).astype(np.int64),
                    e_bend=f.slab("vertex/bend", lo, hi), energy=f.energy, params=f.params, attrs=f.attrs,
-                   comm=comm, lo=lo, n=N, ranges=ranges)
+                   comm=comm, lo=lo, n=N, ranges=ranges, topography=f.topography)
         if f.has("vertex/active"):
             r.active, r.reaction = f.slab("vertex/active", lo, hi), f.slab("vertex/reaction", lo, hi)
         return r
@@ -435,8 +443,21 @@ def virial_stress(x, X, triangles, k, area=None):
     return (s / (2.0 * area[:, None])).reshape(n, 3, 3)
 
 
-def radial_hoop(x, R, centre=None):
-    """Unit radial and hoop directions at pole-frame positions ``x`` (flat: about ``centre``)."""
+def radial_hoop(x, R, centre=None, quadric=None):
+    """Unit radial and hoop directions at pole-frame positions ``x`` (flat: about ``centre``).
+
+    ``quadric = (1/R1, 1/R2)``: positions from the apex; the in-plane radial direction
+    about the apex projected on the surface's tangent plane at the footprint ``(x, y)``,
+    and the hoop direction ``n x e_r`` (an orthonormal tangent frame)."""
+    if quadric is not None:
+        a, b = quadric
+        phi = np.arctan2(x[:, 1], x[:, 0])
+        N = np.stack([-a * x[:, 0], -b * x[:, 1], np.ones(len(x))], axis=1)
+        N /= np.linalg.norm(N, axis=1)[:, None]
+        e0 = np.stack([np.cos(phi), np.sin(phi), np.zeros_like(phi)], axis=1)
+        er = e0 - np.einsum("ij,ij->i", e0, N)[:, None] * N
+        er /= np.linalg.norm(er, axis=1)[:, None]
+        return er, np.cross(N, er)
     if math.isinf(R):
         c = x[:, :2] - (x[:, :2].mean(axis=0) if centre is None else centre)
         phi = np.arctan2(c[:, 1], c[:, 0])
@@ -456,7 +477,7 @@ def project_stress(sigma, x, R):
     return np.einsum("ni,nij,nj->n", er, sigma, er), np.einsum("ni,nij,nj->n", et, sigma, et)
 
 
-def stress_components(res: Result, to_pole, centre, k, R):
+def stress_components(res: Result, to_pole, centre, k, R, quadric=None):
     r"""Radial and hoop virial stress of the owned vertices, and their reference areas (collective).
 
     Per bond, :math:`t\,(d\cdot e)^2` at each end, :math:`e` that end's radial (hoop)
@@ -473,7 +494,7 @@ def stress_components(res: Result, to_pole, centre, k, R):
     d, t = bond_tension(x0, x1, _gather_rows(res, b0, res.X, res.X_far), _gather_rows(res, b1, res.X, res.X_far), k)
     parts = []
     for xe in (x0, x1):
-        er, et = radial_hoop(xe, R, centre)
+        er, et = radial_hoop(xe, R, centre, quadric)
         parts.append(np.stack([t * np.einsum("ij,ij->i", d, er) ** 2, t * np.einsum("ij,ij->i", d, et) ** 2], axis=1))
     s = _add_to_owners(mpi, res.ranges, lo, n_own, np.concatenate([b0, b1]), np.concatenate(parts))
     return s[:, 0] / (2.0 * area), s[:, 1] / (2.0 * area), area
@@ -491,8 +512,15 @@ def analyze(res: Result) -> dict:
     p = res.params
     R, W, a, k = p["R"], p["W"], p["a"], p["k"]
     comm = res.comm
-    to_pole, centre = pole_frame(res.x, R, comm)
-    r, theta, xr = polar_coordinates(res.x, R, comm)
+    quadric = res.curvatures
+    if quadric is not None:  # the polar frame about the apex (the quadric's chart fixes it)
+        to_pole, centre = (lambda y: y), np.zeros(2)
+        r, theta = np.hypot(res.x[:, 0], res.x[:, 1]), np.arctan2(res.x[:, 1], res.x[:, 0])
+    else:
+        to_pole, centre = pole_frame(res.x, R, comm)
+        r, theta, xr = polar_coordinates(res.x, R, comm)
+    # ITFT holds on the sphere (and the umbilic paraboloid, to O(W^2/R^2)), nowhere else.
+    itft = math.isfinite(R) and (quadric is None or p["R1"] == p["R2"])
     dz = res.dz
     prof = wrinkle_profile(r, theta, dz, W, a, comm=comm)
     m = prof[:, 1]
@@ -501,7 +529,10 @@ def analyze(res: Result) -> dict:
     outer = prof[:, 0] > 0.5 * W
     has_wrinkles = bool(wrinkled[outer].sum() >= 2)
     out = {"file": os.path.abspath(res.path), "W": W, "R": R, "a": a,
-           "status": res.attrs.get("status"), "has_wrinkles": has_wrinkles}
+           "status": res.attrs.get("status"), "has_wrinkles": has_wrinkles,
+           "topography": res.topography, "itft_applies": bool(itft)}
+    if quadric is not None:
+        out["R1"], out["R2"], out["G_sub"] = p["R1"], p["R2"], p["G_sub"]
     edge = np.flatnonzero(wrinkled & (prof[:, 0] < W))
     if has_wrinkles and len(edge):
         j = edge[-1]
@@ -510,7 +541,7 @@ def analyze(res: Result) -> dict:
     else:
         out["m_edge"], out["wavelength_edge"] = 0, math.nan
     # Core radius.
-    srr, stt, area = stress_components(res, to_pole, centre, k, R)
+    srr, stt, area = stress_components(res, to_pole, centre, k, math.inf if quadric is not None else R, quadric)
     rc_b, dens = radial_profile(r, res.e_bend / area, W, nbins=int(min(50, max(10, W / a))), comm=comm)
     out["bending_profile"] = {"r": rc_b.tolist(), "density": dens.tolist()}
     L_b, L_err = core_radius_from_bending(rc_b, dens, W) if has_wrinkles else (math.nan, math.nan)
@@ -541,20 +572,20 @@ def analyze(res: Result) -> dict:
     bs = en["bend"] + en["substrate"]
     en["strain_over_bend_plus_sub"] = en["strain"] / bs if bs > 0 else math.nan
     out["energies"] = en
-    out["theory"] = theory(p)
+    out["theory"] = theory(p) if itft else {}
     out["parameters"] = {k2: p[k2] for k2 in ("epsilon", "chi", "W_over_R", "Y", "B", "K_sub", "U_bare")}
     out["wrinkle_profile"]["half_height"] = prof[:, 6].tolist()
     if res.active is not None:
         z = stamp_zones(r, res.active, prof, W, comm=comm)
-        th_s = theory_stamp(p)
+        th_s = theory_stamp(p) if itft else {}
         # Axisymmetric pressure (sigma_rr + sigma_tt)/R of the membrane, per annulus.
-        press = (np.array(srr_p) + np.array(stt_p)) * scale / R if math.isfinite(R) else np.zeros(len(srr_p))
+        press = (np.array(srr_p) + np.array(stt_p)) * scale / R if itft else np.zeros(len(srr_p))
         neg = np.flatnonzero(press < 0)
         z["pressure"] = press.tolist()
         z["pressure_sign_change"] = float(rc_s[neg[0]]) if len(neg) else math.nan
         rr = prof[:, 0]
         with np.errstate(divide="ignore"):
-            z["wavelength_gap_itft"] = T.wavelength_gap(rr, p["delta"], R).tolist()
+            z["wavelength_gap_itft"] = T.wavelength_gap(rr, p["delta"], R).tolist() if itft else [math.nan] * len(rr)
         # L1, L2 and the regime from contact *and* wavelength (profile.classify): the one zoning
         # the campaign's tables read too.  Contact alone counts a curvature-limited wrinkle whose
         # crests graze the top shell, and a lattice mode that takes up none of the sphere's excess

@@ -84,7 +84,8 @@ def load_state(path: str, comm):
     scene = parse_scene(root_call(mpi, scene_text), origin=path)
     ds = distribute_scene(scene, comm)
     q_file = ds.from_file_block(read_state(path, ds.to_file_block(ds.X_owned), scene.R, scene.a,
-                                           lo=ds.lo, n=ds.n_global, comm=mpi, target=scene.target))
+                                           lo=ds.lo, n=ds.n_global, comm=mpi, target=scene.target,
+                                           R1=scene.R1, R2=scene.R2))
     problem = Problem(scene, ds)
     return scene, problem, problem.initial_state(q_file)
 

@@ -34,7 +34,8 @@ def top_view(res, out, path):
     """Top view of the sheet coloured by the deflection from the sphere (Fig. 2A-C)."""
     plt = pyplot()
 
-    r, th, xr = polar_coordinates(res.x, out["R"])
+    # a quadric's positions are already in the apex frame
+    xr = res.x if out.get("topography") == "quadric" else polar_coordinates(res.x, out["R"])[2]
     W = out["W"]
     fig, ax = plt.subplots(figsize=(5.6, 4.8), dpi=130)
     lim = np.percentile(np.abs(res.dz - np.median(res.dz)), 99.5) or 1.0
@@ -67,11 +68,13 @@ def stress_profiles(out, path):
     ax.plot(r / W, sp["sigma_tt"], "o", color="tab:red", ms=4, label=r"$\sigma_{\theta\theta}$ simulation")
     rr = np.linspace(1e-3, 1, 400) * W
     p = dict(out["parameters"], W=W)
-    if math.isfinite(out["R"]) and math.isfinite(p["chi"]):
+    if out.get("itft_applies", math.isfinite(out["R"])) and math.isfinite(p["chi"]):
         srr, stt = T.stress(rr, W, p["epsilon"], p["chi"])
         ax.plot(rr / W, srr, "-", color="tab:blue", label=r"$\sigma_{rr}$ ITFT")
         ax.plot(rr / W, stt, "-", color="tab:red", label=r"$\sigma_{\theta\theta}$ ITFT")
-    brr, btt = T.bare_stress(rr, W)
+    # linear FvK: the bare stress is sourced by G alone, so a saddle's is the sphere's reversed
+    sign = np.sign(out["G_sub"]) if "G_sub" in out else 1.0
+    brr, btt = (sign * s for s in T.bare_stress(rr, W))
     ax.plot(rr / W, brr, ":", color="tab:blue", lw=1, label=r"$\sigma_{rr}$ bare")
     ax.plot(rr / W, btt, ":", color="tab:red", lw=1, label=r"$\sigma_{\theta\theta}$ bare")
     ax.axhline(0, color="k", lw=0.5)
