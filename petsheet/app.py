@@ -31,6 +31,10 @@ def describe(scene) -> list:
     if not t.flat:
         lines.append(f"target: {t.kind}" + (f", R_target = {t.R_target:.6g}" if t.kind == "sphere" else
                                             f", charge {t.charge:+d} ({t.n_sectors}-fold centre)"))
+    if scene.quadric:
+        lines.append(f"topography: quadric z = x^2/(2 R1) + y^2/(2 R2), R1 = {scene.R1:.6g}, R2 = {scene.R2:.6g} "
+                     f"(G_sub = {scene.G_sub:.6g} at the apex; the groups' R = {scene.R:.6g}; "
+                     f"focal distance min|R_i| = {min(abs(scene.R1), abs(scene.R2)):.6g})")
     if "chi_inv_stamp" in g:
         lines.append(f"stamp: chi^-1 = ((W^2/2R)/delta)^2 = {g['chi_inv_stamp']:.6g}, "
                      f"epsilon^-1 = ((W^2/2R)/t)^2 = {g['epsilon_inv_stamp']:.6g}")
@@ -38,12 +42,16 @@ def describe(scene) -> list:
     if not math.isnan(lam):
         lines.append(f"ITFT: lambda = 2 pi (B/K_eff)^(1/4) = {lam:.4g} a (lambda/a = {lam / scene.a:.3g}), "
                      f"L = 2^(4/3) (epsilon/chi)^(1/6) W = {L:.4g} (L/W = {L / scene.W:.3g})")
+    elif not scene.itft and not scene.flat:
+        lam = scene.wavelength_bed
+        lines.append("ITFT: does not apply to this topography (a sphere or R1 = R2 only); the bed's wavelength "
+                     f"2 pi (B/K_sub)^(1/4) = {lam:.4g} a (lambda/a = {lam / scene.a:.3g})")
     return lines
 
 
 def resolution_warning(scene):
     """A warning when the lattice cannot resolve the predicted wavelength (lambda/a < 10)."""
-    lam = scene.wavelength
+    lam = scene.wavelength if scene.itft or scene.flat else scene.wavelength_bed
     if not math.isnan(lam) and lam / scene.a < 10:
         return (f"warning: the lattice cannot resolve the predicted wavelength: lambda/a = "
                 f"{lam / scene.a:.3g} < 10 (the paper asks for lambda/a >~ 10)")

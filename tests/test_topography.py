@@ -284,3 +284,37 @@ def test_scene_groups_of_a_quadric():
     # the resolved scene reloads to itself
     assert parse_scene(s.to_toml()) == s
     assert parse_scene(c.to_toml()) == c
+
+
+def test_file_records_the_topography_and_restarts_check_it(tmp_path):
+    # /parameters names the topography; a restart onto another surface of the same R is refused.
+    import h5py
+
+    from conftest import solve
+    from petsheet.io.output import read_state
+
+    text = QUADRIC.format(terms=["strain", "bend", "substrate"], conf="none", W=5, R1="30.0", R2="-30.0",
+                          extra="").replace("perturbation = 0.2", "perturbation = 0.0")
+    res, P, q, path = solve(text, tmp_path, write=True)
+    with h5py.File(path) as f:
+        p = f["parameters"].attrs
+        assert p["topography"] == "quadric" and p["R1"] == 30.0 and p["R2"] == -30.0 and p["G_sub"] == -1 / 900
+        assert "apex" in f["state/positions"].attrs["frame"]
+    X = P.ds.X_owned
+    assert np.array_equal(read_state(path, X, 30.0, 1.0, R1=30.0, R2=-30.0), q.getArray().reshape(-1, 3))
+    for R1, R2 in ((30.0, 30.0), (INF, INF)):  # the paraboloid and the sphere of the same R
+        with pytest.raises(PetsheetError, match="quadric R1, R2 = 30.0, -30.0"):
+            read_state(path, X, 30.0, 1.0, R1=R1, R2=R2)
+    from petsheet.post import analysis as A
+
+    out = A.analyze(A.load(path))
+    assert out["topography"] == "quadric" and out["itft_applies"] is False and out["theory"] == {}
+    assert out["G_sub"] == -1 / 900
+
+
+def test_info_names_the_topography():
+    from petsheet.app import describe
+
+    text = "\n".join(describe(quadric_scene(30.0, -30.0)))
+    assert "R1 = 30, R2 = -30" in text and "ITFT: does not apply" in text
+    assert "topography" not in "\n".join(describe(parse_scene("[physics]\nR = 60.0\n")))

@@ -260,6 +260,12 @@ class Scene:
         return theory.wavelength(self.B, self.K_sub, self.Y, self.R) if self.itft or self.flat else math.nan
 
     @property
+    def wavelength_bed(self) -> float:
+        """The Winkler bed's own wrinkle wavelength ``2 pi (B/K_sub)^(1/4)`` (nan without B, K_sub):
+        the scale a lattice must resolve where ITFT does not apply."""
+        return theory.wavelength_leading(self.B, self.K_sub)
+
+    @property
     def core_radius(self) -> float:
         """ITFT unwrinkled core ``L = 2^(4/3) (epsilon/chi)^(1/6) W``."""
         return theory.core_radius(self.epsilon, self.chi, self.W) if self.itft or self.flat else math.nan

@@ -26,6 +26,11 @@ SCENES = {
     # Curved targets: a cap of another radius on the Winkler sphere, a seven-fold disk on a plane.
     "sphere": '[sheet]\nW = 9\ntarget = "sphere"\nR_target = -25\n[physics]\nR = 40\nkappa = 0.3\nK = 0.2\n',
     "cone": '[sheet]\nW = 9\ntarget = "disclination"\ncharge = -1\n[physics]\nR = inf\nkappa = 0.3\nK = 0.2\n',
+    # the quadric topographies: saddle, cylinder, and a stamp on a saddle
+    "saddle": '[sheet]\nW = 9\n[topography]\nkind = "quadric"\nR1 = 30\nR2 = -30\n[physics]\nkappa = 0.3\nK = 0.2\n',
+    "cylinder": '[sheet]\nW = 9\n[topography]\nkind = "quadric"\nR1 = 25\nR2 = inf\n[physics]\nkappa = 0.3\nK = 0.2\n',
+    "saddle_stamp": 'terms = ["strain", "bend"]\nconfinement = "stamp"\n[sheet]\nW = 9\n[topography]\n'
+                    'kind = "quadric"\nR1 = 30\nR2 = -30\n[physics]\nkappa = 0.3\ndelta = 0.4\n',
 }
 
 
@@ -42,9 +47,9 @@ def check_evaluation(comm):
             s = parse_scene(text)
             sheet = build_sheet(s)
             rng = np.random.default_rng(7)  # the same state on every rank, in global order
-            from petsheet.discretize.chart import Chart
+            from petsheet.discretize.chart import make_chart
 
-            qfull = Chart(s.R).project_plane(sheet.X) + rng.normal(scale=0.1, size=(sheet.n_vertices, 3))
+            qfull = make_chart(s, compiled=False).project_plane(sheet.X) + rng.normal(scale=0.1, size=(sheet.n_vertices, 3))
             if s.confinement == "stamp":
                 qfull[:, 2] = np.clip(qfull[:, 2], -s.delta, s.delta)
             ds = DistributedSheet(sheet, PETSc.COMM_WORLD)
@@ -91,7 +96,7 @@ def check_hessian(comm):
 
     sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # tests/
     from conftest import fd_gradient
-    from petsheet.discretize.chart import Chart
+    from petsheet.discretize.chart import make_chart
     from petsheet.discretize.dmesh import DistributedSheet
     from petsheet.energy.hessian import Hessian
     from petsheet.solve.problem import Problem
@@ -106,7 +111,7 @@ def check_hessian(comm):
         s = parse_scene(text)
         sheet = build_sheet(s)
         rng = np.random.default_rng(11)
-        qfull = Chart(s.R).project_plane(sheet.X) + rng.normal(scale=0.1, size=(sheet.n_vertices, 3))
+        qfull = make_chart(s, compiled=False).project_plane(sheet.X) + rng.normal(scale=0.1, size=(sheet.n_vertices, 3))
         dfull = rng.normal(size=qfull.shape)
         ds = DistributedSheet(sheet, PETSc.COMM_WORLD)
         P = Problem(s, ds, backend="c")
@@ -208,21 +213,31 @@ def check_balance(comm):
 
 
 def check_solve(comm, outdir):
+    """A parallel solve written in parallel against a serial one: a sphere, a saddle."""
+    sphere = ("[sheet]\nW = 12\nperturbation = 0.05\nseed = 2\n[physics]\nW_over_R = 0.1\n"
+              "chi_inv = 1000\nepsilon = 5e-5\n[solver]\ngatol = 1e-10\n")
+    # (unperturbed: on a saddle the apex-centred state is not a minimum against sliding, so a
+    # perturbation would start a slow drift away from the apex)
+    saddle = ('[sheet]\nW = 12\n[topography]\nkind = "quadric"\nR1 = 60\nR2 = -60\n'
+              '[physics]\nkappa = 0.01\nK = 0.05\n[solver]\ngatol = 1e-10\n')
+    for name, text in (("sphere", sphere), ("saddle", saddle)):
+        _check_solve(comm, outdir, name, text)
+
+
+def _check_solve(comm, outdir, name, text):
     import h5py
     from petsc4py import PETSc
 
     from petsheet.app import solve_scene
     from petsheet.model.scene import parse_scene
 
-    text = ("[sheet]\nW = 12\nperturbation = 0.05\nseed = 2\n[physics]\nW_over_R = 0.1\n"
-            "chi_inv = 1000\nepsilon = 5e-5\n[solver]\ngatol = 1e-10\n")
     s = parse_scene(text)
-    par = os.path.join(outdir, f"par{comm.size}.h5")
+    par = os.path.join(outdir, f"par{comm.size}_{name}.h5")
     res, totals, _, _ = solve_scene(s, comm=PETSc.COMM_WORLD, output=par)
     assert res.status == "converged", res.reason
     comm.Barrier()
     if comm.rank == 0:
-        ser = os.path.join(outdir, f"ser{comm.size}.h5")
+        ser = os.path.join(outdir, f"ser{comm.size}_{name}.h5")
         res1, totals1, _, _ = solve_scene(s, comm=PETSc.COMM_SELF, output=ser)
         with h5py.File(par) as fp, h5py.File(ser) as fs:
             assert fp.attrs["nprocs"] == comm.size and fs.attrs["nprocs"] == 1
@@ -237,7 +252,7 @@ def check_solve(comm, outdir):
             assert abs(ranks[:, 2].sum() - fp["energy"].attrs["strain"]) <= 1e-12 * fp["energy"].attrs["strain"]
         for k in ("strain", "bend", "substrate", "total"):
             assert abs(totals[k] - totals1[k]) <= 1e-8 * abs(totals1["total"]), (k, totals[k], totals1[k])
-        print(f"ok solve on {comm.size} ranks: E = {totals['total']:.12e} vs {totals1['total']:.12e} "
+        print(f"ok solve {name} on {comm.size} ranks: E = {totals['total']:.12e} vs {totals1['total']:.12e} "
               f"(1 rank), iterations {res.iterations} vs {res1.iterations}", flush=True)
 
 
