@@ -44,8 +44,9 @@ def describe(scene) -> list:
                      f"L = 2^(4/3) (epsilon/chi)^(1/6) W = {L:.4g} (L/W = {L / scene.W:.3g})")
     elif not scene.itft and not scene.flat:
         lam = scene.wavelength_bed
-        lines.append("ITFT: does not apply to this topography (a sphere or R1 = R2 only); the bed's wavelength "
-                     f"2 pi (B/K_sub)^(1/4) = {lam:.4g} a (lambda/a = {lam / scene.a:.3g})")
+        lines.append("ITFT: does not apply to this topography (a sphere or R1 = R2 only)" + (
+            f"; the bed's wavelength 2 pi (B/K_sub)^(1/4) = {lam:.4g} a (lambda/a = {lam / scene.a:.3g})"
+            if not math.isnan(lam) else ""))
     return lines
 
 

@@ -61,7 +61,7 @@ def summary_row(path, i, value, comm=None):
     st = out.get("stamp")
     if st:
         ts = st["theory"]
-        row.update(delta=p["delta"], delta_over_t=ts.get("delta_over_t", math.nan), thickness=p["thickness"],
+        row.update(delta=p["delta"], delta_over_t=ts.get("delta_over_t", p["delta"] / p["thickness"] if p["thickness"] > 0 else math.nan), thickness=p["thickness"],
                    U_elastic=en["strain"] + en["bend"],
                    U_elastic_over_U_bare=(en["strain"] + en["bend"]) / p["U_bare"] if p["U_bare"] > 0 else math.nan,
                    reaction_top=st["reaction_top"], reaction_bottom=st["reaction_bottom"],

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from petsc4py import PETSc
 
-from conftest import fd_gradient
+from conftest import CURVED, fd_gradient
 from petsheet.discretize.chart import Chart, QuadricChart, make_chart
 from petsheet.discretize.dmesh import DistributedSheet
 from petsheet.energy.hessian import Hessian
@@ -26,22 +26,8 @@ INF = math.inf
 #: (R1, R2): saddle, cylinder, umbilic paraboloid, general elliptic, a downward cylinder along y
 KINDS = [(30.0, -30.0), (30.0, INF), (25.0, 25.0), (20.0, 45.0), (INF, -18.0)]
 
-QUADRIC = """
-terms = {terms}
-confinement = "{conf}"
-[sheet]
-W = {W}
-perturbation = 0.2
-seed = 3
-[topography]
-kind = "quadric"
-R1 = {R1}
-R2 = {R2}
-[physics]
-kappa = 0.7
-K = 0.4
-{extra}
-"""
+# conftest's small curved sheet far from equilibrium, on a quadric instead of the sphere
+QUADRIC = CURVED.replace("[physics]\nR = {R}", '[topography]\nkind = "quadric"\nR1 = {R1}\nR2 = {R2}\n[physics]')
 
 
 def toml(x):
@@ -205,33 +191,34 @@ def test_compiled_energy_matches_reference(R1, R2, rng):
         assert (gn - gc).norm() <= 1e-12 * gn.norm()
 
 
-@pytest.mark.parametrize("compiled", [False, True])
-@pytest.mark.parametrize("R1,R2", KINDS)
-def test_hessian_finite_difference(R1, R2, compiled, rng):
-    # The tolerance of tests/test_hessian.py: H d against differences of the gradient.
-    P = make(R1, R2)
-    q = P.initial_state()
+def hessian_fd_error(P, q, rng, compiled=None):
+    """The worst relative error of H d against differences of the gradient, three directions."""
     M = Hessian(P, compiled=compiled).assemble(q)
+    assert M.isSymmetric(1e-14 * M.norm(PETSc.NormType.FROBENIUS))
+    worst = 0.0
     for _ in range(3):
         d = q.duplicate()
         d.getArray()[:] = rng.normal(size=d.getLocalSize())
         Hd = q.duplicate()
         M.mult(d, Hd)
         fd = fd_gradient(P, q, d, 1e-5).getArray()
-        assert np.linalg.norm(Hd.getArray() - fd) / np.linalg.norm(fd) < 1e-6
-    assert M.isSymmetric(1e-14 * M.norm(PETSc.NormType.FROBENIUS))
+        worst = max(worst, np.linalg.norm(Hd.getArray() - fd) / np.linalg.norm(fd))
+    return worst
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+@pytest.mark.parametrize("R1,R2", KINDS)
+def test_hessian_finite_difference(R1, R2, compiled, rng):
+    # The tolerance of tests/test_hessian.py: H d against differences of the gradient.
+    P = make(R1, R2)
+    assert hessian_fd_error(P, P.initial_state(), rng, compiled) < 1e-6
 
 
 def test_hessian_penalty_walls_on_a_saddle(rng):
     P = make(30.0, -30.0, terms=("strain", "bend"), conf="penalty", extra="delta = 0.1\nK_w = 50.0")
     q = P.initial_state()
-    M = Hessian(P).assemble(q)
-    d = q.duplicate()
-    d.getArray()[:] = rng.normal(size=d.getLocalSize())
-    Hd = q.duplicate()
-    M.mult(d, Hd)
-    fd = fd_gradient(P, q, d, 1e-5).getArray()
-    assert np.linalg.norm(Hd.getArray() - fd) / np.linalg.norm(fd) < 1e-6
+    assert np.count_nonzero(np.abs(q.getArray().reshape(-1, 3)[:, 2]) > 0.1) > 10  # walls engaged
+    assert hessian_fd_error(P, q, rng) < 1e-6
 
 
 def test_symmetry_modes_are_null_directions_of_the_energy():

@@ -43,16 +43,8 @@ class Chart:
     def __init__(self, R: float, compiled: bool | None = None):
         self.R = float(R)
         self.flat = math.isinf(self.R)
-        if compiled is None:
-            from ..energy import kernel
-
-            compiled = kernel.available()
-        self._c = None
+        self._c = _compiled_kernel(compiled)
         self._inv_s, self._kept = None, False
-        if compiled:
-            from ..energy import kernel
-
-            self._c = kernel
 
     def to_cartesian(self, q: np.ndarray, out: np.ndarray | None = None,
                      zero: np.ndarray | None = None, keep: bool = False) -> np.ndarray:
@@ -238,6 +230,15 @@ class Chart:
         return self.R
 
 
+def _compiled_kernel(compiled: bool | None):
+    """The compiled kernel module when asked for (None: when it is built), else None."""
+    from ..energy import kernel
+
+    if compiled is None:
+        compiled = kernel.available()
+    return kernel if compiled else None
+
+
 def _direction(R, q):
     s = np.sqrt(q[:, 0] ** 2 + q[:, 1] ** 2 + R * R)
     nh = np.empty_like(q)
@@ -298,16 +299,8 @@ class QuadricChart:
         self.cb = 0.0 if math.isinf(self.R2) else 1.0 / self.R2
         self.R = math.inf  # no sphere: the triangles' inversion test is N_z > 0 (a graph)
         self.flat = False  # the chart is not the identity (unless both radii are inf)
-        if compiled is None:
-            from ..energy import kernel
-
-            compiled = kernel.available()
-        self._c = None
+        self._c = _compiled_kernel(compiled)
         self._inv_w, self._kept = None, False
-        if compiled:
-            from ..energy import kernel
-
-            self._c = kernel
 
     def _contig(self, *arrays):
         return self._c is not None and all(a is None or a.flags.c_contiguous for a in arrays)
