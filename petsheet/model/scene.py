@@ -192,7 +192,7 @@ class Scene:
 
     @property
     def quadric(self) -> bool:
-        """True for the quadric topography (its chart is :class:`~petsheet.discretize.chart.QuadricChart`)."""
+        """True for the quadric topography (its chart is ``petsheet.discretize.chart.QuadricChart``)."""
         return self.topography == "quadric"
 
     @property
