@@ -278,7 +278,7 @@ def test_file_records_the_topography_and_restarts_check_it(tmp_path):
     import h5py
 
     from conftest import solve
-    from petsheet.io.output import read_state
+    from petsheet.io.reader import read_state
 
     text = QUADRIC.format(terms=["strain", "bend", "substrate"], conf="none", W=5, R1="30.0", R2="-30.0",
                           extra="").replace("perturbation = 0.2", "perturbation = 0.0")
