@@ -7,6 +7,12 @@ setup(
             "petsheet.energy._ckernel",
             sources=["petsheet/energy/_ckernel.c"],
             extra_compile_args=["-O3", "-std=c99", "-fno-math-errno"],
-        )
+        ),
+        # petsheet's L-BFGS: its fused vector passes (petsheet/solve/lbfgs.py).
+        Extension(
+            "petsheet.solve._qnkernel",
+            sources=["petsheet/solve/_qnkernel.c"],
+            extra_compile_args=["-O3", "-std=c99", "-fno-math-errno"],
+        ),
     ]
 )

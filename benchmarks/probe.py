@@ -14,6 +14,11 @@ import time
 
 
 EVENTS = ("psEnergyGrad", "psGhostFwd", "psGhostRev", "psHessian")
+# PETSc's own events of a quasi-Newton iteration (section "floor" of run.py): the solve, the
+# LMVM application, the line search and every vector pass TAO makes.
+PETSC_EVENTS = ("psEnergyGrad", "TaoSolve", "TaoObjGradEval", "TaoLineSearchApply", "MatSolve", "MatMult", "VecCopy", "VecSet",
+                "VecDot", "VecMDot", "VecNorm", "VecScale", "VecAXPY", "VecAYPX", "VecAXPBY", "VecAXPBYPCZ",
+                "VecWAXPY", "VecMAXPY", "VecPointwiseMult", "VecMedian", "VecReduceArith", "VecReduceComm")
 
 
 def event_totals() -> dict:
@@ -28,6 +33,22 @@ def event_totals() -> dict:
     for name in EVENTS:
         ev = profiling._events.get(name) or PETSc.Log.Event(name)
         out[name] = sum(ev.getPerfInfo(i)["time"] for i in stages)
+    return out
+
+
+def petsc_event_totals() -> dict:
+    """``{event: {"count", "time"}}`` of :data:`PETSC_EVENTS` so far, summed over log stages, on
+    this rank (PETSc's logging must be on)."""
+    from petsc4py import PETSc
+
+    from petsheet import profiling
+
+    stages = [0] + [st.id for st in profiling._stages.values()]
+    out = {}
+    for name in PETSC_EVENTS:
+        ev = PETSc.Log.Event(name)
+        info = [ev.getPerfInfo(i) for i in stages]
+        out[name] = {"count": int(sum(d["count"] for d in info)), "time": sum(d["time"] for d in info)}
     return out
 
 
@@ -191,6 +212,8 @@ def solve_probe(argv):
     res, totals, prob, q = solve_scene(scene, comm=PETSc.COMM_WORLD, output=out, write=out is not None)
     total = time.perf_counter() - t0
     ev = {k: comm.allreduce(v, op=MPI.MAX) for k, v in event_totals().items()}
+    pev = {k: {"count": d["count"], "time": comm.allreduce(d["time"], op=MPI.MAX)}
+           for k, d in petsc_event_totals().items()}
     rss = comm.allgather(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
     mon = comm.allreduce(timer["monitor"], op=MPI.MAX)
     before = comm.allgather(rss_at.get("before_solve", 0))
@@ -216,6 +239,7 @@ def solve_probe(argv):
                           "hessians": res.n_hessians, "krylov": res.n_krylov,
                           "solve_s": res.wall, "total_s": total, "objective_s": ev["psEnergyGrad"],
                           "hessian_s": ev["psHessian"], "monitor_s": mon, "events_s": ev,
+                          "petsc_events": pev, "energy_calls": m.problem.n_evals,
                           "energy": res.energy, "gnorm": res.gnorm, "paper_gsum": res.paper_gsum,
                           "t_gatol_1e-6": first_time(hist[:, [2, 3]], 0, 1e-6 * ka),
                           "t_gatol_1e-8": first_time(hist[:, [2, 3]], 0, 1e-8 * ka),

@@ -97,6 +97,38 @@ def section_solvers(r):
     return lines
 
 
+FLOOR_EVENTS = ("MatSolve", "VecCopy", "VecDot", "VecAXPY", "VecPointwiseMult", "VecNorm")
+
+
+def section_floor(r):
+    f = r["floor"]
+    lines = [f"Each configuration {f['iterations']} iterations from the flat start on 2 ranks (gatol off, "
+             "diagonal J0: the default at gatol 1e-6).  *cost* is the time of one iteration (TaoSolve over the "
+             "iterations) in evaluations of the same run (psEnergyGrad over its calls); the event columns are "
+             "calls per iteration (ms per iteration).  petsheet's L-BFGS does its vector work in numpy, outside "
+             "PETSc's events.", "",
+             "| scene | solver | vertices | evaluations | ms/iteration | ms/evaluation | **cost (evaluations)** | "
+             + " | ".join(FLOOR_EVENTS) + " | E after these iterations |",
+             "|---|---|---|---|---|---|---|" + "---|" * len(FLOOR_EVENTS) + "---|"]
+    for x in f["rows"]:
+        ev = x["events_per_iteration"]
+        cells = [f"{ev[k]['calls']:.1f} ({ev[k]['s'] * 1e3:.2f})" if k in ev else "—" for k in FLOOR_EVENTS]
+        lines.append(f"| {x['scene_label']} | {x['solver']} | {x['n_vertices']:,} | {x['evals']} | "
+                     f"{x['per_iteration_s'] * 1e3:.2f} | {x['per_eval_s'] * 1e3:.2f} | "
+                     f"**{x['evals_per_iteration_cost']:.2f}** | " + " | ".join(cells) + f" | {x['energy']:.12e} |")
+    if f.get("to_gatol"):
+        lines += ["", "To each scene's gatol 1e-6 (2 ranks):", "",
+                  "| scene | solver | reason | iterations | evaluations | solve (s) | cost per iteration (evaluations) | "
+                  "speed-up | E |", "|---|---|---|---|---|---|---|---|---|"]
+        first = {}
+        for x in f["to_gatol"]:
+            t0 = first.setdefault(x["scene_label"], x["solve_s"])
+            lines.append(f"| {x['scene_label']} | {x['solver']} | {x['reason']} | {x['iterations']} | {x['evals']} | "
+                         f"{x['solve_s']:.1f} | {x['evals_per_iteration_cost']:.2f} | {t0 / x['solve_s']:.2f}× | "
+                         f"{x['energy']:.12e} |")
+    return lines
+
+
 def write_reports(results_dir):
     blocks = ["# Performance", "",
               "Every number here was produced by `make bench` (quick) or `make bench-full`",
@@ -162,6 +194,8 @@ def write_reports(results_dir):
                        "Counts do not depend on the machine's load; the times are from the run's own history "
                        "(when it first crossed each tolerance) and petsheet's log events (psEnergyGrad, psHessian).", ""]
             blocks += section_solvers(r)
+        if "floor" in r:
+            blocks += ["", "### One quasi-Newton iteration against one evaluation", ""] + section_floor(r) + [""]
     write_doc(os.path.join("notes", "performance.md"), blocks, "performance.md")
     write_tradeoffs(results_dir)
 

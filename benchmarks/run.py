@@ -18,7 +18,13 @@ Sections, each measured side by side in one run so that ratios are meaningful:
               Krylov iterations per Newton step, the trust-region radius, and the times at which
               the run crossed gatol 1e-6, 1e-8 and the paper's rule;
 7. tradeoffs  the speed-accuracy trade (resolution, tolerance, history, solver),
-              reduced in quick mode; full tables in docs/tradeoffs.md.
+              reduced in quick mode; full tables in docs/tradeoffs.md;
+8. floor      the cost of one quasi-Newton iteration against one evaluation, in the same run,
+              split by PETSc event, for each quasi-Newton configuration on a Winkler scene
+              and a stamp (W = 100a; W = 300a in full mode), 2 ranks; and, in full mode,
+              runs/winkler_w100.toml to gatol 1e-6 with BQNLS as it was (active-set
+              estimate on) against the default, and the stamp to gatol 1e-6 with and without
+              the estimate.
 
 Results go to benchmarks/results/<mode>.json and the tables to docs/notes/performance.md
 and docs/tradeoffs.md, with the machine, the date and the commit.
@@ -241,6 +247,94 @@ def bench_solvers(mode):
     return rows
 
 
+# The quasi-Newton configurations of the floor section: label, --set items, PETSc options.
+# "as it was": BQNLS with the Bertsekas active-set estimate, PETSc's default and petsheet's
+# before it switched the estimate off on unbounded problems.
+FLOOR_WINKLER = [
+    ("bqnls, active-set estimate (as it was)", ["solver.type=bqnls"], ["-tao_bnk_as_type", "bertsekas"]),
+    ("bqnls, no estimate", ["solver.type=bqnls"], []),
+    ("blmvm", ["solver.type=blmvm"], []),
+    ("lbfgs (petsheet's)", ["solver.type=lbfgs"], []),
+]
+FLOOR_STAMP = [
+    ("bqnls, active-set estimate", ["solver.type=bqnls"], []),
+    ("bqnls, no estimate", ["solver.type=bqnls"], ["-tao_bnk_as_type", "none"]),
+    ("blmvm", ["solver.type=blmvm"], []),
+]
+
+
+def floor_row(d, label, scene_label):
+    """Per iteration: the solve's time against one evaluation's, and each PETSc event's share."""
+    pe = d["petsc_events"]
+    its = max(d["iterations"], 1)
+    ev = pe["psEnergyGrad"]
+    t_eval = ev["time"] / max(ev["count"], 1)
+    t_it = pe["TaoSolve"]["time"] / its
+    return {"scene_label": scene_label, "solver": label, "iterations": d["iterations"], "evals": d["evals"],
+            "energy": d["energy"], "gnorm": d["gnorm"], "n_vertices": d["n_vertices"], "nprocs": d["nprocs"],
+            "sets": d["sets"], "petsc": d["petsc"], "per_iteration_s": t_it, "per_eval_s": t_eval,
+            "evals_per_iteration_cost": t_it / t_eval, "monitor_per_iteration_s": d["monitor_s"] / its,
+            "events_per_iteration": {k: {"calls": v["count"] / its, "s": v["time"] / its}
+                                     for k, v in pe.items() if v["count"] and k != "TaoSolve"},
+            "status": d["status"], "reason": d["reason"], "solve_s": d["solve_s"]}
+
+
+def floor_probe(path, sets, petsc, label, scene_label):
+    """One probe.py solve on 2 ranks with --set items and PETSc options, as a floor row."""
+    args = [PY, os.path.join(HERE, "probe.py"), "solve", path]
+    for x in sets:
+        args += ["--set", x]
+    args += ["--"] + petsc if petsc else []
+    return floor_row(run_json(args, np_=2), label, scene_label)
+
+
+def bench_floor(mode):
+    """Each quasi-Newton configuration for a fixed number of iterations from the flat start
+    (gatol off), 2 ranks; the iteration's cost in evaluations is measured within each run."""
+    its = 300
+    W_list = [100, 300] if mode == "full" else [100]
+    scenes = []
+    for W in W_list:
+        win = os.path.join(ROOT, "runs", "winkler_w100.toml" if W == 100 else "winkler_paper.toml")
+        scenes.append((f"Winkler W = {W}a", win, [], FLOOR_WINKLER))
+        scenes.append((f"stamp W = {W}a", os.path.join(ROOT, "runs", "stamp.toml"),
+                       [f"sheet.W={W}", f"physics.R={10 * W}"], FLOOR_STAMP))
+    rows = []
+    for scene_label, path, sets, configs in scenes:
+        for label, extra, petsc in configs:
+            # gatol 1e-12 would pick the scalar J0 ("auto"): the diagonal is the default at 1e-6.
+            fixed = [f"solver.max_it={its}", "solver.gatol=1e-12", "solver.scale_type=diagonal"]
+            row = floor_probe(path, sets + extra + fixed, petsc, label, scene_label)
+            rows.append(row)
+            print(f"floor [{scene_label}] {label}: {row['iterations']} it, {row['evals']} evals, "
+                  f"{row['per_iteration_s'] * 1e3:.2f} ms/it = {row['evals_per_iteration_cost']:.2f} evaluations "
+                  f"({row['per_eval_s'] * 1e3:.2f} ms each)", flush=True)
+    out = {"iterations": its, "rows": rows}
+    if mode == "full":
+        out["to_gatol"] = bench_to_gatol()
+    return out
+
+
+def bench_to_gatol():
+    """runs/winkler_w100.toml to its gatol 1e-6 and the 40a stamp to 1e-6: as it was against now."""
+    cases = [("Winkler W = 100a", os.path.join(ROOT, "runs", "winkler_w100.toml"),
+              [("bqnls, active-set estimate (as it was)", ["solver.type=bqnls"], ["-tao_bnk_as_type", "bertsekas"]),
+               ("bqnls, no estimate", ["solver.type=bqnls"], []),
+               ("lbfgs (petsheet's)", ["solver.type=lbfgs"], []),
+               ("default", [], [])]),
+             ("stamp W = 40a", os.path.join(ROOT, "runs", "stamp.toml"),
+              [("bqnls, active-set estimate (default)", [], []),
+               ("bqnls, no estimate", [], ["-tao_bnk_as_type", "none"])])]
+    rows = []
+    for scene_label, path, configs in cases:
+        for label, extra, petsc in configs:
+            row = floor_probe(path, extra, petsc, label, scene_label)
+            rows.append(row)
+            print(f"to-gatol [{scene_label}] {label}: {row['reason']}, {row['iterations']} it, {row['evals']} evals, "
+                  f"{row['solve_s']:.1f} s, E = {row['energy']:.12e}", flush=True)
+    return rows
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
@@ -263,7 +357,7 @@ def main():
     stamp = {k: res["machine"][k] for k in ("date", "commit")}
 
     def save():  # after every section: a crash later loses nothing
-        for k in ("kernel", "memory", "scaling", "scipy", "hessian", "solvers", "tradeoffs"):
+        for k in ("kernel", "memory", "scaling", "scipy", "hessian", "solvers", "tradeoffs", "floor"):
             if k in res and want(k):
                 res.setdefault("measured", {})[k] = stamp  # when and at which commit each section ran
         with open(path, "w") as fh:
@@ -293,6 +387,9 @@ def main():
         save()
     if want("solvers"):
         res["solvers"] = bench_solvers(mode)
+        save()
+    if want("floor"):
+        res["floor"] = bench_floor(mode)
         save()
     if want("tradeoffs"):
         from tradeoffs import run_tradeoffs

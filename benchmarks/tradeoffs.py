@@ -33,11 +33,13 @@ def plan(mode):
     if mode == "full":
         return dict(W_base=60, W_list=[30, 40, 60, 80], W_ref=100, eps=2e-5, chi_inv=20,
                     tols=[1e-3, 1e-4, 1e-5, 1e-6, 1e-7], hist=[3, 5, 10, 20, 40],
-                    solvers=["bqnls", "blmvm", "lmvm", "bncg", "bqnls-scalar", "bqnls-diagonal", "newton"],
+                    solvers=["lbfgs", "lbfgs-scalar", "bqnls", "blmvm", "lmvm", "bncg", "bqnls-scalar",
+                             "bqnls-diagonal", "newton"],
                     hybrid_tols=[1e-7, 1e-8, 1e-9])
     return dict(W_base=30, W_list=[20, 30, 40], W_ref=50, eps=5e-5, chi_inv=10,
                 tols=[1e-3, 1e-4, 1e-5, 1e-6], hist=[3, 10, 30],
-                solvers=["bqnls", "blmvm", "lmvm", "bncg", "bqnls-scalar", "bqnls-diagonal", "newton"],
+                solvers=["lbfgs", "lbfgs-scalar", "bqnls", "blmvm", "lmvm", "bncg", "bqnls-scalar",
+                             "bqnls-diagonal", "newton"],
                 hybrid_tols=[1e-7, 1e-8, 1e-9])
 
 
@@ -87,8 +89,9 @@ def run_tradeoffs(mode, outdir):
     for h in p["hist"]:
         variant("history", h, [f"solver.history={h}"])
     for s in p["solvers"]:
-        if s.startswith("bqnls-"):
-            variant("solver", s, ["solver.type=bqnls", f"solver.scale_type={s[6:]}", "solver.max_funcs=200000"])
+        if "-" in s:  # a quasi-Newton type with its J0 scaling fixed
+            kind, scale = s.split("-")
+            variant("solver", s, [f"solver.type={kind}", f"solver.scale_type={scale}", "solver.max_funcs=200000"])
         else:
             variant("solver", s, [f"solver.type={s}"])
     for t in p.get("hybrid_tols", []):

@@ -80,12 +80,14 @@ class Confinement(_StrEnum):
 class SolverType(_StrEnum):
     """petsheet's own names for ``solver.type``; every other value is a TAO type's name.
 
-    ``auto``: BQNLS, or the hybrid when ``solver.paper_gtol > 0``; ``newton``: BNTR
-    with Steihaug-Toint CG and a shifted Cholesky preconditioner; ``hybrid``: BQNLS
-    down to ``solver.switch_gatol``, then ``newton``.
+    ``auto``: BQNLS, or the hybrid when ``solver.paper_gtol > 0``;
+    ``lbfgs``: petsheet's L-BFGS (:mod:`petsheet.solve.lbfgs`, TAO type ``python``; BQNLS
+    on a stamp); ``newton``: BNTR with Steihaug-Toint CG and a shifted Cholesky
+    preconditioner; ``hybrid``: BQNLS down to ``solver.switch_gatol``, then ``newton``.
     """
 
     AUTO = "auto"
+    LBFGS = "lbfgs"
     NEWTON = "newton"
     HYBRID = "hybrid"
 
@@ -137,7 +139,8 @@ class Result:
     gnorm : float
         TAO's gradient 2-norm at the end.
     tao_type : str
-        The TAO type(s) that ran (``bqnls+bntr`` for the hybrid).
+        The TAO type(s) that ran (``bqnls+bntr`` for the hybrid;
+        ``python:petsheet.solve.lbfgs.LBFGS`` for petsheet's L-BFGS).
     path : str or None
         The result file written, if any.
     scene : Scene or None

@@ -45,6 +45,9 @@ def test_the_lmvm_history_reaches_every_quasi_newton_family(ttype, capfd):
     out = capfd.readouterr().out
     assert "Tao Object" in out  # the view ran: a scene's viewer option survives until the solve ends
     assert res.unused_options == []
+    if ttype == "python":  # petsheet's L-BFGS says its history in its view
+        assert "petsheet L-BFGS: history 3," in out
+        return
     if ttype == "lmvm":
         # Its view does not show the matrix (PETSc 3.18): the history must change the iterates.
         res10, *_ = solve(scene(ttype, 10))
@@ -87,7 +90,7 @@ def test_options_no_solver_read_are_reported(caplog):
                for r in caplog.records)
 
 
-@pytest.mark.parametrize("ttype", ["bncg", "newton", "hybrid", "blmvm"])
+@pytest.mark.parametrize("ttype", ["bncg", "newton", "hybrid", "blmvm", "lbfgs", "bqnls"])
 def test_petsheet_sets_no_option_its_solver_ignores(ttype):
     # A default under a prefix no object reads would be silently lost (the BQNK history was).
     res, *_ = solve(scene(ttype, extra="switch_gatol = 1e-3" if ttype == "hybrid" else ""))

@@ -100,7 +100,7 @@ def test_measure_on_a_stamp_drops_the_shell_reaction(tmp_path, block):
     assert full > 2 * ref  # the shells' reactions dominate the unprojected sum
 
 
-@pytest.mark.parametrize("ttype", ["bqnls", "newton", "hybrid"])
+@pytest.mark.parametrize("ttype", ["bqnls", "lbfgs", "newton", "hybrid"])
 def test_rule_stops_the_solve_at_its_first_crossing(ttype):
     tol = 1e-5
     extra = f'type = "{ttype}"' + ("\nswitch_gatol = 1e-3" if ttype == "hybrid" else "")

@@ -64,6 +64,8 @@ FAULTS = [
      "        gi[0] = gx + au * gz - hp * a * (gx + au * pgh);\n", "        gi[0] = gx + au * gz;\n"),
     ("quadric chart: the Hessian's curvature term loses h n_uu", "petsheet/discretize/chart.py",
      "C[:, 0, 0] = a * g[:, 2] + h * (2.0 * gNu * phu + Ng * phuu)", "C[:, 0, 0] = a * g[:, 2]"),
+    ("L-BFGS: the second loop's correction sign flipped", "petsheet/solve/lbfgs.py",
+     "            c[i] = alpha[i] - yr / SY[i, i]\n", "            c[i] = alpha[i] + yr / SY[i, i]\n"),
     ("stamping zones: the excess-length test dropped", "petsheet/post/profile.py",
      "if not (x > 0) or not (e >= EXCESS_TAKEN_MIN):", "if not (x > 0):"),
     ("a study's finished point solved again (resume check dropped)", "petsheet/study.py",

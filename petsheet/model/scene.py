@@ -88,9 +88,9 @@ SCHEMA: Dict[str, Dict[str, Any]] = {
         "K_w": (float, "> 0 (penalty wall stiffness, for confinement = 'penalty')"),
     },
     "solver": {
-        "type": (str, "a TAO type such as bqnls, blmvm, lmvm, bncg, bntr, or 'newton' "
-                      "(petsheet's Newton-Krylov configuration) or 'hybrid' (bqnls, then newton), or "
-                      "'auto' (bqnls; hybrid when paper_gtol > 0)"),
+        "type": (str, "a TAO type such as bqnls, blmvm, lmvm, bncg, bntr, or 'lbfgs' (petsheet's L-BFGS; "
+                      "bqnls on a stamp), 'newton' (petsheet's Newton-Krylov configuration) or 'hybrid' "
+                      "(bqnls, then newton), or 'auto' (bqnls; hybrid when paper_gtol > 0)"),
         "switch_gatol": (float, ">= 0, where 'hybrid' switches from bqnls to newton, in units of k a"),
         "newton_max_it": (int, ">= 0, at most this many steps of the hybrid's Newton stage (0: max_it)"),
         "gatol": (float, ">= 0, gradient 2-norm in units of k a"),

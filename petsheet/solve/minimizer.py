@@ -7,9 +7,13 @@ already set wins (Firedrake's rule), so plain ``-tao_type``, ``-tao_gatol``,
 ``-tao_monitor`` ... work as everywhere in PETSc, and options that no solver
 read are reported as a warning.  The default is BQNLS with
 an LMVM history of 10 and the initial-Hessian scaling chosen by tolerance (diagonal
-down to gatol 5e-8, scalar below; measured, see :func:`lmvm_scale_type`), bounded whenever the problem has bounds, with iteration
+down to gatol 5e-8, scalar below; measured, see :func:`lmvm_scale_type`), with iteration
 and evaluation limits high enough that a real run is not cut off at PETSc's
-defaults (50 iterations for the BNK family).
+defaults (50 iterations for the BNK family).  Without bounds the BNK types' active-set
+estimate is off (``-tao_bnk_as_type none``: the same iterates, one LMVM application per
+iteration instead of two).  ``solver.type = "lbfgs"`` (``-tao_type python``) is petsheet's
+own L-BFGS (:mod:`petsheet.solve.lbfgs`, run by TAO: its line search, monitors and tests),
+whose iteration makes fewer passes over the state than BQNLS's; on a stamp it runs as BQNLS.
 
 The TAO types that use a Hessian (BNTR, BNLS, BNTL, NLS, NTR, NTL, TRON) get the
 exact one of :mod:`petsheet.energy.hessian`, assembled at every Newton step.
@@ -32,7 +36,9 @@ On a stamp the gradient is the projected one: at a vertex on a shell whose gradi
 pushes into it, the shell's reaction cancels the radial part (the shell's normal is
 the radial direction, the chart's :math:`h`), and the tangential rest counts.  With the
 rule on, TAO's own gradient tolerances are off unless the command line sets them, so
-the run stops by the paper's rule (or a limit).  Whether on or not, the sum is computed
+the run stops by the paper's rule (or a limit).  The monitor computes the sum (a pass over
+the state) only where the rule can be met, :math:`|g|_2 < c\,\tau k a` with the chart's bound
+:math:`c` (:meth:`Minimizer._chart_bound`), and for log lines and checkpoints.  Whether on or not, the sum is computed
 at the final state of every solve and reported (``Result.paper_gsum``, the HDF5 root
 attribute ``paper_gradient_sum``, the final log line).
 """
@@ -51,6 +57,7 @@ from ..discretize.chart import Chart
 from ..errors import PetsheetError
 from ..log import get_logger
 from .newton import InertiaShift, factor_options, shift_unit
+from .lbfgs import LBFGS_CLASS, LBFGS_PREFIX
 from .options import OptionsManager
 from .problem import Problem
 
@@ -70,7 +77,14 @@ _REASONS = {getattr(PETSc.TAO.Reason, n): n for n in dir(PETSc.TAO.Reason) if n.
 # (the first name of an aliased code wins: CONVERGED_ITERATING, not ITERATING)
 _KSP_REASONS = {getattr(PETSc.KSP.ConvergedReason, n): n
                 for n in reversed(dir(PETSc.KSP.ConvergedReason)) if n.isupper()}
-QUASI_NEWTON = ("bqnls", "blmvm", "lmvm", "bqnktr", "bqnktl", "bqnkls")
+# "python" is petsheet's own L-BFGS (solve.lbfgs) run by TAO.
+QUASI_NEWTON = ("bqnls", "blmvm", "lmvm", "bqnktr", "bqnktl", "bqnkls", "python")
+# The BNK types' Bertsekas active-set estimate applies the LMVM matrix a second time per
+# iteration; without bounds the active set is empty, so it is switched off there
+# (-tao_bnk_as_type none: the same iterates, measured in benchmarks/run.py's "floor").
+ACTIVE_SET_TYPES = ("bqnls", "bqnkls", "bqnktr", "bqnktl")
+# ``solver.type = "lbfgs"``: petsheet's L-BFGS (solve.lbfgs), a TAO of type python.
+LBFGS_ALIAS = "lbfgs"
 # TAO types that call the Hessian: they get petsheet's exact, assembled one.
 NEWTON_TYPES = ("bnls", "bntr", "bntl", "nls", "ntr", "ntl", "tron")
 # ``solver.type = "newton"``: petsheet's measured-best Newton-Krylov configuration
@@ -96,6 +110,18 @@ def _lib():
     from ..energy.hessian import libpetsc
 
     return libpetsc()
+
+
+def tao_name(tao) -> str:
+    """A TAO's type as results record it; a python TAO with its context's class
+    (``python:petsheet.solve.lbfgs.LBFGS``)."""
+    t = tao.getType()
+    if t == "python":
+        try:
+            return f"python:{tao.getPythonType()}"
+        except (PETSc.Error, AttributeError):
+            pass
+    return t
 
 
 def reason_name(code: int) -> str:
@@ -129,7 +155,6 @@ REFUSED.update({t: "solves complementarity problems (a constraint function), not
 REFUSED.update({
     "admm": "splits the objective into two user functions, which a sheet energy is not",
     "shell": "runs a user-supplied solve routine, which petsheet does not have",
-    "python": "runs a Python TAO context (-tao_python_type), which petsheet does not have",
     "bmrm": "is a bundle method for regularised risk; on a sheet energy it stops at once, unsolved",
     "owlqn": "is for L1-regularised problems; on a sheet energy its iterates climb without bound",
 })
@@ -137,7 +162,7 @@ REFUSED.update({
 # for a stamp (TAO would silently ignore the bounds).
 TAKES_BOUNDS = ("blmvm", "bqnls", "bncg", "bqnkls", "bqnktl", "bqnktr", "bnls", "bntr", "bntl", "tron",
                 "gpcg", "bqpip")
-BOUNDED_TWIN = {"lmvm": "blmvm", "cg": "bncg", "nls": "bnls", "ntr": "bntr", "ntl": "bntl"}
+BOUNDED_TWIN = {"lmvm": "blmvm", "cg": "bncg", "nls": "bnls", "ntr": "bntr", "ntl": "bntl", "python": "bqnls"}
 WORKING = [t for t in TAO_TYPES if t not in REFUSED]
 
 
@@ -147,9 +172,9 @@ def chosen_tao_type(settings) -> str:
     if opts.hasName("tao_type"):
         return opts.getString("tao_type")
     table = {key.lstrip("-"): value for key, value in settings.options.items()}
-    # The aliases: "newton" is its TAO type; "hybrid" starts as BQNLS (its Newton stage
+    # The aliases: "newton" is its TAO type; "hybrid" starts as a quasi-Newton (its Newton stage
     # is resolved as "newton" when it is created).
-    alias = {NEWTON_ALIAS: NEWTON_OPTIONS["tao_type"], HYBRID: "bqnls"}
+    alias = {NEWTON_ALIAS: NEWTON_OPTIONS["tao_type"], HYBRID: "bqnls", LBFGS_ALIAS: "python"}
     return str(table.get("tao_type", alias.get(settings.type, settings.type)))
 
 
@@ -235,14 +260,19 @@ def lmvm_prefix(ttype: str) -> str:
     (bqnkls, bqnktr, bqnktl) shares ``tao_bqnk_``; bqnls, blmvm and lmvm use their own
     name.  A prefix no object reads is caught by the unused-options warning.
     """
+    if ttype == "python":
+        return LBFGS_PREFIX
     return "tao_bqnk_" if ttype.startswith("bqnk") else f"tao_{ttype}_"
 
 
-def solver_options(settings, k: float = 1.0, a: float = 1.0, ttype: str | None = None) -> dict:
+def solver_options(settings, k: float = 1.0, a: float = 1.0, ttype: str | None = None,
+                   bounded: bool = False) -> dict:
     """The PETSc options of one TAO stage: petsheet's defaults, then ``solver.options``.
 
     ``tao_type`` is the type :func:`resolve_tao_type` chose (``ttype``); the command
     line wins over every other key (:class:`~petsheet.solve.options.OptionsManager`).
+    ``bounded``: the problem has variable bounds (without them the BNK types' active-set
+    estimate is off).
     """
     ttype = ttype or chosen_tao_type(settings)
     table = {}
@@ -262,6 +292,10 @@ def solver_options(settings, k: float = 1.0, a: float = 1.0, ttype: str | None =
         table[pre + "mat_lmvm_hist_size"] = settings.history
         if not ttype.startswith("bqnk"):  # the BQNK family's default matrix, SR1, has no J0 scaling
             table[pre + "mat_lmvm_scale_type"] = lmvm_scale_type(settings)
+    if ttype in ACTIVE_SET_TYPES and not bounded:
+        table["tao_bnk_as_type"] = "none"
+    if ttype == "python":
+        table["tao_python_type"] = LBFGS_CLASS
     table.update({key.lstrip("-"): value for key, value in settings.options.items()})
     table["tao_type"] = ttype
     return table
@@ -314,7 +348,7 @@ class Minimizer:
                     settings, type=NEWTON_ALIAS, options=opts, max_it=settings.newton_max_it or settings.max_it)))
         else:
             self.stages = [self._create_tao(settings)]
-        self.ttype = "+".join(t.getType() for t in self.stages)
+        self.ttype = "+".join(tao_name(t) for t in self.stages)
         self.tao = self.stages[-1]
         self.history = []
         self.paper_history = []  # (iteration, sum_alpha |dE/dx_alpha|, time) while the rule is on
@@ -337,7 +371,8 @@ class Minimizer:
         ttype, note = resolve_tao_type(settings, self.lb is not None)
         if note:
             log.warning("%s", note)
-        manager = OptionsManager(solver_options(settings, s.k, s.a, ttype), forced=("tao_type",))
+        manager = OptionsManager(solver_options(settings, s.k, s.a, ttype, bounded=self.lb is not None),
+                                 forced=("tao_type",))
         self.managers.append(manager)
         tao = PETSc.TAO().create(comm=self.problem.ds.comm)
         tao.setType(ttype)
@@ -481,6 +516,24 @@ class Minimizer:
             local += float(np.sqrt((G * G).sum(axis=1)).sum())
         return self.problem.ds.mpi.allreduce(local)
 
+    def _height_max(self, x: PETSc.Vec) -> float:
+        """The largest height h of the owned vertices (-inf without any)."""
+        h = x.getArray(readonly=True)[2::3]
+        return float(h.max()) if len(h) else -math.inf
+
+    def _chart_bound(self, hmax: float) -> float:
+        r"""A bound :math:`c` with :math:`\sum_\alpha |\nabla_\alpha E| \ge |g|_2 / c`.
+
+        Per vertex the pull-back gives :math:`g_h = \hat n\cdot G` and
+        :math:`(g_u, g_v) = \frac{R+h}{s}(T_x, T_y)` with :math:`T \perp \hat n`, so
+        :math:`|g_\alpha| \le c_\alpha |G_\alpha|`, :math:`c_\alpha = \max(1, (R+h_\alpha)/s_\alpha)
+        \le 1 + \max(h_\alpha, 0)/R` (:math:`s \ge R`); then
+        :math:`\sum_\alpha |G_\alpha| \ge \sum_\alpha |g_\alpha| / c \ge |g|_2 / c`.  While
+        :math:`|g|_2 \ge c\,\tau k a` the paper's rule cannot be met, and its sum is not computed.
+        """
+        R = self.problem.scene.R
+        return 1.0 if math.isinf(R) else 1.0 + max(hmax, 0.0) / R
+
     def _monitor(self, tao):
         it = tao.getIterationNumber() + self._it0
         f, gnorm, _ = tao.getSolutionNorm()
@@ -489,9 +542,17 @@ class Minimizer:
         st = self.settings
         mpi = self.problem.ds.mpi
         finite = math.isfinite(f) and math.isfinite(gnorm)
-        # One small reduction per iteration keeps every rank's decision identical.
-        flags = mpi.allreduce([self._signal, int(not finite)] + [int(h.due(it, t)) for h in self.handlers],
-                              op=_MAX)
+        # The first call, not iteration 0: some types call the monitor again before iterating.
+        log_now = len(self.history) == 0 or (it > 0 and it % st.monitor_every == 0) or t >= self._next_log
+        # One small reduction per iteration keeps every rank's decision identical (elementwise
+        # maxima: the signal, a non-finite value, the log line, each handler, and the largest
+        # height h over the sheet for the paper's rule).
+        hmax = self._height_max(x) if self.paper_tol > 0 else 0.0
+        local = np.array([self._signal, int(not finite), int(log_now), hmax]
+                         + [int(h.due(it, t)) for h in self.handlers], dtype=float)
+        flags = np.empty_like(local)
+        mpi.Allreduce(local, flags, op=_MAX)
+        sig, log_now, hmax, due = int(flags[0]), bool(flags[2]), float(flags[3]), flags[4:] > 0
         if flags[1]:
             # A non-finite energy at an accepted point: keep the last finite state.
             self._last_good.copy(x)
@@ -505,26 +566,26 @@ class Minimizer:
         if self.hessian is not None and tao.getType() in NEWTON_TYPES:
             self.radius_history.append((it, self._trust_radius(tao)))
         sg = math.nan
-        if self.paper_tol > 0:
-            # TAO's gradient at the accepted point (projected by TAO on a stamp).
+        if self.paper_tol > 0 and (gnorm < self.paper_tol * self._chart_bound(hmax) or log_now or due.any()):
+            # TAO's gradient at the accepted point (projected by TAO on a stamp); computed where
+            # the rule can be met, and for the log line and a checkpoint.
             sg = self.paper_gradient_sum(x, tao.getGradient()[0])
             self.paper_history.append((it, sg, t))
-        # The first call, not iteration 0: some types call the monitor again before iterating.
-        if len(self.history) == 1 or (it > 0 and it % st.monitor_every == 0) or t >= self._next_log:
+        if log_now:
             self._next_log = t + st.monitor_seconds
             log.info("it %7d  E = %.12e  |g| = %.3e  evals %7d  %8.1f s%s%s",
                      it, f, gnorm, self.problem.n_evals, t,
                      f"  hessians {self.n_hessians}  krylov {self.n_krylov}"
                      if self.hessian is not None else "",
                      f"  sum|dE/dx| = {sg / (self.paper_tol / st.paper_gtol):.3e} k a" if sg == sg else "")
-        if flags[0]:
+        if sig:
             self.status_override = "interrupted"
-            name = signal.Signals(flags[0]).name
+            name = signal.Signals(sig).name
             log.warning("%s received at iteration %d: writing a checkpoint and stopping", name, it)
             tao.setConvergedReason(PETSc.TAO.Reason.DIVERGED_USER)
             return
-        for h, due in zip(self.handlers, flags[2:]):
-            if due:
+        for h, now in zip(self.handlers, due):
+            if now:
                 h.run(x, it, t)
         if self.paper_tol > 0 and sg < self.paper_tol:
             self.paper_met = True

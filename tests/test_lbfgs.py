@@ -1,0 +1,181 @@
+"""petsheet's L-BFGS (solve.lbfgs): the direction against the dense BFGS recursion, a
+quadratic's minimum, and the minima of BQNLS on a Winkler scene.
+
+References are independent of the coefficient-space recursion under test: the dense
+inverse-Hessian update :math:`H \\leftarrow (I - \\rho s y^T) H (I - \\rho y s^T) + \\rho s s^T`
+built from the stored pairs, the analytic minimum :math:`A^{-1} b` of a quadratic, and
+PETSc's BQNLS converged at a tighter tolerance.
+"""
+import numpy as np
+import pytest
+from mpi4py import MPI
+from petsc4py import PETSc
+
+from conftest import solve
+from petsheet.solve.lbfgs import LBFGS
+
+
+class _Tao:
+    """The one TAO query the first (gradient) step makes."""
+
+    def __init__(self, f):
+        self.f = f
+
+    def getObjectiveValue(self):
+        return self.f
+
+
+def dense_direction(ctx, g):
+    """-H g with H built densely from ctx's pairs (oldest first) and its H_0."""
+    n = len(g)
+    H = np.diag(ctx.hscale * ctx.h)
+    for p in ctx.pairs:
+        s, y = ctx.S[p], ctx.Y[p]
+        rho = 1.0 / (s @ y)
+        V = np.eye(n) - rho * np.outer(y, s)
+        H = V.T @ H @ V + rho * np.outer(s, s)
+    return -H @ g
+
+
+def two_loop_direction(ctx, g):
+    """-H g by the textbook two-loop recursion on vectors (Nocedal & Wright, Algorithm 7.4)."""
+    q = g.copy()
+    alphas = []
+    for p in reversed(ctx.pairs):
+        s, y = ctx.S[p], ctx.Y[p]
+        a = (s @ q) / (s @ y)
+        q -= a * y
+        alphas.append(a)
+    r = ctx.hscale * ctx.h * q
+    for p, a in zip(ctx.pairs, reversed(alphas)):
+        s, y = ctx.S[p], ctx.Y[p]
+        r += (a - (y @ r) / (s @ y)) * s
+    return -r
+
+
+@pytest.mark.parametrize("n", [14, 5000])  # 5000: several blocks of the compiled passes
+@pytest.mark.parametrize("kernel", ["numpy", "c"])
+@pytest.mark.parametrize("scale", ["none", "scalar", "diagonal"])
+def test_direction_is_the_bfgs_inverse_applied_to_the_gradient(scale, kernel, n):
+    # Steps of random lengths on a random SPD quadratic (diagonal plus rank 5), more than the
+    # history holds: every pair has s.y = s^T A s > 0, and the ring buffer has wrapped.
+    rng = np.random.default_rng(7)
+    m = 4
+    U = rng.standard_normal((n, 5)) / np.sqrt(n)  # eigenvalues of A in [0.5, ~25]: rounding stays ~1e-13
+    a = rng.uniform(0.5, 20.0, n)
+    b = rng.standard_normal(n)
+    ctx = LBFGS(history=m, scale=scale, kernel=kernel)  # "c": the compiled passes must be built
+    ctx.allocate(n, MPI.COMM_SELF)
+    x, g, d = (PETSc.Vec().createSeq(n) for _ in range(3))
+    x.getArray()[:] = rng.standard_normal(n)
+    for it in range(9):
+        X = x.getArray()
+        AX = a * X + U @ (U.T @ X)
+        g.getArray()[:] = AX - b
+        G = g.getArray().copy()
+        ctx.step(_Tao(0.5 * X @ AX - b @ X), x, g, d)
+        if it > 0:
+            assert len(ctx.pairs) == min(it, m)
+            # H_0 as the context now holds it: the scalar is s.y / y.y of the newest pair.
+            if scale == "scalar":
+                s, y = ctx.S[ctx.pairs[-1]], ctx.Y[ctx.pairs[-1]]
+                assert ctx.hscale * ctx.h == pytest.approx(np.full(n, (s @ y) / (y @ y)), rel=1e-12)
+            ref = dense_direction(ctx, G) if n < 100 else two_loop_direction(ctx, G)
+            assert d.getArray() == pytest.approx(ref, rel=1e-9, abs=1e-12 * np.abs(ref).max())
+        x.getArray()[:] = x.getArray() + rng.uniform(0.3, 1.0) * d.getArray()
+
+
+def quadratic_tao(A, b, gatol, options=()):
+    n = len(b)
+    x = PETSc.Vec().createSeq(n)
+    g = x.duplicate()
+    opts = PETSc.Options()
+    for k, v in options:
+        opts[k] = v
+
+    def objgrad(tao, X, G):
+        xa = X.getArray(readonly=True)
+        G.getArray()[:] = A @ xa - b
+        return 0.5 * xa @ A @ xa - b @ xa
+
+    tao = PETSc.TAO().create(comm=PETSc.COMM_SELF)
+    tao.setType("python")
+    tao.setPythonContext(LBFGS())
+    tao.setObjectiveGradient(objgrad, g)
+    tao.setTolerances(gatol=gatol, grtol=0.0, gttol=0.0)
+    tao.setFromOptions()
+    for k, _ in options:
+        opts.delValue(k)
+    tao.setSolution(x)
+    return tao, x
+
+
+def test_quadratic_minimum_within_the_gradient_bound():
+    # |x - A^-1 b| <= |g| / lambda_min(A) for a quadratic: the stop at gatol bounds the error.
+    rng = np.random.default_rng(3)
+    n = 60
+    Q = rng.standard_normal((n, n))
+    A = Q @ Q.T / n + np.diag(rng.uniform(0.1, 10.0, n))
+    b = rng.standard_normal(n)
+    tau = 1e-9
+    tao, x = quadratic_tao(A, b, tau)
+    tao.solve()
+    assert tao.getConvergedReason() == PETSc.TAO.Reason.CONVERGED_GATOL
+    lam = np.linalg.eigvalsh(A)[0]
+    err = np.linalg.norm(x.getArray() - np.linalg.solve(A, b))
+    assert err <= tau / lam
+    # and with the history option read from the TAO's own prefix
+    ctx = tao.getPythonContext()
+    assert ctx.m == 10 and ctx.n_resets == 0
+    tao.destroy()
+
+
+def test_history_and_scaling_are_read_from_the_options():
+    A, b = np.diag([1.0, 2.0, 3.0]), np.ones(3)
+    tao, _ = quadratic_tao(A, b, 1e-10, [("tao_lbfgs_mat_lmvm_hist_size", "3"),
+                                         ("tao_lbfgs_mat_lmvm_scale_type", "scalar")])
+    ctx = tao.getPythonContext()
+    assert (ctx.m, ctx.scale) == (3, "scalar")
+    tao.destroy()
+
+
+SCENE = """
+[sheet]
+W = 6.0
+perturbation = 0.05
+[physics]
+R = 40.0
+epsilon = 1e-3
+chi_inv = 10
+[solver]
+type = "{ttype}"
+gatol = {gatol}
+"""
+
+
+def test_winkler_minimum_is_bqnls_minimum():
+    # BQNLS at gatol 1e-10 is the reference.  Near a minimum E - E* <= |g|^2 / (2 mu), mu the
+    # smallest curvature across the sheet's symmetry (the sphere's 3 rotations cost nothing and
+    # the gradient has no component along them): the bound of each run, plus the energy's
+    # summation roundoff (~1e-15 relative over these terms, 10x margin).
+    from petsheet.energy.hessian import Hessian
+
+    ref, P, q, _ = solve(SCENE.format(ttype="bqnls", gatol=1e-10))
+    res, *_ = solve(SCENE.format(ttype="lbfgs", gatol=1e-7))
+    assert res.status == "converged" and ref.status == "converged"
+    assert res.unused_options == []
+    H = Hessian(P)
+    H.assemble(q, H.mat)
+    mu = np.linalg.eigvalsh(H.mat.convert("dense").getDenseArray())[3]
+    H.destroy()
+    assert mu > 0
+    tol = (res.gnorm ** 2 + ref.gnorm ** 2) / (2 * mu) + 1e-14 * abs(ref.energy)
+    assert abs(res.energy - ref.energy) <= tol
+
+
+def test_a_stamp_is_solved_by_bqnls(caplog):
+    text = SCENE.format(ttype="lbfgs", gatol=1e-6).replace("[sheet]", 'confinement = "stamp"\nterms = ["strain", "bend"]\n[sheet]')
+    text = text.replace("chi_inv = 10", "delta = 0.1\nkappa = 0.01").replace("epsilon = 1e-3\n", "")
+    res, *_ = solve(text)
+    assert res.status == "converged"
+    assert any("bounded twin 'bqnls'" in r.getMessage() for r in caplog.records)
