@@ -202,14 +202,18 @@ class SolvedState:
     def __init__(self, scene, problem, q, solver_result, attrs, totals=None):
         self.scene, self.problem, self.q = scene, problem, q
         self.solver_result, self.attrs, self.totals = solver_result, dict(attrs), totals
+        self.path = None
 
     def write(self, path, xdmf):
         """Write the state's result file at ``path`` (collective); returns the ``/energy`` totals."""
         from .io.output import write_result
         from .solve.observables import observe
 
-        self.totals = write_result(path, self.scene, self.problem, self.q, self.solver_result,
-                                   observe(self.problem, self.q), dict(self.attrs), xdmf=xdmf)
+        obs = observe(self.problem, self.q)
+        # The name written: ``path``, or the working directory's file when its directory vanished.
+        self.path = write_result(path, self.scene, self.problem, self.q, self.solver_result, obs,
+                                 dict(self.attrs), xdmf=xdmf)
+        self.totals = obs.totals
         return self.totals
 
     def save(self, path, result, xdmf=False):
@@ -218,7 +222,7 @@ class SolvedState:
 
         check_writable(path, self.problem.ds.mpi, protect=(self.scene.file, self.scene.mesh), xdmf=xdmf)
         self.write(path, xdmf)
-        log.info("wrote %s", path)
+        log.info("wrote %s", self.path)
 
     def positions(self, root=0):
         """:meth:`petsheet.results.Result.positions`: the whole array on ``root``, or the owned
@@ -337,9 +341,9 @@ def run_scene(scene, comm=None, output=None, restart=None, backend=None, write=T
         partial = Result(status=Status.RUNNING, reason="CHECKPOINT", iterations=iteration,
                          n_evals=problem.n_evals, wall=time.perf_counter() - t_solve, energy=math.nan,
                          gnorm=math.nan, history=np.array(minimizer.history).reshape(-1, 4))
-        write_result(output, scene, problem, x, partial, observe(problem, x), minimizer.result_attrs(),
-                     xdmf=False)
-        log.info("checkpoint at iteration %d written to %s", iteration, output)
+        where = write_result(output, scene, problem, x, partial, observe(problem, x), minimizer.result_attrs(),
+                             xdmf=False)
+        log.info("checkpoint at iteration %d written to %s", iteration, where)
 
     try:
         handlers = [Handler(checkpoint, scene.checkpoint_every, 60.0 * scene.checkpoint_minutes, "checkpoint")] \
@@ -358,14 +362,14 @@ def run_scene(scene, comm=None, output=None, restart=None, backend=None, write=T
         with stage("petsheet: output"):
             totals = state.write(output, scene.xdmf)
         log.info("energies: " + ", ".join(f"{k} = {v:.10g}" for k, v in totals.items() if np.ndim(v) == 0))
-        log.info("wrote %s", output)
+        log.info("wrote %s", state.path)
     else:
         parts = problem.energy_parts(q)
         totals = {**parts, "total": float(sum(parts.values()))}
     return Outcome(status=result.status, reason=result.reason, iterations=result.iterations,
                    evaluations=result.n_evals, wall_time=result.wall, energies=energies_of(totals),
                    paper_gradient_sum=result.paper_gsum, gnorm=result.gnorm, tao_type=minimizer.ttype,
-                   path=output if write else None, scene=scene, history=result.history,
+                   path=state.path if write else None, scene=scene, history=result.history,
                    n_hessians=result.n_hessians, n_krylov=result.n_krylov, _state=state)
 
 

@@ -217,19 +217,22 @@ def test_output_path_is_checked_for_real_before_solving(tmp_path, how):
 
 
 def test_a_failed_rename_keeps_the_finished_file(tmp_path):
-    from mpi4py import MPI
-
     from petsheet.errors import PetsheetError
-    from petsheet.io.output import Writer
+    from petsheet.io.atomic import atomic_write
 
     target = tmp_path / "r.h5"
-    w = Writer(str(target), MPI.COMM_SELF)
-    w.attrs("/", {"x": 1})
-    target.mkdir()  # something takes the name while the file is written
+    kept = []
+
+    def write(tmp):
+        with h5py.File(tmp, "w") as f:
+            f.attrs["x"] = 1
+        kept.append(tmp)
+        target.mkdir()  # something takes the name while the file is written
+
     with pytest.raises(PetsheetError, match="kept in") as exc:
-        w.close()
-    assert w.tmp in str(exc.value)
-    with h5py.File(w.tmp) as f:
+        atomic_write(str(target), write)
+    assert kept[0] in str(exc.value)
+    with h5py.File(kept[0]) as f:
         assert f.attrs["x"] == 1
 
 

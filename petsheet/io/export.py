@@ -27,6 +27,7 @@ def export(path: str, out: str | None = None) -> str:
     """
     import meshio
 
+    from .atomic import WriteFailed, atomic_write, reason
     from .output import target_problem, write_xdmf
     from .reader import ResultFile
 
@@ -41,16 +42,21 @@ def export(path: str, out: str | None = None) -> str:
     err = target_problem(out, protect=(path,), what="export")
     if err:
         raise PetsheetError(err + " (name another target with -o)")
-    root, ext = os.path.splitext(out)
-    tmp = f"{root}.tmp{os.getpid()}{ext}"  # the extension tells meshio the format
-    try:
-        if ext.lower() in XDMF_EXTENSIONS:
-            write_xdmf(path, len(pts), len(tri), xdmf_path=tmp)
-        else:
-            meshio.write(tmp, meshio.Mesh(pts, [("triangle", tri)], point_data=data))
-        os.replace(tmp, out)
-    except (Exception, SystemExit) as exc:  # meshio raises many types (and may exit)
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise PetsheetError(f"export {out!r}: {exc}") from None
-    return out
+    ext = os.path.splitext(out)[1]
+
+    def write(tmp):
+        try:
+            if ext.lower() in XDMF_EXTENSIONS:
+                write_xdmf(path, len(pts), len(tri), xdmf_path=tmp)
+            else:
+                meshio.write(tmp, meshio.Mesh(pts, [("triangle", tri)], point_data=data))
+        except (OSError, RuntimeError, ValueError):
+            raise
+        except (Exception, SystemExit) as exc:  # meshio raises many types (and may exit)
+            raise WriteFailed(reason(exc, tmp, out)) from None
+
+    def temp(p):  # the extension tells meshio the format
+        root, e = os.path.splitext(p)
+        return f"{root}.tmp{os.getpid()}{e}"
+
+    return atomic_write(out, write, what="export", keep_on_rename_failure=False, temp=temp)

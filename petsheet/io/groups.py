@@ -1,11 +1,11 @@
 """Adding a group to a finished result file: ``/analysis``, ``/stability``.
 
-The group is written in place, under a temporary name beside the old one, and only
-when it is complete is the old group unlinked and the new one renamed over it (two
-link operations): a reader sees the old group or the new one, never a half-written
-one, and the file is never copied (it may hold 10^8 vertices).  A file without write
-permission is left alone.  (HDF5 does not reclaim the old group's few kilobytes;
-``h5repack`` does.)
+The group is added to a copy of the file, which is renamed over it when complete
+(:func:`~petsheet.io.atomic.atomic_write`, the route of every write): a reader sees
+the old file or the new one, and a failure (a full disk) leaves the old one as it
+was.  The copy is a reflink where the filesystem offers one and an in-kernel copy
+elsewhere; the space it and the group take is reserved before HDF5 writes.  A file
+without write permission is left alone.
 """
 from __future__ import annotations
 
@@ -31,31 +31,42 @@ def _store(g, d: dict):
             g.attrs[key] = v
 
 
-def write_group(path: str, name: str, data: dict):
-    """Put ``data`` in the group ``/name`` of ``path`` (write beside, then relink; one process).
+def _arrays(d: dict):
+    for v in d.values():
+        if isinstance(v, dict):
+            yield from _arrays(v)
+        elif isinstance(v, (list, tuple, np.ndarray)):
+            yield np.asarray(v) if not (len(v) and isinstance(v[0], str)) else np.zeros(sum(map(len, v)) + 8 * len(v))
+        elif isinstance(v, str):
+            yield np.zeros(len(v) + 8, dtype=np.uint8)
 
-    Raises OSError when the file cannot be opened for writing; a group left half
-    written by a crash has the temporary name and is replaced by the next write.
+
+def write_group(path: str, name: str, data: dict):
+    """Put ``data`` in the group ``/name`` of ``path``, replacing any old one (one process).
+
+    Raises PetsheetError (one line) when the file cannot be rewritten; ``path`` is
+    then unchanged.
     """
     import h5py
 
-    tmp = f"{name}.tmp"
-    with h5py.File(path, "a") as f:
-        if tmp in f:
-            del f[tmp]
-        _store(f.create_group(tmp), data)
-        f.flush()
-        if name in f:
-            del f[name]
-        f.move(tmp, name)
+    from .atomic import atomic_write, hdf5_bytes
+
+    def edit(tmp):
+        with h5py.File(tmp, "a") as f:
+            if name in f:
+                del f[name]
+            _store(f.create_group(name), data)
+
+    atomic_write(path, edit, change=True, need=hdf5_bytes(_arrays(data), n_objects=len(data)),
+                 what=f"/{name} of")
 
 
 def store_group(path: str, name: str, data: dict):
-    """:func:`write_group` unless the file is read-only; returns None when stored, else why not."""
+    """:func:`write_group` unless the file is read-only; returns None when stored, else why not.
+
+    A failed write (a full disk) raises PetsheetError: the file is unchanged.
+    """
     if not os.stat(path).st_mode & 0o222:
         return "the file is read-only"
-    try:
-        write_group(path, name, data)
-    except OSError as exc:
-        return exc.strerror or str(exc)
+    write_group(path, name, data)
     return None

@@ -4,8 +4,8 @@ Every rank writes the rows of the vertices it owns, a contiguous slab of the
 global vertex order, through h5py's ``mpio`` driver when h5py is built with MPI
 (Debian's python3-h5py-mpi under mpirun).  Without it, one rank writes directly
 and several ranks fall back to gathering on rank 0 (logged).  The file is
-written to a temporary name and renamed when complete, so a file on disk is
-always whole.  An XDMF sidecar lets ParaView open the mesh.
+written to a temporary name and renamed when complete
+(:mod:`petsheet.io.atomic`), so a file on disk is always whole.  An XDMF sidecar lets ParaView open the mesh.
 """
 from __future__ import annotations
 
@@ -16,16 +16,12 @@ import numpy as np
 
 from .. import __version__
 from ..errors import PetsheetError, root_call
+from .atomic import Guard, WriteFailed, atomic_write, hdf5_bytes, temp_name
 from ..profiling import event
 from ..log import get_logger
 from .schema import RANK_COLUMNS, RANK_UNITS, SCHEMA_VERSION, h5py_parallel
 
 log = get_logger(__name__)
-
-
-def temp_name(path: str) -> str:
-    """The temporary name a result is written to before it is renamed into place."""
-    return f"{path}.tmp{os.getpid()}"
 
 
 def sidecar_name(path: str) -> str:
@@ -101,72 +97,94 @@ def check_writable(path: str, comm, protect=(), xdmf: bool = False) -> None:
 
 
 class Writer:
-    """Write one petsheet result file collectively.
+    """Write one petsheet result file collectively, into the temporary file of :func:`~petsheet.io.atomic.atomic_write`.
+
+    Every method is called on every rank; each is one step of a
+    :class:`~petsheet.io.atomic.Guard`, so that a failed write on one rank stops all
+    ranks at the same step (:class:`~petsheet.io.atomic.WriteFailed`).
 
     Parameters
     ----------
-    path : str
-        Final file name; the data goes to a temporary ``path + '.tmpPID'`` beside it until :meth:`close` renames it.
+    tmp : str
+        The temporary file (the same name on every rank).
     comm : mpi4py communicator
     """
 
-    def __init__(self, path: str, comm):
+    def __init__(self, tmp: str, comm):
         import h5py
 
-        self.path, self.comm = path, comm
-        self.tmp = comm.bcast(temp_name(path) if comm.rank == 0 else None, root=0)
+        self.tmp, self.comm = tmp, comm
+        self.guard = Guard(comm)
         self.parallel = comm.size > 1 and h5py_parallel()
         self.gather = comm.size > 1 and not self.parallel
         if self.gather:
             log.info("h5py has no MPI support here: gathering the output on rank 0")
-        if self.parallel:
-            self.f = h5py.File(self.tmp, "w", driver="mpio", comm=comm)
-        elif comm.rank == 0:
-            self.f = h5py.File(self.tmp, "w")
-        else:
-            self.f = None
+        self.f = None
+
+        def open_():
+            if self.parallel:
+                self.f = h5py.File(tmp, "w", driver="mpio", comm=comm)
+            elif comm.rank == 0:
+                self.f = h5py.File(tmp, "w")
+
+        self.guard.step(open_)
 
     # Collective helpers -------------------------------------------------------------
     def attrs(self, where: str, values: dict):
         """Set attributes (identical on all ranks) of a group."""
-        if self.f is None:
-            return
-        g = self.f.require_group(where) if where != "/" else self.f
-        for k, v in values.items():
-            g.attrs[k] = v
+        def do():
+            if self.f is None:
+                return
+            g = self.f.require_group(where) if where != "/" else self.f
+            for k, v in values.items():
+                g.attrs[k] = v
+
+        self.guard.step(do)
 
     def slab(self, name: str, local: np.ndarray, start: int, total: int, attrs=None):
         """A dataset of ``total`` rows; this rank's rows go to ``[start, start + len)``."""
         local = np.ascontiguousarray(local)
         if self.gather:
             parts = self.comm.gather((start, local), root=0)
-            if self.comm.rank == 0:
-                full = np.empty((total,) + local.shape[1:], dtype=local.dtype)
-                for s0, p in parts:
-                    full[s0:s0 + len(p)] = p
-                self._write(name, full, attrs)
+
+            def do():
+                if self.comm.rank == 0:
+                    full = np.empty((total,) + local.shape[1:], dtype=local.dtype)
+                    for s0, p in parts:
+                        full[s0:s0 + len(p)] = p
+                    self._write(name, full, attrs)
+
+            self.guard.step(do)
             return
-        if self.f is None:
-            return
-        dset = self.f.create_dataset(name, shape=(total,) + local.shape[1:], dtype=local.dtype)
-        if len(local):
-            dset[start:start + len(local)] = local
-        for k, v in (attrs or {}).items():
-            dset.attrs[k] = v
+
+        def do():
+            if self.f is None:
+                return
+            dset = self.f.create_dataset(name, shape=(total,) + local.shape[1:], dtype=local.dtype)
+            if len(local):
+                dset[start:start + len(local)] = local
+            for k, v in (attrs or {}).items():
+                dset.attrs[k] = v
+
+        self.guard.step(do)
 
     def whole(self, name: str, data: np.ndarray, attrs=None):
         """A dataset that every rank holds identically (rank 0 writes it)."""
         data = np.asarray(data)
-        if self.f is None:
-            return
-        if self.parallel:
-            dset = self.f.create_dataset(name, shape=data.shape, dtype=data.dtype)
-            if self.comm.rank == 0 and data.size:
-                dset[...] = data
-            for k, v in (attrs or {}).items():
-                dset.attrs[k] = v
-        else:
-            self._write(name, data, attrs)
+
+        def do():
+            if self.f is None:
+                return
+            if self.parallel:
+                dset = self.f.create_dataset(name, shape=data.shape, dtype=data.dtype)
+                if self.comm.rank == 0 and data.size:
+                    dset[...] = data
+                for k, v in (attrs or {}).items():
+                    dset.attrs[k] = v
+            else:
+                self._write(name, data, attrs)
+
+        self.guard.step(do)
 
     def _write(self, name, data, attrs):
         dset = self.f.create_dataset(name, data=data)
@@ -174,30 +192,28 @@ class Writer:
             dset.attrs[k] = v
 
     def close(self):
-        """Close and atomically rename the file into place.
+        """Close the temporary file (collective); :func:`~petsheet.io.atomic.atomic_write` renames it."""
+        f, self.f = self.f, None
+        self.guard.step(lambda: f.close() if f is not None else None)
 
-        If the rename fails, the complete temporary file stays and the error names it.
-        """
-        if self.f is not None:
-            self.f.close()
-        self.comm.Barrier()
-
-        def rename():
+    def abort(self):
+        """Close the file after a failed step, ignoring further errors (it is removed)."""
+        f, self.f = self.f, None
+        if f is not None:
             try:
-                os.replace(self.tmp, self.path)
-            except OSError as exc:
-                raise PetsheetError(f"output {self.path!r}: cannot move the finished file into place "
-                                    f"({exc.strerror}); the result is kept in {self.tmp!r}") from None
-
-        root_call(self.comm, rename)
+                f.close()
+            except (OSError, RuntimeError, ValueError):
+                pass
 
 
 @event("psWrite")
-def write_result(path, scene, problem, q, result, obs, extra_attrs=None, xdmf=True):
+def write_result(path, scene, problem, q, result, obs, extra_attrs=None, xdmf=True) -> str:
     """Write a complete result file for the state ``q`` and its observables (collective).
 
     The writer only writes: every measured quantity comes in ``obs``
-    (:func:`petsheet.solve.observables.observe`).
+    (:func:`petsheet.solve.observables.observe`).  The file is written by
+    :func:`~petsheet.io.atomic.atomic_write`: a failure (a full disk) leaves any
+    earlier file of that name whole and is one line on every rank.
 
     Parameters
     ----------
@@ -211,12 +227,17 @@ def write_result(path, scene, problem, q, result, obs, extra_attrs=None, xdmf=Tr
         What the minimizer reported (None: an unsolved state).
     obs : Observables
         What was measured on ``q``.
+
+    Returns
+    -------
+    str
+        The file written: ``path``, or a file of its name in the working directory
+        when ``path``'s directory vanished and could not be created again (logged).
     """
     ds = problem.ds
     comm = ds.mpi
     lo, N = ds.lo, ds.n_global
     qa = q.getArray(readonly=True).reshape(-1, 3)
-    w = Writer(path, comm)
     status = str(result.status) if result is not None else "initial"  # an Enum's value: a plain str
     root = {
         "petsheet_version": __version__, "schema_version": SCHEMA_VERSION,
@@ -234,6 +255,33 @@ def write_result(path, scene, problem, q, result, obs, extra_attrs=None, xdmf=Tr
     if not target.flat:  # a flat sheet's file is as it always was
         root.update(target.attrs())
     root.update(extra_attrs or {})
+    T = ds.n_triangles
+    hist = result.history if result is not None else np.zeros((0, 4))
+    # Bytes per vertex: 16 float columns, 7 more for a confined sheet; three int64 per triangle.
+    need = (8 * N * (16 + (7 if obs.confined else 0)) + 24 * T
+            + hdf5_bytes([hist, obs.ranks], n_objects=30))
+
+    def body(tmp):
+        w = Writer(tmp, comm)
+        try:
+            _write_body(w, ds, qa, lo, N, T, root, scene, problem, obs, hist)
+            w.close()
+        except WriteFailed:
+            w.abort()
+            raise
+
+    written = atomic_write(path, body, comm, need=need)
+    if xdmf and comm.rank == 0:
+        try:
+            write_xdmf(written, N, T)
+        except OSError as exc:  # the result itself is complete: say so, do not fail
+            log.warning("could not write the XDMF sidecar %r (%s); the result %r is complete",
+                        sidecar_name(written), exc.strerror, written)
+    return written
+
+
+def _write_body(w, ds, qa, lo, N, T, root, scene, problem, obs, hist):
+    """Every dataset and attribute of a result file, through the writer ``w``."""
     w.attrs("/", root)
     w.attrs("parameters", {**{k: float(v) for k, v in scene.groups().items()}, "topography": scene.topography})
 
@@ -241,7 +289,6 @@ def write_result(path, scene, problem, q, result, obs, extra_attrs=None, xdmf=Tr
         w.slab(name, ds.to_file_block(np.ascontiguousarray(owned)), lo, N, attrs)
 
     rows("sheet/reference_positions", ds.X_owned)
-    T = ds.n_triangles
     w.slab("sheet/triangles", ds.tri_slab.astype(np.int64), ds.tri_range[0], T)
     if not target.flat:
         _write_rest_geometry(w, ds)
@@ -268,16 +315,7 @@ def write_result(path, scene, problem, q, result, obs, extra_attrs=None, xdmf=Tr
     rows("vertex/gradient", obs.gradient, {"columns": "dE/du, dE/dv, dE/dh"})
     w.attrs("energy", obs.totals)
     w.whole("ranks", obs.ranks, {"columns": ", ".join(RANK_COLUMNS), "units": ", ".join(RANK_UNITS)})
-    hist = result.history if result is not None else np.zeros((0, 4))
     w.whole("history", hist, {"columns": "iteration, energy, gnorm, time"})
-    w.close()
-    if xdmf and comm.rank == 0:
-        try:
-            write_xdmf(path, N, T)
-        except OSError as exc:  # the result itself is complete: say so, do not fail
-            log.warning("could not write the XDMF sidecar %r (%s); the result %r is complete",
-                        sidecar_name(path), exc.strerror, path)
-    return obs.totals
 
 
 def _write_rest_geometry(w, ds):
