@@ -90,30 +90,33 @@ def virtual_work_force(rows):
 
 
 def write_summary(rows, outdir, key):
-    """summary.csv and summary.h5, each written to a temporary name and renamed."""
+    """summary.csv and summary.h5, each by the atomic route of every result (:mod:`petsheet.io.atomic`)."""
     import h5py
+
+    from .io.atomic import atomic_write
 
     if any("delta" in r for r in rows):
         virtual_work_force(rows)
-    csv_path = os.path.join(outdir, "summary.csv")
-    tmp = csv_path + ".tmp"
-    with open(tmp, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=COLUMNS)
-        w.writeheader()
-        for r in rows:
-            w.writerow({c: r.get(c) for c in COLUMNS})
-    os.replace(tmp, csv_path)
-    h5_path = os.path.join(outdir, "summary.h5")
-    tmp = h5_path + ".tmp"
-    with h5py.File(tmp, "w") as f:
-        f.attrs["parameter"] = key
-        for c in COLUMNS:
-            vals = [r.get(c) for r in rows]
-            if all(isinstance(v, (int, float, bool, np.integer, np.floating)) for v in vals):
-                f.create_dataset(c, data=np.array(vals, dtype=float))
-            else:
-                f.create_dataset(c, data=np.array([str(v) for v in vals], dtype=h5py.string_dtype()))
-    os.replace(tmp, h5_path)
+
+    def csv_body(tmp):
+        with open(tmp, "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=COLUMNS)
+            w.writeheader()
+            for r in rows:
+                w.writerow({c: r.get(c) for c in COLUMNS})
+
+    def h5_body(tmp):
+        with h5py.File(tmp, "w") as f:
+            f.attrs["parameter"] = key
+            for c in COLUMNS:
+                vals = [r.get(c) for r in rows]
+                if all(isinstance(v, (int, float, bool, np.integer, np.floating)) for v in vals):
+                    f.create_dataset(c, data=np.array(vals, dtype=float))
+                else:
+                    f.create_dataset(c, data=np.array([str(v) for v in vals], dtype=h5py.string_dtype()))
+
+    csv_path = atomic_write(os.path.join(outdir, "summary.csv"), csv_body, what="sweep summary")
+    h5_path = atomic_write(os.path.join(outdir, "summary.h5"), h5_body, what="sweep summary")
     return csv_path, h5_path
 
 

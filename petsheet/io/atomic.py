@@ -37,7 +37,7 @@ log = get_logger(__name__)
 #: HDF5 metadata per object (group or dataset header, B-tree node), a generous bound.
 OBJECT_BYTES = 4096
 #: Space kept free beyond the estimate (superblock, heaps, the free-space manager).
-SLACK_BYTES = 256 * 1024
+SLACK_BYTES = 64 * 1024
 
 
 class WriteFailed(Exception):

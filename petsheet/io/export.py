@@ -59,4 +59,6 @@ def export(path: str, out: str | None = None) -> str:
         root, e = os.path.splitext(p)
         return f"{root}.tmp{os.getpid()}{e}"
 
-    return atomic_write(out, write, what="export", keep_on_rename_failure=False, temp=temp)
+    # A mesh file takes at most about twice its arrays' bytes (VTU's base64 takes 4/3).
+    need = 2 * (pts.nbytes + tri.nbytes + sum(v.nbytes for v in data.values()))
+    return atomic_write(out, write, what="export", keep_on_rename_failure=False, temp=temp, need=need)

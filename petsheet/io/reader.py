@@ -20,6 +20,15 @@ from ..errors import PetsheetError, agree
 from .schema import check_schema, h5py_parallel
 
 
+#: The per-vertex datasets a reader checks: their trailing shape (after N rows).  Each is
+#: floating point; ``sheet/triangles`` is (T, 3) integers, each the index of a vertex.
+ROWS = {"sheet/reference_positions": (2,), "state/q": (3,), "state/positions": (3,), "state/deflection": (),
+        "vertex/strain": (), "vertex/bend": (), "vertex/substrate": (), "vertex/wall": (),
+        "vertex/gradient": (3,), "vertex/active": (), "vertex/reaction": (), "vertex/reaction_bottom": (),
+        "vertex/reaction_top": (), "vertex/reaction_vector": (3,)}
+TRIANGLES = "sheet/triangles"
+
+
 def _plain(v):
     v = v.item() if hasattr(v, "item") and np.ndim(v) == 0 else v
     return v.decode(errors="replace") if isinstance(v, bytes) else v
@@ -46,10 +55,13 @@ class ResultFile:
                 self.f = h5py.File(path, "r", driver="mpio", comm=comm)
             else:
                 self.f = h5py.File(path, "r")
-        except (OSError, ValueError) as exc:
+        except (OSError, ValueError, RuntimeError) as exc:
             raise PetsheetError(f"{what}{path!r}: cannot read HDF5 ({exc})") from None
         try:
             check_schema(self.f, path, what)
+        except (OSError, RuntimeError, KeyError) as exc:
+            self.f.close()
+            raise PetsheetError(f"{what}{path!r}: cannot read HDF5 ({exc})") from None
         except PetsheetError:
             self.f.close()
             raise
@@ -91,28 +103,69 @@ class ResultFile:
         return dict(self.f["energy"].attrs)
 
     def has(self, name: str) -> bool:
-        return name in self.f
+        try:
+            return name in self.f
+        except (OSError, RuntimeError, KeyError) as exc:  # a damaged link table
+            raise PetsheetError(f"{self.what}{self.path!r}: cannot read /{name} ({exc})") from None
 
     def require(self, *names):
         """Raise PetsheetError naming the first of ``names`` that the file lacks."""
         for n in names:
-            if n not in self.f:
+            if not self.has(n):
                 raise PetsheetError(f"{self.what}{self.path!r}: incomplete petsheet file (missing /{n})")
 
     def shape(self, name: str) -> tuple:
         self.require(name)
-        return self.f[name].shape
+        try:
+            return self.f[name].shape
+        except (OSError, ValueError, TypeError, RuntimeError, AttributeError) as exc:
+            raise PetsheetError(f"{self.what}{self.path!r}: cannot read /{name} ({exc})") from None
 
     @property
     def n_vertices(self) -> int:
         return self.shape("sheet/reference_positions")[0]
 
-    def _read(self, name, sel):
+    def _fail(self, name, why):
+        raise PetsheetError(f"{self.what}{self.path!r}: /{name} {why}")
+
+    def _check(self, name):
+        """The dataset ``name``, its shape and type checked against the schema (:data:`ROWS`)."""
         self.require(name)
         try:
-            return self.f[name][sel]
-        except (OSError, ValueError, TypeError) as exc:  # a damaged or foreign dataset
+            d = self.f[name]
+            shape, kind = d.shape, d.dtype.kind
+        except (OSError, ValueError, TypeError, RuntimeError, AttributeError) as exc:
             raise PetsheetError(f"{self.what}{self.path!r}: cannot read /{name} ({exc})") from None
+        if name in ROWS:
+            n = self.n_vertices if name != "sheet/reference_positions" else (shape[0] if shape else 0)
+            want = (n,) + ROWS[name]
+            if shape != want:
+                self._fail(name, f"has shape {shape}, expected {want}")
+            if kind != "f" and not (name == "vertex/active" and kind in "iu"):
+                self._fail(name, f"is stored as {d.dtype}, expected floating point")
+        elif name == TRIANGLES:
+            if len(shape) != 2 or shape[1] != 3:
+                self._fail(name, f"has shape {shape}, expected (T, 3)")
+            if kind not in "iu":
+                self._fail(name, f"is stored as {d.dtype}, expected integer vertex indices")
+        return d
+
+    def _read(self, name, sel):
+        d = self._check(name)
+        try:
+            data = d[sel]
+        except (OSError, ValueError, TypeError, RuntimeError) as exc:  # a damaged or foreign dataset
+            raise PetsheetError(f"{self.what}{self.path!r}: cannot read /{name} ({exc})") from None
+        if name == TRIANGLES and data.size:
+            n = self.n_vertices
+            bad = (data < 0) | (data >= n)
+            if bad.any():
+                self._fail(name, f"holds vertex index {int(data[bad][0])}, outside 0 .. {n - 1} "
+                                 f"(a damaged file)")
+            if data.ndim == 2 and ((data[:, 0] == data[:, 1]) | (data[:, 1] == data[:, 2])
+                                   | (data[:, 0] == data[:, 2])).any():
+                self._fail(name, "holds a triangle with a repeated vertex (a damaged file)")
+        return data
 
     def full(self, name: str) -> np.ndarray:
         """A whole dataset (for small files and serial tools)."""
@@ -124,10 +177,10 @@ class ResultFile:
 
     def rows(self, name: str, idx: np.ndarray) -> np.ndarray:
         """The rows ``idx`` (any order, repeats allowed) of a dataset."""
-        self.require(name)
+        d = self._check(name)
         idx = np.asarray(idx, dtype=np.int64)
         if len(idx) == 0:
-            return np.empty((0,) + self.f[name].shape[1:], dtype=self.f[name].dtype)
+            return np.empty((0,) + d.shape[1:], dtype=d.dtype)
         u, inv = np.unique(idx, return_inverse=True)
         lo, hi = int(u[0]), int(u[-1]) + 1
         if hi - lo <= 4 * len(u) + 1024:  # nearly contiguous: one slab is cheapest

@@ -254,13 +254,28 @@ def _read_points(path: str):
         lines = [ln.strip() for ln in said.getvalue().splitlines() if ln.strip()]
         reason = str(exc) if not isinstance(exc, SystemExit) or not lines else lines[-1]
         reason = reason.removeprefix("Error:").strip()
+        if "need at least one array to concatenate" in reason:  # meshio's VTU reader on zero cells
+            raise PetsheetError(f"mesh {path!r}: has no triangles") from None
         raise PetsheetError(f"mesh {path!r}: cannot read: {reason}") from None
-    tris = [c.data for c in mesh.cells if c.type == "triangle"]
+    # Points and lines (a boundary, markers) are harmless; a cell of any other kind is
+    # part of the sheet that petsheet would not see: refused, never dropped.
+    others = {}
+    for c in mesh.cells:
+        if c.type not in ("triangle", "vertex", "line") and len(c.data):
+            others[c.type] = others.get(c.type, 0) + len(c.data)
+    if others:
+        what = ", ".join(f"{n} {t}" for t, n in others.items())
+        raise PetsheetError(f"mesh {path!r}: holds cells other than triangles ({what}): petsheet reads "
+                            "triangle meshes only (triangulate it first)")
+    tris = [np.asarray(c.data) for c in mesh.cells if c.type == "triangle" and len(c.data)]
     if not tris:
         raise PetsheetError(f"mesh {path!r}: has no triangles")
     pts = np.asarray(mesh.points, dtype=float)
     if pts.ndim != 2 or len(pts) == 0:
         raise PetsheetError(f"mesh {path!r}: has no points")
+    if not np.isfinite(pts).all():
+        i = int(np.flatnonzero(~np.isfinite(pts).all(axis=1))[0])
+        raise PetsheetError(f"mesh {path!r}: point {i} has a coordinate that is NaN or infinite")
     if pts.shape[1] == 3:
         z = pts[:, 2]
         if np.ptp(z) > 1e-9 * max(1.0, np.ptp(pts[:, :2])):
