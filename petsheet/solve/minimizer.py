@@ -253,6 +253,19 @@ def lmvm_scale_type(settings) -> str:
     return "scalar" if 0 < settings.gatol < AUTO_SCALAR_BELOW else "diagonal"
 
 
+def stray_solver_options() -> list:
+    """Unprefixed KSP and PC options in the database that no object has read.
+
+    Every KSP and PC petsheet makes has a prefix (TAO's Newton types ``tao_bnk_``,
+    ``tao_nls_``, ...; stability ``stability_st_``), so ``-ksp_type`` or ``-pc_type``
+    alone reaches none of them: said once the solve ends, not silently dropped.
+    """
+    from .options import option_used
+
+    keys = [k for k in PETSc.Options().getAll() if k.startswith(("ksp_", "pc_"))]
+    return sorted(k for k in keys if option_used(k) is False)
+
+
 def lmvm_prefix(ttype: str) -> str:
     """The options prefix of the LMVM matrix of a quasi-Newton TAO type.
 
@@ -650,6 +663,11 @@ class Minimizer:
             log.warning("warning: PETSc options set by petsheet or the scene that no solver read: %s "
                         "(a prefix no object uses, or an option of another solver type)",
                         ", ".join("-" + key for key in unused))
+        stray = stray_solver_options()
+        if stray:
+            log.warning("warning: PETSc options that no solver of petsheet read: %s (petsheet's solvers read "
+                        "KSP and PC options under their own prefix: -%sksp_type, -stability_st_ksp_type, ...)",
+                        ", ".join("-" + k for k in stray), self._ksp_prefix())
         wall = self.problem.ds.mpi.bcast(time.perf_counter() - self._t0, root=0)
         code = int(self.tao.getConvergedReason())
         f, gnorm, _ = self.tao.getSolutionNorm()
@@ -668,8 +686,9 @@ class Minimizer:
         # not counted: TAO's gradient vector may hold a trial point's or a projected one).
         f_final = self.problem._evaluate(x0, self.g)
         paper_gsum = self.paper_gradient_sum(x0, self.g) / (self.problem.scene.k * self.problem.scene.a)
-        if not math.isfinite(f):
+        if not math.isfinite(f) or self.petsc_error:  # TAO reports 0, 0 after an error inside its solve
             f = f_final
+            gnorm = self.g.norm()
         hist = np.array(self.history, dtype=float).reshape(-1, 4)
         res = Result(status=status, reason=reason, iterations=self._it0 + int(self.tao.getIterationNumber()),
                      n_evals=self.problem.n_evals - n0, wall=wall, energy=float(f),
@@ -689,6 +708,17 @@ class Minimizer:
                      f", {self.shift.n_factors} preconditioner factorizations (since set-up)"
                      if self.shift is not None else "")
         return res
+
+    def _ksp_prefix(self) -> str:
+        """The options prefix of the Newton stage's KSP (``tao_bnk_`` when no stage has one)."""
+        for tao in self.stages:
+            try:
+                prefix = tao.getKSP().getOptionsPrefix()
+            except (PETSc.Error, AttributeError):
+                prefix = None
+            if prefix:
+                return prefix
+        return "tao_bnk_"
 
     def result_attrs(self, result: Result | None = None) -> dict:
         """The solver's root attributes of a result file: the TAO type and the paper's measure
