@@ -117,13 +117,18 @@ def newton_bytes_per_vertex(settings) -> float:
     return _NEWTON_FACTOR_BYTES if pc in ("cholesky", "lu") else _NEWTON_ICC_BYTES
 
 
-def memory_estimate(scene, ttype: str, nprocs: int) -> float:
+def memory_estimate(scene, ttype: str, nprocs: int, eigen: bool = False) -> float:
     """Estimated peak bytes (summed over ``nprocs`` ranks) of solving ``scene`` with ``ttype``
-    (and the Newton stage of a hybrid, whose factor is the largest object of a run)."""
+    (and the Newton stage of a hybrid, whose factor is the largest object of a run).
+
+    With ``eigen`` the eigen-solve's MUMPS factor of the shifted Hessian counts too
+    (``--check-stability``, ``--escape``, ``petsheet stability``): the same factor as a
+    Newton stage's, so the same measured bytes per vertex.
+    """
     n = vertex_count(scene)
     setup = SETUP_BYTES + (WHOLE_SHEET_BYTES if scene.mesh else 0)
     per_vertex = max(solver_bytes_per_vertex(ttype, scene.solver.history, n), setup,
-                     newton_bytes_per_vertex(scene.solver))
+                     newton_bytes_per_vertex(scene.solver), _NEWTON_FACTOR_BYTES if eigen else 0)
     return nprocs * PROCESS_BYTES + n * per_vertex
 
 
@@ -146,7 +151,7 @@ def memory_line(scene, ttype: str, nprocs: int) -> str:
     return f"memory: about {need / 2**30:.3g} GiB for {ttype} on {nprocs} rank(s) ({avail})"
 
 
-def check_memory(scene, ttype: str, nprocs: int, force: bool = False):
+def check_memory(scene, ttype: str, nprocs: int, force: bool = False, eigen: bool = False):
     """Refuse (PetsheetError) a run whose estimated memory exceeds the available memory.
 
     Parameters
@@ -157,8 +162,10 @@ def check_memory(scene, ttype: str, nprocs: int, force: bool = False):
     nprocs : int
     force : bool
         Run anyway (``--force``), with a warning.
+    eigen : bool
+        An eigen-solve follows (or precedes) the solve: its factor counts.
     """
-    need, have = memory_estimate(scene, ttype, nprocs), available_memory()
+    need, have = memory_estimate(scene, ttype, nprocs, eigen), available_memory()
     if have is None or need <= have:
         return
     msg = (f"the run needs about {need / 2**30:.3g} GiB ({vertex_count(scene)} vertices, {ttype}, "

@@ -210,10 +210,10 @@ def main(argv=None) -> int:
         if comm.rank == 0:
             print(f"petsheet: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:  # a study's solve was interrupted (errors.Interrupted), or ^C here
         if comm.rank == 0:
             print("petsheet: interrupted", file=sys.stderr)
-        return 130
+        return 128 + getattr(exc, "signum", 2)
     except Exception:
         import traceback
 
@@ -265,6 +265,8 @@ def _dispatch(args, comm) -> int:
         return 0
     from .api import solve
 
+    if args.check_stability or args.escape:  # an eigen-solve follows: its options and its factor, first
+        _before_eigen(scene, comm, args.force)
     result = solve(scene, comm, output=scene.output if args.output is None else args.output, restart=args.restart, backend=args.backend,
                    force=args.force, escape=args.escape)
     if args.check_stability or args.escape:
@@ -288,8 +290,26 @@ def _stability(args) -> int:
         return _threshold(args, args.threshold)
     if not args.target:
         raise PetsheetError("stability needs a result file: petsheet stability OUT.h5 [-k K]")
+    from .post.commands import stored_scene
+
+    scene, _ = stored_scene(args.target, PETSc.COMM_WORLD)
+    _before_eigen(scene, PETSc.COMM_WORLD.tompi4py(), args.force)
     stability(args.target, args.k, PETSc.COMM_WORLD, args.plots)
     return 0
+
+
+def _before_eigen(scene, comm, force):
+    """The checks an eigen-solve of ``scene`` needs before any work: the ``-stability_*``
+    options, and the memory with its MUMPS factor (refused above what is available unless ``force``)."""
+    from petsc4py import PETSc
+
+    from .app import check_memory
+    from .solve.eigen import check_options
+    from .solve.minimizer import resolve_tao_type
+
+    check_options(PETSc.COMM_WORLD)
+    ttype, _ = resolve_tao_type(scene.solver, scene.confinement == Confinement.STAMP)
+    root_call(comm, check_memory, scene, ttype, comm.size, force, eigen=True)
 
 
 def _threshold(args, scene_path) -> int:
@@ -317,9 +337,7 @@ def _check_stability(result, k):
     if not result.status.done:
         get_logger(__name__).warning("stability not checked: the solve ended %s", result.status)
         return
-    if result.status is Status.STOPPED:
-        get_logger(__name__).warning("stability of a state that did not converge: not a stationary point")
-    check(result._state.problem, result._state.q, result.path, k)
+    check(result._state.problem, result._state.q, result.path, k, status=str(result.status))
 
 
 # converged and stopped (a limit, a line-search halt) succeed; the rest do not.

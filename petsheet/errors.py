@@ -10,6 +10,25 @@ class PetsheetError(Exception):
     """Bad input: reported as a single line, exit status 2."""
 
 
+class Interrupted(KeyboardInterrupt):
+    """A signal stopped a solve inside a study (sweep, threshold): exit status 128 + its number.
+
+    Parameters
+    ----------
+    reason : str
+        The solve's reason, ``INTERRUPTED_SIGTERM`` and the like.
+    """
+
+    def __init__(self, reason: str = ""):
+        import signal
+
+        super().__init__(reason)
+        try:
+            self.signum = int(signal.Signals[reason.removeprefix("INTERRUPTED_")])
+        except KeyError:
+            self.signum = int(signal.SIGINT)
+
+
 def root_call(comm, fn, *args, **kwargs):
     """Run ``fn(*args, **kwargs)`` on rank 0 only and hand its value to every rank.
 

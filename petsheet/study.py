@@ -35,7 +35,7 @@ import os
 from dataclasses import dataclass, field
 
 from .azimuth import BARE_TOL, WRINKLE_GROWTH, WRINKLE_TOL, asymmetry, edge_wrinkles
-from .errors import PetsheetError, root_call
+from .errors import Interrupted, PetsheetError, root_call
 from .log import get_logger
 from .results import Status
 
@@ -262,7 +262,7 @@ class Study:
 
         res = solve(scene, comm=self.comm, restart=restart, output=path, force=self.force)
         if res.status is Status.INTERRUPTED:
-            raise KeyboardInterrupt
+            raise Interrupted(res.reason)
         return res, res._state.problem, res._state.q  # the state, to measure it in place
 
 
@@ -324,8 +324,13 @@ def threshold(scene_path: str, param: str, values=(), outdir: str = "threshold",
     """
     from .model.scene import load_scene
     from .post.commands import check
-    from .solve.eigen import lowest_nonaxisymmetric
+    from .solve.eigen import check_options, lowest_nonaxisymmetric
 
+    if not (math.isfinite(rtol) and 0 < rtol < 1):
+        raise PetsheetError(f"--rtol {rtol:g}: must be between 0 and 1 (the bracket's relative width)")
+    from petsc4py import PETSc
+
+    check_options(comm if comm is not None else PETSc.COMM_WORLD)
     key = param_key(param)
     name = key.split(".")[-1]
     over = list(overrides) + ["sheet.perturbation=0"]
@@ -337,8 +342,10 @@ def threshold(scene_path: str, param: str, values=(), outdir: str = "threshold",
         step = 2.0 if name == "delta" else 0.5
         values = [p0 * step**j for j in range(12)]
     values = [float(v) for v in values]
-    if any(not v > 0 for v in values):
-        raise PetsheetError("--threshold: the values must be positive (the refinement is in ln p)")
+    bad = [v for v in values if not (math.isfinite(v) and v > 0)]
+    if bad:
+        raise PetsheetError(f"--threshold: --values {bad[0]:g}: the values must be positive and finite "
+                            "(the refinement is in ln p)")
     study = Study(key, outdir, comm, force=force, what="threshold",
                   needs=("state/q", "sheet/reference_positions", "parameters"))
     mpi = study.mpi
@@ -374,8 +381,11 @@ def threshold(scene_path: str, param: str, values=(), outdir: str = "threshold",
             log.warning("threshold point %d: the bare state cannot be held at %s = %g (asymmetry %.2g, edge "
                         "wrinkles %.2g): counted as past the threshold", i, key, v, asym, wr)
         if out.status is not Status.CONVERGED:
-            log.warning("threshold point %d did not converge (%s): its eigenvalues are not those of a "
-                        "stationary state", i, out.status)
+            # An eigenvalue of a state that is not stationary says nothing about the bare
+            # state's stability: no threshold is computed from it.
+            raise PetsheetError(f"threshold point {i} ({key} = {v:g}) did not converge ({out.status}, "
+                                f"{out.iterations} iterations): no threshold from a state that is not "
+                                f"stationary (raise solver.max_it; the point's file {out.path!r} is kept)")
         stored = _stored_lowest(out.path, mpi) if out.skipped else None
         if stored is None:  # solved now, or finished without /stability: the eigen-solve stores it
             lam, m = lowest_nonaxisymmetric(check(problem, q, out.path, k))
@@ -450,14 +460,17 @@ def threshold(scene_path: str, param: str, values=(), outdir: str = "threshold",
 
 
 def _write_rows(rows, outdir):
+    """``threshold.csv``, by the route of every result file (:func:`petsheet.io.atomic.atomic_write`)."""
     import csv
 
-    path = os.path.join(outdir, "threshold.csv")
-    tmp = path + ".tmp"
-    with open(tmp, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=THRESHOLD_COLUMNS, extrasaction="ignore")
-        w.writeheader()
-        for r in rows:
-            w.writerow(r)
-    os.replace(tmp, path)
+    from .io.atomic import atomic_write
+
+    def body(tmp):
+        with open(tmp, "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=THRESHOLD_COLUMNS, extrasaction="ignore")
+            w.writeheader()
+            for r in rows:
+                w.writerow(r)
+
+    atomic_write(os.path.join(outdir, "threshold.csv"), body, what="threshold table")
 

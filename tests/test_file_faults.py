@@ -130,9 +130,9 @@ def result(tmp_path):
 
 
 def test_every_write_point_of_analyze_keeps_the_file(result, monkeypatch):
-    from petsheet.post.analysis import run
+    from petsheet.post.commands import analyze
 
-    count = every_point(monkeypatch, result.parent, lambda: run(str(result)), [result.name])
+    count = every_point(monkeypatch, result.parent, lambda: analyze(str(result)), [result.name])
     assert count >= 10  # datasets and attributes of /analysis, the copy, the reservation, the close
     with h5py.File(result) as f:
         assert "analysis" in f  # the last pass, without a failure, stored it
@@ -141,9 +141,10 @@ def test_every_write_point_of_analyze_keeps_the_file(result, monkeypatch):
 def test_every_write_point_of_stability_keeps_the_file(result, monkeypatch):
     from petsc4py import PETSc
 
-    from petsheet.post.stability import run
+    from petsheet.post.commands import stability
 
-    count = every_point(monkeypatch, result.parent, lambda: run(str(result), 2, PETSc.COMM_SELF), [result.name])
+    count = every_point(monkeypatch, result.parent, lambda: stability(str(result), 2, PETSc.COMM_SELF),
+                        [result.name])
     assert count >= 10
     with h5py.File(result) as f:
         assert "stability" in f

@@ -24,14 +24,17 @@ def to_group(st, ds) -> dict:
     ``st`` is an eigen-solve's outcome (:class:`petsheet.solve.eigen.Stability`), ``ds``
     the distributed sheet it was computed on (collective: the modes are gathered).
     """
-    modes = [ds.mpi.gather(md, root=0) for md in st.modes]
+    # A mode is held in the owned order (the partition's); the file wants the global vertex
+    # order, each rank's block [lo, hi) of it, concatenated in rank order.
+    modes = [ds.mpi.gather(ds.to_file_block(md), root=0) for md in st.modes]
     if ds.mpi.rank != 0:
         return {}
     return {"eigenvalues": st.eigenvalues, "modes": np.array([np.concatenate(p) for p in modes]),
             "rigid": st.rigid.astype(np.int8), "m": st.m, "verdict": st.verdict, "lowest": st.lowest,
             "tolerance": st.tolerance, "n_free": st.n_free, "n_held": st.n_held,
             "iterations": st.iterations, "n_converged": st.n_converged, "method": st.method,
-            "shift": st.shift, "below_shift": st.below_shift, "wall_time": st.wall}
+            "shift": st.shift, "below_shift": st.below_shift, "wall_time": st.wall,
+            "verdict_reason": st.reason or None}
 
 
 @dataclass
@@ -75,30 +78,45 @@ def summary_line(path: str) -> str | None:
             if GROUP not in f:
                 return None
             a = f[GROUP].attrs
-            return (f"stability: {a['verdict']} (lowest non-rigid eigenvalue {float(a['lowest']):.4g}, "
+            line = (f"stability: {a['verdict']} (lowest non-rigid eigenvalue {float(a['lowest']):.4g}, "
                     f"tolerance {float(a['tolerance']):.2g})")
+            if "verdict_reason" in a:
+                line += f": {a['verdict_reason']}"
+            if "state_status" in a and a["state_status"] != "converged":
+                line += f"; the state is not stationary (status {a['state_status']})"
+            return line
     except (OSError, KeyError):
         return None
 
 
-def stored_negative_mode(path: str, lo: int, hi: int):
-    """The lowest negative non-rigid mode stored in ``/stability`` of ``path``, rows ``[lo, hi)``.
+def stored_negative_mode(path: str, lo: int, hi: int, n: int):
+    """The lowest negative non-rigid mode stored in ``/stability`` of ``path``, rows ``[lo, hi)``
+    of the global vertex order (``n`` vertices: the group is checked against it).
 
     Returns ``(rows, eigenvalue)``, ``(None, lowest)`` when the stored state is a minimum,
-    or None when the file holds no modes.  Raises PetsheetError when the group is unreadable.
+    or None when the file holds no modes.  Raises PetsheetError when the group is unreadable
+    or its shapes do not fit the sheet.
     """
     import h5py
 
+    where = f"--escape: /stability of {path!r}"
     try:
         with h5py.File(path, "r") as f:
             if GROUP not in f or "modes" not in f[GROUP]:
                 return None
             g = f[GROUP]
             lam, rigid = g["eigenvalues"][...], g["rigid"][...].astype(bool)
+            shape = g["modes"].shape
+            if lam.ndim != 1 or rigid.shape != lam.shape or shape != (len(lam), n, 3):
+                raise PetsheetError(f"{where}: modes of shape {shape} with {len(lam)} eigenvalue(s) do not fit "
+                                    f"a sheet of {n} vertices ({len(lam)}, {n}, 3): a damaged group")
             tau = float(g.attrs["tolerance"])
             neg = [i for i in np.argsort(lam) if not rigid[i] and lam[i] < -tau]
             if not neg:
                 return None, float(g.attrs["lowest"])
-            return g["modes"][neg[0], lo:hi, :], float(lam[neg[0]])
-    except (OSError, KeyError) as exc:
-        raise PetsheetError(f"--escape: cannot read /stability of {path!r}: {exc}") from None
+            rows = g["modes"][neg[0], lo:hi, :]
+            if not np.isfinite(rows).all():
+                raise PetsheetError(f"{where}: the mode holds NaN or Inf")
+            return rows, float(lam[neg[0]])
+    except (OSError, KeyError, ValueError, TypeError) as exc:
+        raise PetsheetError(f"{where}: cannot read it ({exc})") from None

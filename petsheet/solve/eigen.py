@@ -17,9 +17,12 @@ the sheet may move in, and a saddle otherwise:
   translations and the rotation about the normal).  They are deflated from the
   eigensolve (SLEPc's deflation space) and reported apart, with their Rayleigh
   quotients :math:`r^\mathsf{T} H r / r^\mathsf{T} r` (zero at a stationary point).
-* **Verdict.**  ``minimum`` when the lowest non-rigid eigenvalue is at least
-  :math:`-\tau`, ``saddle`` otherwise, with :math:`\tau = 10^{-8}\,\|H\|_\infty`
-  (rounding of the assembled matrix, far below the eigenvalues that matter).
+* **Verdict.**  ``saddle`` when a non-rigid eigenvalue below :math:`-\tau` is found,
+  with :math:`\tau = 10^{-8}\,\|H\|_\infty` (rounding of the assembled matrix, far
+  below the eigenvalues that matter); ``minimum`` when none is and the factor's inertia
+  shows that every eigenvalue below the target was found; ``unknown`` otherwise, with
+  the reason (no inertia: a user's ST or PC without a factor; eigenvalues below the
+  target left unfound; nothing converged).
 * **Azimuthal number** of a mode: the :math:`m \ge 0` that maximises
   :math:`|\sum_\alpha \delta h_\alpha e^{-i m\theta_\alpha}|`, with :math:`\theta` the
   reference azimuth (-1 for the rigid modes, which move no vertex off its sphere).
@@ -100,6 +103,7 @@ class Stability:
     shift: float = math.nan  # the shift-and-invert target (nan without one)
     below_shift: int = -1  # eigenvalues below the target, from the factor's inertia (-1: not known)
     attempts: int = 1  # eigensolves (the target moved down while the inertia found more below it)
+    reason: str = ""  # why the verdict is unknown (empty otherwise)
     wall: float = 0.0  # seconds, assembly included
 
 
@@ -182,6 +186,51 @@ def _inertia(eps) -> int | None:
         return None
 
 
+#: Integer EPS options that must be positive (SLEPc fails on 0 or a negative inside the solve).
+POSITIVE_INTS = ("eps_nev", "eps_ncv", "eps_mpd", "eps_max_it")
+
+
+def check_options(comm) -> None:
+    """Raise PetsheetError (on every rank) if the ``-stability_*`` options are bad, before any work.
+
+    An EPS is configured as :func:`analyse` configures it, on a small diagonal matrix,
+    and reads the options: an unknown type or a malformed number is PETSc's error,
+    reported in one line; the integer sizes must be positive.
+    """
+    from .minimizer import petsc_message
+
+    SLEPc = slepc()
+    opts = PETSc.Options()
+    for name in POSITIVE_INTS:
+        key = PREFIX + name
+        if opts.hasName(key):
+            try:
+                value = opts.getInt(key)
+            except PETSc.Error:
+                raise PetsheetError(f"bad stability option -{key} {opts.getString(key)!r}: not an integer") from None
+            if value < 1:
+                raise PetsheetError(f"bad stability option -{key} {value}: must be >= 1")
+    n = 16
+    A = PETSc.Mat().createAIJ([n, n], nnz=1, comm=comm)
+    for i in range(*A.getOwnershipRange()):
+        A.setValue(i, i, float(i + 1))
+    A.assemble()
+    eps = SLEPc.EPS().create(comm=comm)
+    try:
+        eps.setOperators(A)
+        eps.setProblemType(SLEPc.EPS.ProblemType.HEP)
+        eps.setOptionsPrefix(PREFIX)
+        sigma = -1e-3 if _mumps() else None
+        _configure(eps, SLEPc, sigma)
+        with OptionsManager(factor_options(sigma)).inserted():
+            eps.setFromOptions()
+    except PETSc.Error as exc:
+        raise PetsheetError(f"bad stability option: {petsc_message(exc)}") from None
+    finally:
+        eps.destroy()
+        A.destroy()
+
+
 def analyse(problem, q: PETSc.Vec, k: int = 6, tol: float = 1e-9, max_it: int = 100_000,
             hessian=None) -> Stability:
     """The ``k`` lowest non-rigid eigenpairs of the Hessian at ``q`` and the rigid modes (collective)."""
@@ -212,9 +261,17 @@ def analyse(problem, q: PETSc.Vec, k: int = 6, tol: float = 1e-9, max_it: int = 
             eps.setDeflationSpace(rigid)
         eps.setOptionsPrefix(PREFIX)
         _configure(eps, SLEPc, sigma)
-        with OptionsManager(factor_options(sigma)).inserted():  # read by setFromOptions and the factor
-            eps.setFromOptions()
-            eps.solve()
+        try:
+            with OptionsManager(factor_options(sigma)).inserted():  # read by setFromOptions and the factor
+                eps.setFromOptions()
+                eps.solve()
+        except PETSc.Error as exc:  # a user's ST or PC that does not solve (-stability_st_pc_type none)
+            from .minimizer import petsc_message
+
+            # Not destroyed: SLEPc cannot destroy an EPS that failed inside its solve (its DS
+            # is mid-operation), and the process ends here.
+            raise PetsheetError(f"the eigen-solve failed: {petsc_message(exc)} (check the -stability_ options)") \
+                from None
         nconv = eps.getConverged()
         vals, vecs = [], []
         vr = Af.createVecRight()
@@ -230,6 +287,8 @@ def analyse(problem, q: PETSc.Vec, k: int = 6, tol: float = 1e-9, max_it: int = 
         # Every eigenvalue below the target found: the ones nearest it are the lowest.
         if below is None or below <= sum(v < target for v in vals) or sigma is None:
             break
+        if not math.isclose(target, sigma, rel_tol=1e-12):
+            break  # the target is the user's (-stability_eps_target): it is not moved
         sigma = min(10.0 * sigma, 2.0 * min(vals, default=sigma))
         log.info("stability: %d eigenvalues below the target %.3g, %d found: target moved to %.3g",
                  below, target, sum(v < target for v in vals), sigma)
@@ -259,15 +318,40 @@ def analyse(problem, q: PETSc.Vec, k: int = 6, tol: float = 1e-9, max_it: int = 
                   for md, rg in zip(modes, is_rigid)], dtype=int)
     tau = NEGATIVE_TOL * norm
     lowest = float(eig[~is_rigid].min()) if (~is_rigid).any() else math.nan
-    # Nothing converged: no verdict (never a minimum by default).
-    verdict = "saddle" if lowest < -tau else ("minimum" if math.isfinite(lowest) else "unknown")
+    verdict, why = judge(lowest, tau, below, target, vals)
+    if why:
+        log.warning("stability: verdict unknown: %s", why)
     for v in [is_free, Af, w, vr] + vecs:
         v.destroy()
     return Stability(eigenvalues=eig, modes=modes, rigid=is_rigid, m=m, verdict=verdict, lowest=lowest,
                      tolerance=float(tau), n_free=int(n_free), n_held=int(n_held), iterations=int(its),
                      n_converged=int(nconv), method=method, shift=math.nan if target is None else float(target),
                      below_shift=-1 if below is None else below, attempts=attempt + 1,
-                     wall=time.perf_counter() - t0)
+                     wall=time.perf_counter() - t0, reason=why)
+
+
+def judge(lowest: float, tau: float, below: int | None, target: float | None, vals):
+    """The verdict and, when it is ``unknown``, why: ``(verdict, reason)``.
+
+    A negative eigenvalue found is an eigenpair of H: a ``saddle`` needs nothing
+    more.  A ``minimum`` says that *no* eigenvalue lies below :math:`-\tau`, which the
+    eigenvalues found cannot say alone (they are the ones nearest the target): only
+    the factor's inertia can, by counting the eigenvalues below the target, all of
+    which must be among those found.  Without it (an ST or PC without a factor, no
+    MUMPS) or with eigenvalues below the target left unfound, the verdict is ``unknown``.
+    """
+    if lowest < -tau:
+        return "saddle", ""
+    if not math.isfinite(lowest):
+        return "unknown", "no eigenpair converged (raise -stability_eps_max_it)"
+    if below is None:
+        return "unknown", ("the factor's inertia is not known (an ST or PC without a Cholesky factor, or no "
+                           "MUMPS), so nothing shows that no eigenvalue lies below those found")
+    found = sum(v < target for v in vals)
+    if below > found:
+        return "unknown", (f"{below} eigenvalue(s) lie below the target {target:.3g} and {found} were found: "
+                           "the lowest may be among the others")
+    return "minimum", ""
 
 
 def lowest_nonaxisymmetric(st):

@@ -31,11 +31,15 @@ def negative_mode(problem, q: PETSc.Vec, path: str | None, k: int = 2):
     From ``/stability`` of ``path`` when it holds one (computed at this very state: a
     restart continues exactly), computed otherwise.  ``(None, lowest)`` at a minimum.
     """
+    from ..errors import agree
+
     ds = problem.ds
-    stored = stored_negative_mode(path, ds.lo, ds.hi) if path else None
+    stored = agree(ds.mpi, stored_negative_mode, path, ds.lo, ds.hi, ds.n_global) if path else None
     if stored is not None:
         log.info("escape: the mode from /stability of %s", path)
-        return stored
+        rows, lam = stored
+        # The file holds the global vertex order; the rows [lo, hi) go to their owners.
+        return (ds.from_file_block(rows) if rows is not None else None), lam
     st = analyse(problem, q, k=k)
     if st.verdict != "saddle":
         return None, st.lowest
