@@ -181,15 +181,22 @@ def test_every_write_point_of_run_keeps_the_file(result, monkeypatch):
         assert f.attrs["iterations"] <= 5  # the last pass replaced it
 
 
-@pytest.mark.parallel(nprocs=2)
-def test_every_write_point_of_run_keeps_the_file_on_two_ranks(tmp_path, monkeypatch):
+def _written_on_every_rank(tmp_path):
+    """``(comm, directory, target, write)``: rank 0's directory, a result written there (the
+    file from before) and the write that replaces it (collective)."""
     from mpi4py import MPI
 
     comm = MPI.COMM_WORLD
     d = comm.bcast(str(tmp_path) if comm.rank == 0 else None)
     target = os.path.join(d, "r.h5")
     write = _write_again(target)
-    write()  # the file from before
+    write()
+    return comm, d, target, write
+
+
+@pytest.mark.parallel(nprocs=2)
+def test_every_write_point_of_run_keeps_the_file_on_two_ranks(tmp_path, monkeypatch):
+    comm, d, target, write = _written_on_every_rank(tmp_path)
     count = every_point(monkeypatch, d, write, ["r.h5"])
     assert comm.allgather(count) == [count] * comm.size  # every rank stopped at the same point
     assert count >= 20
@@ -197,15 +204,9 @@ def test_every_write_point_of_run_keeps_the_file_on_two_ranks(tmp_path, monkeypa
 
 @pytest.mark.parallel(nprocs=2)
 def test_a_write_failure_on_one_rank_stops_every_rank(tmp_path, monkeypatch):
-    from mpi4py import MPI
-
     from petsheet.errors import PetsheetError
 
-    comm = MPI.COMM_WORLD
-    d = comm.bcast(str(tmp_path) if comm.rank == 0 else None)
-    target = os.path.join(d, "r.h5")
-    write = _write_again(target)
-    write()
+    comm, d, target, write = _written_on_every_rank(tmp_path)
     before = digest(target) if comm.rank == 0 else None
     calls = [0]
     orig = h5py.Dataset.__setitem__
@@ -421,3 +422,23 @@ def test_a_mesh_with_a_nan_point_or_no_triangles_is_named(tmp_path):
     refused(run_cli("run", str(scene), "-o", str(tmp_path / "o.h5")), "point 3 has a coordinate that is NaN")
     scene = _mesh_scene(tmp_path, [("triangle", np.zeros((0, 3), dtype=int))])
     refused(run_cli("run", str(scene), "-o", str(tmp_path / "o.h5")), "has no triangles")
+
+
+def test_a_damaged_stability_group_or_a_missing_scene_is_one_line(tmp_path):
+    scene = scene_file(tmp_path)
+    res = tmp_path / "s.h5"
+    r = run_cli("run", str(scene), "-o", str(res), "--check-stability")
+    assert r.returncode == 0, r.stderr[-2000:]
+    with h5py.File(res, "a") as f:
+        g = f["stability"]
+        lam = g["eigenvalues"][...]
+        lam[np.flatnonzero(~g["rigid"][...].astype(bool))[0]] = -1.0  # a stored saddle
+        g["eigenvalues"][...] = lam
+        modes = g["modes"][...]
+        del g["modes"]
+        g["modes"] = modes[:, :-3]  # three vertices short
+    refused(run_cli("run", str(scene), "--restart", str(res), "--escape", "-o", str(tmp_path / "e.h5")),
+            "do not fit a sheet")
+    with h5py.File(res, "a") as f:
+        del f.attrs["scene"]
+    refused(run_cli("stability", str(res)), "holds no scene")
