@@ -290,7 +290,7 @@ def _write_body(w, ds, qa, lo, N, T, root, scene, problem, obs, hist):
 
     rows("sheet/reference_positions", ds.X_owned)
     w.slab("sheet/triangles", ds.tri_slab.astype(np.int64), ds.tri_range[0], T)
-    if not target.flat:
+    if not scene.target.flat:
         _write_rest_geometry(w, ds)
     if scene.quadric:
         rows("state/q", qa, {"columns": "u, v, h (Monge footprint, normal offset from the quadric)"})
