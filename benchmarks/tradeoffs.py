@@ -53,11 +53,11 @@ def solve(scene_path, out, sets, petsc=()):
     from petsheet.post.analysis import analyze, load
 
     a = analyze(load(out))
-    e = a["energies"]
-    d.update(L_over_W=a["core_radius"] / a["W"], L_method=a["core_radius_method"],
-             lambda_over_W=a["wavelength_edge"] / a["W"], U_over_U_bare=e["total_over_U_bare"],
-             U_strain_over_U_bare=e["strain_over_U_bare"],
-             U_bs_over_U_bare=e["bend_over_U_bare"] + e["substrate_over_U_bare"])
+    e = a.energies
+    d.update(L_over_W=a.L_over_W, L_method=a.core_radius_method,
+             lambda_over_W=a.lambda_over_W, U_over_U_bare=e.total_over_U_bare,
+             U_strain_over_U_bare=e.strain_over_U_bare,
+             U_bs_over_U_bare=e.bend_plus_sub_over_U_bare)
     return d
 
 

@@ -21,7 +21,7 @@ from typing import Mapping, Optional, Sequence, Union
 from .errors import PetsheetError
 from .results import Result
 
-__all__ = ["load_scene", "solve"]
+__all__ = ["load_scene", "solve", "analyze"]
 
 
 def _override_strings(overrides) -> list:
@@ -137,3 +137,45 @@ def solve(scene, comm=None, restart: Optional[str] = None, output: Optional[str]
         scene = load_scene(scene)
     return run_scene(scene, comm=_petsc_comm(comm), output=output, restart=restart, backend=backend,
                      write=output is not None, force=force, escape=escape)
+
+
+def _mpi_comm(comm):
+    """An mpi4py communicator from None (COMM_WORLD), an mpi4py one or a PETSc one."""
+    from mpi4py import MPI
+
+    if comm is None:
+        return MPI.COMM_WORLD
+    return comm.tompi4py() if hasattr(comm, "tompi4py") else comm
+
+
+def _path_of(result_or_path, what: str) -> str:
+    if isinstance(result_or_path, Result):
+        if result_or_path.path is None:
+            raise PetsheetError(f"{what}: the result was not written: save it first (Result.save(path))")
+        return result_or_path.path
+    return os.fspath(result_or_path)
+
+
+def analyze(result_or_path, comm=None):
+    """The paper's observables of a result against theory (collective; each rank reads its slab).
+
+    Parameters
+    ----------
+    result_or_path : Result or str
+        A solved :class:`Result` that was written (``output=`` or ``save``), or a
+        result file.
+    comm : mpi4py or PETSc communicator, optional
+        The ranks that share the work (default: all).
+
+    Returns
+    -------
+    petsheet.results.Analysis
+        L_over_W, m_edge, lambda_edge, the stress and wrinkle profiles, the energies
+        against ITFT, the stamp's zones.  ``petsheet analyze`` stores its
+        ``to_dict()`` as ``/analysis`` and prints it with ``--json``.
+    """
+    from .post.analysis import analyze as measure, load
+
+    mpi = _mpi_comm(comm)
+    path = _path_of(result_or_path, "analyze")
+    return measure(load(path, mpi if mpi.size > 1 else None))

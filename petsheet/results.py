@@ -219,3 +219,273 @@ class Result:
         if self._state is not None:
             self._state.release()
         self._state = None
+
+
+# --------------------------------------------------------------------------------------
+# The analysis of a result file (petsheet.post.analysis): typed here, stored as the
+# /analysis group and printed by ``analyze --json`` as the mapping :meth:`Analysis.to_dict`
+# gives, with the keys and meaning those have always had (docs/hdf5.md).
+
+def _plain(v):
+    """A value as the /analysis mapping holds it: Enums by value, records as mappings."""
+    if isinstance(v, Enum):
+        return v.value
+    if hasattr(v, "to_dict"):
+        return v.to_dict()
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    return v
+
+
+class _Record:
+    """A dataclass that is written as, and read back from, a mapping of its fields."""
+
+    _NESTED: dict = {}
+    _OPTIONAL: tuple = ()  # fields left out of the mapping when None
+
+    def to_dict(self) -> dict:
+        """The mapping of the fields (nested records as mappings, Enums by value)."""
+        out = {}
+        for f in self.__dataclass_fields__.values():
+            v = getattr(self, f.name)
+            if v is None and f.name in self._OPTIONAL:
+                continue
+            out[f.name] = _plain(v)
+        return out
+
+    @classmethod
+    def from_dict(cls, d: dict):
+        """The record of a mapping :meth:`to_dict` wrote (unknown keys are an error)."""
+        names = set(cls.__dataclass_fields__)
+        extra = set(d) - names
+        if extra:
+            raise KeyError(f"{cls.__name__}: unknown keys {sorted(extra)}")
+        kw = {}
+        for k, v in d.items():
+            sub = cls._NESTED.get(k)
+            kw[k] = sub.from_dict(v) if sub is not None and isinstance(v, dict) else v
+        return cls(**kw)
+
+
+class Zone(_StrEnum):
+    """A stamped annulus's zone: touching both shells, wrinkled on the bottom one only, or flat."""
+
+    GAP = "gap"
+    CURVATURE = "curvature"
+    CORE = "core"
+
+
+@dataclass
+class BendingProfile(_Record):
+    """The radially averaged bending-energy density (its peak curvature locates L)."""
+
+    r: list
+    density: list
+
+
+@dataclass
+class StressProfile(_Record):
+    """The virial stress, radial and hoop, averaged per annulus, in units of ``normalisation``."""
+
+    r: list
+    sigma_rr: list
+    sigma_tt: list
+    normalisation: str = "Y (W/R)^2"
+
+
+@dataclass
+class WrinkleProfile(_Record):
+    """Per annulus (width 0.04 W): its radius, wrinkle number m, wavelength 2 pi r / m,
+    amplitude, zero-crossing count and the half height of the deflection."""
+
+    r: list
+    m: list
+    wavelength: list
+    amplitude: list
+    zero_crossings: list
+    half_height: list = field(default_factory=list)
+
+
+@dataclass
+class EnergyShares(_Record):
+    """The energies of the file (units of k a^2) and their ratios to the bare energy."""
+
+    strain: float
+    bend: float
+    substrate: float
+    total: float
+    strain_over_U_bare: float
+    bend_over_U_bare: float
+    substrate_over_U_bare: float
+    total_over_U_bare: float
+    strain_over_bend_plus_sub: float
+
+    @property
+    def bend_plus_sub_over_U_bare(self) -> float:
+        """(U_bend + U_sub) / U_bare, the quantity ITFT predicts."""
+        return self.bend_over_U_bare + self.substrate_over_U_bare
+
+
+@dataclass
+class Zones(_Record):
+    """A stamped sheet's zones per annulus, L1 and L2, the contact and the pressure.
+
+    Attributes
+    ----------
+    zones : list of Zone
+        Per annulus: gap-limited (touches both shells), curvature-limited (wrinkled,
+        touches the bottom shell only) or core.
+    top_fraction, bottom_fraction : list of float
+        Per annulus, the fraction of its vertices on each shell.
+    L1, L2 : float
+        The inner radii of the outermost runs of gap-limited and of wrinkled annuli.
+    pressure : list of float
+        The membrane's axisymmetric pressure (sigma_rr + sigma_tt) / R per annulus.
+    pressure_sign_change : float
+        The radius where it first turns negative.
+    wavelength_gap_itft : list of float
+        The gap-limited wavelength pi delta / sqrt(Delta(r)) per annulus.
+    theory : dict
+        The paper's stamping scalings (``petsheet.post.theory.stamp``).
+    reaction_top, reaction_bottom : float
+        Each shell's total normal reaction (k a).
+    contact_fraction_top, contact_fraction_bottom : float
+        The fraction of all vertices on each shell.
+    """
+
+    zones: list
+    top_fraction: list
+    bottom_fraction: list
+    L1: float
+    L2: float
+    pressure: list = field(default_factory=list)
+    pressure_sign_change: float = math.nan
+    wavelength_gap_itft: list = field(default_factory=list)
+    theory: dict = field(default_factory=dict)
+    reaction_top: float = math.nan
+    reaction_bottom: float = math.nan
+    contact_fraction_top: float = math.nan
+    contact_fraction_bottom: float = math.nan
+
+    def __post_init__(self):
+        self.zones = [Zone(z) for z in self.zones]
+
+
+@dataclass
+class Analysis(_Record):
+    """Every observable of one result file against theory: the one source of the numbers
+    a sweep row, a figure or a campaign table takes (``petsheet.analyze``).
+
+    Lengths are in units of a; ``*_over_W`` properties give them in units of W.
+
+    Attributes
+    ----------
+    file : str
+        The analysed result file.
+    W, R, a : float
+    status : Status or None
+        The file's status (a provisional measurement unless converged).
+    has_wrinkles : bool
+        Whether the outer annuli carry wrinkles.
+    topography : str or None
+        The substrate's kind (``sphere``, ``plane``, ``quadric``, ...).
+    itft_applies : bool or None
+        Whether ITFT holds for the substrate (the sphere, the umbilic paraboloid); when
+        not, ``theory`` and the stamping theory are empty.
+    R1, R2, G_sub : float or None
+        A quadric's principal radii and Gaussian curvature at the apex (None otherwise).
+    m_edge : int
+        The wrinkle number of the outermost wrinkled annulus (0 without wrinkles).
+    wavelength_edge : float
+        Its wavelength (``lambda_edge``).
+    core_radius, core_radius_error : float
+        L and its error bar (the peak's FWHM; nan for the envelope method).
+    core_radius_method : str
+        ``bending-curvature``, ``envelope`` or ``no wrinkles``.
+    core_radius_bending, core_radius_envelope : float
+        L by each method.
+    bending_profile, stress_profile, wrinkle_profile
+        The radial profiles.
+    energies : EnergyShares
+    theory : dict
+        ITFT and the bare state (``petsheet.post.theory.winkler``).
+    parameters : dict
+        epsilon, chi, W_over_R, Y, B, K_sub, U_bare.
+    stamp : Zones or None
+        For a confined sheet.
+    plots : list of str or None
+        The figures written (``analyze --plots``).
+    """
+
+    file: str
+    W: float
+    R: float
+    a: float
+    status: Optional[Status]
+    has_wrinkles: bool
+    # keyword-only, so that /analysis keeps its key order while older files (without them) still read
+    topography: Optional[str] = field(default=None, kw_only=True)
+    itft_applies: Optional[bool] = field(default=None, kw_only=True)
+    R1: Optional[float] = field(default=None, kw_only=True)
+    R2: Optional[float] = field(default=None, kw_only=True)
+    G_sub: Optional[float] = field(default=None, kw_only=True)
+    m_edge: int
+    wavelength_edge: float
+    bending_profile: BendingProfile
+    core_radius: float
+    core_radius_error: float
+    core_radius_method: str
+    core_radius_bending: float
+    core_radius_envelope: float
+    stress_profile: StressProfile
+    wrinkle_profile: WrinkleProfile
+    energies: EnergyShares
+    theory: dict
+    parameters: dict
+    stamp: Optional[Zones] = None
+    plots: Optional[list] = None
+
+    _NESTED = {"bending_profile": BendingProfile, "stress_profile": StressProfile,
+               "wrinkle_profile": WrinkleProfile, "energies": EnergyShares, "stamp": Zones}
+    _OPTIONAL = ("stamp", "plots", "topography", "itft_applies", "R1", "R2", "G_sub")
+
+    def __post_init__(self):
+        if self.status is not None and self.status in Status.values():
+            self.status = Status(self.status)
+
+    @property
+    def lambda_edge(self) -> float:
+        """The edge annulus's wrinkle wavelength (a)."""
+        return self.wavelength_edge
+
+    @property
+    def L(self) -> float:
+        """The core radius (a)."""
+        return self.core_radius
+
+    @property
+    def L_over_W(self) -> float:
+        """The core radius in units of W."""
+        return self.core_radius / self.W
+
+    @property
+    def L_error_over_W(self) -> float:
+        """The core radius's error bar in units of W."""
+        return self.core_radius_error / self.W
+
+    @property
+    def lambda_over_W(self) -> float:
+        """The edge wavelength in units of W."""
+        return self.wavelength_edge / self.W
+
+    @property
+    def L_itft_over_W(self) -> float:
+        """ITFT's core radius in units of W (nan when it predicts none)."""
+        return self.theory.get("core_radius", math.nan) / self.W
+
+    @property
+    def lambda_itft_over_W(self) -> float:
+        """ITFT's wavelength (Eq. 14) in units of W."""
+        return self.theory.get("wavelength", math.nan) / self.W

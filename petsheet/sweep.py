@@ -39,34 +39,33 @@ def summary_row(path, i, value, comm=None):
 
     res = load(path, comm)
     out = analyze(res)
-    p, th, en = res.params, out["theory"], out["energies"]
-    W = p["W"]
+    p, th, en = res.params, out.theory, out.energies
     row = {
         "index": i, "value": value, "epsilon": p["epsilon"], "chi": p["chi"],
         "epsilon_over_chi": T.epsilon_over_chi(p["epsilon"], p["chi"]),
         "status": res.attrs.get("status"), "iterations": int(res.attrs.get("iterations", 0)),
         "function_evaluations": int(res.attrs.get("function_evaluations", 0)),
-        "wall_time": float(res.attrs.get("wall_time", 0.0)), "has_wrinkles": out["has_wrinkles"],
-        "L": out["core_radius"], "L_over_W": out["core_radius"] / W,
-        "L_error_over_W": out["core_radius_error"] / W, "L_method": out["core_radius_method"],
-        "L_itft_over_W": th.get("core_radius", math.nan) / W,
-        "lambda_edge": out["wavelength_edge"], "lambda_over_W": out["wavelength_edge"] / W,
-        "lambda_itft_over_W": th.get("wavelength", math.nan) / W, "m_edge": out["m_edge"],
-        "U_strain": en["strain"], "U_bend": en["bend"], "U_substrate": en["substrate"], "U_total": en["total"],
-        "U_strain_over_U_bare": en["strain_over_U_bare"],
-        "U_bend_plus_sub_over_U_bare": en["bend_over_U_bare"] + en["substrate_over_U_bare"],
-        "U_total_over_U_bare": en["total_over_U_bare"],
-        "strain_over_bend_plus_sub": en["strain_over_bend_plus_sub"], "file": os.path.basename(path),
+        "wall_time": float(res.attrs.get("wall_time", 0.0)), "has_wrinkles": out.has_wrinkles,
+        "L": out.core_radius, "L_over_W": out.L_over_W,
+        "L_error_over_W": out.L_error_over_W, "L_method": out.core_radius_method,
+        "L_itft_over_W": out.L_itft_over_W,
+        "lambda_edge": out.lambda_edge, "lambda_over_W": out.lambda_over_W,
+        "lambda_itft_over_W": out.lambda_itft_over_W, "m_edge": out.m_edge,
+        "U_strain": en.strain, "U_bend": en.bend, "U_substrate": en.substrate, "U_total": en.total,
+        "U_strain_over_U_bare": en.strain_over_U_bare,
+        "U_bend_plus_sub_over_U_bare": en.bend_plus_sub_over_U_bare,
+        "U_total_over_U_bare": en.total_over_U_bare,
+        "strain_over_bend_plus_sub": en.strain_over_bend_plus_sub, "file": os.path.basename(path),
     }
-    st = out.get("stamp")
+    st = out.stamp
     if st:
-        ts = st["theory"]
+        ts = st.theory
         row.update(delta=p["delta"], delta_over_t=ts.get("delta_over_t", p["delta"] / p["thickness"] if p["thickness"] > 0 else math.nan), thickness=p["thickness"],
-                   U_elastic=en["strain"] + en["bend"],
-                   U_elastic_over_U_bare=(en["strain"] + en["bend"]) / p["U_bare"] if p["U_bare"] > 0 else math.nan,
-                   reaction_top=st["reaction_top"], reaction_bottom=st["reaction_bottom"],
-                   contact_fraction_top=st["contact_fraction_top"],
-                   contact_fraction_bottom=st["contact_fraction_bottom"], L1=st["L1"], L2=st["L2"],
+                   U_elastic=en.strain + en.bend,
+                   U_elastic_over_U_bare=(en.strain + en.bend) / p["U_bare"] if p["U_bare"] > 0 else math.nan,
+                   reaction_top=st.reaction_top, reaction_bottom=st.reaction_bottom,
+                   contact_fraction_top=st.contact_fraction_top,
+                   contact_fraction_bottom=st.contact_fraction_bottom, L1=st.L1, L2=st.L2,
                    L1_theory=ts.get("L1", math.nan), L2_scaling=ts.get("L2_scaling", math.nan))
     return row
 

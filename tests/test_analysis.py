@@ -66,8 +66,8 @@ def test_smooth_cap_has_no_wrinkles(tmp_path):
     res, P, q, path = solve(BARE.format(W=25), tmp_path, write=True)
     assert res.status == "converged", res.reason  # a solved bare state, not the flat start
     out = A.analyze(A.load(path))
-    assert out["has_wrinkles"] is False
-    assert out["core_radius_method"] == "no wrinkles" and math.isnan(out["core_radius"])
+    assert out.has_wrinkles is False
+    assert out.core_radius_method == "no wrinkles" and math.isnan(out.core_radius)
 
 
 def test_virial_stress_uniform_stretch():
@@ -92,13 +92,13 @@ def test_virial_stress_bare_state(tmp_path):
     # Y(W^2 - 3r^2)/16R^2 within 10% of Y(W/R)^2/16 over r < 0.8 W (W = 50a).
     res, P, q, path = solve(BARE.format(W=50), tmp_path, write=True)
     out = A.analyze(A.load(path))
-    sp = out["stress_profile"]
-    r = np.array(sp["r"]) / 50.0
+    sp = out.stress_profile
+    r = np.array(sp.r) / 50.0
     sel = r < 0.8
     brr, btt = T.bare_stress(r * 50.0, 50.0)
     tol = 0.1 / 16
-    assert np.all(np.abs(np.array(sp["sigma_rr"])[sel] - brr[sel]) < tol)
-    assert np.all(np.abs(np.array(sp["sigma_tt"])[sel] - btt[sel]) < tol)
+    assert np.all(np.abs(np.array(sp.sigma_rr)[sel] - brr[sel]) < tol)
+    assert np.all(np.abs(np.array(sp.sigma_tt)[sel] - btt[sel]) < tol)
 
 
 @pytest.mark.parametrize("L", [0.35, 0.6, 0.8])

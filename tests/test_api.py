@@ -161,3 +161,30 @@ def test_positions_gathered_on_rank_0(tmp_path):
         assert np.array_equal(whole, ref) and np.array_equal(np.concatenate(slabs), ref)
     else:
         assert whole is None
+
+
+def test_analyze_equals_the_cli_json(tmp_path):
+    # petsheet.analyze of a saved result is what `petsheet analyze --json` prints and
+    # stores as /analysis: the same mapping, key by key.
+    from petsc4py import PETSc
+
+    import petsheet
+    from petsheet.results import Analysis, Zones
+
+    scene = petsheet.load_scene(os.path.join(ROOT, "runs", "stamp.toml"),
+                                overrides={"sheet.W": 16, "physics.delta": 0.1})
+    res = petsheet.solve(scene, comm=PETSc.COMM_SELF, output=str(tmp_path / "s.h5"))
+    a = petsheet.analyze(res, comm=PETSc.COMM_SELF)
+    assert isinstance(a, Analysis) and isinstance(a.stamp, Zones)
+    assert a.status is petsheet.Status.CONVERGED and a.energies.total == res.energies.total
+    assert a.stamp.contact_fraction_top > 0 and a.stamp.contact_fraction_bottom > 0
+    assert set(map(str, a.stamp.zones)) <= {"gap", "curvature", "core"}
+    r = run_cli("analyze", str(tmp_path / "s.h5"), "--json")
+    assert r.returncode == 0, r.stderr[-2000:]
+    from petsheet.post.analysis import to_json
+
+    assert json.loads(r.stdout) == json.loads(to_json(a))
+    # the typed record reads back from its mapping
+    assert to_json(Analysis.from_dict(json.loads(to_json(a)))) == to_json(a)
+    with pytest.raises(petsheet.PetsheetError, match="save it first"):
+        petsheet.analyze(petsheet.solve(scene, comm=PETSc.COMM_SELF))

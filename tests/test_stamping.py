@@ -69,7 +69,7 @@ def test_pinched_gap_reaction_changes_sign_near_W_over_sqrt2(tmp_path):
     # r = W/sqrt2; the profile resolves it to one bin (a/W).
     assert abs(0.5 * (last_up + first_down) / W - 1 / math.sqrt(2)) < 1 / W
     out = A.analyze(res_)
-    assert abs(out["stamp"]["pressure_sign_change"] / W - 1 / math.sqrt(2)) < 1 / W
+    assert abs(out.stamp.pressure_sign_change / W - 1 / math.sqrt(2)) < 1 / W
 
 
 def test_zone_finder_synthetic():

@@ -295,8 +295,9 @@ def test_file_records_the_topography_and_restarts_check_it(tmp_path):
     from petsheet.post import analysis as A
 
     out = A.analyze(A.load(path))
-    assert out["topography"] == "quadric" and out["itft_applies"] is False and out["theory"] == {}
-    assert out["G_sub"] == -1 / 900
+    assert out.topography == "quadric" and out.itft_applies is False and out.theory == {}
+    assert out.to_dict()["topography"] == "quadric" and out.to_dict()["itft_applies"] is False
+    assert out.G_sub == -1 / 900 and out.to_dict()["G_sub"] == -1 / 900
 
 
 def test_info_names_the_topography():

@@ -44,6 +44,7 @@ from ..azimuth import EDGE_TOL, azimuth_bin  # noqa: F401  (the binning's one de
 from ..io.groups import store_group, write_group
 from . import profile as P
 from .geometry import comm_or_self as _comm, pole_frame, polar_coordinates, reduce_array as _reduce  # noqa: F401
+from ..results import Status, Analysis, BendingProfile, EnergyShares, StressProfile, WrinkleProfile, Zones
 
 ANNULUS = 0.04  # annulus width in units of W (the paper's)
 # What the analysis reads from a result file.
@@ -507,8 +508,15 @@ def theory(p: dict) -> dict:
 
 
 # ---------------------------------------------------------------------------------------
-def analyze(res: Result) -> dict:
-    """All observables of one result, with the theory beside them."""
+def analyze(res: Result) -> Analysis:
+    """All observables of one result, with the theory beside them (collective over ``res.comm``).
+
+    Returns
+    -------
+    petsheet.results.Analysis
+        Stored as ``/analysis`` and printed by ``analyze --json`` as its
+        :meth:`~petsheet.results.Analysis.to_dict`.
+    """
     p = res.params
     R, W, a, k = p["R"], p["W"], p["a"], p["k"]
     comm = res.comm
@@ -528,41 +536,30 @@ def analyze(res: Result) -> dict:
     # Wrinkled only if the outer annuli carry them (a stray mode deep inside is not a pattern).
     outer = prof[:, 0] > 0.5 * W
     has_wrinkles = bool(wrinkled[outer].sum() >= 2)
-    out = {"file": os.path.abspath(res.path), "W": W, "R": R, "a": a,
-           "status": res.attrs.get("status"), "has_wrinkles": has_wrinkles,
-           "topography": res.topography, "itft_applies": bool(itft)}
-    if quadric is not None:
-        out["R1"], out["R2"], out["G_sub"] = p["R1"], p["R2"], p["G_sub"]
+    # A quadric's principal radii and Gaussian curvature at the apex ride along (None otherwise).
+    quad = {q: p[q] for q in ("R1", "R2", "G_sub")} if quadric is not None else {}
     edge = np.flatnonzero(wrinkled & (prof[:, 0] < W))
     if has_wrinkles and len(edge):
-        j = edge[-1]
-        out["m_edge"], out["wavelength_edge"] = int(prof[j, 1]), float(prof[j, 2])
-        # The edge annulus is the outermost one with wrinkles.
+        j = edge[-1]  # the edge annulus is the outermost one with wrinkles
+        m_edge, wavelength_edge = int(prof[j, 1]), float(prof[j, 2])
     else:
-        out["m_edge"], out["wavelength_edge"] = 0, math.nan
+        m_edge, wavelength_edge = 0, math.nan
     # Core radius.
     srr, stt, area = stress_components(res, to_pole, centre, k, math.inf if quadric is not None else R, quadric)
     rc_b, dens = radial_profile(r, res.e_bend / area, W, nbins=int(min(50, max(10, W / a))), comm=comm)
-    out["bending_profile"] = {"r": rc_b.tolist(), "density": dens.tolist()}
     L_b, L_err = core_radius_from_bending(rc_b, dens, W) if has_wrinkles else (math.nan, math.nan)
     L_env = core_radius_from_envelope(prof, W) if has_wrinkles else math.nan
     if not has_wrinkles:
-        out["core_radius"], out["core_radius_error"], out["core_radius_method"] = math.nan, math.nan, "no wrinkles"
+        L, L_error, method = math.nan, math.nan, "no wrinkles"
     elif math.isfinite(L_b) and L_b <= 0.85 * W:
-        out["core_radius"], out["core_radius_error"], out["core_radius_method"] = L_b, L_err, "bending-curvature"
+        L, L_error, method = L_b, L_err, "bending-curvature"
     else:
-        out["core_radius"], out["core_radius_error"], out["core_radius_method"] = L_env, math.nan, "envelope"
-    out["core_radius_bending"], out["core_radius_envelope"] = L_b, L_env
+        L, L_error, method = L_env, math.nan, "envelope"
     # Stresses.
     scale = p["Y"] * (W / R) ** 2 if math.isfinite(R) else 1.0
     nb = int(round(1 / ANNULUS))
     rc_s, srr_p = radial_profile(r, srr / scale, W, nbins=nb, comm=comm)
     _, stt_p = radial_profile(r, stt / scale, W, nbins=nb, comm=comm)
-    out["stress_profile"] = {"r": rc_s.tolist(), "sigma_rr": srr_p.tolist(), "sigma_tt": stt_p.tolist(),
-                             "normalisation": "Y (W/R)^2"}
-    out["wrinkle_profile"] = {"r": prof[:, 0].tolist(), "m": prof[:, 1].astype(int).tolist(),
-                              "wavelength": prof[:, 2].tolist(), "amplitude": prof[:, 3].tolist(),
-                              "zero_crossings": prof[:, 4].astype(int).tolist()}
     # Energies.
     e = res.energy
     U_bare = p["U_bare"]
@@ -571,36 +568,42 @@ def analyze(res: Result) -> dict:
         en[k2 + "_over_U_bare"] = en[k2] / U_bare if U_bare > 0 else math.nan
     bs = en["bend"] + en["substrate"]
     en["strain_over_bend_plus_sub"] = en["strain"] / bs if bs > 0 else math.nan
-    out["energies"] = en
-    out["theory"] = theory(p) if itft else {}
-    out["parameters"] = {k2: p[k2] for k2 in ("epsilon", "chi", "W_over_R", "Y", "B", "K_sub", "U_bare")}
-    out["wrinkle_profile"]["half_height"] = prof[:, 6].tolist()
+    zones = None
     if res.active is not None:
         z = stamp_zones(r, res.active, prof, W, comm=comm)
-        th_s = theory_stamp(p) if itft else {}
         # Axisymmetric pressure (sigma_rr + sigma_tt)/R of the membrane, per annulus.
         press = (np.array(srr_p) + np.array(stt_p)) * scale / R if itft else np.zeros(len(srr_p))
         neg = np.flatnonzero(press < 0)
-        z["pressure"] = press.tolist()
-        z["pressure_sign_change"] = float(rc_s[neg[0]]) if len(neg) else math.nan
-        rr = prof[:, 0]
         with np.errstate(divide="ignore"):
-            z["wavelength_gap_itft"] = T.wavelength_gap(rr, p["delta"], R).tolist() if itft else [math.nan] * len(rr)
+            gap = T.wavelength_gap(prof[:, 0], p["delta"], R).tolist() if itft else [math.nan] * len(prof)
         # L1, L2 and the regime from contact *and* wavelength (profile.classify): the one zoning
         # the campaign's tables read too.  Contact alone counts a curvature-limited wrinkle whose
         # crests graze the top shell, and a lattice mode that takes up none of the sphere's excess
         # length, as gap-limited; stamp_zones' contact radii are kept beside them as *_contact.
-        c = P.classify(rr, prof[:, 2], prof[:, 6], z["zones"], np.asarray(z["wavelength_gap_itft"], float),
+        c = P.classify(prof[:, 0], prof[:, 2], prof[:, 6], z["zones"], np.asarray(gap, float),
                        T.wavelength_curvature(p["B"], p["Y"], R), R, W)
-        z["L1"], z["L2"], z["regime"] = c["L1"], c["L2"], c["regime"]
-        z["theory"] = th_s
-        out["stamp"] = z
-        e = res.energy
-        out["stamp"]["reaction_top"] = float(e.get("reaction_top", math.nan))
-        out["stamp"]["reaction_bottom"] = float(e.get("reaction_bottom", math.nan))
-        out["stamp"]["contact_fraction_top"] = float(e.get("contact_fraction_top", math.nan))
-        out["stamp"]["contact_fraction_bottom"] = float(e.get("contact_fraction_bottom", math.nan))
-    return out
+        zones = Zones(zones=z["zones"], top_fraction=z["top_fraction"], bottom_fraction=z["bottom_fraction"],
+                      L1=c["L1"], L2=c["L2"], regime=c["regime"], L1_contact=z["L1_contact"],
+                      L2_contact=z["L2_contact"], pressure=press.tolist(),
+                      pressure_sign_change=float(rc_s[neg[0]]) if len(neg) else math.nan,
+                      wavelength_gap_itft=gap, theory=theory_stamp(p) if itft else {},
+                      **{q: float(e.get(q, math.nan)) for q in ("reaction_top", "reaction_bottom",
+                                                                "contact_fraction_top", "contact_fraction_bottom")})
+    return Analysis(
+        file=os.path.abspath(res.path), W=W, R=R, a=a, status=res.attrs.get("status"), has_wrinkles=has_wrinkles,
+        topography=res.topography, itft_applies=bool(itft), **quad, m_edge=m_edge, wavelength_edge=wavelength_edge,
+        bending_profile=BendingProfile(r=rc_b.tolist(), density=dens.tolist()),
+        core_radius=L, core_radius_error=L_error, core_radius_method=method,
+        core_radius_bending=L_b, core_radius_envelope=L_env,
+        stress_profile=StressProfile(r=rc_s.tolist(), sigma_rr=srr_p.tolist(), sigma_tt=stt_p.tolist(),
+                                     normalisation="Y (W/R)^2"),
+        wrinkle_profile=WrinkleProfile(r=prof[:, 0].tolist(), m=prof[:, 1].astype(int).tolist(),
+                                       wavelength=prof[:, 2].tolist(), amplitude=prof[:, 3].tolist(),
+                                       zero_crossings=prof[:, 4].astype(int).tolist(),
+                                       half_height=prof[:, 6].tolist()),
+        energies=EnergyShares(**en), theory=theory(p) if itft else {},
+        parameters={k2: p[k2] for k2 in ("epsilon", "chi", "W_over_R", "Y", "B", "K_sub", "U_bare")},
+        stamp=zones)
 
 
 def stamp_zones(r, active, profile, W, frac=0.01, comm=None):
@@ -650,14 +653,19 @@ def theory_stamp(p: dict) -> dict:
     return T.stamp(p["W"], p["R"], p["delta"], p["thickness"])
 
 
-def write_analysis(path: str, out: dict):
+def _mapping(out) -> dict:
+    """The /analysis mapping of an :class:`~petsheet.results.Analysis` (a mapping stays as it is)."""
+    return out.to_dict() if isinstance(out, Analysis) else out
+
+
+def write_analysis(path: str, out: Analysis):
     """Store the results in ``/analysis`` of the file (atomic; :mod:`petsheet.io.groups`)."""
-    write_group(path, "analysis", out)
+    write_group(path, "analysis", _mapping(out))
 
 
-def store_analysis(path: str, out: dict):
+def store_analysis(path: str, out: Analysis):
     """Store ``/analysis`` in ``path`` unless the file is read-only (None, or why not)."""
-    return store_group(path, "analysis", out)
+    return store_group(path, "analysis", _mapping(out))
 
 
 def _ratio(a: float, b: float) -> float:
@@ -665,47 +673,47 @@ def _ratio(a: float, b: float) -> float:
     return a / b if b else math.nan
 
 
-def table(out: dict) -> str:
+def table(out: Analysis) -> str:
     """A short human-readable summary, headed by the file's status."""
-    th = out["theory"]
-    en = out["energies"]
+    th = out.theory
+    en = out.energies
 
     def f(v, fmt="{:.4g}"):
         return "—" if v is None or (isinstance(v, float) and not math.isfinite(v)) else fmt.format(v)
 
-    W = out["W"]
-    U_bare = out["parameters"]["U_bare"]
-    status = str(out.get("status"))
+    W = out.W
+    U_bare = out.parameters["U_bare"]
+    status = str(out.status)
     lines = [f"{'quantity':<28}{'measured':>14}{'ITFT':>14}",
              f"{'status':<28}{status:>14}"]
-    if status != "converged":
+    if out.status is not Status.CONVERGED:
         lines.append(f"  (a {status} state, not a converged one: its measurements are provisional)")
-    lines += [f"{'wrinkled':<28}{str(out['has_wrinkles']):>14}",
-             f"{'m at edge':<28}{out['m_edge']:>14d}",
-             f"{'lambda/W (edge)':<28}{f(out['wavelength_edge'] / W):>14}{f(th.get('wavelength', math.nan) / W):>14}",
-             f"{'L/W (' + out['core_radius_method'] + ')':<28}{f(out['core_radius'] / W):>14}"
-             f"{f(th.get('core_radius', math.nan) / W):>14}",
-             f"{'  error bar (FWHM)/W':<28}{f(out['core_radius_error'] / W):>14}",
-             f"{'U_strain/U_bare':<28}{f(en['strain_over_U_bare']):>14}"
+    lines += [f"{'wrinkled':<28}{str(out.has_wrinkles):>14}",
+             f"{'m at edge':<28}{out.m_edge:>14d}",
+             f"{'lambda/W (edge)':<28}{f(out.lambda_over_W):>14}{f(out.lambda_itft_over_W):>14}",
+             f"{'L/W (' + out.core_radius_method + ')':<28}{f(out.L_over_W):>14}"
+             f"{f(out.L_itft_over_W):>14}",
+             f"{'  error bar (FWHM)/W':<28}{f(out.L_error_over_W):>14}",
+             f"{'U_strain/U_bare':<28}{f(en.strain_over_U_bare):>14}"
              f"{f(_ratio(th.get('U_strain', math.nan), U_bare)):>14}",
-             f"{'(U_bend+U_sub)/U_bare':<28}{f(en['bend_over_U_bare'] + en['substrate_over_U_bare']):>14}"
+             f"{'(U_bend+U_sub)/U_bare':<28}{f(en.bend_plus_sub_over_U_bare):>14}"
              f"{f(_ratio(th.get('U_bend_plus_sub', math.nan), U_bare)):>14}",
-             f"{'U_total/U_bare':<28}{f(en['total_over_U_bare']):>14}",
-             f"{'U_strain/(U_bend+U_sub)':<28}{f(en['strain_over_bend_plus_sub']):>14}"]
-    st = out.get("stamp")
+             f"{'U_total/U_bare':<28}{f(en.total_over_U_bare):>14}",
+             f"{'U_strain/(U_bend+U_sub)':<28}{f(en.strain_over_bend_plus_sub):>14}"]
+    st = out.stamp
     if st:
-        ts = st["theory"]
-        lines += [f"{'stamp: L1/W':<28}{f(st['L1'] / W):>14}{f(ts.get('L1', math.nan) / W):>14}",
-                  f"{'stamp: L2/W':<28}{f(st['L2'] / W):>14}{f(ts.get('L2_scaling', math.nan) / W):>14}",
-                  f"{'stamp: reaction top':<28}{f(st['reaction_top']):>14}",
-                  f"{'stamp: contact top/bottom':<28}{f(st['contact_fraction_top']) + '/' + f(st['contact_fraction_bottom']):>14}",
-                  f"{'stamp: pressure sign r/W':<28}{f(st['pressure_sign_change'] / W):>14}{f(1 / math.sqrt(2)):>14}",
+        ts = st.theory
+        lines += [f"{'stamp: L1/W':<28}{f(st.L1 / W):>14}{f(ts.get('L1', math.nan) / W):>14}",
+                  f"{'stamp: L2/W':<28}{f(st.L2 / W):>14}{f(ts.get('L2_scaling', math.nan) / W):>14}",
+                  f"{'stamp: reaction top':<28}{f(st.reaction_top):>14}",
+                  f"{'stamp: contact top/bottom':<28}{f(st.contact_fraction_top) + '/' + f(st.contact_fraction_bottom):>14}",
+                  f"{'stamp: pressure sign r/W':<28}{f(st.pressure_sign_change / W):>14}{f(1 / math.sqrt(2)):>14}",
                   f"{'stamp: delta/t':<28}{f(ts.get('delta_over_t', math.nan)):>14}"]
     return "\n".join(lines)
 
 
-def to_json(out: dict) -> str:
-    """JSON with non-finite numbers as null."""
+def to_json(out: Analysis) -> str:
+    """The /analysis mapping as JSON, with non-finite numbers as null."""
     def clean(v):
         if isinstance(v, float) and not math.isfinite(v):
             return None
@@ -714,4 +722,4 @@ def to_json(out: dict) -> str:
         if isinstance(v, list):
             return [clean(x) for x in v]
         return v
-    return json.dumps(clean(out), indent=1)
+    return json.dumps(clean(_mapping(out)), indent=1)

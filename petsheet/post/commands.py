@@ -28,7 +28,7 @@ from .plots import analysis_plots, mode_views
 log = get_logger(__name__)
 
 
-def analyze(path: str, comm=None, plots: str | None = None, as_json: bool = False) -> dict:
+def analyze(path: str, comm=None, plots: str | None = None, as_json: bool = False) -> A.Analysis:
     """``petsheet analyze``: every rank analyses its slab; rank 0 plots, prints and stores ``/analysis``.
 
     Analysed, plotted and printed first, then stored: nothing shown is lost to a failed
@@ -42,7 +42,7 @@ def analyze(path: str, comm=None, plots: str | None = None, as_json: bool = Fals
     def on_root():
         if plots:
             try:
-                out["plots"] = analysis_plots(res if mpi.size == 1 else A.load(path), out, plots)
+                out.plots = analysis_plots(res if mpi.size == 1 else A.load(path), out, plots)
             except OSError as exc:
                 raise PetsheetError(f"--plots {plots!r}: {exc.strerror or exc}") from None
         print(A.to_json(out) if as_json else A.table(out), flush=True)

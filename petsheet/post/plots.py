@@ -35,24 +35,24 @@ def top_view(res, out, path):
     plt = pyplot()
 
     # a quadric's positions are already in the apex frame
-    xr = res.x if out.get("topography") == "quadric" else polar_coordinates(res.x, out["R"])[2]
-    W = out["W"]
+    xr = res.x if out.topography == "quadric" else polar_coordinates(res.x, out.R)[2]
+    W = out.W
     fig, ax = plt.subplots(figsize=(5.6, 4.8), dpi=130)
     lim = np.percentile(np.abs(res.dz - np.median(res.dz)), 99.5) or 1.0
     tpc = ax.tripcolor(xr[:, 0] / W, xr[:, 1] / W, res.triangles, res.dz - np.median(res.dz),
                        cmap="RdBu_r", vmin=-lim, vmax=lim, shading="gouraud")
     cb = fig.colorbar(tpc, ax=ax)
     cb.set_label(r"deflection $\Delta\zeta - \mathrm{median}$ [$a$]")
-    L = out.get("core_radius")
+    L = out.core_radius
     if L and math.isfinite(L):
         ax.add_patch(plt.Circle((0, 0), L / W, fill=False, ls="--", lw=1, color="k", label=f"L = {L / W:.2f} W"))
         ax.legend(loc="upper right", fontsize=8)
     ax.set_aspect("equal")
     ax.set_xlabel("x / W")
     ax.set_ylabel("y / W")
-    p = out["parameters"]
+    p = out.parameters
     ax.set_title(rf"$\epsilon$ = {p['epsilon']:.3g}, $\chi^{{-1}}$ = {1 / p['chi']:.3g}, "
-                 rf"$\lambda_{{edge}}/W$ = {out['wavelength_edge'] / W:.3g}", fontsize=10)
+                 rf"$\lambda_{{edge}}/W$ = {out.lambda_over_W:.3g}", fontsize=10)
     return save_figure(fig, path)
 
 
@@ -60,20 +60,20 @@ def stress_profiles(out, path):
     """Radial and hoop stress against r with the ITFT and bare-state curves (Fig. 2D-F)."""
     plt = pyplot()
 
-    sp = out["stress_profile"]
-    r = np.array(sp["r"])
-    W = out["W"]
+    sp = out.stress_profile
+    r = np.array(sp.r)
+    W = out.W
     fig, ax = plt.subplots(figsize=(5.6, 4.0), dpi=130)
-    ax.plot(r / W, sp["sigma_rr"], "o", color="tab:blue", ms=4, label=r"$\sigma_{rr}$ simulation")
-    ax.plot(r / W, sp["sigma_tt"], "o", color="tab:red", ms=4, label=r"$\sigma_{\theta\theta}$ simulation")
+    ax.plot(r / W, sp.sigma_rr, "o", color="tab:blue", ms=4, label=r"$\sigma_{rr}$ simulation")
+    ax.plot(r / W, sp.sigma_tt, "o", color="tab:red", ms=4, label=r"$\sigma_{\theta\theta}$ simulation")
     rr = np.linspace(1e-3, 1, 400) * W
-    p = dict(out["parameters"], W=W)
-    if out.get("itft_applies", math.isfinite(out["R"])) and math.isfinite(p["chi"]):
+    p = dict(out.parameters, W=W)
+    if (out.itft_applies if out.itft_applies is not None else math.isfinite(out.R)) and math.isfinite(p["chi"]):
         srr, stt = T.stress(rr, W, p["epsilon"], p["chi"])
         ax.plot(rr / W, srr, "-", color="tab:blue", label=r"$\sigma_{rr}$ ITFT")
         ax.plot(rr / W, stt, "-", color="tab:red", label=r"$\sigma_{\theta\theta}$ ITFT")
     # linear FvK: the bare stress is sourced by G alone, so a saddle's is the sphere's reversed
-    sign = np.sign(out["G_sub"]) if "G_sub" in out else 1.0
+    sign = np.sign(out.G_sub) if out.G_sub is not None else 1.0
     brr, btt = (sign * s for s in T.bare_stress(rr, W))
     ax.plot(rr / W, brr, ":", color="tab:blue", lw=1, label=r"$\sigma_{rr}$ bare")
     ax.plot(rr / W, btt, ":", color="tab:red", lw=1, label=r"$\sigma_{\theta\theta}$ bare")

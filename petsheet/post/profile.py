@@ -166,31 +166,32 @@ def classify(r, lam, half_height, zone_contact, lam_gap, lam_curv, R, W) -> dict
             "L2": float(edges[reg["L2_index"]]), **reg}
 
 
-def stamp_profile(analysis: dict) -> dict:
+def stamp_profile(analysis) -> dict:
     """The per-annulus stamping table of one analysis (``petsheet.post.analysis.analyze``) and its regime.
 
     Returns ``rows`` (one dict per annulus: r, m, wavelength, half height, contact
     fractions, lambda_gap, the excess length taken up, the contact, wavelength and
     combined zones), the regime (:func:`classify`), L1 and L2 in units of a, and lambda_curv.
     """
-    st, wp, p = analysis["stamp"], analysis["wrinkle_profile"], analysis["parameters"]
-    W, R = analysis["W"], analysis["R"]
+    st, wp, p = analysis.stamp, analysis.wrinkle_profile, analysis.parameters
+    W, R = analysis.W, analysis.R
     lam_curv = T.wavelength_curvature(p["B"], p["Y"], R)
-    lam_gap = np.asarray(st["wavelength_gap_itft"], float)
-    c = classify(wp["r"], wp["wavelength"], wp["half_height"], st["zones"], lam_gap, lam_curv, R, W)
+    lam_gap = np.asarray(st.wavelength_gap_itft, float)
+    zone_contact = [str(z) for z in st.zones]
+    c = classify(wp.r, wp.wavelength, wp.half_height, zone_contact, lam_gap, lam_curv, R, W)
     rows = [{"r": r, "m": m, "wavelength": lam, "half_height": h, "top_fraction": tf, "bottom_fraction": bf,
              "lambda_gap": lg, "excess_taken": e, "zone_contact": zc, "zone_wavelength": zw, "zone": z}
-            for r, m, lam, h, tf, bf, lg, e, zc, zw, z in zip(wp["r"], wp["m"], wp["wavelength"], wp["half_height"],
-                                                           st["top_fraction"], st["bottom_fraction"], lam_gap,
-                                                           c["excess_taken"], st["zones"], c["zone_wavelength"],
+            for r, m, lam, h, tf, bf, lg, e, zc, zw, z in zip(wp.r, wp.m, wp.wavelength, wp.half_height,
+                                                           st.top_fraction, st.bottom_fraction, lam_gap,
+                                                           c["excess_taken"], zone_contact, c["zone_wavelength"],
                                                            c["zones"])]
     return {"rows": rows, "lambda_curv": lam_curv, **{k: v for k, v in c.items()
                                                       if k not in ("excess_taken", "zone_wavelength", "zones")}}
 
 
-def wrinkle_rows(analysis: dict) -> list:
+def wrinkle_rows(analysis) -> list:
     """Per annulus of a Winkler analysis: r, m, lambda, amplitude and the ITFT wavelength beside them."""
-    wp = analysis["wrinkle_profile"]
-    lam_itft = analysis["theory"].get("wavelength", math.nan)
+    wp = analysis.wrinkle_profile
+    lam_itft = analysis.theory.get("wavelength", math.nan)
     return [{"r": r, "m": m, "wavelength": lam, "amplitude": amp, "lambda_itft": lam_itft}
-            for r, m, lam, amp in zip(wp["r"], wp["m"], wp["wavelength"], wp["amplitude"])]
+            for r, m, lam, amp in zip(wp.r, wp.m, wp.wavelength, wp.amplitude)]

@@ -115,22 +115,22 @@ def row_of(path, study, seed, gtol_rule):
 
     res = load(path)
     a = analyze(res)
-    p, th, en = res.params, a["theory"], a["energies"]
+    p, th, en = res.params, a.theory, a.energies
     W = p["W"]
-    fit = P.fit_m(a["wrinkle_profile"]["r"], a["wrinkle_profile"]["m"])
+    fit = P.fit_m(a.wrinkle_profile.r, a.wrinkle_profile.m)
     counts = C.file_counts(path)
     with h5py.File(path, "r") as f:
         gnorm = float(f["history"][-1, 2]) if "history" in f and len(f["history"]) else math.nan
     gtol_rule = C.rule_reached(gtol_rule, counts["reason"])
     row = {"study": study, "W": W, "R": p["R"], "chi_inv": round(1.0 / p["chi"], 6), "epsilon": p["epsilon"],
            "eps_over_chi": p["epsilon"] / p["chi"], "seed": seed, "gtol_rule": gtol_rule,
-           "lambda_over_a": a["wavelength_edge"] / p["a"], "L_over_W": a["core_radius"] / W,
-           "L_err_over_W": a["core_radius_error"] / W, "L_over_W_itft": th.get("core_radius", math.nan) / W,
-           "L_method": a["core_radius_method"], "lambda_edge_over_W": a["wavelength_edge"] / W,
-           "lambda_itft_over_W": th.get("wavelength", math.nan) / W, "lambda_fit_over_a": fit["lambda_fit"],
+           "lambda_over_a": a.lambda_edge / p["a"], "L_over_W": a.L_over_W,
+           "L_err_over_W": a.L_error_over_W, "L_over_W_itft": a.L_itft_over_W,
+           "L_method": a.core_radius_method, "lambda_edge_over_W": a.lambda_over_W,
+           "lambda_itft_over_W": a.lambda_itft_over_W, "lambda_fit_over_a": fit["lambda_fit"],
            "lambda_fit_err_over_a": fit["lambda_fit_err"], "m0_fit": fit["m0"], "m_slope_fit": fit["slope"],
-           "m_edge": a["m_edge"], "has_wrinkles": a["has_wrinkles"], "U_strain": en["strain"], "U_bend": en["bend"],
-           "U_sub": en["substrate"], "U_bare": p["U_bare"], "U_strain_itft": th.get("U_strain", math.nan),
+           "m_edge": a.m_edge, "has_wrinkles": a.has_wrinkles, "U_strain": en.strain, "U_bend": en.bend,
+           "U_sub": en.substrate, "U_bare": p["U_bare"], "U_strain_itft": th.get("U_strain", math.nan),
            "U_strain_numeric": th.get("U_strain_numeric", math.nan),
            "U_bend_sub_itft": th.get("U_bend_plus_sub", math.nan), "grad_norm": gnorm,
            "file": C.rel(path)}

@@ -75,23 +75,23 @@ def row_of(path, W, R, t, kappa, delta, gatol, start, rule):
 
     res = load(path)
     a = analyze(res)
-    p, st, en = res.params, a["stamp"], a["energies"]
+    p, st, en = res.params, a.stamp, a.energies
     sp = P.stamp_profile(a)
-    fit = P.fit_m(a["wrinkle_profile"]["r"], a["wrinkle_profile"]["m"])
+    fit = P.fit_m(a.wrinkle_profile.r, a.wrinkle_profile.m)
     th = T.stamp(W, R, delta, p["thickness"])
-    hh = a["wrinkle_profile"]["half_height"]
+    hh = a.wrinkle_profile.half_height
     counts = C.file_counts(path)
     rule = C.rule_reached(rule, counts["reason"])
     row = {"W": W, "R": R, "t": t, "kappa": kappa, "delta": delta, "start": start, "gtol_rule": rule,
            "delta_over_t": delta / p["thickness"],
-           "U": en["strain"] + en["bend"], "U_over_U_bare": (en["strain"] + en["bend"]) / p["U_bare"],
-           "U_strain": en["strain"], "U_bend": en["bend"], "U_bare": p["U_bare"],
-           "F_reaction": st["reaction_top"], "F_reaction_bottom": st["reaction_bottom"],
-           "top_fraction": st["contact_fraction_top"], "bottom_fraction": st["contact_fraction_bottom"],
+           "U": en.strain + en.bend, "U_over_U_bare": (en.strain + en.bend) / p["U_bare"],
+           "U_strain": en.strain, "U_bend": en.bend, "U_bare": p["U_bare"],
+           "F_reaction": st.reaction_top, "F_reaction_bottom": st.reaction_bottom,
+           "top_fraction": st.contact_fraction_top, "bottom_fraction": st.contact_fraction_bottom,
            "zones": sp["sequence"], "regime": sp["regime"], "n_zones": sp["n_zones"], "L1": sp["L1"],
-           "L2": sp["L2"], "L1_contact": st["L1_contact"], "L2_contact": st["L2_contact"], "L1_theory": th["L1"],
+           "L2": sp["L2"], "L1_contact": st.L1_contact, "L2_contact": st.L2_contact, "L1_theory": th["L1"],
            "L2_scaling": th["L2_scaling"], "lambda_gap": float(T.wavelength_gap(W, delta, R)),
-           "lambda_curv": sp["lambda_curv"], "lambda_edge": a["wavelength_edge"], "m_edge": a["m_edge"],
+           "lambda_curv": sp["lambda_curv"], "lambda_edge": a.lambda_edge, "m_edge": a.m_edge,
            "m0_fit": fit["m0"], "m_slope_fit": fit["slope"], "half_height_edge_over_delta": hh[-2] / delta,
            "delta_bar": th["delta_bar"], "delta_c": th["delta_c"], "sqrt_Rt": math.sqrt(R * p["thickness"]),
            "gatol": gatol, "file": C.rel(path)}

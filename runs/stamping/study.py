@@ -100,18 +100,18 @@ def part_phase(out, W=40, R=200):
             path = os.path.join(out, name + ".h5")
             wall = petsheet("run", scene, "-o", path, "-q") if not os.path.exists(path) else math.nan
             a = analyze(path)
-            st = a["stamp"]
+            st = a.stamp
             sp = profile.stamp_profile(a)
-            fit = profile.fit_m(a["wrinkle_profile"]["r"], a["wrinkle_profile"]["m"])
-            t = st["theory"]["thickness"]
+            fit = profile.fit_m(a.wrinkle_profile.r, a.wrinkle_profile.m)
+            t = st.theory["thickness"]
             grid.append({"W": W, "R": R, "kappa": kappa, "delta": delta, "t": t, "regime": sp["regime"],
-                         "zones": sp["sequence"], "zones_contact": "|".join(z for z, _, _ in profile.runs(st["zones"])),
-                         "L1": sp["L1"], "L2": sp["L2"], "L1_contact": st["L1"], "L2_contact": st["L2"],
-                         "contact_top": st["contact_fraction_top"], "has_wrinkles": a["has_wrinkles"],
-                         "m_edge": a["m_edge"], "m0_fit": fit["m0"], "lambda_edge": a["wavelength_edge"],
+                         "zones": sp["sequence"], "zones_contact": "|".join(z for z, _, _ in profile.runs([str(z) for z in st.zones])),
+                         "L1": sp["L1"], "L2": sp["L2"], "L1_contact": st.L1, "L2_contact": st.L2,
+                         "contact_top": st.contact_fraction_top, "has_wrinkles": a.has_wrinkles,
+                         "m_edge": a.m_edge, "m0_fit": fit["m0"], "lambda_edge": a.lambda_edge,
                          "lambda_curv": sp["lambda_curv"], "lambda_gap_edge": float(theory.wavelength_gap(W, delta, R)),
-                         "half_height_edge_over_delta": a["wrinkle_profile"]["half_height"][-2] / delta,
-                         "delta_bar": st["theory"]["delta_bar"], "delta_c": st["theory"]["delta_c"],
+                         "half_height_edge_over_delta": a.wrinkle_profile.half_height[-2] / delta,
+                         "delta_bar": st.theory["delta_bar"], "delta_c": st.theory["delta_c"],
                          **solve_record(path), "wall_s": wall})
             print(grid[-1], flush=True)
     return {"W": W, "R": R, "grid": grid}
@@ -138,7 +138,7 @@ def part_penalty(out, W=40, R=200, kappa=0.00125, delta=0.3):
         rows.append({"W": W, "R": R, "kappa": kappa, "delta": delta, "mode": mode, "K_w": K_w,
                      "U": rec["U"], "F_top": rec["F_top"],
                      "penetration": float(max(h.max() - delta, -delta - h.min(), 0.0)),
-                     "L1": a["stamp"]["L1"], "L2": a["stamp"]["L2"], "iterations": rec["iterations"],
+                     "L1": a.stamp.L1, "L2": a.stamp.L2, "iterations": rec["iterations"],
                      "evals": rec["evals"], "solve_s": rec["solve_s"], "wall_s": wall})
         print(rows[-1], flush=True)
     ex = rows[0]

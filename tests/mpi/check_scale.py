@@ -136,7 +136,7 @@ def check_analysis(comm, tmpdir):
                 else:
                     assert a == b, (where, a, b)
 
-            same(par, ser, name)
+            same(par.to_dict(), ser.to_dict(), name)
             print(f"ok analysis {name} on {comm.size} ranks", flush=True)
         comm.Barrier()
 
