@@ -19,9 +19,10 @@ USAGE = """petsheet [run] [SCENE.toml] [-o OUT.h5] [--set key=value ...] [--rest
        petsheet analyze OUT.h5 [--plots DIR] [--json]
        petsheet sweep SCENE.toml --param kappa --values V1 V2 ... [--continuation] [-o DIR]
        petsheet export OUT.h5 [-o mesh.vtu]
+       petsheet keys
        petsheet stability OUT.h5 [-k K] [--plots DIR]
        petsheet threshold SCENE.toml --param epsilon|delta [--values V1 V2 ...] [--rtol R] [-k K] [-o DIR] [--set key=value ...]"""
-COMMANDS = ("run", "info", "analyze", "sweep", "export", "stability", "threshold")
+COMMANDS = ("run", "info", "analyze", "sweep", "export", "stability", "threshold", "keys")
 
 _OWN_WITH_VALUE = {"-o", "--output", "--set", "--restart", "--kernel", "--backend", "--plots", "--param", "-k",
                    "--threshold", "--rtol"}
@@ -131,6 +132,7 @@ def _parser():
         parser.add_argument("--rtol", type=float, default=1e-3,
                             help="the threshold bracket's relative width (1e-3)")
         parser.add_argument("--force", action="store_true", help="run even above the estimated available memory")
+    sub.add_parser("keys", parents=[common], help="every scene key: type, default, allowed values, meaning")
     e = sub.add_parser("export", parents=[common], help="a result as any mesh format meshio writes")
     e.add_argument("target", nargs="?", metavar="OUT.h5", help="the result file to export")
     e.add_argument("-o", "--output", metavar="MESH", help="the mesh file; its suffix picks the format (default: OUT.vtu)")
@@ -190,6 +192,9 @@ def main(argv=None) -> int:
 
         print(__version__)
         return 0
+    if args.command == "keys":  # the schema alone: no PETSc
+        print(keys_text())
+        return 0
     import petsc4py
 
     petsc4py.init([sys.argv[0]] + petsc_args)
@@ -222,6 +227,17 @@ def main(argv=None) -> int:
         if comm.size > 1:  # never leave the other ranks waiting in a collective
             comm.Abort(1)
         return 1
+
+
+def keys_text() -> str:
+    """``petsheet keys``: one line per scene key (:func:`petsheet.model.scene.key_table`)."""
+    from .model.scene import key_table
+
+    rows = key_table()
+    w = max(len(r["key"]) for r in rows)
+    lines = [f"{'key':<{w}}  {'type':<5}  {'default':<14}  allowed; meaning"]
+    lines += [f"{r['key']:<{w}}  {r['type']:<5}  {r['default']:<14}  {r['allowed']}; {r['meaning']}" for r in rows]
+    return "\n".join(lines)
 
 
 def _dispatch(args, comm) -> int:

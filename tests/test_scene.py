@@ -150,3 +150,48 @@ def test_scene_solver_settings_do_not_leak_between_solves():
     from petsc4py import PETSc
 
     assert not PETSc.Options().hasName("tao_gatol")
+
+
+def test_key_table_is_the_schema():
+    # Every row of `petsheet keys` is a key the validator accepts with its default, and the
+    # defaults are what a scene without the key gets.
+    from petsheet.model.scene import SCHEMA, SolverSettings, key_table
+
+    rows = key_table()
+    assert len({r["key"] for r in rows}) == len(rows)
+    for r in rows:
+        assert r["type"] and r["allowed"] and r["meaning"] and "\n" not in r["meaning"]
+    names = {r["key"] for r in rows}
+    assert {"sheet.W", "physics.delta", "solver.gatol", "output.path", "confinement"} <= names
+    s = parse_scene("")
+    for key, row in SCHEMA["solver"].items():
+        if key != "type":  # 'auto' resolves to a TAO type
+            assert getattr(s.solver, key) == row.default == getattr(SolverSettings(), key), key
+    assert (s.a, s.k, s.kappa, s.K, s.R, s.output) == tuple(
+        SCHEMA[sec][k].default for sec, k in (("sheet", "a"), ("physics", "k"), ("physics", "kappa"),
+                                              ("physics", "K"), ("physics", "R"), ("output", "path")))
+
+
+@pytest.mark.parametrize("key, bad", [
+    ("sheet.perturbation", "-0.5"), ("sheet.seed", "-1"), ("physics.chi_inv", "0"), ("physics.K_w", "-1"),
+    ("solver.gatol", "inf"), ("solver.history", "0"), ("solver.scale_type", "'fast'"),
+    ("solver.pc_matrix", "'ilu'"), ("output.checkpoint_every", "-1"), ("output.checkpoint_minutes", "-2.0"),
+    ("solver.near_null", "1"), ("kernel", "'fortran'"),
+])
+def test_every_range_in_the_table_is_enforced(key, bad):
+    # The generated validator: a value outside a row's range, choices or type is one line naming the key.
+    with pytest.raises(PetsheetError) as exc:
+        parse_scene(default_scene_text(), [f"{key}={bad}"])
+    msg = str(exc.value)
+    assert f"'{key}'" in msg and "\n" not in msg
+
+
+def test_keys_command_lists_every_key():
+    from petsheet.model.scene import key_table
+
+    r = run_cli("keys", timeout=120)
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    assert len(lines) == 1 + len(key_table())
+    for row, line in zip(key_table(), lines[1:]):
+        assert line.split()[0] == row["key"] and row["meaning"] in line

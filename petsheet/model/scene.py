@@ -44,100 +44,197 @@ KERNELS = ("c", "numpy")
 #: the plane, and the quadric z = x^2/(2 R1) + y^2/(2 R2) through the apex.
 TOPOGRAPHIES = ("sphere", "plane", "quadric")
 
-# key -> (type, description of the allowed range); the schema of a scene document.
-SCHEMA: Dict[str, Dict[str, Any]] = {
+@dataclass(frozen=True)
+class Key:
+    """One row of the scene schema: a key's type, default, allowed values and meaning.
+
+    Validation is generated from the row (:meth:`check`): the type (an integer is a
+    float, a bool is neither), then NaN, the range (``minimum``, ``exclusive``,
+    ``maximum``, ``infinite``) and the ``choices``.  Each failure is one line naming
+    the key and the allowed values.
+    """
+
+    type: type
+    default: Any
+    meaning: str
+    minimum: Optional[float] = None
+    exclusive: bool = False  # the minimum itself is out of range (> rather than >=)
+    maximum: Optional[float] = None  # exclusive (W_over_R < 1)
+    infinite: bool = False  # inf is in range
+    choices: Optional[tuple] = None
+    unit: str = ""
+
+    @property
+    def allowed(self) -> str:
+        """The allowed values, as the messages and ``petsheet keys`` state them."""
+        if self.choices is not None:
+            return f"one of {', '.join(map(str, self.choices))}"
+        if self.type in (float, int) and self.minimum is not None:
+            lo = f"{'>' if self.exclusive else '>='} {self.minimum:g}"
+            if self.maximum is not None:
+                lo = f"in {'(' if self.exclusive else '['}{self.minimum:g}, {self.maximum:g})"
+            return lo + (", or inf" if self.infinite else "") + (f", in units of {self.unit}" if self.unit else "")
+        return {str: "a string", bool: "true or false", dict: "a table", list: "a list",
+                int: "an integer", float: "a number"}[self.type]
+
+    def check(self, where: str, value):
+        """Raise the one-line PetsheetError of a value this row does not allow."""
+        typ = self.type
+        ok = (isinstance(value, (int, float)) and not isinstance(value, bool)) if typ is float else (
+            isinstance(value, int) and not isinstance(value, bool)) if typ is int else isinstance(value, typ)
+        if not ok:
+            _fail(f"'{where}' = {value!r} has the wrong type: must be {self.allowed}")
+        if typ is float and math.isnan(value):
+            _fail(f"'{where}' is nan: must be {self.allowed}")
+        if self.choices is not None and value not in self.choices:
+            _fail(f"'{where}' = {value!r} is invalid: must be one of {list(self.choices)}")
+        if typ in (float, int) and self.minimum is not None:
+            bad = value < self.minimum or (self.exclusive and value == self.minimum) or (
+                self.maximum is not None and value >= self.maximum) or (math.isinf(value) and not self.infinite)
+            if bad:
+                _fail(f"'{where}' = {value!r} is out of range: must be {self.allowed}")
+
+    def describe(self) -> str:
+        """The default, as ``petsheet keys`` prints it."""
+        return "(none)" if self.default is None else _toml_value(self.default)
+
+
+_TABLE = Key(dict, None, "a table")
+_SOLVER_TYPE = ("a TAO type such as bqnls, blmvm, lmvm, bncg, bntr, or 'lbfgs' (petsheet's L-BFGS; bqnls on a "
+                "stamp), 'newton' (petsheet's Newton-Krylov configuration) or 'hybrid' (bqnls, then newton), "
+                "or 'auto' (bqnls; hybrid when paper_gtol > 0)")
+
+# The schema of a scene document: section -> key -> its row.  Validation, the defaults
+# and ``petsheet keys`` (the reference docs' table) are generated from it.  A section or
+# key is added here, with its range and meaning, and build_scene reads it.
+SCHEMA: Dict[str, Dict[str, Key]] = {
     "": {
-        "name": (str, "a string"),
-        "terms": (list, f"a list drawn from {list(TERMS)}"),
-        "confinement": (str, f"one of {list(CONFINEMENTS)}"),
-        "kernel": (str, f"one of {list(KERNELS)} (numpy: the reference, about 19x slower)"),
-        "sheet": (dict, "a table"),
-        "topography": (dict, "a table"),
-        "physics": (dict, "a table"),
-        "solver": (dict, "a table"),
-        "output": (dict, "a table"),
+        "name": Key(str, "scene", "the scene's name, for the log and the result file"),
+        "terms": Key(list, list(TERMS), f"the energy terms, a list drawn from {list(TERMS)}"),
+        "confinement": Key(str, "none", "none, a stamp (two shells, needs physics.delta) or penalty walls "
+                           "(physics.delta, physics.K_w)", choices=CONFINEMENTS),
+        "kernel": Key(str, "c", "the energy kernel: c (compiled) or numpy (the reference, about 19x slower)",
+                      choices=KERNELS),
+        "sheet": _TABLE, "topography": _TABLE, "physics": _TABLE, "solver": _TABLE, "output": _TABLE,
     },
     "sheet": {
-        "W": (float, "> 0, in units of a (the stencil radius; a mesh's is its own radius)"),
-        "a": (float, "> 0 (the lattice spacing)"),
-        "mesh": (str, "a path to a triangulated sheet meshio reads"),
-        "perturbation": (float, ">= 0, in units of a"),
-        "seed": (int, ">= 0"),
-        "restart": (str, "a path to an earlier petsheet output file"),
-        "target": (str, "one of flat, sphere, disclination (the sheet's rest geometry)"),
-        "R_target": (float, "the target sphere's signed radius, |R_target| > W (target = 'sphere')"),
-        "charge": (int, "+1 (five-fold: a 60 degree wedge removed) or -1 (seven-fold: one inserted) "
-                        "(target = 'disclination')"),
+        "W": Key(float, 40.0, "the stencil radius (default 40 a; a mesh's W is its own radius)", minimum=0,
+                 exclusive=True, unit="a"),
+        "a": Key(float, 1.0, "the lattice spacing", minimum=0, exclusive=True),
+        "mesh": Key(str, None, "a path to a triangulated planar sheet meshio reads (instead of the lattice)"),
+        "perturbation": Key(float, 0.0, "the amplitude of the seeded uniform noise on the initial state",
+                            minimum=0, unit="a"),
+        "seed": Key(int, 0, "the noise's seed", minimum=0),
+        "restart": Key(str, None, "a path to an earlier petsheet result file to start from"),
+        "target": Key(str, "flat", "the sheet's rest geometry: flat, sphere or disclination"),
+        "R_target": Key(float, None, "the target sphere's signed radius, |R_target| > W (target = 'sphere')"),
+        "charge": Key(int, None, "+1 (five-fold: a 60 degree wedge removed) or -1 (seven-fold: one inserted) "
+                      "(target = 'disclination')"),
     },
     "topography": {
-        "kind": (str, f"one of {list(TOPOGRAPHIES)}"),
-        "R": (float, "> W, or inf for a flat substrate (kind = 'sphere'; physics.R is its shorthand)"),
-        "R1": (float, "a signed principal radius, nonzero, or +-inf (kind = 'quadric')"),
-        "R2": (float, "a signed principal radius, nonzero, or +-inf (kind = 'quadric')"),
+        # kind's choices are checked by _topography, which names the closest one
+        "kind": Key(str, "sphere", f"the substrate's shape, one of {list(TOPOGRAPHIES)}"),
+        "R": Key(float, None, "the sphere's radius, > W, or inf for a flat substrate (kind = 'sphere'; "
+                 "physics.R is its shorthand)", minimum=0, exclusive=True, infinite=True),
+        "R1": Key(float, None, "a signed principal radius, nonzero, or +-inf (kind = 'quadric')"),
+        "R2": Key(float, None, "a signed principal radius, nonzero, or +-inf (kind = 'quadric')"),
     },
     "physics": {
-        "k": (float, "> 0 (spring constant)"),
-        "kappa": (float, ">= 0 (0 drops the bending term)"),
-        "epsilon": (float, "> 0 (bendability B R^2 / (Y W^4))"),
-        "K": (float, ">= 0 (0 drops the substrate term)"),
-        "chi": (float, "> 0 (confinement Y / (K_sub R^2))"),
-        "chi_inv": (float, "> 0 (1/chi)"),
-        "R": (float, "> W, or inf for a flat substrate"),
-        "W_over_R": (float, "in [0, 1); 0 means flat"),
-        "delta": (float, "> 0, in units of a (half the stamp gap)"),
-        "K_w": (float, "> 0 (penalty wall stiffness, for confinement = 'penalty')"),
+        "k": Key(float, 1.0, "the spring constant", minimum=0, exclusive=True),
+        "kappa": Key(float, 0.0, "the hinge stiffness (0 drops the bending term); or epsilon", minimum=0),
+        "epsilon": Key(float, None, "the bendability B R^2 / (Y W^4); or kappa", minimum=0, exclusive=True),
+        "K": Key(float, 0.0, "the Winkler stiffness per vertex (0 drops the substrate term); or chi, chi_inv",
+                 minimum=0),
+        "chi": Key(float, None, "the confinement Y / (K_sub R^2); or K, chi_inv", minimum=0, exclusive=True),
+        "chi_inv": Key(float, None, "1/chi; or K, chi", minimum=0, exclusive=True),
+        "R": Key(float, math.inf, "the sphere's radius, > W (inf: a flat substrate); or W_over_R", minimum=0,
+                 exclusive=True, infinite=True),
+        "W_over_R": Key(float, None, "W/R (0: flat); or R", minimum=0, maximum=1),
+        "delta": Key(float, None, "half the stamp's gap (confinement stamp or penalty)", minimum=0,
+                     exclusive=True, unit="a"),
+        "K_w": Key(float, None, "the penalty walls' stiffness (confinement penalty)", minimum=0, exclusive=True),
     },
     "solver": {
-        "type": (str, "a TAO type such as bqnls, blmvm, lmvm, bncg, bntr, or 'lbfgs' (petsheet's L-BFGS; "
-                      "bqnls on a stamp), 'newton' (petsheet's Newton-Krylov configuration) or 'hybrid' "
-                      "(bqnls, then newton), or 'auto' (bqnls; hybrid when paper_gtol > 0)"),
-        "switch_gatol": (float, ">= 0, where 'hybrid' switches from bqnls to newton, in units of k a"),
-        "newton_max_it": (int, ">= 0, at most this many steps of the hybrid's Newton stage (0: max_it)"),
-        "gatol": (float, ">= 0, gradient 2-norm in units of k a"),
-        "grtol": (float, ">= 0"),
-        "gttol": (float, ">= 0"),
-        "paper_gtol": (float, ">= 0, sum over vertices of |dE/dx| in units of k a (0: off)"),
-        "max_it": (int, ">= 1"),
-        "max_funcs": (int, ">= 1"),
-        "history": (int, ">= 1, LMVM history size"),
-        "scale_type": (str, "one of auto, none, scalar, diagonal"),
-        "pc_matrix": (str, "one of auto, shifted, hessian, gauss_newton (the Newton preconditioner's matrix; auto = shifted)"),
-        "refactor_every": (int, ">= 1 Newton steps one factorization of the preconditioner serves"),
-        "near_null": (bool, "true or false (rigid motions as GAMG's near-null space)"),
-        "monitor_every": (int, ">= 1 iterations"),
-        "monitor_seconds": (float, ">= 0 seconds"),
-        "options": (dict, "a table of raw PETSc options"),
+        "type": Key(str, "auto", _SOLVER_TYPE),
+        "switch_gatol": Key(float, 1e-6, "where 'hybrid' switches from bqnls to newton", minimum=0, unit="k a"),
+        "newton_max_it": Key(int, 0, "at most this many steps of the hybrid's Newton stage (0: max_it)",
+                             minimum=0),
+        "gatol": Key(float, 1e-6, "TAO's gradient 2-norm tolerance", minimum=0, unit="k a"),
+        "grtol": Key(float, 0.0, "TAO's relative gradient tolerance", minimum=0),
+        "gttol": Key(float, 0.0, "TAO's gradient tolerance relative to the initial gradient", minimum=0),
+        "paper_gtol": Key(float, 0.0, "the paper's rule: sum over vertices of |dE/dx| below this (0: off)",
+                          minimum=0, unit="k a"),
+        "max_it": Key(int, 1_000_000, "at most this many iterations", minimum=1),
+        "max_funcs": Key(int, 10_000_000, "at most this many energy evaluations", minimum=1),
+        "history": Key(int, 10, "the LMVM history size", minimum=1),
+        "scale_type": Key(str, "auto", "the LMVM initial-Hessian scaling (auto: diagonal down to gatol 5e-8, "
+                          "scalar below)", choices=("auto", "none", "scalar", "diagonal")),
+        "pc_matrix": Key(str, "auto", "the Newton preconditioner's matrix (auto = shifted)",
+                         choices=("auto", "shifted", "hessian", "gauss_newton")),
+        "refactor_every": Key(int, 4, "Newton steps one factorization of the preconditioner serves", minimum=1),
+        "near_null": Key(bool, True, "rigid motions as GAMG's near-null space"),
+        "monitor_every": Key(int, 5000, "a progress line every this many iterations", minimum=1),
+        "monitor_seconds": Key(float, 10.0, "a progress line at least every this many seconds too", minimum=0),
+        "options": Key(dict, {}, "a table of raw PETSc options (the command line wins)"),
     },
     "output": {
-        "path": (str, "an .h5 path"),
-        "xdmf": (bool, "true or false"),
-        "checkpoint_every": (int, ">= 0 iterations (0: off)"),
-        "checkpoint_minutes": (float, ">= 0 minutes (0: off)"),
+        "path": Key(str, "petsheet.h5", "the result file (.h5)"),
+        "xdmf": Key(bool, True, "write the XDMF sidecar ParaView opens"),
+        "checkpoint_every": Key(int, 0, "a checkpoint every this many iterations (0: off)", minimum=0),
+        "checkpoint_minutes": Key(float, 0.0, "a checkpoint every this many minutes too (0: off)", minimum=0),
     },
 }
 
 
+def _default(section: str, key: str):
+    """A key's default, from its schema row (a fresh copy of a mutable one)."""
+    d = SCHEMA[section][key].default
+    return field(default_factory=lambda: type(d)(d)) if isinstance(d, (dict, list)) else d
+
+
+def key_table() -> List[Dict[str, str]]:
+    """Every scene key with its type, default, allowed values and meaning, one row each
+    (``petsheet keys``; the reference docs are generated from it).
+
+    Returns
+    -------
+    list of dict
+        Rows with ``key`` (``section.key``), ``type``, ``default``, ``allowed`` and ``meaning``.
+    """
+    rows = []
+    for sec, keys in SCHEMA.items():
+        for name, row in keys.items():
+            if row is _TABLE:
+                continue
+            rows.append({"key": f"{sec}.{name}" if sec else name, "type": row.type.__name__,
+                         "default": row.describe(), "allowed": row.allowed, "meaning": row.meaning})
+    return rows
+
+
 @dataclass
 class SolverSettings:
-    """TAO settings; they go into the PETSc options database (command line wins)."""
+    """TAO settings; they go into the PETSc options database (command line wins).
 
-    type: str = "auto"
-    gatol: float = 1e-6
-    grtol: float = 0.0
-    gttol: float = 0.0
-    paper_gtol: float = 0.0
-    max_it: int = 1_000_000
-    max_funcs: int = 10_000_000
-    history: int = 10
-    scale_type: str = "auto"
-    near_null: bool = True
-    pc_matrix: str = "auto"
-    refactor_every: int = 4
-    switch_gatol: float = 1e-6
-    newton_max_it: int = 0  # the hybrid's Newton stage: a cap of its own (0: max_it, as every stage)
-    monitor_every: int = 5000
-    monitor_seconds: float = 10.0
-    options: Dict[str, Any] = field(default_factory=dict)
+    The defaults are the ``[solver]`` rows of :data:`SCHEMA`.
+    """
+
+    type: str = _default("solver", "type")
+    gatol: float = _default("solver", "gatol")
+    grtol: float = _default("solver", "grtol")
+    gttol: float = _default("solver", "gttol")
+    paper_gtol: float = _default("solver", "paper_gtol")
+    max_it: int = _default("solver", "max_it")
+    max_funcs: int = _default("solver", "max_funcs")
+    history: int = _default("solver", "history")
+    scale_type: str = _default("solver", "scale_type")
+    near_null: bool = _default("solver", "near_null")
+    pc_matrix: str = _default("solver", "pc_matrix")
+    refactor_every: int = _default("solver", "refactor_every")
+    switch_gatol: float = _default("solver", "switch_gatol")
+    newton_max_it: int = _default("solver", "newton_max_it")  # the hybrid's Newton stage: a cap of its own
+    monitor_every: int = _default("solver", "monitor_every")
+    monitor_seconds: float = _default("solver", "monitor_seconds")
+    options: Dict[str, Any] = _default("solver", "options")
 
 
 @dataclass
@@ -335,21 +432,7 @@ def _check_keys(table: dict, section: str):
                 close = [f"{section}.{close[0]}"]
             hint = f" (did you mean '{close[0]}'?)" if close else f" (allowed: {', '.join(allowed)})"
             _fail(f"unknown key '{where}'{hint}")
-        typ, desc = allowed[key]
-        ok = (isinstance(value, (int, float)) and not isinstance(value, bool)) if typ is float else (
-            isinstance(value, int) and not isinstance(value, bool)) if typ is int else isinstance(value, typ)
-        if not ok:
-            _fail(f"'{where}' = {value!r} has the wrong type: must be {desc}")
-        if typ is float and math.isnan(value):
-            _fail(f"'{where}' is nan: must be {desc}")
-
-
-def _positive(where: str, value, desc: str, allow_zero=False, allow_inf=False):
-    if value is None:
-        return
-    bad = value < 0 or (value == 0 and not allow_zero) or (math.isinf(value) and not allow_inf)
-    if bad:
-        _fail(f"'{where}' = {value!r} is out of range: must be {desc}")
+        allowed[key].check(where, value)
 
 
 def _target(s: Scene, sheet: dict):
@@ -366,7 +449,7 @@ def _target(s: Scene, sheet: dict):
     key = needs.get(s.target_kind)
     if key is not None and key not in sheet:
         _fail(f"'sheet.{key}' is required for sheet.target = '{s.target_kind}' "
-              f"(must be {SCHEMA['sheet'][key][1].split(' (')[0]})")
+              f"(must be {SCHEMA['sheet'][key].meaning.split(' (')[0]})")
     if s.target_kind == "disclination" and s.mesh is not None:
         _fail("'sheet.target' = 'disclination' builds its own lattice: it cannot take sheet.mesh")
     if s.target_kind == "sphere":
@@ -462,15 +545,10 @@ def build_scene(doc: dict, base: Optional[str] = None) -> Scene:
     if len(set(terms)) != len(terms):
         _fail(f"'terms' = {terms!r} names a term twice")
     s.terms = list(terms)
-    s.confinement = doc.get("confinement", "none")
-    if s.confinement not in CONFINEMENTS:
-        _fail(f"'confinement' = {s.confinement!r} is invalid: must be one of {list(CONFINEMENTS)}")
-    s.kernel = doc.get("kernel", "c")
-    if s.kernel not in KERNELS:
-        _fail(f"'kernel' = {s.kernel!r} is invalid: must be one of {list(KERNELS)}")
+    s.confinement = doc.get("confinement", SCHEMA[""]["confinement"].default)
+    s.kernel = doc.get("kernel", SCHEMA[""]["kernel"].default)
 
-    s.a = float(sheet.get("a", 1.0))
-    _positive("sheet.a", s.a, SCHEMA["sheet"]["a"][1])
+    s.a = float(sheet.get("a", SCHEMA["sheet"]["a"].default))
     s.mesh = _resolve(sheet.get("mesh") or None, base)
     if s.mesh is not None:
         if "W" in sheet:
@@ -479,15 +557,13 @@ def build_scene(doc: dict, base: Optional[str] = None) -> Scene:
 
         s.W, s.mesh_vertices = mesh_extent(s.mesh)
     else:
-        s.W = float(sheet.get("W", 40.0 * s.a))
-    _positive("sheet.W", s.W, SCHEMA["sheet"]["W"][1])
+        s.W = float(sheet.get("W", SCHEMA["sheet"]["W"].default * s.a))
+    if not s.W > 0:  # a mesh's own radius
+        _fail(f"'sheet.W' = {s.W!r} is out of range: must be {SCHEMA['sheet']['W'].allowed}")
     if s.mesh is None and s.a > s.W:
         _fail(f"'sheet.a' = {s.a!r} is out of range: the lattice spacing must not exceed sheet.W = {s.W!r}")
-    s.perturbation = float(sheet.get("perturbation", 0.0))
-    _positive("sheet.perturbation", s.perturbation, ">= 0", allow_zero=True)
-    s.seed = int(sheet.get("seed", 0))
-    if s.seed < 0:
-        _fail(f"'sheet.seed' = {s.seed} is out of range: must be >= 0")
+    s.perturbation = float(sheet.get("perturbation", SCHEMA["sheet"]["perturbation"].default))
+    s.seed = int(sheet.get("seed", SCHEMA["sheet"]["seed"].default))
     s.restart = _resolve(sheet.get("restart") or None, base)
     _target(s, sheet)
 
@@ -496,16 +572,11 @@ def build_scene(doc: dict, base: Optional[str] = None) -> Scene:
         given = [k for k in pair if k in phys]
         if len(given) > 1:
             _fail(f"'physics' gives both {' and '.join(given)}: give one form only")
-    s.k = float(phys.get("k", 1.0))
-    _positive("physics.k", s.k, SCHEMA["physics"]["k"][1])
+    s.k = float(phys.get("k", SCHEMA["physics"]["k"].default))
     if "R" in phys:
         s.R = float(phys["R"])
-        if not (s.R > 0):
-            _fail(f"'physics.R' = {s.R!r} is out of range: must be {SCHEMA['physics']['R'][1]}")
     elif "W_over_R" in phys:
         wr = float(phys["W_over_R"])
-        if not (0 <= wr < 1):
-            _fail(f"'physics.W_over_R' = {wr!r} is out of range: must be in [0, 1)")
         s.R = s.W / wr if wr > 0 else math.inf
     _topography(s, doc.get("topography"), phys)
     if not s.quadric and s.R <= s.W:
@@ -513,32 +584,26 @@ def build_scene(doc: dict, base: Optional[str] = None) -> Scene:
     Y = theory.stretching_modulus(s.k)
     if "epsilon" in phys:
         eps = float(phys["epsilon"])
-        _positive("physics.epsilon", eps, SCHEMA["physics"]["epsilon"][1])
         if s.flat:
             _fail("'physics.epsilon' needs a finite R: give kappa for a flat substrate")
         B = eps * Y * s.W**4 / s.R**2
         s.kappa = theory.hinge_stiffness(B)
     else:
-        s.kappa = float(phys.get("kappa", 0.0))
-        _positive("physics.kappa", s.kappa, SCHEMA["physics"]["kappa"][1], allow_zero=True)
+        s.kappa = float(phys.get("kappa", SCHEMA["physics"]["kappa"].default))
     if "chi" in phys or "chi_inv" in phys:
         key = "chi" if "chi" in phys else "chi_inv"
         val = float(phys[key])
-        _positive(f"physics.{key}", val, SCHEMA["physics"][key][1])
         if s.flat:
             _fail(f"'physics.{key}' needs a finite R: give K for a flat substrate")
         chi = val if key == "chi" else 1.0 / val
         K_sub = Y / (chi * s.R**2)
         s.K = theory.vertex_stiffness(K_sub, s.a)
     else:
-        s.K = float(phys.get("K", 0.0))
-        _positive("physics.K", s.K, SCHEMA["physics"]["K"][1], allow_zero=True)
+        s.K = float(phys.get("K", SCHEMA["physics"]["K"].default))
     if "delta" in phys:
         s.delta = float(phys["delta"])
-        _positive("physics.delta", s.delta, SCHEMA["physics"]["delta"][1])
     if "K_w" in phys:
         s.K_w = float(phys["K_w"])
-        _positive("physics.K_w", s.K_w, SCHEMA["physics"]["K_w"][1])
     if s.confinement in ("stamp", "penalty") and s.delta is None:
         _fail(f"'physics.delta' is required for confinement = '{s.confinement}' (must be > 0)")
     if s.delta is not None and s.quadric and s.delta >= min(abs(s.R1), abs(s.R2)):
@@ -560,17 +625,6 @@ def build_scene(doc: dict, base: Optional[str] = None) -> Scene:
     st = SolverSettings()
     for key, value in solver_doc.items():
         setattr(st, key, dict(value) if key == "options" else value)
-    for key in ("gatol", "grtol", "gttol", "paper_gtol", "monitor_seconds", "switch_gatol"):
-        _positive(f"solver.{key}", float(getattr(st, key)), SCHEMA["solver"][key][1], allow_zero=True)
-    for key in ("max_it", "max_funcs", "history", "monitor_every", "refactor_every"):
-        if getattr(st, key) < 1:
-            _fail(f"'solver.{key}' = {getattr(st, key)!r} is out of range: must be >= 1")
-    if st.newton_max_it < 0:
-        _fail(f"'solver.newton_max_it' = {st.newton_max_it!r} is out of range: must be >= 0")
-    if st.scale_type not in ("auto", "none", "scalar", "diagonal"):
-        _fail(f"'solver.scale_type' = {st.scale_type!r} is invalid: must be one of auto, none, scalar, diagonal")
-    if st.pc_matrix not in ("auto", "shifted", "hessian", "gauss_newton"):
-        _fail(f"'solver.pc_matrix' = {st.pc_matrix!r} is invalid: must be one of auto, shifted, hessian, gauss_newton")
     for key, value in st.options.items():
         if not isinstance(value, (str, int, float, bool)):
             _fail(f"'solver.options.{key}' = {value!r} has the wrong type: must be a string, number or boolean")
@@ -579,13 +633,11 @@ def build_scene(doc: dict, base: Optional[str] = None) -> Scene:
         # not reach at W >= 100a, where the hybrid does in minutes.
         st.type = "hybrid" if st.paper_gtol > 0 else "bqnls"
     s.solver = st
-    s.output = out.get("path", "petsheet.h5")
-    s.xdmf = bool(out.get("xdmf", True))
-    s.checkpoint_every = int(out.get("checkpoint_every", 0))
-    s.checkpoint_minutes = float(out.get("checkpoint_minutes", 0.0))
-    if s.checkpoint_every < 0:
-        _fail(f"'output.checkpoint_every' = {s.checkpoint_every} is out of range: must be >= 0")
-    _positive("output.checkpoint_minutes", s.checkpoint_minutes, ">= 0", allow_zero=True)
+    o = SCHEMA["output"]
+    s.output = out.get("path", o["path"].default)
+    s.xdmf = bool(out.get("xdmf", o["xdmf"].default))
+    s.checkpoint_every = int(out.get("checkpoint_every", o["checkpoint_every"].default))
+    s.checkpoint_minutes = float(out.get("checkpoint_minutes", o["checkpoint_minutes"].default))
     return s
 
 
@@ -624,17 +676,17 @@ def _topography(s: Scene, topo: Optional[dict], phys: dict):
                 _fail(f"'topography.R' and 'physics.{given[0]}' are both given: give the sphere's radius once")
             s.R = float(topo["R"])
             if not (s.R > 0):
-                _fail(f"'topography.R' = {s.R!r} is out of range: must be {SCHEMA['topography']['R'][1]}")
+                _fail(f"'topography.R' = {s.R!r} is out of range: must be {SCHEMA['topography']['R'].allowed}")
         if math.isinf(s.R):
             s.topography = "plane"
     else:
         for key in ("R1", "R2"):
             if key not in topo:
                 _fail(f"'topography.{key}' is required for kind = 'quadric' "
-                      f"(must be {SCHEMA['topography'][key][1]})")
+                      f"(must be {SCHEMA['topography'][key].meaning})")
             val = float(topo[key])
             if val == 0:
-                _fail(f"'topography.{key}' = {val!r} is out of range: must be {SCHEMA['topography'][key][1]}")
+                _fail(f"'topography.{key}' = {val!r} is out of range: must be {SCHEMA['topography'][key].meaning}")
         s.R1, s.R2 = float(topo["R1"]), float(topo["R2"])
         if math.isinf(s.R1) and math.isinf(s.R2):
             _fail("'topography.R1' and 'topography.R2' are both infinite: that is kind = 'plane'")
