@@ -19,9 +19,9 @@ import os
 from typing import Mapping, Optional, Sequence, Union
 
 from .errors import PetsheetError
-from .results import Result
+from .results import Result, Stability
 
-__all__ = ["load_scene", "solve", "analyze"]
+__all__ = ["load_scene", "solve", "analyze", "stability"]
 
 
 def _override_strings(overrides) -> list:
@@ -179,3 +179,40 @@ def analyze(result_or_path, comm=None):
     mpi = _mpi_comm(comm)
     path = _path_of(result_or_path, "analyze")
     return measure(load(path, mpi if mpi.size > 1 else None))
+
+
+def stability(result_or_path, k: int = 6, comm=None, plots: Optional[str] = None) -> Stability:
+    """The lowest Hessian eigenpairs of a state: a minimum or a saddle (collective).
+
+    A :class:`Result` still holding its state is analysed in memory; a result file is
+    read back distributed (no rank holds the whole sheet).  When there is a file, the
+    eigenpairs and modes are stored in its ``/stability`` group, as ``petsheet
+    stability`` does.
+
+    Parameters
+    ----------
+    result_or_path : Result or str
+    k : int
+        Non-rigid eigenpairs wanted (>= 1).
+    comm : PETSc.Comm or mpi4py communicator, optional
+        For a file: the ranks that share the work (default: all).
+    plots : str, optional
+        A directory for top views of the lowest modes.
+
+    Returns
+    -------
+    petsheet.results.Stability
+        Eigenvalues, rigid flags, azimuthal numbers and the verdict (an Enum).
+    """
+    from .post import commands
+
+    if k < 1:
+        raise PetsheetError(f"-k {k}: must be >= 1")
+    if isinstance(result_or_path, Result) and result_or_path._state is not None:
+        st, status = result_or_path._state, str(result_or_path.status)
+        return Stability.of(commands.check(st.problem, st.q, result_or_path.path, k, plots, status=status),
+                            result_or_path.path, status)
+    path = _path_of(result_or_path, "stability")
+    pc = _petsc_comm(comm)
+    _, status = commands.stored_scene(path, pc)
+    return Stability.of(commands.stability(path, k, pc, plots), path, status)

@@ -294,8 +294,6 @@ def _stability(args) -> int:
     """``petsheet stability OUT.h5`` and ``petsheet stability --threshold SCENE``."""
     from petsc4py import PETSc
 
-    from .post.commands import stability
-
     if args.k < 1:
         raise PetsheetError(f"-k {args.k}: must be >= 1")
     if args.threshold:
@@ -306,11 +304,12 @@ def _stability(args) -> int:
         return _threshold(args, args.threshold)
     if not args.target:
         raise PetsheetError("stability needs a result file: petsheet stability OUT.h5 [-k K]")
+    from .api import stability as api_stability
     from .post.commands import stored_scene
 
     scene, _ = stored_scene(args.target, PETSc.COMM_WORLD)
     _before_eigen(scene, PETSc.COMM_WORLD.tompi4py(), args.force)
-    stability(args.target, args.k, PETSc.COMM_WORLD, args.plots)
+    api_stability(args.target, args.k, PETSc.COMM_WORLD, args.plots)
     return 0
 
 
@@ -347,13 +346,13 @@ def _threshold(args, scene_path) -> int:
 
 def _check_stability(result, k):
     """``run --check-stability`` (and ``--escape``): /stability of the solved state, in its file."""
+    from .api import stability
     from .log import get_logger
-    from .post.commands import check
 
     if not result.status.done:
         get_logger(__name__).warning("stability not checked: the solve ended %s", result.status)
         return
-    check(result._state.problem, result._state.q, result.path, k, status=str(result.status))
+    stability(result, k)  # a state that is not stationary is said so (state_status)
 
 
 # converged and stopped (a limit, a line-search halt) succeed; the rest do not.

@@ -368,6 +368,11 @@ class Zones(_Record):
     reaction_bottom: float = math.nan
     contact_fraction_top: float = math.nan
     contact_fraction_bottom: float = math.nan
+    regime: Optional[str] = None
+    L1_contact: Optional[float] = None
+    L2_contact: Optional[float] = None
+
+    _OPTIONAL = ("regime", "L1_contact", "L2_contact")
 
     def __post_init__(self):
         self.zones = [Zone(z) for z in self.zones]
@@ -489,3 +494,89 @@ class Analysis(_Record):
     def lambda_itft_over_W(self) -> float:
         """ITFT's wavelength (Eq. 14) in units of W."""
         return self.theory.get("wavelength", math.nan) / self.W
+
+
+# --------------------------------------------------------------------------------------
+class Verdict(_StrEnum):
+    """What the lowest non-rigid Hessian eigenvalue says of a state: a minimum (none below
+    the tolerance -tau), a saddle (one below), or unknown (no eigenvalue converged)."""
+
+    MINIMUM = "minimum"
+    SADDLE = "saddle"
+    UNKNOWN = "unknown"
+
+
+@dataclass
+class Stability:
+    """The lowest eigenpairs of a state's Hessian (``petsheet.stability``), rigid modes first.
+
+    Attributes
+    ----------
+    eigenvalues : ndarray
+        (K,) in units of k; the rigid modes' Rayleigh quotients first.
+    rigid : ndarray of bool
+        (K,) which are rigid motions.
+    m : ndarray of int
+        (K,) each mode's azimuthal number (-1 for a rigid rotation).
+    verdict : Verdict
+    lowest : float
+        The lowest non-rigid eigenvalue.
+    tolerance : float
+        tau: an eigenvalue below -tau is negative.
+    n_free, n_held : int
+        Free coordinates, and those held at an active bound (a stamp).
+    iterations, n_converged : int
+        The eigen-solver's iterations and converged pairs.
+    method : str
+        EPS type / ST type.
+    shift : float
+        The shift-and-invert target (nan without one).
+    below_shift : int
+        Eigenvalues below the target from the factor's inertia (-1: not known).
+    attempts : int
+        Eigen-solves (the target moved down while the inertia found more below it).
+    wall : float
+        Seconds, the assembly included.
+    verdict_reason : str
+        Why the verdict is unknown (empty otherwise).
+    state_status : str
+        The state's status: the eigenvalues of a state that is not ``converged`` are not
+        those of a stationary point.
+    path : str or None
+        The result file whose ``/stability`` group holds it (and the modes).
+    """
+
+    eigenvalues: np.ndarray
+    rigid: np.ndarray
+    m: np.ndarray
+    verdict: Verdict
+    lowest: float
+    tolerance: float
+    n_free: int
+    n_held: int
+    iterations: int
+    n_converged: int
+    method: str = ""
+    shift: float = math.nan
+    below_shift: int = -1
+    attempts: int = 1
+    wall: float = 0.0
+    verdict_reason: str = ""
+    state_status: str = "converged"
+    path: Optional[str] = None
+
+    def __post_init__(self):
+        self.verdict = Verdict(self.verdict)
+
+    @property
+    def saddle(self) -> bool:
+        """Whether the state is a saddle (a negative non-rigid eigenvalue)."""
+        return self.verdict is Verdict.SADDLE
+
+    @classmethod
+    def of(cls, record, path: Optional[str] = None, state_status: str = "converged") -> "Stability":
+        """The typed record of the eigen-solver's result (its modes stay there: they are
+        per-rank arrays, and the file's ``/stability/modes`` holds them whole)."""
+        names = [f for f in cls.__dataclass_fields__ if f not in ("path", "verdict_reason", "state_status")]
+        return cls(**{f: getattr(record, f) for f in names}, verdict_reason=record.reason,
+                   state_status=str(state_status), path=path)

@@ -188,3 +188,28 @@ def test_analyze_equals_the_cli_json(tmp_path):
     assert to_json(Analysis.from_dict(json.loads(to_json(a)))) == to_json(a)
     with pytest.raises(petsheet.PetsheetError, match="save it first"):
         petsheet.analyze(petsheet.solve(scene, comm=PETSc.COMM_SELF))
+
+
+def test_stability_in_memory_and_from_the_file(tmp_path):
+    # petsheet.stability of a solved Result (in memory) and of its file (read back
+    # distributed): the same spectrum, stored as /stability, with an Enum verdict.
+    from petsc4py import PETSc
+
+    import petsheet
+    from petsheet.results import Stability, Verdict
+
+    out = str(tmp_path / "s.h5")
+    res = petsheet.solve(petsheet.load_scene(None, overrides={"sheet.W": 8.0}), comm=PETSc.COMM_SELF, output=out)
+    a = petsheet.stability(res, k=2)
+    assert isinstance(a, Stability) and isinstance(a.verdict, Verdict) and a.path == out
+    assert a.rigid.sum() >= 1 and (~a.rigid).sum() >= 2
+    # a converged state of the default scene: every non-rigid eigenvalue above -tau
+    assert a.verdict is Verdict.MINIMUM and a.lowest > -a.tolerance and not a.saddle
+    with h5py.File(out, "r") as f:
+        assert f["stability"].attrs["verdict"] == "minimum"
+        assert np.array_equal(f["stability/eigenvalues"][...], a.eigenvalues)
+    b = petsheet.stability(out, k=2, comm=PETSc.COMM_SELF)
+    assert b.verdict is a.verdict and np.array_equal(b.rigid, a.rigid)
+    assert np.allclose(b.eigenvalues[~b.rigid], a.eigenvalues[~a.rigid], rtol=1e-6, atol=1e-9 * a.tolerance)
+    with pytest.raises(petsheet.PetsheetError, match="must be >= 1"):
+        petsheet.stability(out, k=0)
