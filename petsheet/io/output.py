@@ -18,6 +18,7 @@ from .. import __version__
 from ..errors import PetsheetError, root_call
 from .atomic import Guard, WriteFailed, atomic_write, hdf5_bytes, temp_name
 from ..profiling import event
+from ..results import Status
 from ..log import get_logger
 from .schema import RANK_COLUMNS, RANK_UNITS, SCHEMA_VERSION, h5py_parallel
 
@@ -238,7 +239,7 @@ def write_result(path, scene, problem, q, result, obs, extra_attrs=None, xdmf=Tr
     comm = ds.mpi
     lo, N = ds.lo, ds.n_global
     qa = q.getArray(readonly=True).reshape(-1, 3)
-    status = str(result.status) if result is not None else "initial"  # an Enum's value: a plain str
+    status = Status(result.status if result is not None else Status.INITIAL).value  # a plain str in the file
     root = {
         "petsheet_version": __version__, "schema_version": SCHEMA_VERSION,
         "scene": scene.to_toml(), "nprocs": comm.size, "status": status,
@@ -248,7 +249,7 @@ def write_result(path, scene, problem, q, result, obs, extra_attrs=None, xdmf=Tr
         "wall_time": comm.bcast(result.wall if result is not None else 0.0, root=0),
         "tao_type": extra_attrs.pop("tao_type", "") if extra_attrs else "",
         "created": comm.bcast(time.strftime("%Y-%m-%dT%H:%M:%S%z") if comm.rank == 0 else None, root=0),
-        "n_vertices": N, "confinement": scene.confinement, "terms": ",".join(t.name for t in problem.terms),
+        "n_vertices": N, "confinement": str(scene.confinement), "terms": ",".join(t.name for t in problem.terms),
         "kernel": problem.kernel,
     }
     target = scene.target

@@ -34,9 +34,10 @@ except ModuleNotFoundError:  # pragma: no cover
 
 from .. import theory
 from ..errors import PetsheetError
+from ..results import Confinement
 
 TERMS = ("strain", "bend", "substrate")
-CONFINEMENTS = ("none", "stamp", "penalty")
+CONFINEMENTS = Confinement.values()
 NU_LATTICE = 1.0 / 3.0
 #: The implementations of the energy terms: the compiled kernel and the numpy reference.
 KERNELS = ("c", "numpy")
@@ -246,7 +247,7 @@ class Scene:
 
     name: str = "scene"
     terms: List[str] = field(default_factory=lambda: list(TERMS))
-    confinement: str = "none"
+    confinement: Confinement = Confinement.NONE
     kernel: str = "c"
     W: float = 40.0
     a: float = 1.0
@@ -545,7 +546,7 @@ def build_scene(doc: dict, base: Optional[str] = None) -> Scene:
     if len(set(terms)) != len(terms):
         _fail(f"'terms' = {terms!r} names a term twice")
     s.terms = list(terms)
-    s.confinement = doc.get("confinement", SCHEMA[""]["confinement"].default)
+    s.confinement = Confinement(doc.get("confinement", SCHEMA[""]["confinement"].default))
     s.kernel = doc.get("kernel", SCHEMA[""]["kernel"].default)
 
     s.a = float(sheet.get("a", SCHEMA["sheet"]["a"].default))
@@ -604,7 +605,7 @@ def build_scene(doc: dict, base: Optional[str] = None) -> Scene:
         s.delta = float(phys["delta"])
     if "K_w" in phys:
         s.K_w = float(phys["K_w"])
-    if s.confinement in ("stamp", "penalty") and s.delta is None:
+    if s.confinement.confined and s.delta is None:
         _fail(f"'physics.delta' is required for confinement = '{s.confinement}' (must be > 0)")
     if s.delta is not None and s.quadric and s.delta >= min(abs(s.R1), abs(s.R2)):
         _fail(f"'physics.delta' = {s.delta!r} is out of range: must be < min(|R1|, |R2|) = "
@@ -613,13 +614,13 @@ def build_scene(doc: dict, base: Optional[str] = None) -> Scene:
     if s.delta is not None and not s.flat and not s.quadric and s.delta >= s.R:
         _fail(f"'physics.delta' = {s.delta!r} is out of range: must be < R = {s.R!r} "
               "(the inner shell's radius R - delta must be positive)")
-    if s.confinement == "none" and s.delta is not None:
+    if s.confinement is Confinement.NONE and s.delta is not None:
         _fail("'physics.delta' is given but confinement is 'none'")
-    if s.confinement == "penalty" and s.K_w is None:
+    if s.confinement is Confinement.PENALTY and s.K_w is None:
         _fail("'physics.K_w' is required for confinement = 'penalty' (must be > 0)")
-    if s.confinement != "penalty" and s.K_w is not None:
+    if s.confinement is not Confinement.PENALTY and s.K_w is not None:
         _fail("'physics.K_w' is given but confinement is not 'penalty'")
-    if "substrate" in s.terms and s.confinement == "stamp":
+    if "substrate" in s.terms and s.confinement is Confinement.STAMP:
         pass  # a Winkler bed inside a stamp is allowed, if unusual
 
     st = SolverSettings()

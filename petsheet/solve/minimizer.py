@@ -56,6 +56,7 @@ from petsc4py import PETSc
 from ..discretize.chart import Chart
 from ..errors import PetsheetError
 from ..log import get_logger
+from ..results import SolverType, Status
 from .newton import InertiaShift, factor_options, shift_unit
 from .lbfgs import LBFGS_CLASS, LBFGS_PREFIX
 from .options import OptionsManager
@@ -84,14 +85,14 @@ QUASI_NEWTON = ("bqnls", "blmvm", "lmvm", "bqnktr", "bqnktl", "bqnkls", "python"
 # (-tao_bnk_as_type none: the same iterates, measured in benchmarks/run.py's "floor").
 ACTIVE_SET_TYPES = ("bqnls", "bqnkls", "bqnktr", "bqnktl")
 # ``solver.type = "lbfgs"``: petsheet's L-BFGS (solve.lbfgs), a TAO of type python.
-LBFGS_ALIAS = "lbfgs"
+LBFGS_ALIAS = SolverType.LBFGS
 # TAO types that call the Hessian: they get petsheet's exact, assembled one.
 NEWTON_TYPES = ("bnls", "bntr", "bntl", "nls", "ntr", "ntl", "tron")
 # ``solver.type = "newton"``: petsheet's measured-best Newton-Krylov configuration
 # (docs/notes/newton.md).  Each option is a default: the command line and solver.options win.
-NEWTON_ALIAS = "newton"
+NEWTON_ALIAS = SolverType.NEWTON
 # ``solver.type = "hybrid"``: BQNLS down to ``solver.switch_gatol``, then "newton".
-HYBRID = "hybrid"
+HYBRID = SolverType.HYBRID
 HYBRID_NEWTON_OPTIONS = {"tao_bnk_ksp_max_it": 300}
 # The paper's stopping threshold: sum over vertices of |dE/dx| below 5e-7 k a.
 PAPER_GTOL = 5e-7
@@ -129,13 +130,13 @@ def reason_name(code: int) -> str:
     return _REASONS.get(int(code), str(int(code)))
 
 
-def status_of(code: int) -> str:
-    """'converged', 'diverged' (NaN) or 'stopped' (limits, line-search failure)."""
+def status_of(code: int) -> Status:
+    """Converged, diverged (NaN) or stopped (limits, line-search failure), from TAO's reason."""
     if code > 0:
-        return "converged"
+        return Status.CONVERGED
     if code == PETSc.TAO.Reason.DIVERGED_NAN:
-        return "diverged"
-    return "stopped"
+        return Status.DIVERGED
+    return Status.STOPPED
 
 
 TAO_TYPES = sorted(getattr(PETSc.TAO.Type, n) for n in dir(PETSc.TAO.Type) if n.isupper())
@@ -225,7 +226,7 @@ def cartesian_gradient(R: float, q: np.ndarray, gq: np.ndarray) -> np.ndarray:
 class Result:
     """What a solve did: status, TAO's reason, counts and the history."""
 
-    status: str
+    status: Status
     reason: str
     iterations: int
     n_evals: int
@@ -569,7 +570,7 @@ class Minimizer:
         if flags[1]:
             # A non-finite energy at an accepted point: keep the last finite state.
             self._last_good.copy(x)
-            self.status_override = "diverged"
+            self.status_override = Status.DIVERGED
             self._nonfinite_message(it)
             tao.setConvergedReason(PETSc.TAO.Reason.DIVERGED_USER)
             return
@@ -592,7 +593,7 @@ class Minimizer:
                      if self.hessian is not None else "",
                      f"  sum|dE/dx| = {sg / (self.paper_tol / st.paper_gtol):.3e} k a" if sg == sg else "")
         if sig:
-            self.status_override = "interrupted"
+            self.status_override = Status.INTERRUPTED
             name = signal.Signals(sig).name
             log.warning("%s received at iteration %d: writing a checkpoint and stopping", name, it)
             tao.setConvergedReason(PETSc.TAO.Reason.DIVERGED_USER)
@@ -647,12 +648,12 @@ class Minimizer:
             # TAO refuses a non-finite energy at an accepted point (in TaoMonitor, on
             # every rank alike, since the energy is global): that is a divergence.
             if "Inf or NaN" in str(exc):
-                self.status_override = "diverged"
+                self.status_override = Status.DIVERGED
                 self._nonfinite_message(self.tao.getIterationNumber())
             else:
                 # Anything else PETSc raises inside the solve (a viewer option it reads only
                 # at the end, a failing sub-solver): keep the state reached and say why.
-                self.status_override = "stopped"
+                self.status_override = Status.STOPPED
                 self.petsc_error = petsc_message(exc)
                 log.warning("error: PETSc stopped the solve: %s (the state reached is kept)", self.petsc_error)
         finally:
@@ -675,11 +676,11 @@ class Minimizer:
         if code == PETSc.TAO.Reason.CONVERGED_USER and self.paper_met:
             reason = "CONVERGED_PAPER_GTOL"
         status = self.status_override or status_of(code)
-        if status == "interrupted":
+        if status is Status.INTERRUPTED:
             reason = "INTERRUPTED_" + signal.Signals(self._signal or signal.SIGTERM).name
         elif self.petsc_error:
             reason = "PETSC_ERROR"
-        elif status == "diverged" and self.status_override:
+        elif status is Status.DIVERGED and self.status_override:
             reason = "DIVERGED_NONFINITE"
             self._last_good.copy(x0)
         # The paper's measure at the final state, from a fresh gradient (one evaluation,

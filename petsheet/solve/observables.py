@@ -23,6 +23,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..results import Confinement
+
+
 @dataclass
 class Observables:
     """What is measured on one state (owned vertices; totals over all ranks)."""
@@ -47,7 +50,7 @@ def observe(problem, q) -> Observables:
     parts = problem.energy_parts(q, g)
     vertex = problem.vertex_energies(q)
     active, reaction, normal = problem.contact(q, g)
-    confined = problem.scene.confinement in ("stamp", "penalty")
+    confined = Confinement(problem.scene.confinement).confined
     totals = dict(parts)
     totals["total"] = float(sum(parts.values()))
     bottom, top = np.where(reaction > 0, reaction, 0.0), np.where(reaction < 0, -reaction, 0.0)

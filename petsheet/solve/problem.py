@@ -24,6 +24,7 @@ from ..discretize.dmesh import DistributedSheet
 from ..errors import PetsheetError
 from ..log import get_logger
 from ..profiling import event
+from ..results import Confinement
 from ..model.scene import Scene
 
 log = get_logger(__name__)
@@ -68,7 +69,7 @@ def make_terms(scene: Scene, ds: DistributedSheet, backend: str | None = None):
             terms.append(mod.Bend(scene.kappa, ds.triangles, ds.hinges, *extra, R=scene.sphere_R, **rest))
         elif name == "substrate":  # radial: evaluated by the chart's pull-back, either back-end
             terms.append(energy.Substrate(scene.K))
-    if scene.confinement == "penalty":
+    if scene.confinement == Confinement.PENALTY:
         terms.append(energy.PenaltyWall(scene.K_w, scene.delta))
     return terms
 
@@ -96,7 +97,7 @@ class Problem:
         self.chart_terms = [t for t in self.terms if t.space == "chart"]
         self.names = [t.name for t in self.cart_terms] + (["substrate"] if self._sub is not None else []) + [
             t.name for t in self.chart_terms]
-        self.bounded = scene.confinement == "stamp"
+        self.bounded = scene.confinement == Confinement.STAMP
         # Work arrays, allocated once: evaluations allocate no large temporaries here.
         self._x = np.empty((ds.n_local, 3))
         self._work = {}  # ghosted copies, only for vectors handed in without ghost slots
@@ -279,14 +280,14 @@ class Problem:
         reaction = np.zeros(n)
         normal = self.chart.normals(qa)
         s = self.scene
-        if s.confinement == "stamp":
+        if s.confinement == Confinement.STAMP:
             gh = g.getArray(readonly=True).reshape(-1, 3)[:, 2]
             tol = 1e-12 * max(1.0, s.delta)
             bottom = (h <= -s.delta + tol) & (gh > 0)
             top = (h >= s.delta - tol) & (gh < 0)
             active[bottom], active[top] = -1, 1
             reaction[bottom | top] = gh[bottom | top]
-        elif s.confinement == "penalty":
+        elif s.confinement == Confinement.PENALTY:
             pen = np.maximum(0.0, h - s.delta) - np.maximum(0.0, -s.delta - h)
             active[pen < 0], active[pen > 0] = -1, 1
             reaction = -s.K_w * pen
