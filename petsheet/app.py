@@ -234,19 +234,9 @@ class SolvedState:
     def positions(self, root=0):
         """:meth:`petsheet.results.Result.positions`: the whole array on ``root``, or the owned
         rows in file order (``root`` None)."""
-        import numpy as np
-
         ds = self.problem.ds
         owned = self.problem.positions(self.q)
-        if root is None:
-            return ds.to_file_block(owned)
-        parts = ds.mpi.gather((ds.file_ids, owned), root=root)
-        if parts is None:
-            return None
-        out = np.empty((ds.n_global, 3))
-        for ids, rows in parts:
-            out[ids] = rows
-        return out
+        return ds.to_file_block(owned) if root is None else ds.gather_rows(owned, root)
 
     def release(self):
         """Drop the vectors and the sheet."""

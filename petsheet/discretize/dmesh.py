@@ -415,7 +415,12 @@ class DistributedSheet:
 
     def gather(self, v: PETSc.Vec, root: int = 0):
         """The whole (N, 3) array on ``root`` (None elsewhere); for tests and small sheets."""
-        parts = self.mpi.gather((self.file_ids, v.getArray(readonly=True).reshape(-1, 3).copy()), root=root)
+        return self.gather_rows(v.getArray(readonly=True).reshape(-1, 3).copy(), root)
+
+    def gather_rows(self, owned: np.ndarray, root: int = 0):
+        """The rows of the owned vertices of every rank, as one (N, 3) array in global order on
+        ``root`` (None elsewhere; collective)."""
+        parts = self.mpi.gather((self.file_ids, owned), root=root)
         if parts is None:
             return None
         out = np.empty((self.n_global, 3))
