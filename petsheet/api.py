@@ -122,7 +122,7 @@ def solve(scene, comm=None, restart: Optional[str] = None, output: Optional[str]
 
     Returns
     -------
-    Result
+    petsheet.results.Result
         The status, the counts, the energies; ``save(path)`` and ``positions()`` reach
         the state.
 
@@ -161,8 +161,8 @@ def analyze(result_or_path, comm=None):
 
     Parameters
     ----------
-    result_or_path : Result or str
-        A solved :class:`Result` that was written (``output=`` or ``save``), or a
+    result_or_path : petsheet.results.Result or str
+        A solved :class:`~petsheet.results.Result` that was written (``output=`` or ``save``), or a
         result file.
     comm : mpi4py or PETSc communicator, optional
         The ranks that share the work (default: all).
@@ -184,14 +184,14 @@ def analyze(result_or_path, comm=None):
 def stability(result_or_path, k: int = 6, comm=None, plots: Optional[str] = None) -> Stability:
     """The lowest Hessian eigenpairs of a state: a minimum or a saddle (collective).
 
-    A :class:`Result` still holding its state is analysed in memory; a result file is
+    A :class:`~petsheet.results.Result` still holding its state is analysed in memory; a result file is
     read back distributed (no rank holds the whole sheet).  When there is a file, the
     eigenpairs and modes are stored in its ``/stability`` group, as ``petsheet
     stability`` does.
 
     Parameters
     ----------
-    result_or_path : Result or str
+    result_or_path : petsheet.results.Result or str
     k : int
         Non-rigid eigenpairs wanted (>= 1).
     comm : PETSc.Comm or mpi4py communicator, optional

@@ -236,7 +236,7 @@ def keys_text() -> str:
     rows = key_table()
     w = max(len(r["key"]) for r in rows)
     lines = [f"{'key':<{w}}  {'type':<5}  {'default':<14}  allowed; meaning"]
-    lines += [f"{r['key']:<{w}}  {r['type']:<5}  {r['default']:<14}  {r['allowed']}; {r['meaning']}" for r in rows]
+    lines += [f"{r['key']:<{w}}  {r['type']:<5}  {r['default_toml']:<14}  {r['allowed']}; {r['meaning']}" for r in rows]
     return "\n".join(lines)
 
 

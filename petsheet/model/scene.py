@@ -200,7 +200,9 @@ def key_table() -> List[Dict[str, str]]:
     Returns
     -------
     list of dict
-        Rows with ``key`` (``section.key``), ``type``, ``default``, ``allowed`` and ``meaning``.
+        Rows with ``key`` (``section.key``), ``type`` (its name), ``default`` (the value, None
+        without one), ``default_toml`` (as TOML), ``allowed`` (the range or choices, as the
+        messages state them) and ``meaning``.
     """
     rows = []
     for sec, keys in SCHEMA.items():
@@ -208,7 +210,8 @@ def key_table() -> List[Dict[str, str]]:
             if row is _TABLE:
                 continue
             rows.append({"key": f"{sec}.{name}" if sec else name, "type": row.type.__name__,
-                         "default": row.describe(), "allowed": row.allowed, "meaning": row.meaning})
+                         "default": row.default, "default_toml": row.describe(), "allowed": row.allowed,
+                         "meaning": row.meaning})
     return rows
 
 
@@ -216,7 +219,7 @@ def key_table() -> List[Dict[str, str]]:
 class SolverSettings:
     """TAO settings; they go into the PETSc options database (command line wins).
 
-    The defaults are the ``[solver]`` rows of :data:`SCHEMA`.
+    The defaults are the ``[solver]`` rows of ``SCHEMA``.
     """
 
     type: str = _default("solver", "type")

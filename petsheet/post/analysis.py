@@ -515,7 +515,7 @@ def analyze(res: Result) -> Analysis:
     -------
     petsheet.results.Analysis
         Stored as ``/analysis`` and printed by ``analyze --json`` as its
-        :meth:`~petsheet.results.Analysis.to_dict`.
+        ``to_dict()``.
     """
     p = res.params
     R, W, a, k = p["R"], p["W"], p["a"], p["k"]
