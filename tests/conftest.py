@@ -185,3 +185,26 @@ def fd_gradient(P, q, d, eps):
     P.evaluate(qp, gp)
     P.evaluate(qm, gm)
     return (gp - gm) / (2 * eps)
+
+
+def hessian_fd_error(P, q, rng, compiled=None, M=None):
+    """The worst relative error of ``H d`` against central differences of the gradient,
+    over three random directions (collective); ``M`` is the assembled Hessian at ``q``,
+    assembled here (and checked symmetric) when not given."""
+    import numpy as np
+    from petsc4py import PETSc
+
+    if M is None:
+        from petsheet.energy.hessian import Hessian
+
+        M = Hessian(P, compiled=compiled).assemble(q)
+        assert M.isSymmetric(1e-14 * M.norm(PETSc.NormType.FROBENIUS))
+    worst = 0.0
+    for _ in range(3):
+        d = q.duplicate()
+        d.getArray()[:] = rng.normal(size=d.getLocalSize())
+        Hd = q.duplicate()
+        M.mult(d, Hd)
+        fd = fd_gradient(P, q, d, 1e-5).getArray()
+        worst = max(worst, np.linalg.norm(Hd.getArray() - fd) / np.linalg.norm(fd))
+    return worst

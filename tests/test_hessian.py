@@ -13,7 +13,7 @@ from petsheet.energy.hessian import Hessian, chart_curvature, chart_jacobian
 from petsheet.solve.problem import Problem
 from petsheet.model.scene import parse_scene
 from conftest import CURVED as SCENE
-from conftest import fd_gradient
+from conftest import fd_gradient, hessian_fd_error
 from petsheet.model.sheet import build_lattice
 
 PENALTY = "delta = 0.1\nK_w = 50.0"
@@ -42,14 +42,8 @@ def test_hessian_vector_product_finite_difference(terms, conf, extra, R, compile
     q = P.initial_state()
     H = Hessian(P, compiled=compiled)
     M = H.assemble(q)
-    for _ in range(3):
-        d = q.duplicate()
-        d.getArray()[:] = rng.normal(size=d.getLocalSize())
-        Hd = q.duplicate()
-        M.mult(d, Hd)
-        fd = fd_gradient(P, q, d, 1e-5).getArray()
-        err = np.linalg.norm(Hd.getArray() - fd) / np.linalg.norm(fd)
-        assert err < 1e-6, err
+    err = hessian_fd_error(P, q, rng, M=M)
+    assert err < 1e-6, err
     assert M.isSymmetric(1e-14 * M.norm(PETSc.NormType.FROBENIUS))
     info = M.getInfo()
     assert info["nz_used"] == info["nz_allocated"] and info["mallocs"] == 0

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from petsc4py import PETSc
 
-from conftest import CURVED, fd_gradient
+from conftest import CURVED, hessian_fd_error
 from petsheet.discretize.chart import Chart, QuadricChart, make_chart
 from petsheet.discretize.dmesh import DistributedSheet
 from petsheet.energy.hessian import Hessian
@@ -189,21 +189,6 @@ def test_compiled_energy_matches_reference(R1, R2, rng):
         assert math.isfinite(En) and Pn.n_domain_errors == 0
         assert abs(En - Ec) <= 1e-12 * abs(En)
         assert (gn - gc).norm() <= 1e-12 * gn.norm()
-
-
-def hessian_fd_error(P, q, rng, compiled=None):
-    """The worst relative error of H d against differences of the gradient, three directions."""
-    M = Hessian(P, compiled=compiled).assemble(q)
-    assert M.isSymmetric(1e-14 * M.norm(PETSc.NormType.FROBENIUS))
-    worst = 0.0
-    for _ in range(3):
-        d = q.duplicate()
-        d.getArray()[:] = rng.normal(size=d.getLocalSize())
-        Hd = q.duplicate()
-        M.mult(d, Hd)
-        fd = fd_gradient(P, q, d, 1e-5).getArray()
-        worst = max(worst, np.linalg.norm(Hd.getArray() - fd) / np.linalg.norm(fd))
-    return worst
 
 
 @pytest.mark.parametrize("compiled", [False, True])
