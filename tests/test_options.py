@@ -239,6 +239,21 @@ def test_the_hybrid_newton_stage_keeps_its_krylov_cap():
     m.destroy()
 
 
+@pytest.mark.parametrize("paper_gtol, qn_gatol, stages", [
+    (0.0, 1e-5, 1),  # gatol 1e-5 is the stop: no Newton stage, the quasi-Newton stage stops there
+    (5e-7, 1e-6, 2),  # the paper's rule is the stop: the scene's gatol does not move the switch
+])
+def test_the_hybrid_switch_under_the_papers_rule(paper_gtol, qn_gatol, stages):
+    """The quasi-Newton stage stops at switch_gatol (1e-6) under the paper's rule, whatever the
+    scene's gatol (1e-5 here; TAO's gatol is then off, the rule is the stop)."""
+    m, _ = minimizer(scene("hybrid", extra=f"switch_gatol = 1e-6\npaper_gtol = {paper_gtol}"))
+    assert len(m.stages) == stages
+    assert m.stages[0].getTolerances()[0] == pytest.approx(qn_gatol, rel=1e-12)  # k = a = 1
+    if stages == 2:
+        assert m.stages[1].getTolerances()[0] == 0.0
+    m.destroy()
+
+
 def _lmvm_solves_per_iteration(text):
     """LMVM applications (MatSolve) per iteration of a BQNLS solve of ``text``."""
     from petsheet.profiling import event_totals

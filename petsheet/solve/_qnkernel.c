@@ -28,10 +28,11 @@ static double dot(const double *restrict a, const double *restrict b, int64_t n)
     return (p0 + p1) + (p2 + p3);
 }
 
-/* s_p = x - s_p and y_p = g - y_p in place; out[r] += S_r . g, out[m1 + r] += S_r . y_p,
- * out[2 m1] += y_p . y_p, out[2 m1 + 1] += s_p^2 . (1 / h) (when h is given). */
+/* s_p = x - s_p and y_p = g - y_p in place; out[2 m1] += y_p . y_p, out[2 m1 + 1] += s_p^2 . (1 / h)
+ * (when h is given), and for each of the nrows slots r in rows: out[r] += S_r . g and
+ * out[m1 + r] += S_r . y_p (a row that is about to be dropped is not read). */
 void qn_pair(int64_t n, int64_t m1, const double *x, const double *g, double *S, double *Y,
-             int64_t p, const double *h, double *out)
+             int64_t p, const double *h, double *out, const int64_t *rows, int64_t nrows)
 {
     double *sp = S + p * n, *yp = Y + p * n;
     double w[BLK];
@@ -46,7 +47,8 @@ void qn_pair(int64_t n, int64_t m1, const double *x, const double *g, double *S,
             for (int64_t i = 0; i < nb; ++i) w[i] = sp[i0 + i] / h[i0 + i];
             out[2 * m1 + 1] += dot(w, sp + i0, nb);
         }
-        for (int64_t r = 0; r < m1; ++r) {
+        for (int64_t k = 0; k < nrows; ++k) {
+            int64_t r = rows[k];
             const double *Sr = S + r * n + i0;
             out[r] += dot(Sr, g + i0, nb);
             out[m1 + r] += dot(Sr, yp + i0, nb);
@@ -72,36 +74,41 @@ double qn_diagonal(int64_t n, double *h, const double *s, const double *y, doubl
     return tot;
 }
 
-/* d = hs h (g - sum_r alpha_r Y_r); out[r] += Y_r . d, out[m1] += g . d. */
+/* d = hs h (g - sum_r alpha_r Y_r) over the nrows slots r in rows; out[r] += Y_r . d for those,
+ * out[m1] += g . d; and g copied into the free slot Y_q (q >= 0), the pass having g at hand. */
 void qn_first(int64_t n, int64_t m1, const double *g, const double *Y, const double *alpha,
-              const double *h, double hs, double *d, double *out)
+              const double *h, double hs, double *d, double *out, const int64_t *rows,
+              int64_t nrows, double *Yq)
 {
     for (int64_t i0 = 0; i0 < n; i0 += BLK) {
         int64_t i1 = i0 + BLK < n ? i0 + BLK : n, nb = i1 - i0;
         for (int64_t i = i0; i < i1; ++i) d[i] = g[i];
-        for (int64_t r = 0; r < m1; ++r) {
-            const double *Yr = Y + r * n;
-            double a = alpha[r];
-            if (a == 0.0) continue;
+        if (Yq)
+            for (int64_t i = i0; i < i1; ++i) Yq[i] = g[i];
+        for (int64_t k = 0; k < nrows; ++k) {
+            const double *Yr = Y + rows[k] * n;
+            double a = alpha[rows[k]];
             for (int64_t i = i0; i < i1; ++i) d[i] -= a * Yr[i];
         }
         for (int64_t i = i0; i < i1; ++i) d[i] *= hs * h[i];
         out[m1] += dot(g + i0, d + i0, nb);
-        for (int64_t r = 0; r < m1; ++r) out[r] += dot(Y + r * n + i0, d + i0, nb);
+        for (int64_t k = 0; k < nrows; ++k) out[rows[k]] += dot(Y + rows[k] * n + i0, d + i0, nb);
     }
 }
 
-/* d = -(d + sum_r c_r S_r). */
-void qn_second(int64_t n, int64_t m1, const double *S, const double *c, double *d)
+/* d = -(d + sum_r c_r S_r) over the nrows slots r in rows; and x copied into the free slot S_q. */
+void qn_second(int64_t n, int64_t m1, const double *S, const double *c, double *d,
+               const int64_t *rows, int64_t nrows, const double *x, double *Sq)
 {
     for (int64_t i0 = 0; i0 < n; i0 += BLK) {
         int64_t i1 = i0 + BLK < n ? i0 + BLK : n;
-        for (int64_t r = 0; r < m1; ++r) {
-            const double *Sr = S + r * n;
-            double a = c[r];
-            if (a == 0.0) continue;
+        for (int64_t k = 0; k < nrows; ++k) {
+            const double *Sr = S + rows[k] * n;
+            double a = c[rows[k]];
             for (int64_t i = i0; i < i1; ++i) d[i] += a * Sr[i];
         }
         for (int64_t i = i0; i < i1; ++i) d[i] = -d[i];
+        if (Sq)
+            for (int64_t i = i0; i < i1; ++i) Sq[i] = x[i];
     }
 }

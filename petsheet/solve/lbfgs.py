@@ -14,7 +14,9 @@ Gram matrix :math:`S_{ij} = s_i\cdot y_j` (one new column per iteration), so tha
 iteration reads the stored pairs three times in fused passes -- the new pair with every
 :math:`s_j\cdot g` and :math:`s_j\cdot y`; :math:`r = H_0(g - Y^T\alpha)` with every
 :math:`y_j\cdot r`; :math:`d = -(r + S^T c)` -- where PETSc's recursion makes :math:`4m`
-separate vector passes plus copies.  The passes are compiled
+separate vector passes plus copies.  The passes read only the rows they need (not the pair
+that a new one is about to replace), and the last two copy the iterate and the gradient into
+the free slot that keeps them for the next pair, since they read both anyway.  The passes are compiled
 (``petsheet/solve/_qnkernel.c``), or numpy in blocks where that is not built (the same
 quantities; the tests compare both with the textbook recursion).  :math:`h` is PETSc's diagonal
 restricted-Broyden scaling (``-mat_lmvm_scale_type diagonal``, the default of BQNLS) with
@@ -66,13 +68,13 @@ def compiled():
         if spec is not None and spec.origin is not None:
             lib = ctypes.CDLL(spec.origin)
             P, I, D = ctypes.c_void_p, ctypes.c_int64, ctypes.c_double
-            lib.qn_pair.argtypes = [I, I, P, P, P, P, I, P, P]
+            lib.qn_pair.argtypes = [I, I, P, P, P, P, I, P, P, P, I]
             lib.qn_pair.restype = None
             lib.qn_diagonal.argtypes = [I, P, P, P, D, D, D, D]
             lib.qn_diagonal.restype = D
-            lib.qn_first.argtypes = [I, I, P, P, P, P, D, P, P]
+            lib.qn_first.argtypes = [I, I, P, P, P, P, D, P, P, P, I, P]
             lib.qn_first.restype = None
-            lib.qn_second.argtypes = [I, I, P, P, P]
+            lib.qn_second.argtypes = [I, I, P, P, P, P, I, P, P]
             lib.qn_second.restype = None
             _QN = lib
     return _QN or None
@@ -203,12 +205,15 @@ class LBFGS:
         if self.prev is not None:
             self._new_pair(X, G)
         d = s.getArray()
-        if not self._direction(G, d):
-            if self.pairs:
-                self.n_resets += 1  # not a descent direction: start again from the gradient
-            self.reset()
-            self._gradient_step(tao, G, d)
-        # Keep this iterate and gradient for the next pair.
+        # This iterate and gradient are kept in a free slot for the next pair; the passes of
+        # the direction copy them there on their way, since they read x and g anyway.
+        if self._direction(X, G, d, self.free[-1]):
+            self.prev = self.free.pop()
+            return
+        if self.pairs:
+            self.n_resets += 1  # not a descent direction: start again from the gradient
+        self.reset()
+        self._gradient_step(tao, G, d)
         p = self.free.pop()
         np.copyto(self.S[p], X)
         np.copyto(self.Y[p], G)
@@ -241,18 +246,23 @@ class LBFGS:
         sp, yp = S[p], Y[p]
         m1 = self.m + 1
         # One pass: s_p, y_p, every s_j . g and s_j . y_p, y_p . y_p and s_p . D s_p (D = H_0^-1).
+        # With a full history the oldest pair is dropped when this one is kept, so its row is
+        # not read (it is, alone, in the rare case the new pair is skipped).
+        full = len(self.pairs) == self.m
+        rows = np.array(self.pairs[1:] if full else self.pairs, dtype=np.int64)
+        rows = np.append(rows, np.int64(p))
         loc = np.zeros(2 * m1 + 2)
         diagonal = self.scale == "diagonal"
         if self.lib is not None:
             self.lib.qn_pair(self._n, m1, _ptr(X), _ptr(G), _ptr(S), _ptr(Y), p,
-                             _ptr(h) if diagonal else None, _ptr(loc))
+                             _ptr(h) if diagonal else None, _ptr(loc), _ptr(rows), len(rows))
         for b in (self._blocks() if self.lib is None else ()):
             sb, yb = sp[b], yp[b]
             np.subtract(X[b], sb, out=sb)
             np.subtract(G[b], yb, out=yb)
-            Sb = S[:, b]
-            loc[:m1] += Sb @ G[b]
-            loc[m1:2 * m1] += Sb @ yb
+            Sb = S[rows, b]
+            loc[rows] += Sb @ G[b]
+            loc[m1 + rows] += Sb @ yb
             loc[-2] += yb @ yb
             if diagonal:
                 loc[-1] += (sb * sb) @ (1.0 / h[b])
@@ -265,6 +275,9 @@ class LBFGS:
         if not sy > CURVATURE_EPS * yy:
             self.n_skipped += 1
             self.free.append(p)
+            if full:  # the oldest pair stays: its s . g after all
+                old = self.pairs[0]
+                self.sg[old] = self._sum(float(S[old] @ G))
             return
         self.SY[:, p] = sy_col
         self.yy[p] = yy
@@ -306,11 +319,13 @@ class LBFGS:
         sigma = sy / tot if tot != 0 else 1.0
         self.hscale = sigma if np.isfinite(sigma) and sigma != 0 else 1.0
 
-    def _direction(self, G, d) -> bool:
-        """The two-loop direction into ``d``; False when it is not a descent direction."""
+    def _direction(self, X, G, d, q) -> bool:
+        """The two-loop direction into ``d``, copying ``X`` and ``G`` into the free slot ``q`` on
+        the way; False when it is not a descent direction (the copies may then be partial)."""
         if not self.pairs:
             return False
         P = self.pairs
+        rows = np.array(P, dtype=np.int64)
         SY, sg = self.SY, self.sg
         k, m1 = len(P), self.m + 1
         alpha = np.zeros(m1)
@@ -323,14 +338,16 @@ class LBFGS:
         S, Y, h, hs = self.S, self.Y, self.h, self.hscale
         loc = np.zeros(m1 + 1)
         if self.lib is not None:
-            self.lib.qn_first(self._n, m1, _ptr(G), _ptr(Y), _ptr(alpha), _ptr(h), hs, _ptr(d), _ptr(loc))
+            self.lib.qn_first(self._n, m1, _ptr(G), _ptr(Y), _ptr(alpha), _ptr(h), hs, _ptr(d), _ptr(loc),
+                              _ptr(rows), len(rows), _ptr(Y[q]))
         for b in (self._blocks() if self.lib is None else ()):
-            Yb, rb = Y[:, b], d[b]
-            np.subtract(G[b], alpha @ Yb, out=rb)
+            Yb, rb = Y[rows, b], d[b]
+            Y[q, b] = G[b]
+            np.subtract(G[b], alpha[rows] @ Yb, out=rb)
             rb *= h[b]
             if hs != 1.0:
                 rb *= hs
-            loc[:m1] += Yb @ rb
+            loc[rows] += Yb @ rb
             loc[-1] += G[b] @ rb
         tot = np.empty_like(loc)
         self.comm.Allreduce(loc, tot)
@@ -344,9 +361,10 @@ class LBFGS:
         # d = -(r0 + S^T c), and g . d = -(g . r0 + c . (S g)).
         gd = -(gr0 + float(c @ sg))
         if self.lib is not None:
-            self.lib.qn_second(self._n, m1, _ptr(S), _ptr(c), _ptr(d))
+            self.lib.qn_second(self._n, m1, _ptr(S), _ptr(c), _ptr(d), _ptr(rows), len(rows), _ptr(X), _ptr(S[q]))
         for b in (self._blocks() if self.lib is None else ()):
             rb = d[b]
-            rb += c @ S[:, b]
+            rb += c[rows] @ S[rows, b]
             np.negative(rb, out=rb)
+            S[q, b] = X[b]
         return gd < 0.0

@@ -50,6 +50,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import signal
 import time
 from dataclasses import dataclass, field
@@ -103,6 +104,8 @@ HYBRID = SolverType.HYBRID
 HYBRID_NEWTON_OPTIONS = {"tao_bnk_ksp_max_it": 300}
 # The paper's stopping threshold: sum over vertices of |dE/dx| below 5e-7 k a.
 PAPER_GTOL = 5e-7
+# PETSc's error on a non-finite objective or gradient, in its 3.18 and its 3.25+ wording.
+NONFINITE_ERROR = re.compile(r"\b(inf|infinity) or nan\b", re.IGNORECASE)
 NEWTON_OPTIONS = {
     "tao_type": "bntr",
     "tao_bnk_ksp_type": "stcg",
@@ -363,10 +366,13 @@ class Minimizer:
         if settings.type == HYBRID:
             # Quasi-Newton down to switch_gatol, then Newton: each stage is its own TAO.
             # The switch is TAO's gatol even when the paper's rule is on (the monitor checks the
-            # rule in both stages).
+            # rule in both stages).  Under the rule the scene's gatol stops nothing (TAO's gatol
+            # is off), so it does not move the switch either: Newton from |g| = 1e-5 instead of
+            # 1e-6 took 86 steps for the paper's scene (docs/notes/newton.md), from 1e-6 a few.
             # The quasi-Newton stage is petsheet's L-BFGS, or BQNLS where bounds need it.
+            switch = settings.switch_gatol if self.paper_tol > 0 else max(settings.switch_gatol, settings.gatol)
             first = dataclasses.replace(settings, type="bqnls" if self.lb is not None else LBFGS_ALIAS.value,
-                                        gatol=max(settings.switch_gatol, settings.gatol), paper_gtol=0.0)
+                                        gatol=switch, paper_gtol=0.0)
             self.stages = [self._create_tao(first, HYBRID_PREFIXES[0])]
             if settings.gatol < settings.switch_gatol or self.paper_tol > 0:
                 # Inexact Newton steps: capping STCG turned the W = 100a end phase from a
@@ -587,8 +593,8 @@ class Minimizer:
         mpi.Allreduce(local, flags, op=_MAX)
         sig, log_now, hmax, due = int(flags[0]), bool(flags[2]), float(flags[3]), flags[4:] > 0
         if flags[1]:
-            # A non-finite energy at an accepted point: keep the last finite state.
-            self._last_good.copy(x)
+            # A non-finite energy at an accepted point: the end of solve() puts the last finite
+            # state back (not here: newer PETSc locks the solution read-only during monitors).
             self.status_override = Status.DIVERGED
             self._nonfinite_message(it)
             tao.setConvergedReason(PETSc.TAO.Reason.DIVERGED_USER)
@@ -664,9 +670,10 @@ class Minimizer:
                     log.info("stage %s done after %d iterations: switching to %s", tao.getType(),
                              tao.getIterationNumber(), self.stages[-1].getType())
         except PETSc.Error as exc:
-            # TAO refuses a non-finite energy at an accepted point (in TaoMonitor, on
-            # every rank alike, since the energy is global): that is a divergence.
-            if "Inf or NaN" in str(exc):
+            # TAO refuses a non-finite energy at an accepted point (on every rank alike, since
+            # the energy is global): that is a divergence.  PETSc 3.18 says "Inf or NaN",
+            # 3.25 and later "infinity or NaN".
+            if NONFINITE_ERROR.search(str(exc)):
                 self.status_override = Status.DIVERGED
                 self._nonfinite_message(self.tao.getIterationNumber())
             else:
