@@ -85,6 +85,35 @@ def test_direction_is_the_bfgs_inverse_applied_to_the_gradient(scale, kernel, n)
         x.getArray()[:] = x.getArray() + rng.uniform(0.3, 1.0) * d.getArray()
 
 
+@pytest.mark.parametrize("kernel", ["numpy", "c"])
+def test_a_skipped_pair_keeps_the_full_history_exact(kernel):
+    """A pair of negative curvature is skipped with the history full: the oldest pair stays,
+    and the direction is still the two-loop recursion's on the pairs kept (the passes leave
+    the pair about to be replaced unread, so its s . g must be taken after all)."""
+    rng = np.random.default_rng(3)
+    n, m = 5000, 4
+    a = rng.uniform(0.5, 20.0, n)
+    ctx = LBFGS(history=m, scale="diagonal", kernel=kernel)
+    ctx.allocate(n, MPI.COMM_SELF)
+    x, g, d = (PETSc.Vec().createSeq(n) for _ in range(3))
+    x.getArray()[:] = rng.standard_normal(n)
+    X_prev = G_prev = None
+    for it in range(8):
+        X = x.getArray().copy()
+        G = a * X - 1.0
+        if it == 6:  # y = -(x - x_prev): s . y < 0, the pair is skipped
+            G = G_prev - (X - X_prev)
+        g.getArray()[:] = G
+        kept = list(ctx.pairs)
+        ctx.step(_Tao(1.0), x, g, d)
+        if it == 6:
+            assert ctx.n_skipped == 1 and ctx.pairs == kept and len(kept) == m
+            ref = two_loop_direction(ctx, G)
+            assert d.getArray() == pytest.approx(ref, rel=1e-9, abs=1e-12 * np.abs(ref).max())
+        X_prev, G_prev = X, G
+        x.getArray()[:] = X + 0.5 * d.getArray()
+
+
 def quadratic_tao(A, b, gatol, options=()):
     n = len(b)
     x = PETSc.Vec().createSeq(n)
