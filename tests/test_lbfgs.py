@@ -114,6 +114,43 @@ def test_a_skipped_pair_keeps_the_full_history_exact(kernel):
         x.getArray()[:] = X + 0.5 * d.getArray()
 
 
+class _StopTao(_Tao):
+    """A TAO stand-in that records the converged reason the context sets."""
+
+    reason = None
+
+    def setConvergedReason(self, reason):
+        self.reason = reason
+
+
+@pytest.mark.parametrize("kernel", ["numpy", "c"])
+def test_a_step_that_moves_nothing_restarts_then_stops(kernel):
+    """When the line search leaves x (so g) exactly as it was, the same direction would come
+    back for ever: the context starts again from the gradient step, and when that step too
+    moves nothing it tells TAO to stop (DIVERGED_LS_FAILURE)."""
+    rng = np.random.default_rng(5)
+    n = 3000
+    a = rng.uniform(0.5, 20.0, n)
+    ctx = LBFGS(history=4, scale="diagonal", kernel=kernel)
+    ctx.allocate(n, MPI.COMM_SELF)
+    x, g, d = (PETSc.Vec().createSeq(n) for _ in range(3))
+    x.getArray()[:] = rng.standard_normal(n)
+    tao = _StopTao(1.0)
+    for _ in range(4):  # a history of pairs
+        g.getArray()[:] = a * x.getArray() - 1.0
+        ctx.step(tao, x, g, d)
+        x.getArray()[:] += 0.5 * d.getArray()
+    g.getArray()[:] = a * x.getArray() - 1.0
+    ctx.step(tao, x, g, d)
+    assert ctx.pairs and ctx.n_resets == 0
+    ctx.step(tao, x, g, d)  # nothing moved: a restart, the direction a scaled gradient step
+    assert ctx.n_resets == 1 and not ctx.pairs and tao.reason is None
+    G = g.getArray()
+    assert np.allclose(d.getArray() / -G, (d.getArray() / -G)[0], rtol=1e-12) and (d.getArray() / -G)[0] > 0
+    ctx.step(tao, x, g, d)  # the gradient step moved nothing either: stop
+    assert tao.reason == PETSc.TAO.Reason.DIVERGED_LS_FAILURE
+
+
 def quadratic_tao(A, b, gatol, options=()):
     n = len(b)
     x = PETSc.Vec().createSeq(n)

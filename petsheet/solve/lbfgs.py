@@ -202,12 +202,20 @@ class LBFGS:
     def _step(self, tao, x, g, s):
         X = x.getArray(readonly=True)
         G = g.getArray(readonly=True)
-        if self.prev is not None:
-            self._new_pair(X, G)
         d = s.getArray()
+        if self.prev is not None and self._new_pair(X, G):
+            # The line search left the gradient exactly as it was: at the rounding floor the
+            # same direction would come back for ever.  Start again from a gradient step; if
+            # that was the last step already, stop (TAO's reason for a line search that
+            # cannot make progress).
+            if not self.pairs:
+                tao.setConvergedReason(PETSc.TAO.Reason.DIVERGED_LS_FAILURE)
+            else:
+                self.n_resets += 1
+                self.pairs.clear()  # the gradient step below
         # This iterate and gradient are kept in a free slot for the next pair; the passes of
         # the direction copy them there on their way, since they read x and g anyway.
-        if self._direction(X, G, d, self.free[-1]):
+        if self.pairs and self._direction(X, G, d, self.free[-1]):
             self.prev = self.free.pop()
             return
         if self.pairs:
@@ -239,7 +247,8 @@ class LBFGS:
         return [slice(i, min(i + BLOCK, n)) for i in range(0, n, BLOCK)]
 
     def _new_pair(self, X, G):
-        """Form s_p = x - x_prev, y_p = g - g_prev in the slot that held (x_prev, g_prev)."""
+        """Form s_p = x - x_prev, y_p = g - g_prev in the slot that held (x_prev, g_prev); True
+        when the gradient did not change at all (the pair is dropped)."""
         p = self.prev
         self.prev = None
         S, Y, h = self.S, self.Y, self.h
@@ -272,6 +281,10 @@ class LBFGS:
         sy_col = tot[m1:2 * m1]
         yy, sDs = tot[-2], tot[-1] / self.hscale
         sy = sy_col[p]
+        if yy == 0.0:  # no change of the gradient at all: the caller starts again
+            self.n_skipped += 1
+            self.free.append(p)
+            return True
         if not sy > CURVATURE_EPS * yy:
             self.n_skipped += 1
             self.free.append(p)

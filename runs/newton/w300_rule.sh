@@ -1,12 +1,14 @@
 #!/bin/bash
 # docs/notes/newton.md: the paper's scene to the paper's rule with petsheet's default for it
-# (solver.type auto -> the hybrid: BQNLS to gatol 1e-6, then Newton on the MUMPS factor of the
+# (solver.type auto -> the hybrid: petsheet's L-BFGS to |g| < 1e-6, then Newton on the MUMPS factor of the
 # shifted Hessian, one factor for up to 4 steps), 2 ranks, about 5.2 GB per rank in the Newton
 # stage.  Checkpoints every 10 minutes; a piece stopped by SIGTERM or a cap resumes from its file:
 #   bash runs/newton/w300_rule.sh OUTDIR                                    # from the flat sheet
 #   bash runs/newton/w300_rule.sh OUTDIR --restart OUTDIR/w300_rule.h5 -o OUTDIR/w300_rule_2.h5 \
 #        --set solver.type=newton                                         # Newton from a stored state
-# The recorded run (docs/notes/newton.md, session 4) was three pieces: the default (BQNLS, SIGTERM'd
+# One run from the flat sheet met the rule in 1,852 s (docs/notes/newton.md, 2026-12-25: 49,424 L-BFGS
+# iterations + 15 Newton steps, E = 0.05962570902804).  The campaign's row (fig2.csv, study paper) is of
+# an earlier run in three pieces (docs/notes/newton.md, session 4): the default (BQNLS, SIGTERM'd
 # after 2,510 s at |g| = 2e-5), then `--set solver.type=newton --set solver.refactor_every=1`
 # (37 steps, stopped by a 21-minute cap), then `--set solver.type=newton --set solver.refactor_every=4`
 # (49 steps, 967 s, the rule met).  The row in docs/campaign/fig2.csv (sums over the pieces):
