@@ -245,3 +245,23 @@ def test_a_stamp_is_solved_by_bqnls(caplog):
     res, *_ = solve(text)
     assert res.status == "converged"
     assert any("bounded twin 'bqnls'" in r.getMessage() for r in caplog.records)
+
+
+def test_a_kernel_built_from_another_source_is_not_called(monkeypatch):
+    """An editable install whose _qnkernel was built from an older source takes other
+    arguments, which ctypes would pass without complaint: the bindings check its interface
+    number and fall back to the numpy passes, with a warning."""
+    import ctypes
+
+    from petsheet.solve import lbfgs
+
+    assert lbfgs.compiled() is not None  # the library built from this source: its interface matches
+
+    class Stale:  # an older build: the functions, but no qn_interface
+        qn_pair = qn_first = qn_second = qn_diagonal = object()
+
+    monkeypatch.setattr(lbfgs, "_QN", None)
+    monkeypatch.setattr(ctypes, "CDLL", lambda path: Stale())
+    with pytest.warns(RuntimeWarning, match="another version of _qnkernel.c"):
+        assert lbfgs.compiled() is None
+    assert LBFGS(kernel="auto").lib is None  # the numpy passes

@@ -92,6 +92,8 @@ FAULTS = [
     ("L-BFGS: no restart when a step moves nothing (the same direction for ever)", "petsheet/solve/lbfgs.py",
      "        if self.prev is not None and self._new_pair(X, G):\n",
      "        if self.prev is not None and self._new_pair(X, G) and False:\n"),
+    ("L-BFGS: a compiled kernel of another source version called anyway", "petsheet/solve/lbfgs.py",
+     "            if found != QN_INTERFACE:\n", "            if False:\n"),
     ("the hybrid's switch moved by the scene's gatol under the paper's rule", "petsheet/solve/minimizer.py",
      "switch = settings.switch_gatol if self.paper_tol > 0 else max(settings.switch_gatol, settings.gatol)",
      "switch = max(settings.switch_gatol, settings.gatol)"),

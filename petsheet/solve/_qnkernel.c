@@ -12,6 +12,11 @@
 
 #define BLK 2048
 
+/* The interface of these functions, checked by lbfgs.py before it uses them: a library
+ * built from an older source (an editable install not rebuilt) has other arguments, and
+ * ctypes would call it without complaint. */
+int64_t qn_interface(void) { return 2; }
+
 /* a . b over n entries with four partial sums (independent chains: the additions pipeline
  * and vectorise; the order is fixed, so the result is reproducible). */
 static double dot(const double *restrict a, const double *restrict b, int64_t n)
