@@ -39,6 +39,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import importlib.util
+import warnings
 
 import numpy as np
 from petsc4py import PETSc
@@ -57,16 +58,27 @@ SCALES = ("diagonal", "scalar", "none")
 
 
 _QN = None  # the compiled passes (petsheet/solve/_qnkernel.c), once loaded; False without them
+QN_INTERFACE = 2  # qn_interface() of the source these bindings are written for
 
 
 def compiled():
-    """The compiled passes through ctypes, or None where the extension is not built."""
+    """The compiled passes through ctypes, or None where the extension is not built, or was
+    built from another version of its source (then with a warning: the numpy passes run)."""
     global _QN
     if _QN is None:
         _QN = False
         spec = importlib.util.find_spec("petsheet.solve._qnkernel")
         if spec is not None and spec.origin is not None:
             lib = ctypes.CDLL(spec.origin)
+            found = None
+            if hasattr(lib, "qn_interface"):
+                lib.qn_interface.restype = ctypes.c_int64
+                found = int(lib.qn_interface())
+            if found != QN_INTERFACE:
+                warnings.warn(f"{spec.origin} was built from another version of _qnkernel.c (interface {found}, "
+                              f"expected {QN_INTERFACE}): the L-BFGS uses its numpy passes; rebuild with `make setup`",
+                              RuntimeWarning, stacklevel=2)
+                return None
             P, I, D = ctypes.c_void_p, ctypes.c_int64, ctypes.c_double
             lib.qn_pair.argtypes = [I, I, P, P, P, P, I, P, P, P, I]
             lib.qn_pair.restype = None
