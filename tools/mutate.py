@@ -90,8 +90,8 @@ FAULTS = [
     ("L-BFGS: a skipped pair leaves the oldest pair's s . g untaken", "petsheet/solve/lbfgs.py",
      "                self.sg[old] = self._sum(float(S[old] @ G))\n", "                pass\n"),
     ("L-BFGS: no restart when a step moves nothing (the same direction for ever)", "petsheet/solve/lbfgs.py",
-     "        if self.prev is not None and self._new_pair(X, G):\n",
-     "        if self.prev is not None and self._new_pair(X, G) and False:\n"),
+     "        stalled = self.prev is not None and self._new_pair(X, G)\n",
+     "        stalled = self.prev is not None and self._new_pair(X, G) and False\n"),
     ("L-BFGS: a compiled kernel of another source version called anyway", "petsheet/solve/lbfgs.py",
      "            if found != QN_INTERFACE:\n", "            if False:\n"),
     ("the hybrid's switch moved by the scene's gatol under the paper's rule", "petsheet/solve/minimizer.py",
@@ -104,7 +104,7 @@ FAULTS = [
 ]
 
 # Fast, physics-heavy files first: a surviving fault costs the whole suite.
-ORDER = ["test_exact_states.py", "test_options.py", "test_target.py", "test_lattice.py", "test_energy.py",
+ORDER = ["test_exact_states.py", "test_options.py", "test_lbfgs.py", "test_target.py", "test_lattice.py", "test_energy.py",
          "test_chart.py", "test_topography.py", "test_physics.py",
          "test_mpi.py", "test_stamping.py", "test_analysis.py", "test_robustness.py", "test_scene.py",
          "test_properties.py", "test_sweep.py"]

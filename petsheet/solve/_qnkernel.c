@@ -15,7 +15,7 @@
 /* The interface of these functions, checked by lbfgs.py before it uses them: a library
  * built from an older source (an editable install not rebuilt) has other arguments, and
  * ctypes would call it without complaint. */
-int64_t qn_interface(void) { return 2; }
+int64_t qn_interface(void) { return 3; }
 
 /* a . b over n entries with four partial sums (independent chains: the additions pipeline
  * and vectorise; the order is fixed, so the result is reproducible). */
@@ -102,7 +102,7 @@ void qn_first(int64_t n, int64_t m1, const double *g, const double *Y, const dou
 }
 
 /* d = -(d + sum_r c_r S_r) over the nrows slots r in rows; and x copied into the free slot S_q. */
-void qn_second(int64_t n, int64_t m1, const double *S, const double *c, double *d,
+void qn_second(int64_t n, const double *S, const double *c, double *d,
                const int64_t *rows, int64_t nrows, const double *x, double *Sq)
 {
     for (int64_t i0 = 0; i0 < n; i0 += BLK) {

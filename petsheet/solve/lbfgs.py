@@ -58,7 +58,7 @@ SCALES = ("diagonal", "scalar", "none")
 
 
 _QN = None  # the compiled passes (petsheet/solve/_qnkernel.c), once loaded; False without them
-QN_INTERFACE = 2  # qn_interface() of the source these bindings are written for
+QN_INTERFACE = 3  # qn_interface() of the source these bindings are written for
 
 
 def compiled():
@@ -86,7 +86,7 @@ def compiled():
             lib.qn_diagonal.restype = D
             lib.qn_first.argtypes = [I, I, P, P, P, P, D, P, P, P, I, P]
             lib.qn_first.restype = None
-            lib.qn_second.argtypes = [I, I, P, P, P, P, I, P, P]
+            lib.qn_second.argtypes = [I, P, P, P, P, I, P, P]
             lib.qn_second.restype = None
             _QN = lib
     return _QN or None
@@ -215,23 +215,20 @@ class LBFGS:
         X = x.getArray(readonly=True)
         G = g.getArray(readonly=True)
         d = s.getArray()
-        if self.prev is not None and self._new_pair(X, G):
-            # The line search left the gradient exactly as it was: at the rounding floor the
-            # same direction would come back for ever.  Start again from a gradient step; if
-            # that was the last step already, stop (TAO's reason for a line search that
-            # cannot make progress).
-            if not self.pairs:
-                tao.setConvergedReason(PETSc.TAO.Reason.DIVERGED_LS_FAILURE)
-            else:
-                self.n_resets += 1
-                self.pairs.clear()  # the gradient step below
+        # A step that left the gradient exactly as it was (the line search at the rounding
+        # floor) would bring the same direction back for ever: start again from a gradient
+        # step, and if that was the last step already, stop (TAO's reason for a line search
+        # that cannot make progress).
+        stalled = self.prev is not None and self._new_pair(X, G)
+        if stalled and not self.pairs:
+            tao.setConvergedReason(PETSc.TAO.Reason.DIVERGED_LS_FAILURE)
         # This iterate and gradient are kept in a free slot for the next pair; the passes of
         # the direction copy them there on their way, since they read x and g anyway.
-        if self.pairs and self._direction(X, G, d, self.free[-1]):
+        if not stalled and self._direction(X, G, d, self.free[-1]):
             self.prev = self.free.pop()
             return
         if self.pairs:
-            self.n_resets += 1  # not a descent direction: start again from the gradient
+            self.n_resets += 1  # stalled, or not a descent direction: start again from the gradient
         self.reset()
         self._gradient_step(tao, G, d)
         p = self.free.pop()
@@ -293,17 +290,15 @@ class LBFGS:
         sy_col = tot[m1:2 * m1]
         yy, sDs = tot[-2], tot[-1] / self.hscale
         sy = sy_col[p]
-        if yy == 0.0:  # no change of the gradient at all: the caller starts again
-            self.n_skipped += 1
-            self.free.append(p)
-            return True
         if not sy > CURVATURE_EPS * yy:
             self.n_skipped += 1
             self.free.append(p)
+            if yy == 0.0:  # no change of the gradient at all: the caller starts again
+                return True
             if full:  # the oldest pair stays: its s . g after all
                 old = self.pairs[0]
                 self.sg[old] = self._sum(float(S[old] @ G))
-            return
+            return False
         self.SY[:, p] = sy_col
         self.yy[p] = yy
         self.pairs.append(p)
@@ -313,6 +308,7 @@ class LBFGS:
             self.hscale = sy / yy
         elif diagonal:
             self._update_diagonal(sp, yp, sy, sDs)
+        return False
 
     def _update_diagonal(self, s, y, sy, sDs):
         r"""PETSc's restricted-Broyden diagonal update of :math:`H_0` (``MatSymBrdnComputeJ0Diag``).
@@ -386,7 +382,7 @@ class LBFGS:
         # d = -(r0 + S^T c), and g . d = -(g . r0 + c . (S g)).
         gd = -(gr0 + float(c @ sg))
         if self.lib is not None:
-            self.lib.qn_second(self._n, m1, _ptr(S), _ptr(c), _ptr(d), _ptr(rows), len(rows), _ptr(X), _ptr(S[q]))
+            self.lib.qn_second(self._n, _ptr(S), _ptr(c), _ptr(d), _ptr(rows), len(rows), _ptr(X), _ptr(S[q]))
         for b in (self._blocks() if self.lib is None else ()):
             rb = d[b]
             rb += c[rows] @ S[rows, b]
