@@ -230,7 +230,7 @@ def write_tradeoffs(results_dir):
              f"{'s' if rows[0].get('nprocs', 2) > 1 else ''}; the table and the figure are drawn by `benchmarks/report.py` "
              f"(run at the end of `benchmarks/run.py`) from `benchmarks/results/{mode}.json`.", "",
              f"Physics fixed: W/R = 0.1, ε = {plan['eps']:g}, χ⁻¹ = {plan['chi_inv']:g}; base W = {plan['W_base']}a, "
-             f"gatol 1e-6, the default solver (`auto`: petsheet's L-BFGS without bounds), history 10, `auto` scaling (diagonal at this tolerance).  Errors are relative to the reference run "
+             f"gatol 1e-6, the default solver (`auto`: petsheet's L-BFGS without bounds), history {plan.get('history_default', 10)}, `auto` scaling (diagonal at this tolerance).  Errors are relative to the reference run "
              f"(W = {plan['W_ref']}a, gatol 1e-9), in L/W, λ/W (edge) and U/U_bare.", "",
              "| knob | value | iterations | evaluations | wall (s) | L/W | λ/W | U/U_bare | err L | err λ | err U |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]

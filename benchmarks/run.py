@@ -152,8 +152,9 @@ def bench_scaling(W_eval, scene, solve_sets, reps=20, rounds=3):
 
 # Solver configurations for the memory table: TAO's work vectors dominate at W = 300.
 MEMORY_CONFIGS = [
-    ("default: petsheet's lbfgs, history 10, auto (diagonal) scaling", []),
-    ("bqnls, history 10, auto (diagonal) scaling", ["solver.type=bqnls"]),
+    ("default: petsheet's lbfgs, history 7, auto (diagonal) scaling", []),
+    ("lbfgs, history 10, auto (diagonal) scaling", ["solver.history=10"]),
+    ("bqnls, history 7, auto (diagonal) scaling", ["solver.type=bqnls"]),
     ("blmvm, history 10, diagonal scaling", ["solver.type=blmvm"]),
     ("blmvm, history 5, scalar scaling", ["solver.type=blmvm", "solver.history=5", "solver.scale_type=scalar"]),
     ("bncg", ["solver.type=bncg"]),
@@ -249,13 +250,16 @@ def bench_solvers(mode):
 
 
 # The quasi-Newton configurations of the floor section: label, --set items, PETSc options.
-# "as it was": BQNLS with the Bertsekas active-set estimate, PETSc's default and petsheet's
-# before it switched the estimate off on unbounded problems.
+# "as it was": BQNLS with the Bertsekas active-set estimate (PETSc's default) and history 10,
+# petsheet's default before its own L-BFGS, the estimate off and history 7.
+AS_IT_WAS = ("bqnls, active-set estimate, history 10 (as it was)", ["solver.type=bqnls", "solver.history=10"],
+             ["-tao_bnk_as_type", "bertsekas"])
 FLOOR_WINKLER = [
-    ("bqnls, active-set estimate (as it was)", ["solver.type=bqnls"], ["-tao_bnk_as_type", "bertsekas"]),
+    AS_IT_WAS,
     ("bqnls, no estimate", ["solver.type=bqnls"], []),
     ("blmvm", ["solver.type=blmvm"], []),
-    ("lbfgs (petsheet's)", ["solver.type=lbfgs"], []),
+    ("lbfgs, history 10", ["solver.type=lbfgs", "solver.history=10"], []),
+    ("lbfgs (petsheet's, the default)", ["solver.type=lbfgs"], []),
 ]
 FLOOR_STAMP = [
     ("bqnls, active-set estimate", ["solver.type=bqnls"], ["-tao_bnk_as_type", "bertsekas"]),
@@ -320,8 +324,9 @@ def bench_to_gatol():
     """runs/winkler_w100.toml to its gatol 1e-6 (as it was against now) and stamps to 1e-6 with and
     without the active-set estimate."""
     cases = [("Winkler W = 100a", os.path.join(ROOT, "runs", "winkler_w100.toml"),
-              [("bqnls, active-set estimate (as it was)", ["solver.type=bqnls"], ["-tao_bnk_as_type", "bertsekas"]),
+              [AS_IT_WAS,
                ("bqnls, no estimate", ["solver.type=bqnls"], []),
+               ("lbfgs, history 10", ["solver.history=10"], []),
                ("default: lbfgs (petsheet's)", [], [])]),
              ]
     # A stamp's bounds are active: whether BQNLS's active-set estimate pays for its second

@@ -11,6 +11,8 @@ import os
 import common
 from common import HERE, PY, ROOT, run_json
 
+from petsheet.model.scene import SCHEMA
+
 BASE = """
 name = "tradeoff"
 [sheet]
@@ -30,14 +32,18 @@ monitor_seconds = 1e9
 def plan(mode):
     """The reference is finer than every resolution point (none is its own reference) and is
     solved by the hybrid to gatol 1e-9 (BQNLS's end phase is the slow part there)."""
+    return dict(_plan(mode), history_default=SCHEMA["solver"]["history"].default)
+
+
+def _plan(mode):
     if mode == "full":
         return dict(W_base=60, W_list=[30, 40, 60, 80], W_ref=100, eps=2e-5, chi_inv=20,
-                    tols=[1e-3, 1e-4, 1e-5, 1e-6, 1e-7], hist=[3, 5, 10, 20, 40],
+                    tols=[1e-3, 1e-4, 1e-5, 1e-6, 1e-7], hist=[3, 5, 7, 10, 20, 40],
                     solvers=["lbfgs", "lbfgs-scalar", "bqnls", "blmvm", "lmvm", "bncg", "bqnls-scalar",
                              "bqnls-diagonal", "newton"],
                     hybrid_tols=[1e-7, 1e-8, 1e-9])
     return dict(W_base=30, W_list=[20, 30, 40], W_ref=50, eps=5e-5, chi_inv=10,
-                tols=[1e-3, 1e-4, 1e-5, 1e-6], hist=[3, 10, 30],
+                tols=[1e-3, 1e-4, 1e-5, 1e-6], hist=[3, 7, 10, 30],
                 solvers=["lbfgs", "lbfgs-scalar", "bqnls", "blmvm", "lmvm", "bncg", "bqnls-scalar",
                              "bqnls-diagonal", "newton"],
                 hybrid_tols=[1e-7, 1e-8, 1e-9])

@@ -136,9 +136,11 @@ def memory_estimate(scene, ttype: str, nprocs: int, eigen: bool = False) -> floa
     (``--check-stability``, ``--escape``, ``petsheet stability``): the same factor as a
     Newton stage's, so the same measured bytes per vertex.
     """
+    from .solve.minimizer import lmvm_history
+
     n = vertex_count(scene)
     setup = SETUP_BYTES + (WHOLE_SHEET_BYTES if scene.mesh else 0)
-    per_vertex = max(solver_bytes_per_vertex(ttype, scene.solver.history, n), setup,
+    per_vertex = max(solver_bytes_per_vertex(ttype, lmvm_history(scene.solver, ttype), n), setup,
                      newton_bytes_per_vertex(scene.solver), _NEWTON_FACTOR_BYTES if eigen else 0)
     return nprocs * PROCESS_BYTES + n * per_vertex
 

@@ -57,6 +57,20 @@ def test_the_lmvm_history_reaches_every_quasi_newton_family(ttype, capfd):
     assert set(storage) - {"1"} == {"3"}, storage  # "1": the J0 of the inner diagonal LMVM
 
 
+@pytest.mark.parametrize("ttype, expected", [("lbfgs", 7), ("bqnls", 10)])
+def test_the_default_history_is_the_measured_one_of_each_family(ttype, expected, capfd):
+    # history = 0 (the default): 7 pairs for petsheet's L-BFGS, 10 for PETSc's LMVM (stamps:
+    # 7 took 7 % more BQNLS iterations); read from TAO's own view, not from petsheet's table.
+    text = scene(ttype, 0, 'options = { tao_view = "" }')
+    assert "history = 0" in text
+    solve(text)
+    out = capfd.readouterr().out
+    if ttype == "lbfgs":
+        assert f"petsheet L-BFGS: history {expected}," in out
+    else:
+        assert set(re.findall(r"Max\. storage: (\d+)", out)) - {"1"} == {str(expected)}, out
+
+
 def test_scene_options_are_in_force_during_the_solve_and_removed_after(capfd):
     before = snapshot()
     solve(scene(extra='options = { tao_view = "", tao_converged_reason = "" }'))

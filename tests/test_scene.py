@@ -176,7 +176,7 @@ def test_key_table_is_the_schema():
 
 @pytest.mark.parametrize("key, bad", [
     ("sheet.perturbation", "-0.5"), ("sheet.seed", "-1"), ("physics.chi_inv", "0"), ("physics.K_w", "-1"),
-    ("solver.gatol", "inf"), ("solver.history", "0"), ("solver.scale_type", "'fast'"),
+    ("solver.gatol", "inf"), ("solver.history", "-1"), ("solver.scale_type", "'fast'"),
     ("solver.pc_matrix", "'ilu'"), ("output.checkpoint_every", "-1"), ("output.checkpoint_minutes", "-2.0"),
     ("solver.near_null", "1"), ("kernel", "'fortran'"),
 ])

@@ -97,6 +97,8 @@ FAULTS = [
     ("the hybrid's switch moved by the scene's gatol under the paper's rule", "petsheet/solve/minimizer.py",
      "switch = settings.switch_gatol if self.paper_tol > 0 else max(settings.switch_gatol, settings.gatol)",
      "switch = max(settings.switch_gatol, settings.gatol)"),
+    ("one default history for every quasi-Newton family", "petsheet/solve/minimizer.py",
+     "    return LBFGS_HISTORY if ttype == \"python\" else LMVM_HISTORY\n", "    return LMVM_HISTORY\n"),
     ("stamping zones: the excess-length test dropped", "petsheet/post/profile.py",
      "if not (x > 0) or not (e >= EXCESS_TAKEN_MIN):", "if not (x > 0):"),
     ("a study's finished point solved again (resume check dropped)", "petsheet/study.py",

@@ -167,7 +167,8 @@ SCHEMA: Dict[str, Dict[str, Key]] = {
                           minimum=0, unit="k a"),
         "max_it": Key(int, 1_000_000, "at most this many iterations", minimum=1),
         "max_funcs": Key(int, 10_000_000, "at most this many energy evaluations", minimum=1),
-        "history": Key(int, 10, "the LMVM history size", minimum=1),
+        "history": Key(int, 0, "the LMVM history size (0: the measured default, 7 for petsheet's L-BFGS, "
+                        "10 for PETSc's LMVM types)", minimum=0),
         "scale_type": Key(str, "auto", "the LMVM initial-Hessian scaling (auto: diagonal down to gatol 5e-8, "
                           "scalar below)", choices=("auto", "none", "scalar", "diagonal")),
         "pc_matrix": Key(str, "auto", "the Newton preconditioner's matrix (auto = shifted)",

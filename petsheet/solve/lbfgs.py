@@ -55,6 +55,10 @@ THETA = 0.125  # PETSc's convex ratio between the BFGS and DFP diagonal updates
 LBFGS_CLASS = "petsheet.solve.lbfgs.LBFGS"
 LBFGS_PREFIX = "tao_lbfgs_"
 SCALES = ("diagonal", "scalar", "none")
+# The default history: as many iterations as 10 (W = 100a, five seeds, to gatol 1e-6: 39,729
+# against 39,527; the paper's scene: 48,269 against 49,424), each cheaper, for three fewer
+# rows in each of the three passes; 5 took 9 % more iterations (docs/notes/performance.md).
+DEFAULT_HISTORY = 7
 
 
 _QN = None  # the compiled passes (petsheet/solve/_qnkernel.c), once loaded; False without them
@@ -148,7 +152,7 @@ class LBFGS:
         The initial inverse Hessian :math:`H_0`.
     """
 
-    def __init__(self, history: int = 10, scale: str = "diagonal", kernel: str = "auto"):
+    def __init__(self, history: int = DEFAULT_HISTORY, scale: str = "diagonal", kernel: str = "auto"):
         if kernel not in ("auto", "c", "numpy"):
             raise ValueError(f"kernel {kernel!r}: must be auto, c or numpy")
         # The compiled passes where they are built; the numpy ones (the same quantities, in

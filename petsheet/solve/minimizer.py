@@ -12,8 +12,9 @@ default (``solver.type = "auto"``) is petsheet's own L-BFGS (``"lbfgs"``, TAO ty
 ``python``: :mod:`petsheet.solve.lbfgs`, run by TAO with its line search, monitors and
 tests), whose iteration makes three fused passes over the stored pairs where BQNLS makes
 about 50 vector operations; a stamp, whose bounds it does not take, gets BQNLS.  Either has
-an LMVM history of 10 and the initial-Hessian scaling chosen by tolerance (diagonal down to
-gatol 5e-8, scalar below; measured, see :func:`lmvm_scale_type`), with iteration and
+an LMVM history of 7 (as many iterations as 10, each cheaper: docs/notes/performance.md)
+and the initial-Hessian scaling chosen by tolerance (diagonal down to gatol 5e-8, scalar
+below; measured, see :func:`lmvm_scale_type`), with iteration and
 evaluation limits high enough that a real run is not cut off at PETSc's defaults (50
 iterations for the BNK family).  The BNK types' active-set estimate is off
 (``-tao_bnk_as_type none``): one LMVM application per iteration instead of two, the same
@@ -63,6 +64,7 @@ from ..errors import PetsheetError
 from ..log import get_logger
 from ..results import SolverType, Status
 from .newton import InertiaShift, factor_options, shift_unit
+from .lbfgs import DEFAULT_HISTORY as LBFGS_HISTORY
 from .lbfgs import LBFGS_CLASS, LBFGS_PREFIX
 from .options import HYBRID_PREFIXES, SHEET_PREFIX, OptionsManager, spellings
 from .problem import Problem
@@ -268,6 +270,20 @@ class Result:
 AUTO_SCALAR_BELOW = 5e-8
 
 
+# PETSc's LMVM types keep history 10: on stamps (BQNLS) 7 took 7 % more iterations
+# (docs/notes/performance.md).
+LMVM_HISTORY = 10
+
+
+def lmvm_history(settings, ttype: str) -> int:
+    """The LMVM history size of the TAO type ``ttype``: the scene's, or for 0 the measured
+    default (petsheet's L-BFGS, TAO type ``python``: :data:`LBFGS_HISTORY`; PETSc's own
+    LMVM types: :data:`LMVM_HISTORY`)."""
+    if settings.history > 0:
+        return settings.history
+    return LBFGS_HISTORY if ttype == "python" else LMVM_HISTORY
+
+
 def lmvm_scale_type(settings) -> str:
     """The LMVM initial-Hessian scaling: the scene's choice, or by tolerance for "auto"."""
     if settings.scale_type != "auto":
@@ -321,7 +337,7 @@ def solver_options(settings, k: float = 1.0, a: float = 1.0, ttype: str | None =
     if ttype in QUASI_NEWTON:
         # PETSc >= 3.10 names the history size "hist_size" (older: num_vecs).
         pre = lmvm_prefix(ttype)
-        table[pre + "mat_lmvm_hist_size"] = settings.history
+        table[pre + "mat_lmvm_hist_size"] = lmvm_history(settings, ttype)
         if not ttype.startswith("bqnk"):  # the BQNK family's default matrix, SR1, has no J0 scaling
             table[pre + "mat_lmvm_scale_type"] = lmvm_scale_type(settings)
     if ttype in ACTIVE_SET_TYPES:
