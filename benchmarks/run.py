@@ -154,7 +154,7 @@ def bench_scaling(W_eval, scene, solve_sets, reps=20, rounds=3):
 MEMORY_CONFIGS = [
     ("default: petsheet's lbfgs, history 7, auto (diagonal) scaling", []),
     ("lbfgs, history 10, auto (diagonal) scaling", ["solver.history=10"]),
-    ("bqnls, history 7, auto (diagonal) scaling", ["solver.type=bqnls"]),
+    ("bqnls, history 10, auto (diagonal) scaling", ["solver.type=bqnls"]),
     ("blmvm, history 10, diagonal scaling", ["solver.type=blmvm"]),
     ("blmvm, history 5, scalar scaling", ["solver.type=blmvm", "solver.history=5", "solver.scale_type=scalar"]),
     ("bncg", ["solver.type=bncg"]),

@@ -11,7 +11,7 @@ import os
 import common
 from common import HERE, PY, ROOT, run_json
 
-from petsheet.model.scene import SCHEMA
+from petsheet.solve.lbfgs import DEFAULT_HISTORY
 
 BASE = """
 name = "tradeoff"
@@ -32,7 +32,7 @@ monitor_seconds = 1e9
 def plan(mode):
     """The reference is finer than every resolution point (none is its own reference) and is
     solved by the hybrid to gatol 1e-9 (BQNLS's end phase is the slow part there)."""
-    return dict(_plan(mode), history_default=SCHEMA["solver"]["history"].default)
+    return dict(_plan(mode), history_default=DEFAULT_HISTORY)  # the default solver here is the L-BFGS
 
 
 def _plan(mode):

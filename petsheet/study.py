@@ -96,6 +96,9 @@ def point_path(outdir, i, key, value):
 # The quasi-Newton types "auto" has resolved to without the paper's rule (BQNLS everywhere
 # before petsheet's L-BFGS became the default without bounds).
 AUTO_QUASI_NEWTON = {"bqnls", "lbfgs"}
+# The LMVM history a file recorded for the default before the default became 0 (each family's
+# measured history): the same request as 0 now.
+DEFAULT_HISTORY_BEFORE = 10
 # Scene keys that do not change what a point solves (where it is written, how often it reports).
 _IRRELEVANT = {("sheet", "restart"), ("solver", "monitor_every"), ("solver", "monitor_seconds"),
                ("output", "path"), ("output", "xdmf"), ("output", "checkpoint_every"),
@@ -133,6 +136,8 @@ def scene_difference(recorded: str, scene, ignore=()) -> str | None:
     if scene.solver.chosen_by_auto and {old.get("solver.type"), new.get("solver.type")} <= AUTO_QUASI_NEWTON:
         old.pop("solver.type", None)  # what "auto" picked then and now: the same request
         new.pop("solver.type", None)
+    if new.get("solver.history") == 0 and old.get("solver.history") == DEFAULT_HISTORY_BEFORE:
+        old["solver.history"] = 0  # the default then and now
     for key in sorted(set(old) | set(new)):
         if old.get(key) != new.get(key):
             return f"{key} = {old.get(key)!r} in the file, {new.get(key)!r} now"

@@ -148,3 +148,19 @@ def test_a_point_solved_by_an_earlier_auto_is_the_same_scene():
     explicit = petsheet.load_scene(text + '[solver]\ntype = "lbfgs"\n')
     assert "solver.type" in scene_difference(then, explicit)
     assert scene_difference(then.replace("R = 40.0", "R = 41.0"), now).startswith("physics.R")
+
+
+def test_a_point_solved_with_the_earlier_default_history_is_the_same_scene():
+    # The default history was 10 for every family, and is 0 (each family's measured one) now:
+    # a file recording 10 is the same request as the default; any other history differs.
+    import petsheet
+    from petsheet.study import scene_difference
+
+    text = "[sheet]\nW = 6.0\n[physics]\nR = 40.0\nepsilon = 1e-3\nchi_inv = 10\n"
+    now = petsheet.load_scene(text)
+    assert now.solver.history == 0 and "history = 0" in now.to_toml()
+    then = now.to_toml().replace("history = 0", "history = 10")
+    assert scene_difference(then, now) is None
+    assert "solver.history" in scene_difference(then.replace("history = 10", "history = 5"), now)
+    explicit = petsheet.load_scene(text + "[solver]\nhistory = 7\n")
+    assert "solver.history" in scene_difference(then, explicit)

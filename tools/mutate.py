@@ -99,6 +99,8 @@ FAULTS = [
      "switch = max(settings.switch_gatol, settings.gatol)"),
     ("one default history for every quasi-Newton family", "petsheet/solve/minimizer.py",
      "    return LBFGS_HISTORY if ttype == \"python\" else LMVM_HISTORY\n", "    return LMVM_HISTORY\n"),
+    ("a point file of the earlier default history taken as another scene", "petsheet/study.py",
+     "        old[\"solver.history\"] = 0  # the default then and now\n", "        pass\n"),
     ("stamping zones: the excess-length test dropped", "petsheet/post/profile.py",
      "if not (x > 0) or not (e >= EXCESS_TAKEN_MIN):", "if not (x > 0):"),
     ("a study's finished point solved again (resume check dropped)", "petsheet/study.py",
