@@ -187,7 +187,8 @@ def bench_memory(scene, sets):
 
 def bench_scipy(scene, sets, gatol, with_numpy=True):
     rows = []
-    common = [f"solver.gatol={gatol}"] + list(sets)
+    # BQNLS with history 10, as this comparison was measured (the label says so)
+    common = [f"solver.gatol={gatol}", "solver.type=bqnls", "solver.history=10"] + list(sets)
     for n in (1, 2):
         args = [PY, os.path.join(HERE, "probe.py"), "solve", scene]
         for s in common:

@@ -190,9 +190,9 @@ def test_quadratic_minimum_within_the_gradient_bound():
     lam = np.linalg.eigvalsh(A)[0]
     err = np.linalg.norm(x.getArray() - np.linalg.solve(A, b))
     assert err <= tau / lam
-    # and no restart on the way
+    # with the default history, and no restart on the way
     ctx = tao.getPythonContext()
-    assert ctx.m == 7 and ctx.n_resets == 0  # the default history
+    assert ctx.m == 7 and ctx.n_resets == 0
     tao.destroy()
 
 

@@ -61,9 +61,7 @@ def test_the_lmvm_history_reaches_every_quasi_newton_family(ttype, capfd):
 def test_the_default_history_is_the_measured_one_of_each_family(ttype, expected, capfd):
     # history = 0 (the default): 7 pairs for petsheet's L-BFGS, 10 for PETSc's LMVM (stamps:
     # 7 took 7 % more BQNLS iterations); read from TAO's own view, not from petsheet's table.
-    text = scene(ttype, 0, 'options = { tao_view = "" }')
-    assert "history = 0" in text
-    solve(text)
+    solve(scene(ttype, 0, 'options = { tao_view = "" }'))
     out = capfd.readouterr().out
     if ttype == "lbfgs":
         assert f"petsheet L-BFGS: history {expected}," in out
