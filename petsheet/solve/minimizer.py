@@ -64,8 +64,7 @@ from ..errors import PetsheetError
 from ..log import get_logger
 from ..results import SolverType, Status
 from .newton import InertiaShift, factor_options, shift_unit
-from .lbfgs import DEFAULT_HISTORY as LBFGS_HISTORY
-from .lbfgs import LBFGS_CLASS, LBFGS_PREFIX
+from .lbfgs import DEFAULT_HISTORY as LBFGS_HISTORY, LBFGS_CLASS, LBFGS_PREFIX
 from .options import HYBRID_PREFIXES, SHEET_PREFIX, OptionsManager, spellings
 from .problem import Problem
 
