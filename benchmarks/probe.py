@@ -16,7 +16,7 @@ import time
 EVENTS = ("psEnergyGrad", "psGhostFwd", "psGhostRev", "psHessian")
 # PETSc's own events of a quasi-Newton iteration (section "floor" of run.py): the solve, the
 # LMVM application, the line search and every vector pass TAO makes.
-PETSC_EVENTS = ("psEnergyGrad", "psQNStep", "TaoSolve", "TaoObjGradEval", "TaoLineSearchApply", "MatSolve", "MatMult", "VecCopy", "VecSet",
+PETSC_EVENTS = ("psEnergyGrad", "psQNStep", "psQNLineSearch", "TaoSolve", "TaoObjGradEval", "TaoLineSearchApply", "MatSolve", "MatMult", "VecCopy", "VecSet",
                 "VecDot", "VecMDot", "VecNorm", "VecScale", "VecAXPY", "VecAYPX", "VecAXPBY", "VecAXPBYPCZ",
                 "VecWAXPY", "VecMAXPY", "VecPointwiseMult", "VecMedian", "VecReduceArith", "VecReduceComm")
 

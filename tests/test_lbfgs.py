@@ -205,6 +205,72 @@ def test_history_and_scaling_are_read_from_the_options():
     tao.destroy()
 
 
+def _rosenbrock_tao(n, options=()):
+    """TAO python with the L-BFGS on the extended Rosenbrock function (its minimum is x = 1;
+    from the classic start its line searches need more than the first trial now and then)."""
+    x = PETSc.Vec().createSeq(n)
+    g = x.duplicate()
+    x.getArray()[0::2] = -1.2
+    x.getArray()[1::2] = 1.0
+    opts = PETSc.Options()
+    for k, v in options:
+        opts[k] = v
+
+    def objgrad(tao, X, G):
+        z = X.getArray(readonly=True)
+        a, b = z[0::2], z[1::2]
+        r1, r2 = 10.0 * (b - a * a), 1.0 - a
+        gg = G.getArray()
+        gg[0::2] = -40.0 * a * r1 - 2.0 * r2
+        gg[1::2] = 20.0 * r1
+        return float(r1 @ r1 + r2 @ r2)
+
+    tao = PETSc.TAO().create(comm=PETSc.COMM_SELF)
+    tao.setType("python")
+    tao.setPythonContext(LBFGS())
+    tao.setObjectiveGradient(objgrad, g)
+    tao.setTolerances(gatol=1e-10, grtol=0.0, gttol=0.0)
+    tao.setFromOptions()
+    for k, _ in options:
+        opts.delValue(k)
+    tao.setSolution(x)
+    return tao, x
+
+
+@pytest.mark.parametrize("kernel", ["numpy", "c"])
+def test_the_fused_line_search_takes_the_steps_of_tao_s(kernel):
+    """The fused iteration (the first trial in the direction's pass, TAO's More-Thuente where it
+    fails) against TAO's own loop with TAO's line search: the same iterates, step by step."""
+    runs = {}
+    for ls in ("fused", "tao"):
+        tao, x = _rosenbrock_tao(200, [("tao_lbfgs_line_search", ls)])
+        tao.getPythonContext().lib = None if kernel == "numpy" else tao.getPythonContext().lib
+        path = []
+        tao.setMonitor(lambda t: path.append((t.getIterationNumber(), *t.getSolutionNorm()[:2])))
+        tao.solve()
+        ctx = tao.getPythonContext()
+        runs[ls] = (tao.getConvergedReason(), np.array(path), x.getArray().copy(), ctx.n_trials, ctx.n_handed)
+        tao.destroy()
+    (r1, p1, x1, trials, handed), (r2, p2, x2, *_) = runs["fused"], runs["tao"]
+    assert r1 == r2 == PETSc.TAO.Reason.CONVERGED_GATOL
+    assert trials > handed > 0  # both paths of the fused line search ran
+    assert len(p1) == len(p2) and np.array_equal(p1[:, 0], p2[:, 0])
+    # Energies to rounding (the same points; the slopes are summed in another order).
+    assert np.allclose(p1[:, 1], p2[:, 1], rtol=1e-12, atol=1e-300)
+    assert np.allclose(x1, x2, rtol=0, atol=1e-9) and np.allclose(x1, 1.0, atol=1e-8)
+
+
+@pytest.mark.parametrize("options", [[("tao_ls_type", "armijo")], [("tao_ls_stepinit", "0.5")],
+                                     [("tao_lbfgs_line_search", "tao")]])
+def test_a_line_search_the_fused_one_does_not_reproduce_is_left_to_tao(options):
+    tao, x = _rosenbrock_tao(20, options)
+    tao.solve()
+    ctx = tao.getPythonContext()
+    assert ctx.solve is None and ctx.n_trials == ctx.n_handed == 0
+    assert tao.getConvergedReason() > 0 and np.allclose(x.getArray(), 1.0, atol=1e-6)
+    tao.destroy()
+
+
 SCENE = """
 [sheet]
 W = 6.0

@@ -15,7 +15,7 @@
 /* The interface of these functions, checked by lbfgs.py before it uses them: a library
  * built from an older source (an editable install not rebuilt) has other arguments, and
  * ctypes would call it without complaint. */
-int64_t qn_interface(void) { return 3; }
+int64_t qn_interface(void) { return 4; }
 
 /* a . b over n entries with four partial sums (independent chains: the additions pipeline
  * and vectorise; the order is fixed, so the result is reproducible). */
@@ -101,9 +101,11 @@ void qn_first(int64_t n, int64_t m1, const double *g, const double *Y, const dou
     }
 }
 
-/* d = -(d + sum_r c_r S_r) over the nrows slots r in rows; and x copied into the free slot S_q. */
+/* d = -(d + sum_r c_r S_r) over the nrows slots r in rows; x copied into the free slot S_q;
+ * and with trial != 0, the line search's first trial point x <- x + d in place (the pass has
+ * x and d at hand: the step costs no pass of its own). */
 void qn_second(int64_t n, const double *S, const double *c, double *d,
-               const int64_t *rows, int64_t nrows, const double *x, double *Sq)
+               const int64_t *rows, int64_t nrows, double *x, double *Sq, int64_t trial)
 {
     for (int64_t i0 = 0; i0 < n; i0 += BLK) {
         int64_t i1 = i0 + BLK < n ? i0 + BLK : n;
@@ -115,5 +117,18 @@ void qn_second(int64_t n, const double *S, const double *c, double *d,
         for (int64_t i = i0; i < i1; ++i) d[i] = -d[i];
         if (Sq)
             for (int64_t i = i0; i < i1; ++i) Sq[i] = x[i];
+        if (trial)
+            for (int64_t i = i0; i < i1; ++i) x[i] += d[i];
+    }
+}
+
+/* out[0] += g . d and out[1] += g . g in one pass (the line search's derivative along d and
+ * the gradient's norm at the trial point). */
+void qn_dots(int64_t n, const double *g, const double *d, double *out)
+{
+    for (int64_t i0 = 0; i0 < n; i0 += BLK) {
+        int64_t nb = (i0 + BLK < n ? i0 + BLK : n) - i0;
+        out[0] += dot(g + i0, d + i0, nb);
+        out[1] += dot(g + i0, g + i0, nb);
     }
 }

@@ -26,11 +26,17 @@ oldest stored pair; the newest took 1,953 iterations and 1,987 evaluations to ga
 the W = 30a reference against 2,007 and 2,362), or the scalar
 :math:`h = s\cdot y / y\cdot y` of the newest pair (``scalar``), or 1 (``none``).
 
-TAO runs the iteration (petsc4py's ``TaoSolve_Python_default``): the line search (TAO's
-own, More-Thuente by default, ``-tao_ls_*``), the monitors (petsheet's, ``-tao_monitor``),
-the convergence tests (``-tao_gatol`` ...), the iteration and evaluation limits and the
-reason; this class only fills the step direction.  A pair with :math:`s\cdot y \le
-\epsilon\, y\cdot y` is skipped (as PETSc does), and a direction that is not a descent
+The iteration is TAO's (petsc4py's ``TaoSolve_Python_default``, step for step): its monitors
+(petsheet's, ``-tao_monitor``), convergence tests (``-tao_gatol`` ...), iteration and
+evaluation limits, reasons and its line search (More-Thuente by default, ``-tao_ls_*``).  With
+More-Thuente (``-tao_lbfgs_line_search fused``, the default) this context runs that loop itself
+(:meth:`LBFGS._solve`) so that the line search's first trial, :math:`x + d`, is taken in the
+direction's last pass and tested with one fused pass for :math:`g\cdot d` and :math:`|g|`;
+where More-Thuente would not accept it (about 2 % of the iterations) the iterate is put back
+and TAO's line search runs as it would have.  The iterates are TAO's; what goes are the line
+search's two copies of :math:`x`, its two dot products and its step's own pass, and the norm:
+about 6 % of an iteration at W = 300a (``-tao_lbfgs_line_search tao`` leaves the loop to TAO).
+A pair with :math:`s\cdot y \le \epsilon\, y\cdot y` is skipped (as PETSc does), and a direction that is not a descent
 direction resets the history to a scaled gradient step.  Unbounded problems only (a
 stamp is solved by BQNLS).
 """
@@ -39,11 +45,13 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import importlib.util
+import math
 import warnings
 
 import numpy as np
 from petsc4py import PETSc
 
+from ..energy.hessian import libpetsc
 from ..profiling import event
 
 # PETSc's curvature tolerance of an LMVM update (eps^(2/3)).
@@ -55,6 +63,18 @@ THETA = 0.125  # PETSc's convex ratio between the BFGS and DFP diagonal updates
 LBFGS_CLASS = "petsheet.solve.lbfgs.LBFGS"
 LBFGS_PREFIX = "tao_lbfgs_"
 SCALES = ("diagonal", "scalar", "none")
+# How a step length is found: "fused" runs TAO's iteration in this context (_solve) and tries
+# the More-Thuente line search's first trial inside the direction's last pass, handing the
+# line search to TAO only where that trial fails; "tao" leaves the iteration to TAO
+# (TaoSolve_Python_default), which calls step() and then TAO's line search.
+LINE_SEARCHES = ("fused", "tao")
+# More-Thuente's defaults (TaoLineSearchCreate) and the slack its sufficient-decrease test
+# allows (PETSC_SMALL times |f|).
+MT_FTOL, MT_GTOL, MT_STEPINIT, MT_MAX_FUNCS = 1e-4, 0.9, 1.0, 30
+PETSC_SMALL = 1e-10
+# TAO's loop takes any line-search reason >= 0 (TAOLINESEARCH_CONTINUE_ITERATING) as a step,
+# a halt included (More-Thuente at the rounding floor); a negative one (FAILED_*) stops it.
+LS_CONTINUE = 0
 # The default history: as many iterations as 10 (W = 100a, five seeds, to gatol 1e-6: 39,729
 # against 39,527; the paper's scene: 48,269 against 49,424), each cheaper, for three fewer
 # rows in each of the three passes; 5 took 9 % more iterations (docs/notes/performance.md).
@@ -62,7 +82,7 @@ DEFAULT_HISTORY = 7
 
 
 _QN = None  # the compiled passes (petsheet/solve/_qnkernel.c), once loaded; False without them
-QN_INTERFACE = 3  # qn_interface() of the source these bindings are written for
+QN_INTERFACE = 4  # qn_interface() of the source these bindings are written for
 
 
 def compiled():
@@ -90,8 +110,10 @@ def compiled():
             lib.qn_diagonal.restype = D
             lib.qn_first.argtypes = [I, I, P, P, P, P, D, P, P, P, I, P]
             lib.qn_first.restype = None
-            lib.qn_second.argtypes = [I, P, P, P, P, I, P, P]
+            lib.qn_second.argtypes = [I, P, P, P, P, I, P, P, I]
             lib.qn_second.restype = None
+            lib.qn_dots.argtypes = [I, P, P, P]
+            lib.qn_dots.restype = None
             _QN = lib
     return _QN or None
 
@@ -150,9 +172,15 @@ class LBFGS:
         Pairs kept (``m``).
     scale : {"diagonal", "scalar", "none"}
         The initial inverse Hessian :math:`H_0`.
+    kernel : {"auto", "c", "numpy"}
+        The compiled passes where they are built (``auto``), or always (``c``), or the numpy ones.
+    line_search : {"fused", "tao"}
+        ``fused``: this context runs TAO's iteration (:meth:`_solve`) with the line search's
+        first trial in the direction's last pass (:data:`LINE_SEARCHES`); ``tao``: TAO's.
     """
 
-    def __init__(self, history: int = DEFAULT_HISTORY, scale: str = "diagonal", kernel: str = "auto"):
+    def __init__(self, history: int = DEFAULT_HISTORY, scale: str = "diagonal", kernel: str = "auto",
+                 line_search: str = "fused"):
         if kernel not in ("auto", "c", "numpy"):
             raise ValueError(f"kernel {kernel!r}: must be auto, c or numpy")
         # The compiled passes where they are built; the numpy ones (the same quantities, in
@@ -162,10 +190,16 @@ class LBFGS:
             raise RuntimeError("petsheet/solve/_qnkernel.c is not built (make setup)")
         if scale not in SCALES:
             raise ValueError(f"scale {scale!r}: must be one of {', '.join(SCALES)}")
-        self.m, self.scale = int(history), scale
+        if line_search not in LINE_SEARCHES:
+            raise ValueError(f"line_search {line_search!r}: must be one of {', '.join(LINE_SEARCHES)}")
+        self.m, self.scale, self.line_search = int(history), scale, line_search
         self.n_resets = self.n_skipped = 0
+        self.n_trials = self.n_handed = 0  # fused: first trials accepted, line searches handed to TAO
         self._n = None
         self.S = np.zeros((0, 0))
+        self._mt = self._ls = self._d = None
+        self._ls_options = (MT_FTOL, MT_GTOL)  # until setFromOptions reads the line search's
+        self.solve = None  # TAO's own iteration unless setUp finds the fused one applies
 
     # -- TAO's python-context hooks ------------------------------------------------------
     def setFromOptions(self, tao):
@@ -173,6 +207,13 @@ class LBFGS:
         opts = PETSc.Options(tao.getOptionsPrefix() or "")
         self.m = opts.getInt(LBFGS_PREFIX + "mat_lmvm_hist_size", self.m)
         scale = opts.getString(LBFGS_PREFIX + "mat_lmvm_scale_type", self.scale)
+        ls = opts.getString(LBFGS_PREFIX + "line_search", self.line_search)
+        if ls not in LINE_SEARCHES:
+            raise ValueError(f"-{LBFGS_PREFIX}line_search {ls!r}: must be one of {', '.join(LINE_SEARCHES)}")
+        self.line_search = ls
+        # TAO reads the line search's options after this (TaoSetFromOptions): here they are
+        # read from the database, under the prefix the line search takes (the TAO's).
+        self._ls_options = self._more_thuente_options(PETSc.Options(tao.getOptionsPrefix() or ""))
         if self.m < 1:
             raise ValueError(f"-{LBFGS_PREFIX}mat_lmvm_hist_size {self.m}: must be >= 1")
         if scale not in SCALES:
@@ -182,6 +223,20 @@ class LBFGS:
     def setUp(self, tao):
         x = tao.getSolution()
         self.allocate(x.getLocalSize(), x.getComm().tompi4py())
+        # TaoSolve_Python looks the context's solve up when the solve starts: set, it runs the
+        # iteration; None, TAO's own loop does, calling step().
+        self._mt = self._more_thuente(tao)
+        if self._mt is None:
+            self.solve = None
+        else:
+            if self._d is None or self._d.getLocalSize() != x.getLocalSize():
+                self._d = x.duplicate()  # the direction (TAO allocates its own only for its loop)
+            self.solve = self._solve
+
+    def destroy(self, tao):
+        if self._d is not None:
+            self._d.destroy()
+            self._d = None
 
     def allocate(self, n: int, comm):
         """Storage for ``n`` local entries on the mpi4py communicator ``comm``; no pairs yet."""
@@ -199,6 +254,11 @@ class LBFGS:
     def view(self, tao, viewer):
         viewer.printfASCII(f"  petsheet L-BFGS: history {self.m}, H0 {self.scale}, "
                            f"{self.n_resets} resets, {self.n_skipped} skipped pairs\n")
+        if self._mt is not None:
+            viewer.printfASCII(f"  line search fused with the direction: {self.n_trials} first trials "
+                               f"accepted, {self.n_handed} handed to TAO's More-Thuente\n")
+        else:
+            viewer.printfASCII("  line search: TAO's (TaoSolve_Python_default)\n")
 
     def reset(self):
         """Forget every pair: the next direction is a scaled gradient step."""
@@ -210,13 +270,15 @@ class LBFGS:
         self.hscale = 1.0
         self.h.fill(1.0)
 
-    @event("psQNStep")  # the direction: the fused passes, in -log_view and the floor benchmark
     def step(self, tao, x, g, s):
         with one_blas_thread():
             self._step(tao, x, g, s)
 
-    def _step(self, tao, x, g, s):
-        X = x.getArray(readonly=True)
+    @event("psQNStep")  # the direction: the fused passes, in -log_view and the floor benchmark
+    def _step(self, tao, x, g, s, trial: bool = False) -> bool:
+        """The direction into ``s`` (:attr:`gd` its slope ``g . s``); with ``trial``, ``x`` is
+        also moved to the line search's first trial ``x + s`` where ``s`` descends (then True)."""
+        X = x.getArray(readonly=not trial)
         G = g.getArray(readonly=True)
         d = s.getArray()
         # A step that left the gradient exactly as it was (the line search at the rounding
@@ -228,9 +290,9 @@ class LBFGS:
             tao.setConvergedReason(PETSc.TAO.Reason.DIVERGED_LS_FAILURE)
         # This iterate and gradient are kept in a free slot for the next pair; the passes of
         # the direction copy them there on their way, since they read x and g anyway.
-        if not stalled and self._direction(X, G, d, self.free[-1]):
+        if not stalled and self._direction(X, G, d, self.free[-1], trial):
             self.prev = self.free.pop()
-            return
+            return trial
         if self.pairs:
             self.n_resets += 1  # stalled, or not a descent direction: start again from the gradient
         self.reset()
@@ -239,6 +301,139 @@ class LBFGS:
         np.copyto(self.S[p], X)
         np.copyto(self.Y[p], G)
         self.prev = p
+        if trial and self.gd < 0.0:
+            np.add(X, d, out=X)
+            return True
+        return False
+
+    # -- the iteration, when the line search is fused with the direction -----------------
+    @staticmethod
+    def _more_thuente_options(opts):
+        """``(ftol, gtol)`` of a More-Thuente line search set by the options ``opts`` whose first
+        trial the fused iteration reproduces (at step 1, no line-search monitor, valid
+        parameters: TAO reports a bad one); None otherwise."""
+        if opts.getString("tao_ls_type", "more-thuente") != "more-thuente":
+            return None
+        ftol, gtol = opts.getReal("tao_ls_ftol", MT_FTOL), opts.getReal("tao_ls_gtol", MT_GTOL)
+        rtol, lo, hi = (opts.getReal(f"tao_ls_{k}", v) for k, v in (("rtol", 1e-10), ("stepmin", 1e-20),
+                                                                      ("stepmax", 1e20)))
+        if (opts.hasName("tao_ls_monitor") or opts.getReal("tao_ls_stepinit", MT_STEPINIT) != 1.0
+                or opts.getInt("tao_ls_max_funcs", MT_MAX_FUNCS) < 1
+                or min(ftol, gtol, rtol, lo) < 0.0 or hi < lo):
+            return None
+        return ftol, gtol
+
+    def _more_thuente(self, tao):
+        """``(ftol, gtol)`` where the fused iteration runs: ``line_search = "fused"``, and the
+        TAO's line search is the More-Thuente its options described; None otherwise (and where
+        libpetsc cannot be reached), for TAO's own loop."""
+        lib = libpetsc() if self.line_search == "fused" and self._ls_options else None
+        if lib is None:
+            return None
+        ls, name = ctypes.c_void_p(), ctypes.c_char_p()
+        if (lib.TaoGetLineSearch(ctypes.c_void_p(tao.handle), ctypes.byref(ls))
+                or lib.TaoLineSearchGetType(ls, ctypes.byref(name)) or name.value != b"more-thuente"):
+            return None
+        self._ls = ls
+        return self._ls_options
+
+    def _converged(self, tao):
+        """TAO's convergence test (``TaoConverged``): the default, then a python one if set."""
+        check = getattr(tao, "checkConverged", None)  # petsc4py >= 3.20
+        if check is not None:
+            check()
+            return
+        libpetsc().TaoDefaultConvergenceTest(ctypes.c_void_p(tao.handle), None)
+        user = tao.getConvergenceTest()
+        if user:
+            # As petsc4py's TAO_Converged: None keeps the reason, True/False converge/diverge.
+            converged, args, kargs = user
+            reason = converged(tao, *args, **kargs)
+            if reason is not None:
+                tao.setConvergedReason(PETSc.TAO.Reason.CONVERGED_USER if reason is True or reason == 1
+                                       else PETSc.TAO.Reason.DIVERGED_USER if reason is False or reason == -1
+                                       else reason)
+
+    def _tao_line_search(self, tao, x, f, g, d):
+        """TAO's line search from ``x`` along ``d`` (``TaoLineSearchApply``, the TAO's own
+        object with its options and counts): the new energy, the step, and False where it
+        failed (a negative reason; TAO's loop then stops after this iteration)."""
+        cf, step, reason = ctypes.c_double(f), ctypes.c_double(0.0), ctypes.c_int(0)
+        ierr = libpetsc().TaoLineSearchApply(self._ls, ctypes.c_void_p(x.handle), ctypes.byref(cf),
+                                             ctypes.c_void_p(g.handle), ctypes.c_void_p(d.handle),
+                                             ctypes.byref(step), ctypes.byref(reason))
+        if ierr:
+            raise PETSc.Error(ierr)
+        self.n_handed += 1
+        return cf.value, step.value, reason.value >= LS_CONTINUE
+
+    @event("psQNLineSearch")  # what the fused line search adds: this pass, and a rare restore
+    def _trial_dots(self, g, d):
+        """``g . d`` and ``g . g`` in one pass, summed over the ranks."""
+        G, D = g.getArray(readonly=True), d.getArray(readonly=True)
+        loc = np.zeros(2)
+        if self.lib is not None:
+            self.lib.qn_dots(self._n, _ptr(G), _ptr(D), _ptr(loc))
+        for b in (self._blocks() if self.lib is None else ()):
+            loc[0] += G[b] @ D[b]
+            loc[1] += G[b] @ G[b]
+        tot = np.empty_like(loc)
+        self.comm.Allreduce(loc, tot)
+        return float(tot[0]), float(tot[1])
+
+    @event("psQNLineSearch")
+    def _restore(self, x, g):
+        """``x`` and ``g`` back to the iterate the trial left (kept in the slot :attr:`prev`)."""
+        np.copyto(x.getArray(), self.S[self.prev])
+        np.copyto(g.getArray(), self.Y[self.prev])
+
+    def _solve(self, tao):
+        r"""TAO's iteration (``TaoSolve_Python_default``) with the line search's first trial
+        fused into the direction.
+
+        The direction's last pass also moves :math:`x` to :math:`x + d`; one evaluation and
+        one pass for :math:`g\cdot d` and :math:`|g|` decide More-Thuente's test at step 1
+        (sufficient decrease :math:`f \le f_0 + \mathrm{ftol}\, g_0\cdot d`, up to
+        ``PETSC_SMALL`` :math:`|f_0|`, and :math:`|g\cdot d| \le \mathrm{gtol}\,|g_0\cdot d|`),
+        exactly as its first trial does.  Accepted, that is the step, with none of TAO's
+        copies of :math:`x` or its dots.  Otherwise :math:`x` and :math:`g` are put back and TAO's
+        line search runs from there as it would have (its first trial evaluated again): the
+        iterates are TAO's.  Monitors, convergence tests, counts and reasons are TAO's.
+        """
+        X, G, D = tao.getSolution(), tao.getGradient()[0], self._d
+        ftol, gtol = self._mt
+        f = tao.computeObjectiveGradient(X, G)
+        gnorm = G.norm()
+        # TaoMonitor refuses a non-finite energy or norm, as TAO's own loop does before it.
+        tao.monitor(its=0, f=f, res=gnorm, cnorm=0.0, step=1.0)
+        self._converged(tao)
+        its, max_it = 0, tao.getMaximumIterations()
+        while its < max_it and not tao.getConvergedReason():
+            with one_blas_thread():
+                moved = self._step(tao, X, G, D, trial=True)
+            if moved:
+                f0, gd0 = f, self.gd
+                f = tao.computeObjectiveGradient(X, G)
+                gd, gg = self._trial_dots(G, D)
+                if (math.isfinite(f) and math.isfinite(gd) and f - (f0 + ftol * gd0) <= PETSC_SMALL * abs(f0)
+                        and abs(gd) + gtol * gd0 <= 0.0):
+                    self.n_trials += 1
+                    step, ok, gnorm = 1.0, True, math.sqrt(gg)
+                else:
+                    self._restore(X, G)
+                    f, step, ok = self._tao_line_search(tao, X, f0, G, D)
+                    gnorm = G.norm()
+            else:
+                f, step, ok = self._tao_line_search(tao, X, f, G, D)
+                gnorm = G.norm()
+            if not ok:  # as TAO's loop: the reason set, the iteration still counted and monitored
+                tao.setConvergedReason(PETSc.TAO.Reason.DIVERGED_LS_FAILURE)
+            its += 1
+            tao.setIterationNumber(its)
+            tao.monitor(its=its, f=f, res=gnorm, cnorm=0.0, step=step)
+            self._converged(tao)
+        if its == max_it and tao.getConvergedReason() <= 0:
+            tao.setConvergedReason(PETSc.TAO.Reason.DIVERGED_MAXITS)
 
     # -- the algorithm -------------------------------------------------------------------
     def _sum(self, local):
@@ -252,6 +447,7 @@ class LBFGS:
         if self.scale == "diagonal":
             self.h.fill(delta)  # PETSc's first diagonal (MatSymBrdnSetDelta)
         np.multiply(G, -delta, out=d)
+        self.gd = -delta * gg
 
     def _blocks(self):
         """Slices of the local arrays small enough that a block of every stored row stays in
@@ -344,9 +540,10 @@ class LBFGS:
         sigma = sy / tot if tot != 0 else 1.0
         self.hscale = sigma if np.isfinite(sigma) and sigma != 0 else 1.0
 
-    def _direction(self, X, G, d, q) -> bool:
+    def _direction(self, X, G, d, q, trial: bool = False) -> bool:
         """The two-loop direction into ``d``, copying ``X`` and ``G`` into the free slot ``q`` on
-        the way; False when it is not a descent direction (the copies may then be partial)."""
+        the way, and with ``trial`` moving ``X`` to ``X + d`` in the last pass where ``d``
+        descends; False when it does not (the copies may then be partial)."""
         if not self.pairs:
             return False
         P = self.pairs
@@ -384,12 +581,16 @@ class LBFGS:
             yr = yr0[i] + sum(c[P[b]] * SY[P[b], i] for b in range(a))
             c[i] = alpha[i] - yr / SY[i, i]
         # d = -(r0 + S^T c), and g . d = -(g . r0 + c . (S g)).
-        gd = -(gr0 + float(c @ sg))
+        gd = self.gd = -(gr0 + float(c @ sg))
+        step = trial and gd < 0.0
         if self.lib is not None:
-            self.lib.qn_second(self._n, _ptr(S), _ptr(c), _ptr(d), _ptr(rows), len(rows), _ptr(X), _ptr(S[q]))
+            self.lib.qn_second(self._n, _ptr(S), _ptr(c), _ptr(d), _ptr(rows), len(rows), _ptr(X), _ptr(S[q]),
+                               int(step))
         for b in (self._blocks() if self.lib is None else ()):
             rb = d[b]
             rb += c[rows] @ S[rows, b]
             np.negative(rb, out=rb)
             S[q, b] = X[b]
+            if step:
+                X[b] += rb
         return gd < 0.0
