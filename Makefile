@@ -41,7 +41,7 @@ SPHINXOPTS ?= -W --keep-going -n -q
 	fi
 	@touch $@
 
-$(VENV)/.stamp: .stamp-apt pyproject.toml setup.py petsheet/energy/_ckernel.c petsheet/solve/_qnkernel.c
+$(VENV)/.stamp: .stamp-apt pyproject.toml setup.py petsheet/energy/_ckernel.c petsheet/solve/_qnkernel.c petsheet/solve/_qnpasses.h
 	@echo "== creating $(VENV)"
 	@test -x $(PY) || /usr/bin/python3 -m venv --system-site-packages $(VENV)
 	@# Debian's petsc4py is found only with PETSC_DIR set: set it for every venv python.

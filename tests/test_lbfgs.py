@@ -25,12 +25,17 @@ class _Tao:
         return self.f
 
 
+def pair(ctx, p):
+    """Slot p's pair as stored (in either precision), in double."""
+    return ctx.S[p].astype(np.float64), ctx.Y[p].astype(np.float64)
+
+
 def dense_direction(ctx, g):
     """-H g with H built densely from ctx's pairs (oldest first) and its H_0."""
     n = len(g)
     H = np.diag(ctx.hscale * ctx.h)
     for p in ctx.pairs:
-        s, y = ctx.S[p], ctx.Y[p]
+        s, y = pair(ctx, p)
         rho = 1.0 / (s @ y)
         V = np.eye(n) - rho * np.outer(y, s)
         H = V.T @ H @ V + rho * np.outer(s, s)
@@ -42,13 +47,13 @@ def two_loop_direction(ctx, g):
     q = g.copy()
     alphas = []
     for p in reversed(ctx.pairs):
-        s, y = ctx.S[p], ctx.Y[p]
+        s, y = pair(ctx, p)
         a = (s @ q) / (s @ y)
         q -= a * y
         alphas.append(a)
     r = ctx.hscale * ctx.h * q
     for p, a in zip(ctx.pairs, reversed(alphas)):
-        s, y = ctx.S[p], ctx.Y[p]
+        s, y = pair(ctx, p)
         r += (a - (y @ r) / (s @ y)) * s
     return -r
 
@@ -56,7 +61,8 @@ def two_loop_direction(ctx, g):
 @pytest.mark.parametrize("n", [14, 5000])  # 5000: several blocks of the compiled passes
 @pytest.mark.parametrize("kernel", ["numpy", "c"])
 @pytest.mark.parametrize("scale", ["none", "scalar", "diagonal"])
-def test_direction_is_the_bfgs_inverse_applied_to_the_gradient(scale, kernel, n):
+@pytest.mark.parametrize("pairs", ["double", "single"])
+def test_direction_is_the_bfgs_inverse_applied_to_the_gradient(scale, kernel, n, pairs):
     # Steps of random lengths on a random SPD quadratic (diagonal plus rank 5), more than the
     # history holds: every pair has s.y = s^T A s > 0, and the ring buffer has wrapped.
     rng = np.random.default_rng(7)
@@ -64,7 +70,7 @@ def test_direction_is_the_bfgs_inverse_applied_to_the_gradient(scale, kernel, n)
     U = rng.standard_normal((n, 5)) / np.sqrt(n)  # eigenvalues of A in [0.5, ~25]: rounding stays ~1e-13
     a = rng.uniform(0.5, 20.0, n)
     b = rng.standard_normal(n)
-    ctx = LBFGS(history=m, scale=scale, kernel=kernel)  # "c": the compiled passes must be built
+    ctx = LBFGS(history=m, scale=scale, kernel=kernel, pairs=pairs)  # "c": the compiled passes must be built
     ctx.allocate(n, MPI.COMM_SELF)
     x, g, d = (PETSc.Vec().createSeq(n) for _ in range(3))
     x.getArray()[:] = rng.standard_normal(n)
@@ -78,22 +84,29 @@ def test_direction_is_the_bfgs_inverse_applied_to_the_gradient(scale, kernel, n)
             assert len(ctx.pairs) == min(it, m)
             # H_0 as the context now holds it: the scalar is s.y / y.y of the newest pair.
             if scale == "scalar":
-                s, y = ctx.S[ctx.pairs[-1]], ctx.Y[ctx.pairs[-1]]
+                s, y = pair(ctx, ctx.pairs[-1])
                 assert ctx.hscale * ctx.h == pytest.approx(np.full(n, (s @ y) / (y @ y)), rel=1e-12)
             ref = dense_direction(ctx, G) if n < 100 else two_loop_direction(ctx, G)
             assert d.getArray() == pytest.approx(ref, rel=1e-9, abs=1e-12 * np.abs(ref).max())
+            # The pairs are stored in the precision asked for, and are the steps taken, rounded.
+            s, y = pair(ctx, ctx.pairs[-1])
+            assert ctx.S.dtype == (np.float32 if pairs == "single" else np.float64)
+            assert s == pytest.approx(X - X_prev, rel=1e-7 if pairs == "single" else 1e-15)
+            assert y == pytest.approx(G - G_prev, rel=1e-7 if pairs == "single" else 1e-15)
+        X_prev, G_prev = X.copy(), G
         x.getArray()[:] = x.getArray() + rng.uniform(0.3, 1.0) * d.getArray()
 
 
 @pytest.mark.parametrize("kernel", ["numpy", "c"])
-def test_a_skipped_pair_keeps_the_full_history_exact(kernel):
+@pytest.mark.parametrize("pairs", ["double", "single"])
+def test_a_skipped_pair_keeps_the_full_history_exact(kernel, pairs):
     """A pair of negative curvature is skipped with the history full: the oldest pair stays,
     and the direction is still the two-loop recursion's on the pairs kept (the passes leave
     the pair about to be replaced unread, so its s . g must be taken after all)."""
     rng = np.random.default_rng(3)
     n, m = 5000, 4
     a = rng.uniform(0.5, 20.0, n)
-    ctx = LBFGS(history=m, scale="diagonal", kernel=kernel)
+    ctx = LBFGS(history=m, scale="diagonal", kernel=kernel, pairs=pairs)
     ctx.allocate(n, MPI.COMM_SELF)
     x, g, d = (PETSc.Vec().createSeq(n) for _ in range(3))
     x.getArray()[:] = rng.standard_normal(n)
@@ -193,15 +206,36 @@ def test_quadratic_minimum_within_the_gradient_bound():
     # with the default history, and no restart on the way
     ctx = tao.getPythonContext()
     assert ctx.m == 7 and ctx.n_resets == 0
+    # ... the pairs in double, and the line search fused with the direction
+    assert ctx.S.dtype == np.float64 and ctx.solve is not None and ctx.n_trials > 0
     tao.destroy()
 
 
 def test_history_and_scaling_are_read_from_the_options():
     A, b = np.diag([1.0, 2.0, 3.0]), np.ones(3)
     tao, _ = quadratic_tao(A, b, 1e-10, [("tao_lbfgs_mat_lmvm_hist_size", "3"),
-                                         ("tao_lbfgs_mat_lmvm_scale_type", "scalar")])
+                                         ("tao_lbfgs_mat_lmvm_scale_type", "scalar"),
+                                         ("tao_lbfgs_pairs", "single"), ("tao_lbfgs_line_search", "tao")])
     ctx = tao.getPythonContext()
-    assert (ctx.m, ctx.scale) == (3, "scalar")
+    assert (ctx.m, ctx.scale, ctx.pairs_precision, ctx.line_search) == (3, "scalar", "single", "tao")
+    tao.destroy()
+
+
+def test_single_precision_pairs_reach_the_quadratic_minimum():
+    # As test_quadratic_minimum_within_the_gradient_bound, with the pairs rounded to single
+    # precision: the stop at gatol still bounds the error (the gradient is double).
+    rng = np.random.default_rng(3)
+    n = 60
+    Q = rng.standard_normal((n, n))
+    A = Q @ Q.T / n + np.diag(rng.uniform(0.1, 10.0, n))
+    b = rng.standard_normal(n)
+    tau = 1e-9
+    tao, x = quadratic_tao(A, b, tau, [("tao_lbfgs_pairs", "single")])
+    tao.solve()
+    assert tao.getConvergedReason() == PETSc.TAO.Reason.CONVERGED_GATOL
+    assert tao.getPythonContext().S.dtype == np.float32
+    err = np.linalg.norm(x.getArray() - np.linalg.solve(A, b))
+    assert err <= tau / np.linalg.eigvalsh(A)[0]
     tao.destroy()
 
 

@@ -75,6 +75,11 @@ PETSC_SMALL = 1e-10
 # TAO's loop takes any line-search reason >= 0 (TAOLINESEARCH_CONTINUE_ITERATING) as a step,
 # a halt included (More-Thuente at the rounding floor); a negative one (FAILED_*) stops it.
 LS_CONTINUE = 0
+# The precision the pairs are stored in: every product is still taken in double, of the
+# stored values (so the recursion is exact for the pairs it stores), and the previous iterate
+# and gradient stay double; single halves the rows the three passes read.
+PAIRS = ("single", "double")
+DEFAULT_PAIRS = "double"
 # The default history: as many iterations as 10 (W = 100a, five seeds, to gatol 1e-6: 39,729
 # against 39,527; the paper's scene: 48,269 against 49,424), each cheaper, for three fewer
 # rows in each of the three passes; 5 took 9 % more iterations (docs/notes/performance.md).
@@ -82,7 +87,7 @@ DEFAULT_HISTORY = 7
 
 
 _QN = None  # the compiled passes (petsheet/solve/_qnkernel.c), once loaded; False without them
-QN_INTERFACE = 4  # qn_interface() of the source these bindings are written for
+QN_INTERFACE = 5  # qn_interface() of the source these bindings are written for
 
 
 def compiled():
@@ -104,14 +109,15 @@ def compiled():
                               RuntimeWarning, stacklevel=2)
                 return None
             P, I, D = ctypes.c_void_p, ctypes.c_int64, ctypes.c_double
-            lib.qn_pair.argtypes = [I, I, P, P, P, P, I, P, P, P, I]
-            lib.qn_pair.restype = None
-            lib.qn_diagonal.argtypes = [I, P, P, P, D, D, D, D]
-            lib.qn_diagonal.restype = D
-            lib.qn_first.argtypes = [I, I, P, P, P, P, D, P, P, P, I, P]
-            lib.qn_first.restype = None
-            lib.qn_second.argtypes = [I, P, P, P, P, I, P, P, I]
-            lib.qn_second.restype = None
+            for t in ("d", "f"):  # the passes over stored rows of doubles, and of floats
+                getattr(lib, f"qn_pair_{t}").argtypes = [I, I, P, P, P, P, P, P, I, P, P, P, I]
+                getattr(lib, f"qn_pair_{t}").restype = None
+                getattr(lib, f"qn_diagonal_{t}").argtypes = [I, P, P, P, D, D, D, D]
+                getattr(lib, f"qn_diagonal_{t}").restype = D
+                getattr(lib, f"qn_first_{t}").argtypes = [I, I, P, P, P, P, D, P, P, P, I, P]
+                getattr(lib, f"qn_first_{t}").restype = None
+                getattr(lib, f"qn_second_{t}").argtypes = [I, P, P, P, P, I, P, P, I]
+                getattr(lib, f"qn_second_{t}").restype = None
             lib.qn_dots.argtypes = [I, P, P, P]
             lib.qn_dots.restype = None
             _QN = lib
@@ -177,10 +183,12 @@ class LBFGS:
     line_search : {"fused", "tao"}
         ``fused``: this context runs TAO's iteration (:meth:`_solve`) with the line search's
         first trial in the direction's last pass (:data:`LINE_SEARCHES`); ``tao``: TAO's.
+    pairs : {"single", "double"}
+        The precision the pairs are stored in (:data:`PAIRS`).
     """
 
     def __init__(self, history: int = DEFAULT_HISTORY, scale: str = "diagonal", kernel: str = "auto",
-                 line_search: str = "fused"):
+                 line_search: str = "fused", pairs: str = DEFAULT_PAIRS):
         if kernel not in ("auto", "c", "numpy"):
             raise ValueError(f"kernel {kernel!r}: must be auto, c or numpy")
         # The compiled passes where they are built; the numpy ones (the same quantities, in
@@ -192,7 +200,9 @@ class LBFGS:
             raise ValueError(f"scale {scale!r}: must be one of {', '.join(SCALES)}")
         if line_search not in LINE_SEARCHES:
             raise ValueError(f"line_search {line_search!r}: must be one of {', '.join(LINE_SEARCHES)}")
-        self.m, self.scale, self.line_search = int(history), scale, line_search
+        if pairs not in PAIRS:
+            raise ValueError(f"pairs {pairs!r}: must be one of {', '.join(PAIRS)}")
+        self.m, self.scale, self.line_search, self.pairs_precision = int(history), scale, line_search, pairs
         self.n_resets = self.n_skipped = 0
         self.n_trials = self.n_handed = 0  # fused: first trials accepted, line searches handed to TAO
         self._n = None
@@ -203,7 +213,8 @@ class LBFGS:
 
     # -- TAO's python-context hooks ------------------------------------------------------
     def setFromOptions(self, tao):
-        """``-tao_lbfgs_mat_lmvm_hist_size`` and ``-tao_lbfgs_mat_lmvm_scale_type`` (under the TAO's prefix)."""
+        """``-tao_lbfgs_mat_lmvm_hist_size``, ``-tao_lbfgs_mat_lmvm_scale_type``, ``-tao_lbfgs_line_search``
+        and ``-tao_lbfgs_pairs`` (under the TAO's prefix)."""
         opts = PETSc.Options(tao.getOptionsPrefix() or "")
         self.m = opts.getInt(LBFGS_PREFIX + "mat_lmvm_hist_size", self.m)
         scale = opts.getString(LBFGS_PREFIX + "mat_lmvm_scale_type", self.scale)
@@ -211,6 +222,10 @@ class LBFGS:
         if ls not in LINE_SEARCHES:
             raise ValueError(f"-{LBFGS_PREFIX}line_search {ls!r}: must be one of {', '.join(LINE_SEARCHES)}")
         self.line_search = ls
+        prec = opts.getString(LBFGS_PREFIX + "pairs", self.pairs_precision)
+        if prec not in PAIRS:
+            raise ValueError(f"-{LBFGS_PREFIX}pairs {prec!r}: must be one of {', '.join(PAIRS)}")
+        self.pairs_precision = prec
         # TAO reads the line search's options after this (TaoSetFromOptions): here they are
         # read from the database, under the prefix the line search takes (the TAO's).
         self._ls_options = self._more_thuente_options(PETSc.Options(tao.getOptionsPrefix() or ""))
@@ -240,14 +255,23 @@ class LBFGS:
 
     def allocate(self, n: int, comm):
         """Storage for ``n`` local entries on the mpi4py communicator ``comm``; no pairs yet."""
-        if self._n != n or self.S.shape[0] != self.m + 1:
+        dtype = np.float32 if self.pairs_precision == "single" else np.float64
+        if self._n != n or self.S.shape[0] != self.m + 1 or self.S.dtype != dtype:
             m = self.m
-            # m pairs and one slot that holds the previous iterate and gradient until the
-            # next pair is formed in it (s = x - x_prev, y = g - g_prev, in place).
-            self.S = np.zeros((m + 1, n))
-            self.Y = np.zeros((m + 1, n))
+            # m pairs and a free slot the next pair is formed in (s = x - xp, y = g - gp), so
+            # that the oldest pair survives a new pair that is skipped.  The previous iterate
+            # and gradient (xp, gp) are double: in double precision they wait in that free
+            # slot (the pair is formed in place), in single in buffers of their own (s is a
+            # small difference of iterates, which single precision could not resolve).
+            self.S = np.zeros((m + 1, n), dtype=dtype)
+            self.Y = np.zeros((m + 1, n), dtype=dtype)
+            self._own = (np.zeros(n), np.zeros(n)) if dtype != np.float64 else None
             self.h = np.ones(n)  # the diagonal of H_0, before the factor hscale
             self._n = n
+        self._k = None
+        if self.lib is not None:  # the compiled passes for this precision
+            t = "f" if dtype == np.float32 else "d"
+            self._k = {name: getattr(self.lib, f"qn_{name}_{t}") for name in ("pair", "diagonal", "first", "second")}
         self.comm = comm
         self.reset()
 
@@ -264,11 +288,21 @@ class LBFGS:
         """Forget every pair: the next direction is a scaled gradient step."""
         self.pairs = []  # slots of the stored pairs, oldest first
         self.free = list(range(self.m + 1))
-        self.prev = None  # slot holding (x_prev, g_prev)
+        self.prev = False  # whether xp and gp hold the previous iterate and gradient
+        self._hold()
         self.SY = np.zeros((self.m + 1, self.m + 1))  # SY[i, j] = s_i . y_j for i older than or equal to j
         self.yy = np.zeros(self.m + 1)
         self.hscale = 1.0
         self.h.fill(1.0)
+
+    def _hold(self):
+        """Point ``xp`` and ``gp`` at where this iterate and gradient are kept for the next pair:
+        the free slot that pair will be formed in (double), or their own buffers (single)."""
+        if self._own is None:
+            q = self.free[-1]
+            self.xp, self.gp = self.S[q], self.Y[q]
+        else:
+            self.xp, self.gp = self._own
 
     def step(self, tao, x, g, s):
         with one_blas_thread():
@@ -285,22 +319,23 @@ class LBFGS:
         # floor) would bring the same direction back for ever: start again from a gradient
         # step, and if that was the last step already, stop (TAO's reason for a line search
         # that cannot make progress).
-        stalled = self.prev is not None and self._new_pair(X, G)
+        stalled = self.prev and self._new_pair(X, G)
         if stalled and not self.pairs:
             tao.setConvergedReason(PETSc.TAO.Reason.DIVERGED_LS_FAILURE)
-        # This iterate and gradient are kept in a free slot for the next pair; the passes of
-        # the direction copy them there on their way, since they read x and g anyway.
-        if not stalled and self._direction(X, G, d, self.free[-1], trial):
-            self.prev = self.free.pop()
+        # This iterate and gradient are kept (xp, gp) for the next pair; the passes of the
+        # direction copy them there on their way, since they read x and g anyway.
+        self._hold()
+        if not stalled and self._direction(X, G, d, trial):
+            self.prev = True
             return trial
         if self.pairs:
             self.n_resets += 1  # stalled, or not a descent direction: start again from the gradient
         self.reset()
         self._gradient_step(tao, G, d)
-        p = self.free.pop()
-        np.copyto(self.S[p], X)
-        np.copyto(self.Y[p], G)
-        self.prev = p
+        self._hold()
+        np.copyto(self.xp, X)
+        np.copyto(self.gp, G)
+        self.prev = True
         if trial and self.gd < 0.0:
             np.add(X, d, out=X)
             return True
@@ -372,7 +407,7 @@ class LBFGS:
         """``g . d`` and ``g . g`` in one pass, summed over the ranks."""
         G, D = g.getArray(readonly=True), d.getArray(readonly=True)
         loc = np.zeros(2)
-        if self.lib is not None:
+        if self.lib is not None:  # (double vectors only: the same function for either precision)
             self.lib.qn_dots(self._n, _ptr(G), _ptr(D), _ptr(loc))
         for b in (self._blocks() if self.lib is None else ()):
             loc[0] += G[b] @ D[b]
@@ -383,9 +418,9 @@ class LBFGS:
 
     @event("psQNLineSearch")
     def _restore(self, x, g):
-        """``x`` and ``g`` back to the iterate the trial left (kept in the slot :attr:`prev`)."""
-        np.copyto(x.getArray(), self.S[self.prev])
-        np.copyto(g.getArray(), self.Y[self.prev])
+        """``x`` and ``g`` back to the iterate the trial left (kept in ``xp`` and ``gp``)."""
+        np.copyto(x.getArray(), self.xp)
+        np.copyto(g.getArray(), self.gp)
 
     def _solve(self, tao):
         r"""TAO's iteration (``TaoSolve_Python_default``) with the line search's first trial
@@ -456,10 +491,11 @@ class LBFGS:
         return [slice(i, min(i + BLOCK, n)) for i in range(0, n, BLOCK)]
 
     def _new_pair(self, X, G):
-        """Form s_p = x - x_prev, y_p = g - g_prev in the slot that held (x_prev, g_prev); True
-        when the gradient did not change at all (the pair is dropped)."""
-        p = self.prev
-        self.prev = None
+        """Form s_p = x - xp, y_p = g - gp in a free slot p (rounded to the pairs' precision: every
+        product below is of the stored values, in double); True when the gradient did not
+        change at all (the pair is dropped)."""
+        self.prev = False
+        p = self.free.pop()  # in double, the slot xp and gp are: the pair is formed in place
         S, Y, h = self.S, self.Y, self.h
         sp, yp = S[p], Y[p]
         m1 = self.m + 1
@@ -471,14 +507,14 @@ class LBFGS:
         rows = np.append(rows, np.int64(p))
         loc = np.zeros(2 * m1 + 2)
         diagonal = self.scale == "diagonal"
-        if self.lib is not None:
-            self.lib.qn_pair(self._n, m1, _ptr(X), _ptr(G), _ptr(S), _ptr(Y), p,
-                             _ptr(h) if diagonal else None, _ptr(loc), _ptr(rows), len(rows))
-        for b in (self._blocks() if self.lib is None else ()):
-            sb, yb = sp[b], yp[b]
-            np.subtract(X[b], sb, out=sb)
-            np.subtract(G[b], yb, out=yb)
-            Sb = S[rows, b]
+        if self._k is not None:
+            self._k["pair"](self._n, m1, _ptr(X), _ptr(G), _ptr(self.xp), _ptr(self.gp), _ptr(S), _ptr(Y), p,
+                            _ptr(h) if diagonal else None, _ptr(loc), _ptr(rows), len(rows))
+        for b in (self._blocks() if self._k is None else ()):
+            sp[b] = X[b] - self.xp[b]
+            yp[b] = G[b] - self.gp[b]
+            sb, yb = np.asarray(sp[b], dtype=np.float64), np.asarray(yp[b], dtype=np.float64)
+            Sb = S[rows, b].astype(np.float64, copy=False)
             loc[rows] += Sb @ G[b]
             loc[m1 + rows] += Sb @ yb
             loc[-2] += yb @ yb
@@ -497,7 +533,7 @@ class LBFGS:
                 return True
             if full:  # the oldest pair stays: its s . g after all
                 old = self.pairs[0]
-                self.sg[old] = self._sum(float(S[old] @ G))
+                self.sg[old] = self._sum(float(S[old].astype(np.float64, copy=False) @ G))
             return False
         self.SY[:, p] = sy_col
         self.yy[p] = yy
@@ -526,10 +562,10 @@ class LBFGS:
         a_s = (1.0 - THETA) / sDs  # of (Ds)^2, subtracted
         a_sy = THETA * 2.0 / sy  # of (Ds) y, subtracted
         yHy = 0.0
-        if self.lib is not None:
-            yHy = self.lib.qn_diagonal(self._n, _ptr(h), _ptr(s), _ptr(y), hs, a_y, a_s, a_sy)
-        for b in (self._blocks() if self.lib is None else ()):
-            hb, yb = h[b], y[b]
+        if self._k is not None:
+            yHy = self._k["diagonal"](self._n, _ptr(h), _ptr(s), _ptr(y), hs, a_y, a_s, a_sy)
+        for b in (self._blocks() if self._k is None else ()):
+            hb, yb = h[b], np.asarray(y[b], dtype=np.float64)
             D = 1.0 / (hs * hb)
             Ds = D * s[b]
             new = D + a_y * (yb * yb) - a_s * (Ds * Ds) - a_sy * (Ds * yb)
@@ -540,10 +576,10 @@ class LBFGS:
         sigma = sy / tot if tot != 0 else 1.0
         self.hscale = sigma if np.isfinite(sigma) and sigma != 0 else 1.0
 
-    def _direction(self, X, G, d, q, trial: bool = False) -> bool:
-        """The two-loop direction into ``d``, copying ``X`` and ``G`` into the free slot ``q`` on
-        the way, and with ``trial`` moving ``X`` to ``X + d`` in the last pass where ``d``
-        descends; False when it does not (the copies may then be partial)."""
+    def _direction(self, X, G, d, trial: bool = False) -> bool:
+        """The two-loop direction into ``d``, copying ``X`` and ``G`` into ``xp`` and ``gp`` on the
+        way, and with ``trial`` moving ``X`` to ``X + d`` in the last pass where ``d`` descends;
+        False when it does not (the copies may then be partial)."""
         if not self.pairs:
             return False
         P = self.pairs
@@ -559,12 +595,12 @@ class LBFGS:
         # One pass: r0 = H_0 (g - Y^T alpha) into d, every y_i . r0, and g . r0.
         S, Y, h, hs = self.S, self.Y, self.h, self.hscale
         loc = np.zeros(m1 + 1)
-        if self.lib is not None:
-            self.lib.qn_first(self._n, m1, _ptr(G), _ptr(Y), _ptr(alpha), _ptr(h), hs, _ptr(d), _ptr(loc),
-                              _ptr(rows), len(rows), _ptr(Y[q]))
-        for b in (self._blocks() if self.lib is None else ()):
-            Yb, rb = Y[rows, b], d[b]
-            Y[q, b] = G[b]
+        if self._k is not None:
+            self._k["first"](self._n, m1, _ptr(G), _ptr(Y), _ptr(alpha), _ptr(h), hs, _ptr(d), _ptr(loc),
+                             _ptr(rows), len(rows), _ptr(self.gp))
+        for b in (self._blocks() if self._k is None else ()):
+            Yb, rb = Y[rows, b].astype(np.float64, copy=False), d[b]
+            self.gp[b] = G[b]
             np.subtract(G[b], alpha[rows] @ Yb, out=rb)
             rb *= h[b]
             if hs != 1.0:
@@ -583,14 +619,14 @@ class LBFGS:
         # d = -(r0 + S^T c), and g . d = -(g . r0 + c . (S g)).
         gd = self.gd = -(gr0 + float(c @ sg))
         step = trial and gd < 0.0
-        if self.lib is not None:
-            self.lib.qn_second(self._n, _ptr(S), _ptr(c), _ptr(d), _ptr(rows), len(rows), _ptr(X), _ptr(S[q]),
-                               int(step))
-        for b in (self._blocks() if self.lib is None else ()):
+        if self._k is not None:
+            self._k["second"](self._n, _ptr(S), _ptr(c), _ptr(d), _ptr(rows), len(rows), _ptr(X), _ptr(self.xp),
+                              int(step))
+        for b in (self._blocks() if self._k is None else ()):
             rb = d[b]
-            rb += c[rows] @ S[rows, b]
+            rb += c[rows] @ S[rows, b].astype(np.float64, copy=False)
             np.negative(rb, out=rb)
-            S[q, b] = X[b]
+            self.xp[b] = X[b]
             if step:
                 X[b] += rb
         return gd < 0.0
