@@ -97,7 +97,7 @@ def section_solvers(r):
     return lines
 
 
-FLOOR_EVENTS = ("psQNStep", "MatSolve", "VecCopy", "VecDot", "VecAXPY", "VecPointwiseMult", "VecNorm")
+FLOOR_EVENTS = ("psQNStep", "psQNLineSearch", "MatSolve", "VecCopy", "VecDot", "VecAXPY", "VecPointwiseMult", "VecNorm")
 
 
 def section_floor(r):
@@ -106,7 +106,9 @@ def section_floor(r):
              "diagonal J0: the default at gatol 1e-6).  *cost* is the time of one iteration (TaoSolve over the "
              "iterations) in evaluations of the same run (psEnergyGrad over its calls); the event columns are "
              "calls per iteration (ms per iteration).  petsheet's L-BFGS does its vector work in the fused "
-             "passes of psQNStep (the whole direction, history update included).", "",
+             "passes of psQNStep (the whole direction, history update and first trial step included) and, "
+             "with its line search fused (the default), in psQNLineSearch (the trial's g.d and |g| in one pass, "
+             "and the rare restore of a rejected trial).", "",
              "| scene | solver | vertices | evaluations | ms/iteration | ms/evaluation | **cost (evaluations)** | "
              + " | ".join(FLOOR_EVENTS) + " | E after these iterations |",
              "|---|---|---|---|---|---|---|" + "---|" * len(FLOOR_EVENTS) + "---|"]

@@ -154,6 +154,7 @@ def bench_scaling(W_eval, scene, solve_sets, reps=20, rounds=3):
 MEMORY_CONFIGS = [
     ("default: petsheet's lbfgs, history 7, auto (diagonal) scaling", []),
     ("lbfgs, history 10, auto (diagonal) scaling", ["solver.history=10"]),
+    ("lbfgs, single-precision pairs", ["solver.options.tao_lbfgs_pairs=single"]),
     ("bqnls, history 10, auto (diagonal) scaling", ["solver.type=bqnls"]),
     ("blmvm, history 10, diagonal scaling", ["solver.type=blmvm"]),
     ("blmvm, history 5, scalar scaling", ["solver.type=blmvm", "solver.history=5", "solver.scale_type=scalar"]),
@@ -260,6 +261,8 @@ FLOOR_WINKLER = [
     ("bqnls, no estimate", ["solver.type=bqnls"], []),
     ("blmvm", ["solver.type=blmvm"], []),
     ("lbfgs, history 10", ["solver.type=lbfgs", "solver.history=10"], []),
+    ("lbfgs, TAO's line search (no fused trial)", ["solver.type=lbfgs"], ["-tao_lbfgs_line_search", "tao"]),
+    ("lbfgs, single-precision pairs", ["solver.type=lbfgs"], ["-tao_lbfgs_pairs", "single"]),
     ("lbfgs (petsheet's, the default)", ["solver.type=lbfgs"], []),
 ]
 FLOOR_STAMP = [
@@ -328,6 +331,7 @@ def bench_to_gatol():
               [AS_IT_WAS,
                ("bqnls, no estimate", ["solver.type=bqnls"], []),
                ("lbfgs, history 10", ["solver.history=10"], []),
+               ("lbfgs, single-precision pairs", [], ["-tao_lbfgs_pairs", "single"]),
                ("default: lbfgs (petsheet's)", [], [])]),
              ]
     # A stamp's bounds are active: whether BQNLS's active-set estimate pays for its second

@@ -239,65 +239,90 @@ def test_single_precision_pairs_reach_the_quadratic_minimum():
     tao.destroy()
 
 
-def _rosenbrock_tao(n, options=()):
-    """TAO python with the L-BFGS on the extended Rosenbrock function (its minimum is x = 1;
-    from the classic start its line searches need more than the first trial now and then)."""
+def _rosenbrock_tao(n, options=(), prefix="", max_it=None, pairs="double"):
+    """TAO python with the L-BFGS on an extended Rosenbrock function with a stiffness of its
+    own in each pair of variables (its minimum is x = 1; from the classic start its line
+    searches need more than the first trial now and then).  Returns (tao, x, evaluations)."""
     x = PETSc.Vec().createSeq(n)
     g = x.duplicate()
     x.getArray()[0::2] = -1.2
     x.getArray()[1::2] = 1.0
+    c = np.random.default_rng(11).uniform(5.0, 20.0, n // 2)
     opts = PETSc.Options()
     for k, v in options:
-        opts[k] = v
+        opts[prefix + k] = v
+    evals = [0]
 
     def objgrad(tao, X, G):
+        evals[0] += 1
         z = X.getArray(readonly=True)
         a, b = z[0::2], z[1::2]
-        r1, r2 = 10.0 * (b - a * a), 1.0 - a
+        r1, r2 = c * (b - a * a), 1.0 - a
         gg = G.getArray()
-        gg[0::2] = -40.0 * a * r1 - 2.0 * r2
-        gg[1::2] = 20.0 * r1
+        gg[0::2] = -4.0 * c * a * r1 - 2.0 * r2
+        gg[1::2] = 2.0 * c * r1
         return float(r1 @ r1 + r2 @ r2)
 
     tao = PETSc.TAO().create(comm=PETSc.COMM_SELF)
+    tao.setOptionsPrefix(prefix)
     tao.setType("python")
-    tao.setPythonContext(LBFGS())
+    tao.setPythonContext(LBFGS(pairs=pairs))
     tao.setObjectiveGradient(objgrad, g)
     tao.setTolerances(gatol=1e-10, grtol=0.0, gttol=0.0)
+    if max_it is not None:
+        tao.setMaximumIterations(max_it)
     tao.setFromOptions()
     for k, _ in options:
-        opts.delValue(k)
+        opts.delValue(prefix + k)
     tao.setSolution(x)
-    return tao, x
+    return tao, x, evals
 
 
 @pytest.mark.parametrize("kernel", ["numpy", "c"])
-def test_the_fused_line_search_takes_the_steps_of_tao_s(kernel):
+@pytest.mark.parametrize("pairs", ["double", "single"])
+@pytest.mark.parametrize("case", ["default", "prefix and gtol", "max_it"])
+def test_the_fused_line_search_takes_the_steps_of_tao_s(kernel, pairs, case):
     """The fused iteration (the first trial in the direction's pass, TAO's More-Thuente where it
-    fails) against TAO's own loop with TAO's line search: the same iterates, step by step."""
+    fails) against TAO's own loop with TAO's line search: the same iterates, step by step, the
+    same reason, and one evaluation more for each trial handed to TAO."""
+    prefix, options, max_it = "", [], None
+    if case == "prefix and gtol":  # petsheet's TAOs have a prefix; a line-search option under it
+        prefix, options = "sheet_", [("tao_ls_gtol", "0.5")]
+    elif case == "max_it":
+        max_it = 25
     runs = {}
     for ls in ("fused", "tao"):
-        tao, x = _rosenbrock_tao(200, [("tao_lbfgs_line_search", ls)])
-        tao.getPythonContext().lib = None if kernel == "numpy" else tao.getPythonContext().lib
-        path = []
-        tao.setMonitor(lambda t: path.append((t.getIterationNumber(), *t.getSolutionNorm()[:2])))
-        tao.solve()
+        tao, x, evals = _rosenbrock_tao(5000, options + [("tao_lbfgs_line_search", ls)], prefix, max_it, pairs)
         ctx = tao.getPythonContext()
-        runs[ls] = (tao.getConvergedReason(), np.array(path), x.getArray().copy(), ctx.n_trials, ctx.n_handed)
+        if kernel == "numpy":
+            ctx.lib = None
+        else:
+            assert ctx.lib is not None  # the compiled passes must be built
+        path = []
+        tao.setMonitor(lambda t: path.append(t.getSolutionStatus()[:5]))
+        tao.solve()
+        runs[ls] = (tao.getConvergedReason(), np.array(path), x.getArray().copy(), ctx.n_trials, ctx.n_handed,
+                    evals[0], ctx._ls_options)
         tao.destroy()
-    (r1, p1, x1, trials, handed), (r2, p2, x2, *_) = runs["fused"], runs["tao"]
-    assert r1 == r2 == PETSc.TAO.Reason.CONVERGED_GATOL
+    (r1, p1, x1, trials, handed, e1, lso), (r2, p2, x2, *_, e2, _) = runs["fused"], runs["tao"]
+    assert r1 == r2 == (PETSc.TAO.Reason.DIVERGED_MAXITS if max_it else PETSc.TAO.Reason.CONVERGED_GATOL)
+    assert lso == ((1e-4, 0.5) if prefix else (1e-4, 0.9))
     assert trials > handed > 0  # both paths of the fused line search ran
+    assert e1 == e2 + handed
     assert len(p1) == len(p2) and np.array_equal(p1[:, 0], p2[:, 0])
-    # Energies to rounding (the same points; the slopes are summed in another order).
-    assert np.allclose(p1[:, 1], p2[:, 1], rtol=1e-12, atol=1e-300)
-    assert np.allclose(x1, x2, rtol=0, atol=1e-9) and np.allclose(x1, 1.0, atol=1e-8)
+    # Energies, gradient norms and steps to rounding (the same points; the slopes are summed
+    # in another order, and |g| is a square root of a dot, not a BLAS norm).
+    for k in (1, 2, 4):
+        assert np.allclose(p1[:, k], p2[:, k], rtol=1e-10, atol=1e-300)
+    assert np.allclose(x1, x2, rtol=0, atol=1e-9)
+    if not max_it:
+        assert np.allclose(x1, 1.0, atol=1e-8)
 
 
 @pytest.mark.parametrize("options", [[("tao_ls_type", "armijo")], [("tao_ls_stepinit", "0.5")],
-                                     [("tao_lbfgs_line_search", "tao")]])
+                                     [("tao_lbfgs_line_search", "tao")], [("tao_view_stepdirection", "")]])
 def test_a_line_search_the_fused_one_does_not_reproduce_is_left_to_tao(options):
-    tao, x = _rosenbrock_tao(20, options)
+    tao, x, _ = _rosenbrock_tao(20, options)
     tao.solve()
     ctx = tao.getPythonContext()
     assert ctx.solve is None and ctx.n_trials == ctx.n_handed == 0

@@ -15,8 +15,9 @@ iteration reads the stored pairs three times in fused passes -- the new pair wit
 :math:`s_j\cdot g` and :math:`s_j\cdot y`; :math:`r = H_0(g - Y^T\alpha)` with every
 :math:`y_j\cdot r`; :math:`d = -(r + S^T c)` -- where PETSc's recursion makes :math:`4m`
 separate vector passes plus copies.  The passes read only the rows they need (not the pair
-that a new one is about to replace), and the last two copy the iterate and the gradient into
-the free slot that keeps them for the next pair, since they read both anyway.  The passes are compiled
+that a new one is about to replace), and the last two copy the iterate and the gradient to
+where they wait for the next pair (the free slot it is formed in, or buffers of their own
+with single-precision pairs), since they read both anyway.  The passes are compiled
 (``petsheet/solve/_qnkernel.c``), or numpy in blocks where that is not built (the same
 quantities; the tests compare both with the textbook recursion).  :math:`h` is PETSc's diagonal
 restricted-Broyden scaling (``-mat_lmvm_scale_type diagonal``, the default of BQNLS) with
@@ -26,16 +27,21 @@ oldest stored pair; the newest took 1,953 iterations and 1,987 evaluations to ga
 the W = 30a reference against 2,007 and 2,362), or the scalar
 :math:`h = s\cdot y / y\cdot y` of the newest pair (``scalar``), or 1 (``none``).
 
-The iteration is TAO's (petsc4py's ``TaoSolve_Python_default``, step for step): its monitors
-(petsheet's, ``-tao_monitor``), convergence tests (``-tao_gatol`` ...), iteration and
-evaluation limits, reasons and its line search (More-Thuente by default, ``-tao_ls_*``).  With
-More-Thuente (``-tao_lbfgs_line_search fused``, the default) this context runs that loop itself
+The iteration is TAO's (petsc4py's ``TaoSolve_Python_default``): its monitors (petsheet's,
+``-tao_monitor``), convergence tests (``-tao_gatol`` ...), limits, reasons and its line
+search (More-Thuente by default, ``-tao_ls_*``).  With More-Thuente
+(``-tao_lbfgs_line_search fused``, the default) this context runs that loop itself
 (:meth:`LBFGS._solve`) so that the line search's first trial, :math:`x + d`, is taken in the
 direction's last pass and tested with one fused pass for :math:`g\cdot d` and :math:`|g|`;
-where More-Thuente would not accept it (about 2 % of the iterations) the iterate is put back
-and TAO's line search runs as it would have.  The iterates are TAO's; what goes are the line
-search's two copies of :math:`x`, its two dot products and its step's own pass, and the norm:
-about 6 % of an iteration at W = 300a (``-tao_lbfgs_line_search tao`` leaves the loop to TAO).
+where More-Thuente would not accept it (2-3 % of the iterations) the iterate is put back and
+TAO's line search runs as it would have, its first trial evaluated again.  The iterates are
+TAO's; what goes are the line search's two copies of :math:`x`, its two dot products and its
+step's own pass, and the norm: about 6 % of an iteration at W = 300a.  What differs: the
+slope :math:`g\cdot d` of the trial's test is the recursion's (TAO's is a dot product: the
+same to rounding); the evaluations, and so ``-tao_max_funcs``, count the trials evaluated
+again; no ``TaoSetUpdate`` routine is called (petsheet sets none).  ``-tao_lbfgs_line_search
+tao``, another line-search type, a first step other than 1, ``-tao_ls_monitor``,
+``-tao_view_stepdirection`` and ``-tao_draw_step`` leave the loop to TAO.
 A pair with :math:`s\cdot y \le \epsilon\, y\cdot y` is skipped (as PETSc does), and a direction that is not a descent
 direction resets the history to a scaled gradient step.  Unbounded problems only (a
 stamp is solved by BQNLS).
@@ -352,7 +358,9 @@ class LBFGS:
         ftol, gtol = opts.getReal("tao_ls_ftol", MT_FTOL), opts.getReal("tao_ls_gtol", MT_GTOL)
         rtol, lo, hi = (opts.getReal(f"tao_ls_{k}", v) for k, v in (("rtol", 1e-10), ("stepmin", 1e-20),
                                                                       ("stepmax", 1e20)))
-        if (opts.hasName("tao_ls_monitor") or opts.getReal("tao_ls_stepinit", MT_STEPINIT) != 1.0
+        # The step-direction viewers read TAO's own direction vector, which only its loop makes.
+        if (opts.hasName("tao_ls_monitor") or opts.hasName("tao_view_stepdirection") or opts.hasName("tao_draw_step")
+                or opts.getReal("tao_ls_stepinit", MT_STEPINIT) != 1.0
                 or opts.getInt("tao_ls_max_funcs", MT_MAX_FUNCS) < 1
                 or min(ftol, gtol, rtol, lo) < 0.0 or hi < lo):
             return None
@@ -370,6 +378,9 @@ class LBFGS:
                 or lib.TaoLineSearchGetType(ls, ctypes.byref(name)) or name.value != b"more-thuente"):
             return None
         self._ls = ls
+        # Through PyDLL, which keeps the GIL and raises what a python callback inside the line
+        # search raised (the objective, a monitor), where CDLL would leave it pending.
+        self._apply = ctypes.PyDLL(lib._name).TaoLineSearchApply
         return self._ls_options
 
     def _converged(self, tao):
@@ -394,7 +405,7 @@ class LBFGS:
         object with its options and counts): the new energy, the step, and False where it
         failed (a negative reason; TAO's loop then stops after this iteration)."""
         cf, step, reason = ctypes.c_double(f), ctypes.c_double(0.0), ctypes.c_int(0)
-        ierr = libpetsc().TaoLineSearchApply(self._ls, ctypes.c_void_p(x.handle), ctypes.byref(cf),
+        ierr = self._apply(self._ls, ctypes.c_void_p(x.handle), ctypes.byref(cf),
                                              ctypes.c_void_p(g.handle), ctypes.c_void_p(d.handle),
                                              ctypes.byref(step), ctypes.byref(reason))
         if ierr:
@@ -409,9 +420,10 @@ class LBFGS:
         loc = np.zeros(2)
         if self.lib is not None:  # (double vectors only: the same function for either precision)
             self.lib.qn_dots(self._n, _ptr(G), _ptr(D), _ptr(loc))
-        for b in (self._blocks() if self.lib is None else ()):
-            loc[0] += G[b] @ D[b]
-            loc[1] += G[b] @ G[b]
+        with one_blas_thread():
+            for b in (self._blocks() if self.lib is None else ()):
+                loc[0] += G[b] @ D[b]
+                loc[1] += G[b] @ G[b]
         tot = np.empty_like(loc)
         self.comm.Allreduce(loc, tot)
         return float(tot[0]), float(tot[1])
@@ -433,7 +445,8 @@ class LBFGS:
         exactly as its first trial does.  Accepted, that is the step, with none of TAO's
         copies of :math:`x` or its dots.  Otherwise :math:`x` and :math:`g` are put back and TAO's
         line search runs from there as it would have (its first trial evaluated again): the
-        iterates are TAO's.  Monitors, convergence tests, counts and reasons are TAO's.
+        iterates are TAO's.  Monitors, convergence tests and reasons are TAO's (what differs:
+        the module's docstring).
         """
         X, G, D = tao.getSolution(), tao.getGradient()[0], self._d
         ftol, gtol = self._mt
@@ -442,8 +455,8 @@ class LBFGS:
         # TaoMonitor refuses a non-finite energy or norm, as TAO's own loop does before it.
         tao.monitor(its=0, f=f, res=gnorm, cnorm=0.0, step=1.0)
         self._converged(tao)
-        its, max_it = 0, tao.getMaximumIterations()
-        while its < max_it and not tao.getConvergedReason():
+        its = 0
+        while its < tao.getMaximumIterations() and not tao.getConvergedReason():
             with one_blas_thread():
                 moved = self._step(tao, X, G, D, trial=True)
             if moved:
@@ -463,11 +476,15 @@ class LBFGS:
                 gnorm = G.norm()
             if not ok:  # as TAO's loop: the reason set, the iteration still counted and monitored
                 tao.setConvergedReason(PETSc.TAO.Reason.DIVERGED_LS_FAILURE)
+            if not (math.isfinite(f) and math.isfinite(gnorm)):
+                # TAO's loop refuses them before it counts the iteration (TaoCheckReals);
+                # TaoMonitor refuses them with the same error.
+                tao.monitor(its=its, f=f, res=gnorm, cnorm=0.0, step=step)
             its += 1
             tao.setIterationNumber(its)
             tao.monitor(its=its, f=f, res=gnorm, cnorm=0.0, step=step)
             self._converged(tao)
-        if its == max_it and tao.getConvergedReason() <= 0:
+        if its == tao.getMaximumIterations() and tao.getConvergedReason() <= 0:
             tao.setConvergedReason(PETSc.TAO.Reason.DIVERGED_MAXITS)
 
     # -- the algorithm -------------------------------------------------------------------
