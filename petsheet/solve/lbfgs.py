@@ -282,8 +282,8 @@ class LBFGS:
         self.reset()
 
     def view(self, tao, viewer):
-        viewer.printfASCII(f"  petsheet L-BFGS: history {self.m}, H0 {self.scale}, "
-                           f"{self.n_resets} resets, {self.n_skipped} skipped pairs\n")
+        viewer.printfASCII(f"  petsheet L-BFGS: history {self.m}, H0 {self.scale}, pairs in {self.pairs_precision} "
+                           f"precision, {self.n_resets} resets, {self.n_skipped} skipped pairs\n")
         if self._mt is not None:
             viewer.printfASCII(f"  line search fused with the direction: {self.n_trials} first trials "
                                f"accepted, {self.n_handed} handed to TAO's More-Thuente\n")
