@@ -405,9 +405,8 @@ class LBFGS:
         object with its options and counts): the new energy, the step, and False where it
         failed (a negative reason; TAO's loop then stops after this iteration)."""
         cf, step, reason = ctypes.c_double(f), ctypes.c_double(0.0), ctypes.c_int(0)
-        ierr = self._apply(self._ls, ctypes.c_void_p(x.handle), ctypes.byref(cf),
-                                             ctypes.c_void_p(g.handle), ctypes.c_void_p(d.handle),
-                                             ctypes.byref(step), ctypes.byref(reason))
+        ierr = self._apply(self._ls, ctypes.c_void_p(x.handle), ctypes.byref(cf), ctypes.c_void_p(g.handle),
+                           ctypes.c_void_p(d.handle), ctypes.byref(step), ctypes.byref(reason))
         if ierr:
             raise PETSc.Error(ierr)
         self.n_handed += 1
