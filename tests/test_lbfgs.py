@@ -189,25 +189,30 @@ def quadratic_tao(A, b, gatol, options=()):
     return tao, x
 
 
-def test_quadratic_minimum_within_the_gradient_bound():
-    # |x - A^-1 b| <= |g| / lambda_min(A) for a quadratic: the stop at gatol bounds the error.
+@pytest.mark.parametrize("pairs", ["default", "single"])
+def test_quadratic_minimum_within_the_gradient_bound(pairs):
+    # |x - A^-1 b| <= |g| / lambda_min(A) for a quadratic: the stop at gatol bounds the error,
+    # also with the pairs rounded to single precision (the gradient is double).
     rng = np.random.default_rng(3)
     n = 60
     Q = rng.standard_normal((n, n))
     A = Q @ Q.T / n + np.diag(rng.uniform(0.1, 10.0, n))
     b = rng.standard_normal(n)
     tau = 1e-9
-    tao, x = quadratic_tao(A, b, tau)
+    tao, x = quadratic_tao(A, b, tau, [("tao_lbfgs_pairs", "single")] if pairs == "single" else [])
     tao.solve()
     assert tao.getConvergedReason() == PETSc.TAO.Reason.CONVERGED_GATOL
     lam = np.linalg.eigvalsh(A)[0]
     err = np.linalg.norm(x.getArray() - np.linalg.solve(A, b))
     assert err <= tau / lam
-    # with the default history, and no restart on the way
     ctx = tao.getPythonContext()
-    assert ctx.m == 7 and ctx.n_resets == 0
-    # ... the pairs in double, and the line search fused with the direction
-    assert ctx.S.dtype == np.float64 and ctx.solve is not None and ctx.n_trials > 0
+    if pairs == "single":
+        assert ctx.S.dtype == np.float32
+    else:
+        # with the default history, and no restart on the way
+        assert ctx.m == 7 and ctx.n_resets == 0
+        # ... the pairs in double, and the line search fused with the direction
+        assert ctx.S.dtype == np.float64 and ctx.solve is not None and ctx.n_trials > 0
     tao.destroy()
 
 
@@ -218,24 +223,6 @@ def test_history_and_scaling_are_read_from_the_options():
                                          ("tao_lbfgs_pairs", "single"), ("tao_lbfgs_line_search", "tao")])
     ctx = tao.getPythonContext()
     assert (ctx.m, ctx.scale, ctx.pairs_precision, ctx.line_search) == (3, "scalar", "single", "tao")
-    tao.destroy()
-
-
-def test_single_precision_pairs_reach_the_quadratic_minimum():
-    # As test_quadratic_minimum_within_the_gradient_bound, with the pairs rounded to single
-    # precision: the stop at gatol still bounds the error (the gradient is double).
-    rng = np.random.default_rng(3)
-    n = 60
-    Q = rng.standard_normal((n, n))
-    A = Q @ Q.T / n + np.diag(rng.uniform(0.1, 10.0, n))
-    b = rng.standard_normal(n)
-    tau = 1e-9
-    tao, x = quadratic_tao(A, b, tau, [("tao_lbfgs_pairs", "single")])
-    tao.solve()
-    assert tao.getConvergedReason() == PETSc.TAO.Reason.CONVERGED_GATOL
-    assert tao.getPythonContext().S.dtype == np.float32
-    err = np.linalg.norm(x.getArray() - np.linalg.solve(A, b))
-    assert err <= tau / np.linalg.eigvalsh(A)[0]
     tao.destroy()
 
 

@@ -102,7 +102,7 @@ FAULTS = [
     ("a point file of the earlier default history taken as another scene", "petsheet/study.py",
      "        old[\"solver.history\"] = 0  # the default then and now\n", "        pass\n"),
     ("the fused line search without the curvature condition", "petsheet/solve/lbfgs.py",
-     "                        and abs(gd) + gtol * gd0 <= 0.0):", "                        ):"),
+     "                            and abs(gd) + gtol * gd0 <= 0.0)", "                            )"),
     ("the fused line search hands TAO the failed trial point", "petsheet/solve/lbfgs.py",
      "                    self._restore(X, G)\n", "                    pass\n"),
     ("single-precision pairs stored in double", "petsheet/solve/lbfgs.py",

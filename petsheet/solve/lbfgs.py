@@ -130,6 +130,13 @@ def compiled():
     return _QN or None
 
 
+def _one_of(name: str, value: str, choices) -> str:
+    """``value``, or a ValueError naming ``name`` where it is not one of ``choices``."""
+    if value not in choices:
+        raise ValueError(f"{name} {value!r}: must be one of {', '.join(choices)}")
+    return value
+
+
 def _ptr(a: np.ndarray):
     return a.ctypes.data
 
@@ -202,13 +209,10 @@ class LBFGS:
         self.lib = compiled() if kernel != "numpy" else None
         if kernel == "c" and self.lib is None:
             raise RuntimeError("petsheet/solve/_qnkernel.c is not built (make setup)")
-        if scale not in SCALES:
-            raise ValueError(f"scale {scale!r}: must be one of {', '.join(SCALES)}")
-        if line_search not in LINE_SEARCHES:
-            raise ValueError(f"line_search {line_search!r}: must be one of {', '.join(LINE_SEARCHES)}")
-        if pairs not in PAIRS:
-            raise ValueError(f"pairs {pairs!r}: must be one of {', '.join(PAIRS)}")
-        self.m, self.scale, self.line_search, self.pairs_precision = int(history), scale, line_search, pairs
+        self.m = int(history)
+        self.scale = _one_of("scale", scale, SCALES)
+        self.line_search = _one_of("line_search", line_search, LINE_SEARCHES)
+        self.pairs_precision = _one_of("pairs", pairs, PAIRS)
         self.n_resets = self.n_skipped = 0
         self.n_trials = self.n_handed = 0  # fused: first trials accepted, line searches handed to TAO
         self._n = None
@@ -222,24 +226,19 @@ class LBFGS:
         """``-tao_lbfgs_mat_lmvm_hist_size``, ``-tao_lbfgs_mat_lmvm_scale_type``, ``-tao_lbfgs_line_search``
         and ``-tao_lbfgs_pairs`` (under the TAO's prefix)."""
         opts = PETSc.Options(tao.getOptionsPrefix() or "")
+
+        def choice(key, value, choices):
+            return _one_of(f"-{LBFGS_PREFIX}{key}", opts.getString(LBFGS_PREFIX + key, value), choices)
+
         self.m = opts.getInt(LBFGS_PREFIX + "mat_lmvm_hist_size", self.m)
-        scale = opts.getString(LBFGS_PREFIX + "mat_lmvm_scale_type", self.scale)
-        ls = opts.getString(LBFGS_PREFIX + "line_search", self.line_search)
-        if ls not in LINE_SEARCHES:
-            raise ValueError(f"-{LBFGS_PREFIX}line_search {ls!r}: must be one of {', '.join(LINE_SEARCHES)}")
-        self.line_search = ls
-        prec = opts.getString(LBFGS_PREFIX + "pairs", self.pairs_precision)
-        if prec not in PAIRS:
-            raise ValueError(f"-{LBFGS_PREFIX}pairs {prec!r}: must be one of {', '.join(PAIRS)}")
-        self.pairs_precision = prec
-        # TAO reads the line search's options after this (TaoSetFromOptions): here they are
-        # read from the database, under the prefix the line search takes (the TAO's).
-        self._ls_options = self._more_thuente_options(PETSc.Options(tao.getOptionsPrefix() or ""))
         if self.m < 1:
             raise ValueError(f"-{LBFGS_PREFIX}mat_lmvm_hist_size {self.m}: must be >= 1")
-        if scale not in SCALES:
-            raise ValueError(f"-{LBFGS_PREFIX}mat_lmvm_scale_type {scale!r}: must be one of {', '.join(SCALES)}")
-        self.scale = scale
+        self.scale = choice("mat_lmvm_scale_type", self.scale, SCALES)
+        self.line_search = choice("line_search", self.line_search, LINE_SEARCHES)
+        self.pairs_precision = choice("pairs", self.pairs_precision, PAIRS)
+        # TAO reads the line search's options after this (TaoSetFromOptions): here they are
+        # read from the database, under the prefix the line search takes (the TAO's).
+        self._ls_options = self._more_thuente_options(opts)
 
     def setUp(self, tao):
         x = tao.getSolution()
@@ -338,8 +337,7 @@ class LBFGS:
             self.n_resets += 1  # stalled, or not a descent direction: start again from the gradient
         self.reset()
         self._gradient_step(tao, G, d)
-        self._hold()
-        np.copyto(self.xp, X)
+        np.copyto(self.xp, X)  # (reset pointed xp and gp at their place)
         np.copyto(self.gp, G)
         self.prev = True
         if trial and self.gd < 0.0:
@@ -419,10 +417,11 @@ class LBFGS:
         loc = np.zeros(2)
         if self.lib is not None:  # (double vectors only: the same function for either precision)
             self.lib.qn_dots(self._n, _ptr(G), _ptr(D), _ptr(loc))
-        with one_blas_thread():
-            for b in (self._blocks() if self.lib is None else ()):
-                loc[0] += G[b] @ D[b]
-                loc[1] += G[b] @ G[b]
+        else:
+            with one_blas_thread():
+                for b in self._blocks():
+                    loc[0] += G[b] @ D[b]
+                    loc[1] += G[b] @ G[b]
         tot = np.empty_like(loc)
         self.comm.Allreduce(loc, tot)
         return float(tot[0]), float(tot[1])
@@ -458,19 +457,20 @@ class LBFGS:
         while its < tao.getMaximumIterations() and not tao.getConvergedReason():
             with one_blas_thread():
                 moved = self._step(tao, X, G, D, trial=True)
+            accepted = False
             if moved:
                 f0, gd0 = f, self.gd
                 f = tao.computeObjectiveGradient(X, G)
                 gd, gg = self._trial_dots(G, D)
-                if (math.isfinite(f) and math.isfinite(gd) and f - (f0 + ftol * gd0) <= PETSC_SMALL * abs(f0)
-                        and abs(gd) + gtol * gd0 <= 0.0):
+                accepted = (math.isfinite(f) and math.isfinite(gd) and f - (f0 + ftol * gd0) <= PETSC_SMALL * abs(f0)
+                            and abs(gd) + gtol * gd0 <= 0.0)
+                if accepted:
                     self.n_trials += 1
                     step, ok, gnorm = 1.0, True, math.sqrt(gg)
                 else:
                     self._restore(X, G)
-                    f, step, ok = self._tao_line_search(tao, X, f0, G, D)
-                    gnorm = G.norm()
-            else:
+                    f = f0
+            if not accepted:
                 f, step, ok = self._tao_line_search(tao, X, f, G, D)
                 gnorm = G.norm()
             if not ok:  # as TAO's loop: the reason set, the iteration still counted and monitored
