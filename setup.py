@@ -13,7 +13,7 @@ setup(
             "petsheet.solve._qnkernel",
             sources=["petsheet/solve/_qnkernel.c"],
             depends=["petsheet/solve/_qnpasses.h"],
-            extra_compile_args=["-O3", "-std=c99", "-fno-math-errno"],
+            extra_compile_args=["-O3", "-std=c99", "-fno-math-errno", "-ffp-contract=off"],
         ),
     ]
 )

@@ -122,13 +122,35 @@ def section_floor(r):
         lines += ["", "To each scene's gatol 1e-6 (2 ranks):", "",
                   "| scene | solver | reason | iterations | evaluations | solve (s) | cost per iteration (evaluations) | "
                   "speed-up | E |", "|---|---|---|---|---|---|---|---|---|"]
-        first = {}
-        for x in f["to_gatol"]:
-            t0 = first.setdefault(x["scene_label"], x["solve_s"])
-            lines.append(f"| {x['scene_label']} | {x['solver']} | {x['reason']} | {x['iterations']} | {x['evals']} | "
-                         f"{x['solve_s']:.1f} | {x['evals_per_iteration_cost']:.2f} | {t0 / x['solve_s']:.2f}× | "
-                         f"{x['energy']:.12e} |")
+        rows = f["to_gatol"]
+        # Each scene's first solver is the baseline: its speed-up 1, the mean of its runs
+        # where it ran more than once (alternated with the default).
+        base = {}
+        for x in rows:
+            base.setdefault(x["scene_label"], x["solver"])
+        t0 = {sc: _mean(x["solve_s"] for x in rows if x["scene_label"] == sc and x["solver"] == lab)
+              for sc, lab in base.items()}
+        for x in rows:
+            again = f" (run {x['run']})" if x.get("run", 1) > 1 else ""
+            lines.append(f"| {x['scene_label']} | {x['solver']}{again} | {x['reason']} | {x['iterations']} | "
+                         f"{x['evals']} | {x['solve_s']:.1f} | {x['evals_per_iteration_cost']:.2f} | "
+                         f"{t0[x['scene_label']] / x['solve_s']:.2f}× | {x['energy']:.12e} |")
+        for sc, lab in base.items():
+            for other in dict.fromkeys(x["solver"] for x in rows if x["scene_label"] == sc and x.get("run", 1) > 1):
+                if other == lab:
+                    continue
+                a = [x["solve_s"] for x in rows if x["scene_label"] == sc and x["solver"] == lab]
+                b = [x["solve_s"] for x in rows if x["scene_label"] == sc and x["solver"] == other]
+                lines += ["", f"{sc}, {lab} against {other}, run alternately: "
+                          f"{' + '.join(f'{t:.1f}' for t in a)} s against {' + '.join(f'{t:.1f}' for t in b)} s, "
+                          f"**{sum(a) / sum(b):.2f}×** (the runs' ratios "
+                          f"{', '.join(f'{p / q:.2f}' for p, q in zip(a, b))})."]
     return lines
+
+
+def _mean(values):
+    values = list(values)
+    return sum(values) / len(values)
 
 
 def write_reports(results_dir):

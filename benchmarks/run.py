@@ -327,12 +327,15 @@ def bench_floor(mode):
 def bench_to_gatol():
     """runs/winkler_w100.toml to its gatol 1e-6 (as it was against now) and stamps to 1e-6 with and
     without the active-set estimate."""
+    # As it was and the default alternate, twice: the target is their ratio, and this machine's
+    # speed drifts by tens of per cent over minutes, so one run of each can land in different
+    # weather; the report takes the ratio of their sums.
+    default = ("default: lbfgs (petsheet's)", [], [])
     cases = [("Winkler W = 100a", os.path.join(ROOT, "runs", "winkler_w100.toml"),
-              [AS_IT_WAS,
+              [AS_IT_WAS, default, AS_IT_WAS, default,
                ("bqnls, no estimate", ["solver.type=bqnls"], []),
                ("lbfgs, history 10", ["solver.history=10"], []),
-               ("lbfgs, single-precision pairs", [], ["-tao_lbfgs_pairs", "single"]),
-               ("default: lbfgs (petsheet's)", [], [])]),
+               ("lbfgs, single-precision pairs", [], ["-tao_lbfgs_pairs", "single"])]),
              ]
     # A stamp's bounds are active: whether BQNLS's active-set estimate pays for its second
     # LMVM application per iteration in iterations, over sizes and seeds.
@@ -346,6 +349,7 @@ def bench_to_gatol():
     for scene_label, path, configs in cases:
         for label, extra, petsc in configs:
             row = floor_probe(path, extra, petsc, label, scene_label)
+            row["run"] = 1 + sum(r["scene_label"] == scene_label and r["solver"] == label for r in rows)
             rows.append(row)
             print(f"to-gatol [{scene_label}] {label}: {row['reason']}, {row['iterations']} it, {row['evals']} evals, "
                   f"{row['solve_s']:.1f} s, E = {row['energy']:.12e}", flush=True)

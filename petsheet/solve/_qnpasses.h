@@ -1,15 +1,20 @@
 /* The passes of _qnkernel.c for stored rows of type QN_T (double or float), each function
  * named QN(name): included once per type. */
 
-/* a . b, a a stored row and b double, or both stored rows. */
-static double QN(dot_rd)(const QN_T *restrict a, const double *restrict b, int64_t n) { DOT_BODY }
-static double QN(dot_rr)(const QN_T *restrict a, const QN_T *restrict b, int64_t n) { DOT_BODY }
+/* a . b, a a stored row and b double, or both stored rows; then two of them at once
+ * (DOT2_DEF): r for a stored row, d for double. */
+DOT_DEF(QN(dot_rd), QN_T, QN_LOAD, double, load_d)
+DOT_DEF(QN(dot_rr), QN_T, QN_LOAD, QN_T, QN_LOAD)
+DOT2_DEF(QN(dot2_rd_rr), QN_T, QN_LOAD, double, load_d, QN_T, QN_LOAD, QN_T, QN_LOAD)
+DOT2_DEF(QN(dot2_rr_rd), QN_T, QN_LOAD, QN_T, QN_LOAD, QN_T, QN_LOAD, double, load_d)
+DOT2_DEF(QN(dot2_rd_rd), QN_T, QN_LOAD, double, load_d, QN_T, QN_LOAD, double, load_d)
+DOT2_DEF(QN(dot2_dd_rd), double, load_d, double, load_d, QN_T, QN_LOAD, double, load_d)
 
 /* The new pair into slot p: s_p = x - xp, y_p = g - gp (rounded to QN_T); out[2 m1] +=
  * y_p . y_p, out[2 m1 + 1] += s_p^2 . (1 / h) (when h is given), and for each of the nrows
  * slots r in rows: out[r] += S_r . g and out[m1 + r] += S_r . y_p (a row that is about to be
  * dropped is not read). */
-void QN(qn_pair)(int64_t n, int64_t m1, const double *x, const double *g, const double *xp,
+QN_PASS void QN(qn_pair)(int64_t n, int64_t m1, const double *x, const double *g, const double *xp,
                  const double *gp, QN_T *S, QN_T *Y, int64_t p, const double *h, double *out,
                  const int64_t *rows, int64_t nrows)
 {
@@ -21,23 +26,23 @@ void QN(qn_pair)(int64_t n, int64_t m1, const double *x, const double *g, const 
             sp[i] = (QN_T)(x[i] - xp[i]);
             yp[i] = (QN_T)(g[i] - gp[i]);
         }
-        out[2 * m1] += QN(dot_rr)(yp + i0, yp + i0, nb);
         if (h) {
             for (int64_t i = 0; i < nb; ++i) w[i] = (double)sp[i0 + i] / h[i0 + i];
-            out[2 * m1 + 1] += QN(dot_rd)(sp + i0, w, nb);
+            QN(dot2_rr_rd)(yp + i0, yp + i0, sp + i0, w, nb, out + 2 * m1, out + 2 * m1 + 1);
+        } else {
+            out[2 * m1] += QN(dot_rr)(yp + i0, yp + i0, nb);
         }
         for (int64_t k = 0; k < nrows; ++k) {
             int64_t r = rows[k];
             const QN_T *Sr = S + r * n + i0;
-            out[r] += QN(dot_rd)(Sr, g + i0, nb);
-            out[m1 + r] += QN(dot_rr)(Sr, yp + i0, nb);
+            QN(dot2_rd_rr)(Sr, g + i0, Sr, yp + i0, nb, out + r, out + m1 + r);
         }
     }
 }
 
 /* The restricted-Broyden diagonal update in place: with D = 1 / (hs h),
  * h <- |1 / (D + a_y y^2 - a_s (D s)^2 - a_sy (D s) y)|; returns sum y^2 h (new h). */
-double QN(qn_diagonal)(int64_t n, double *h, const QN_T *s, const QN_T *y, double hs,
+QN_PASS double QN(qn_diagonal)(int64_t n, double *h, const QN_T *s, const QN_T *y, double hs,
                        double a_y, double a_s, double a_sy)
 {
     double tot = 0.0, w[BLK];
@@ -55,7 +60,7 @@ double QN(qn_diagonal)(int64_t n, double *h, const QN_T *s, const QN_T *y, doubl
 
 /* d = hs h (g - sum_r alpha_r Y_r) over the nrows slots r in rows; out[r] += Y_r . d for those,
  * out[m1] += g . d; and g copied into gp (when given), the pass having g at hand. */
-void QN(qn_first)(int64_t n, int64_t m1, const double *g, const QN_T *Y, const double *alpha,
+QN_PASS void QN(qn_first)(int64_t n, int64_t m1, const double *g, const QN_T *Y, const double *alpha,
                   const double *h, double hs, double *d, double *out, const int64_t *rows,
                   int64_t nrows, double *gp)
 {
@@ -70,15 +75,24 @@ void QN(qn_first)(int64_t n, int64_t m1, const double *g, const QN_T *Y, const d
             for (int64_t i = i0; i < i1; ++i) d[i] -= a * (double)Yr[i];
         }
         for (int64_t i = i0; i < i1; ++i) d[i] *= hs * h[i];
-        out[m1] += dot(g + i0, d + i0, nb);
-        for (int64_t k = 0; k < nrows; ++k) out[rows[k]] += QN(dot_rd)(Y + rows[k] * n + i0, d + i0, nb);
+        /* g . d beside the first row when the rows are odd in number, then the rows by two */
+        int64_t k = 0;
+        if (nrows % 2) {
+            QN(dot2_dd_rd)(g + i0, d + i0, Y + rows[0] * n + i0, d + i0, nb, out + m1, out + rows[0]);
+            k = 1;
+        } else {
+            out[m1] += dot(g + i0, d + i0, nb);
+        }
+        for (; k + 1 < nrows; k += 2)
+            QN(dot2_rd_rd)(Y + rows[k] * n + i0, d + i0, Y + rows[k + 1] * n + i0, d + i0, nb, out + rows[k],
+                           out + rows[k + 1]);
     }
 }
 
 /* d = -(d + sum_r c_r S_r) over the nrows slots r in rows; x copied into xp (when given); and
  * with trial != 0, the line search's first trial point x <- x + d in place (the pass has x and
  * d at hand: the step costs no pass of its own). */
-void QN(qn_second)(int64_t n, const QN_T *S, const double *c, double *d, const int64_t *rows,
+QN_PASS void QN(qn_second)(int64_t n, const QN_T *S, const double *c, double *d, const int64_t *rows,
                    int64_t nrows, double *x, double *xp, int64_t trial)
 {
     for (int64_t i0 = 0; i0 < n; i0 += BLK) {

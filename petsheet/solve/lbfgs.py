@@ -487,8 +487,11 @@ class LBFGS:
             tao.setConvergedReason(PETSc.TAO.Reason.DIVERGED_MAXITS)
 
     # -- the algorithm -------------------------------------------------------------------
-    def _sum(self, local):
-        return self.comm.allreduce(local)
+    def _sum(self, local: float) -> float:
+        """The sum over ranks of one float (a buffer reduction: a pickled one costs ~25 us)."""
+        tot = np.empty(1)
+        self.comm.Allreduce(np.array([local], dtype=np.float64), tot)
+        return float(tot[0])
 
     def _gradient_step(self, tao, G, d):
         """The first direction: -delta g, delta = 2 max(1, |f|) / |g|^2 (PETSc's LMVM start)."""
@@ -588,7 +591,7 @@ class LBFGS:
             np.reciprocal(new, out=new)
             np.abs(new, out=hb)
             yHy += (yb * yb) @ hb
-        tot = self.comm.allreduce(yHy)
+        tot = self._sum(yHy)
         sigma = sy / tot if tot != 0 else 1.0
         self.hscale = sigma if np.isfinite(sigma) and sigma != 0 else 1.0
 

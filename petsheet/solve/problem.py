@@ -159,7 +159,8 @@ class Problem:
         for t in self.chart_terms:
             parts[i] = t.energy_gradient(qown, garr)
             i += 1
-        total = ds.mpi.allreduce(parts)
+        total = np.empty_like(parts)
+        ds.mpi.Allreduce(parts, total)  # a buffer reduction (a pickled one costs ~25 us)
         self.last_parts = {name: float(e) for name, e in zip(self.names, total)}
         if total[-1] > 0:
             return self._domain_error(garr)
