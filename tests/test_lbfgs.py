@@ -6,6 +6,8 @@ inverse-Hessian update :math:`H \\leftarrow (I - \\rho s y^T) H (I - \\rho y s^T
 built from the stored pairs, the analytic minimum :math:`A^{-1} b` of a quadratic, and
 PETSc's BQNLS converged at a tighter tolerance.
 """
+import os
+
 import numpy as np
 import pytest
 from mpi4py import MPI
@@ -377,3 +379,58 @@ def test_a_kernel_built_from_another_source_is_not_called(monkeypatch):
     with pytest.warns(RuntimeWarning, match="another version of _qnkernel.c"):
         assert lbfgs.compiled() is None
     assert LBFGS(kernel="auto").lib is None  # the numpy passes
+
+
+def _every_pass(lib, t, n, nrows, seed=7):
+    """Every output of every compiled pass, on random data with rows of type ``t`` ("d" or
+    "f"), as bytes: the pair with and without the diagonal, the diagonal, the two halves of
+    the direction (with the trial step), and the trial's dots."""
+    from petsheet.solve.lbfgs import _ptr
+
+    rng = np.random.default_rng(seed)
+    m1, p = 8, 7
+    dt = np.float64 if t == "d" else np.float32
+    S, Y = (rng.standard_normal((m1, n)).astype(dt) for _ in range(2))
+    x, g, xp, gp = (rng.standard_normal(n) for _ in range(4))
+    h = 1.0 + rng.random(n)
+    d = np.zeros(n)
+    rows = np.arange(nrows, dtype=np.int64)
+    alpha = rng.standard_normal(m1)
+    out = [np.zeros(2 * m1 + 2), np.zeros(2 * m1 + 2), np.zeros(m1 + 1), np.zeros(2)]
+    pair = getattr(lib, f"qn_pair_{t}")
+    pair(n, m1, _ptr(x), _ptr(g), _ptr(xp), _ptr(gp), _ptr(S), _ptr(Y), p, None, _ptr(out[0]), _ptr(rows), nrows)
+    pair(n, m1, _ptr(x), _ptr(g), _ptr(xp), _ptr(gp), _ptr(S), _ptr(Y), p, _ptr(h), _ptr(out[1]), _ptr(rows), nrows)
+    yhy = getattr(lib, f"qn_diagonal_{t}")(n, _ptr(h), _ptr(S[p]), _ptr(Y[p]), 1.3, 0.2, 0.1, 0.05)
+    getattr(lib, f"qn_first_{t}")(n, m1, _ptr(g), _ptr(Y), _ptr(alpha), _ptr(h), 1.1, _ptr(d), _ptr(out[2]),
+                                  _ptr(rows), nrows, _ptr(gp))
+    getattr(lib, f"qn_second_{t}")(n, _ptr(S), _ptr(alpha), _ptr(d), _ptr(rows), nrows, _ptr(x), _ptr(xp), 1)
+    lib.qn_dots(n, _ptr(g), _ptr(d), _ptr(out[3]))
+    return b"".join(a.tobytes() for a in (S, Y, x, xp, gp, h, d, *out, np.array([yhy])))
+
+
+def test_the_compiled_passes_give_the_bits_of_a_plain_build(tmp_path):
+    """The installed passes (on a machine with AVX2 the loader picks their AVX2 clones) give,
+    bit for bit, what the same source gives built plainly (-O0, no clones: each operation
+    as written): every pass, both row types, odd and even numbers of rows, whole blocks,
+    tails and a row shorter than one vector.  So the iterates do not depend on the machine
+    or on how the library was compiled."""
+    import shutil
+    import subprocess
+
+    from petsheet.solve import lbfgs
+
+    lib = lbfgs.compiled()
+    assert lib is not None  # the compiled passes must be built
+    src = os.path.join(os.path.dirname(lbfgs.__file__), "_qnkernel.c")
+    cc = shutil.which(os.environ.get("CC", "cc")) or shutil.which("gcc")
+    if cc is None or not os.path.exists(src):
+        pytest.skip("no C compiler, or the kernel's source is not beside the package")
+    so = str(tmp_path / "plain.so")
+    subprocess.run([cc, "-shared", "-fPIC", "-O0", "-std=c99", "-ffp-contract=off", "-DQN_NO_CLONES", "-o", so,
+                    src, "-lm"], check=True)
+    plain = lbfgs.load_passes(so)
+    assert plain is not None
+    for t in ("d", "f"):
+        for n in (3, 13, 2 * 2048 + 7):
+            for nrows in (0, 1, 6, 7):
+                assert _every_pass(lib, t, n, nrows) == _every_pass(plain, t, n, nrows), (t, n, nrows)

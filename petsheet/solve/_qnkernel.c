@@ -24,7 +24,8 @@
  * The clones give the same bits: no product is contracted into an FMA (-ffp-contract=off;
  * AVX2 alone has none either), and the vectorised loops keep the source's order of every sum
  * (no -ffast-math), so iterates do not depend on the machine. */
-#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__) && defined(__GLIBC__)
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__) && defined(__GLIBC__) && \
+    !defined(QN_NO_CLONES) /* (a plain build, the reference of tests/test_lbfgs.py) */
 #define QN_PASS __attribute__((flatten, target_clones("avx2", "default")))
 #else
 #define QN_PASS

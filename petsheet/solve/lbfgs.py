@@ -96,37 +96,44 @@ _QN = None  # the compiled passes (petsheet/solve/_qnkernel.c), once loaded; Fal
 QN_INTERFACE = 5  # qn_interface() of the source these bindings are written for
 
 
+def load_passes(path: str):
+    """The passes of the library at ``path`` through ctypes, their arguments declared; None
+    where it was built from another version of _qnkernel.c (then with a warning)."""
+    lib = ctypes.CDLL(path)
+    found = None
+    if hasattr(lib, "qn_interface"):
+        lib.qn_interface.restype = ctypes.c_int64
+        found = int(lib.qn_interface())
+    if found != QN_INTERFACE:
+        warnings.warn(f"{path} was built from another version of _qnkernel.c (interface {found}, "
+                      f"expected {QN_INTERFACE}): the L-BFGS uses its numpy passes; rebuild with `make setup`",
+                      RuntimeWarning, stacklevel=3)
+        return None
+    P, I, D = ctypes.c_void_p, ctypes.c_int64, ctypes.c_double
+    for t in ("d", "f"):  # the passes over stored rows of doubles, and of floats
+        getattr(lib, f"qn_pair_{t}").argtypes = [I, I, P, P, P, P, P, P, I, P, P, P, I]
+        getattr(lib, f"qn_pair_{t}").restype = None
+        getattr(lib, f"qn_diagonal_{t}").argtypes = [I, P, P, P, D, D, D, D]
+        getattr(lib, f"qn_diagonal_{t}").restype = D
+        getattr(lib, f"qn_first_{t}").argtypes = [I, I, P, P, P, P, D, P, P, P, I, P]
+        getattr(lib, f"qn_first_{t}").restype = None
+        getattr(lib, f"qn_second_{t}").argtypes = [I, P, P, P, P, I, P, P, I]
+        getattr(lib, f"qn_second_{t}").restype = None
+    lib.qn_dots.argtypes = [I, P, P, P]
+    lib.qn_dots.restype = None
+    return lib
+
+
 def compiled():
-    """The compiled passes through ctypes, or None where the extension is not built, or was
-    built from another version of its source (then with a warning: the numpy passes run)."""
+    """The compiled passes through ctypes (:func:`load_passes` of the built extension), or
+    None where the extension is not built, or was built from another version of its source
+    (then with a warning: the numpy passes run)."""
     global _QN
     if _QN is None:
         _QN = False
         spec = importlib.util.find_spec("petsheet.solve._qnkernel")
         if spec is not None and spec.origin is not None:
-            lib = ctypes.CDLL(spec.origin)
-            found = None
-            if hasattr(lib, "qn_interface"):
-                lib.qn_interface.restype = ctypes.c_int64
-                found = int(lib.qn_interface())
-            if found != QN_INTERFACE:
-                warnings.warn(f"{spec.origin} was built from another version of _qnkernel.c (interface {found}, "
-                              f"expected {QN_INTERFACE}): the L-BFGS uses its numpy passes; rebuild with `make setup`",
-                              RuntimeWarning, stacklevel=2)
-                return None
-            P, I, D = ctypes.c_void_p, ctypes.c_int64, ctypes.c_double
-            for t in ("d", "f"):  # the passes over stored rows of doubles, and of floats
-                getattr(lib, f"qn_pair_{t}").argtypes = [I, I, P, P, P, P, P, P, I, P, P, P, I]
-                getattr(lib, f"qn_pair_{t}").restype = None
-                getattr(lib, f"qn_diagonal_{t}").argtypes = [I, P, P, P, D, D, D, D]
-                getattr(lib, f"qn_diagonal_{t}").restype = D
-                getattr(lib, f"qn_first_{t}").argtypes = [I, I, P, P, P, P, D, P, P, P, I, P]
-                getattr(lib, f"qn_first_{t}").restype = None
-                getattr(lib, f"qn_second_{t}").argtypes = [I, P, P, P, P, I, P, P, I]
-                getattr(lib, f"qn_second_{t}").restype = None
-            lib.qn_dots.argtypes = [I, P, P, P]
-            lib.qn_dots.restype = None
-            _QN = lib
+            _QN = load_passes(spec.origin) or False
     return _QN or None
 
 
