@@ -123,8 +123,8 @@ def section_floor(r):
                   "| scene | solver | reason | iterations | evaluations | solve (s) | cost per iteration (evaluations) | "
                   "speed-up | E |", "|---|---|---|---|---|---|---|---|---|"]
         rows = f["to_gatol"]
-        # Each scene's first solver is the baseline: its speed-up 1, the mean of its runs
-        # where it ran more than once (alternated with the default).
+        # Each scene's first solver is the baseline: speed-ups are against the mean of its
+        # runs (it may run more than once, alternated with the default).
         base = {}
         for x in rows:
             base.setdefault(x["scene_label"], x["solver"])
@@ -141,6 +141,8 @@ def section_floor(r):
                     continue
                 a = [x["solve_s"] for x in rows if x["scene_label"] == sc and x["solver"] == lab]
                 b = [x["solve_s"] for x in rows if x["scene_label"] == sc and x["solver"] == other]
+                if len(a) != len(b):  # not run in pairs: no ratio of sums
+                    continue
                 lines += ["", f"{sc}, {lab} against {other}, run alternately: "
                           f"{' + '.join(f'{t:.1f}' for t in a)} s against {' + '.join(f'{t:.1f}' for t in b)} s, "
                           f"**{sum(a) / sum(b):.2f}×** (the runs' ratios "

@@ -351,7 +351,8 @@ def bench_to_gatol():
             row = floor_probe(path, extra, petsc, label, scene_label)
             row["run"] = 1 + sum(r["scene_label"] == scene_label and r["solver"] == label for r in rows)
             rows.append(row)
-            print(f"to-gatol [{scene_label}] {label}: {row['reason']}, {row['iterations']} it, {row['evals']} evals, "
+            print(f"to-gatol [{scene_label}] {label} (run {row['run']}): {row['reason']}, {row['iterations']} it, "
+                  f"{row['evals']} evals, "
                   f"{row['solve_s']:.1f} s, E = {row['energy']:.12e}", flush=True)
     return rows
 

@@ -408,13 +408,29 @@ def _every_pass(lib, t, n, nrows, seed=7):
     return b"".join(a.tobytes() for a in (S, Y, x, xp, gp, h, d, *out, np.array([yhy])))
 
 
-def test_the_compiled_passes_give_the_bits_of_a_plain_build(tmp_path):
-    """The installed passes (on a machine with AVX2 the loader picks their AVX2 clones) give,
-    bit for bit, what the same source gives built plainly (-O0, no clones: each operation
-    as written): every pass, both row types, odd and even numbers of rows, whole blocks,
-    tails and a row shorter than one vector.  So the iterates do not depend on the machine
-    or on how the library was compiled."""
+def _cc():
+    """A C compiler (``$CC``, cc, gcc or clang), or None."""
     import shutil
+
+    return next((c for c in (os.environ.get("CC"), "cc", "gcc", "clang") if c and shutil.which(c)), None)
+
+
+def _has_avx2() -> bool:
+    try:
+        with open("/proc/cpuinfo") as fh:
+            return any(ln.startswith("flags") and " avx2" in ln for ln in fh)
+    except OSError:
+        return False
+
+
+def test_the_compiled_passes_give_the_bits_of_plain_builds(tmp_path):
+    """The installed passes (on a machine with AVX2 the loader picks their AVX2 clones) give,
+    bit for bit, what the same source gives built plainly, -O0 without clones (each operation
+    as written), and so do -O3 builds without clones for baseline x86-64 and for AVX2 (each
+    clone's code, which the loader alone can pick): every pass, both row types, odd and even
+    numbers of rows, whole blocks, tails and a row shorter than one vector.  So the iterates
+    do not depend on the machine or on how the library was compiled."""
+    import platform
     import subprocess
 
     from petsheet.solve import lbfgs
@@ -422,15 +438,82 @@ def test_the_compiled_passes_give_the_bits_of_a_plain_build(tmp_path):
     lib = lbfgs.compiled()
     assert lib is not None  # the compiled passes must be built
     src = os.path.join(os.path.dirname(lbfgs.__file__), "_qnkernel.c")
-    cc = shutil.which(os.environ.get("CC", "cc")) or shutil.which("gcc")
-    if cc is None or not os.path.exists(src):
+    cc = _cc()
+    if (cc is None or not os.path.exists(src)) and not os.environ.get("CI"):
         pytest.skip("no C compiler, or the kernel's source is not beside the package")
-    so = str(tmp_path / "plain.so")
-    subprocess.run([cc, "-shared", "-fPIC", "-O0", "-std=c99", "-ffp-contract=off", "-DQN_NO_CLONES", "-o", so,
-                    src, "-lm"], check=True)
-    plain = lbfgs.load_passes(so)
-    assert plain is not None
+
+    def build(name, *flags):
+        so = str(tmp_path / f"{name}.so")
+        subprocess.run([cc, "-shared", "-fPIC", "-std=c99", "-ffp-contract=off", "-DQN_NO_CLONES", *flags, "-o",
+                        so, src, "-lm"], check=True)
+        return lbfgs.load_passes(so)
+
+    plain = build("plain", "-O0")
+    others = {"installed": lib, "O3": build("O3", "-O3")}
+    if platform.machine() in ("x86_64", "AMD64") and _has_avx2():
+        others["O3-avx2"] = build("O3-avx2", "-O3", "-mavx2")
     for t in ("d", "f"):
         for n in (3, 13, 2 * 2048 + 7):
             for nrows in (0, 1, 6, 7):
-                assert _every_pass(lib, t, n, nrows) == _every_pass(plain, t, n, nrows), (t, n, nrows)
+                want = _every_pass(plain, t, n, nrows)
+                for name, other in others.items():
+                    assert _every_pass(other, t, n, nrows) == want, (name, t, n, nrows)
+
+
+def _lane_dot(a, b) -> float:
+    """a . b in the order the compiled passes document: lane j sums the entries i = j mod 4
+    of the whole groups of four, in order; the tail goes to lane 0; then (0 + 1) + (2 + 3).
+    Python floats: IEEE double, one rounding per operation."""
+    a, b = [float(v) for v in a], [float(v) for v in b]
+    p = [0.0] * 4
+    n4 = len(a) // 4 * 4
+    for i in range(0, n4, 4):
+        for j in range(4):
+            p[j] += a[i + j] * b[i + j]
+    for i in range(n4, len(a)):
+        p[0] += a[i] * b[i]
+    return (p[0] + p[1]) + (p[2] + p[3])
+
+
+@pytest.mark.parametrize("n", [13, 2 * 2048 + 7])
+def test_the_compiled_dot_products_sum_in_their_documented_order(n):
+    """The trial's dots (qn_dots) and the pair's (qn_pair: every s_j . g and s_j . y_p,
+    y_p . y_p and s_p . s_p / h) equal, bit for bit, a scalar sum over the blocks of 2048 in
+    the documented lane order: the order the previous, scalar code summed in, so iterates do
+    not move when the passes are rewritten."""
+    from petsheet.solve.lbfgs import _ptr
+
+    lib = LBFGS(kernel="c").lib
+    assert lib is not None  # the compiled passes must be built
+    rng = np.random.default_rng(3)
+    m1, p, nrows = 8, 7, 5
+    S, Y = rng.standard_normal((m1, n)), rng.standard_normal((m1, n))
+    x, g, xp, gp = (rng.standard_normal(n) for _ in range(4))
+    h = 1.0 + rng.random(n)
+    blocks = [slice(i, min(i + 2048, n)) for i in range(0, n, 2048)]
+
+    def blocked(a, b):
+        tot = 0.0
+        for blk in blocks:
+            tot += _lane_dot(a[blk], b[blk])
+        return tot
+
+    got = np.zeros(2)
+    lib.qn_dots(n, _ptr(g), _ptr(x), _ptr(got))
+    assert got.tolist() == [blocked(g, x), blocked(g, g)]
+    out = np.zeros(2 * m1 + 2)
+    rows = np.arange(nrows, dtype=np.int64)
+    lib.qn_pair_d(n, m1, _ptr(x), _ptr(g), _ptr(xp), _ptr(gp), _ptr(S), _ptr(Y), p, _ptr(h), _ptr(out),
+                  _ptr(rows), nrows)
+    sp, yp = x - xp, g - gp  # (one rounding each, as in C)
+    assert S[p].tolist() == sp.tolist() and Y[p].tolist() == yp.tolist()
+    want = np.zeros(2 * m1 + 2)
+    for r in range(nrows):
+        want[r], want[m1 + r] = blocked(S[r], g), blocked(S[r], yp)
+    want[2 * m1], want[2 * m1 + 1] = blocked(yp, yp), blocked(sp, sp / h)
+    assert out.tolist() == want.tolist()
+    out = np.zeros(2 * m1 + 2)  # without the diagonal: y_p . y_p alone (one dot, not two at once)
+    lib.qn_pair_d(n, m1, _ptr(x), _ptr(g), _ptr(xp), _ptr(gp), _ptr(S), _ptr(Y), p, None, _ptr(out),
+                  _ptr(rows), nrows)
+    want[2 * m1 + 1] = 0.0
+    assert out.tolist() == want.tolist()

@@ -113,6 +113,8 @@ FAULTS = [
      '"-fno-math-errno", "-ffp-contract=off"]', '"-fno-math-errno", "-ffast-math", "-mfma"]'),
     ("a paired dot product of the compiled passes takes the wrong vector", "petsheet/solve/_qnkernel.c",
      "            q += LC(c + i) * LE(e + i);", "            q += LC(c + i) * LB(b + i);"),
+    ("the compiled passes' paired dot products combine their lanes in another order", "petsheet/solve/_qnkernel.c",
+     "        *ab += (p0 + p[1]) + (p[2] + p[3]);", "        *ab += ((p0 + p[1]) + p[2]) + p[3];"),
     ("stamping zones: the excess-length test dropped", "petsheet/post/profile.py",
      "if not (x > 0) or not (e >= EXCESS_TAKEN_MIN):", "if not (x > 0):"),
     ("a study's finished point solved again (resume check dropped)", "petsheet/study.py",
@@ -181,9 +183,10 @@ def main(argv=None):
             apply(dest, path, old, new)
             build(dest)
             rc, failed, dt = run_suite(dest)
-        caught = rc != 0 and failed
+        # A suite killed by a signal (a mutant's illegal instruction, say) failed too.
+        caught = rc != 0 and (failed or rc < 0)
         survived += not caught
-        first = failed[0] if failed else "(none)"
+        first = failed[0] if failed else (f"(killed by signal {-rc})" if rc < 0 else "(none)")
         rows.append((name, path, "caught" if caught else "SURVIVED", first, f"{dt:.0f}"))
         print(f"{name:66s} {rows[-1][2]:8s} {first}  ({dt:.0f} s)", flush=True)
     table = ["| fault | file | result | first failing test | s |", "|---|---|---|---|---|"]

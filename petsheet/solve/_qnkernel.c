@@ -21,9 +21,10 @@
  * in cache (W = 100a on 2 ranks) the wider loads and additions make the passes about a third
  * faster, and at W = 300a, where memory bounds them, about a tenth.  flatten
  * inlines the dot products into each clone (called, they would run in their baseline form).
- * The clones give the same bits: no product is contracted into an FMA (-ffp-contract=off;
- * AVX2 alone has none either), and the vectorised loops keep the source's order of every sum
- * (no -ffast-math), so iterates do not depend on the machine. */
+ * The clones give the same bits: no product is contracted into an FMA (-ffp-contract=off,
+ * which GCC's -std=c99 implies but clang's does not; AVX2 alone has no FMA either), and the
+ * vectorised loops keep the source's order of every sum (no -ffast-math), so iterates do not
+ * depend on the machine.  tests/test_lbfgs.py compares the build against plain ones. */
 #if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__) && defined(__GLIBC__) && \
     !defined(QN_NO_CLONES) /* (a plain build, the reference of tests/test_lbfgs.py) */
 #define QN_PASS __attribute__((flatten, target_clones("avx2", "default")))
@@ -38,14 +39,21 @@ int64_t qn_interface(void) { return 5; }
 
 /* Four doubles in one vector (GCC's and clang's vector extension): an operation on it is the
  * same operation on each lane, so a vector of partial sums is four scalar partial sums.
- * Loads are unaligned (memcpy); a float row's four entries are widened to double exactly. */
+ * Loads are unaligned (memcpy); a float row's four entries are widened to double exactly
+ * (element by element: __builtin_convertvector would need GCC 9). */
 #if defined(__GNUC__) && !defined(__clang__)
-#pragma GCC diagnostic ignored "-Wpsabi" /* the loads return vectors, but only inlined */
+/* The loads return 32-byte vectors: static, in one file, so no other code sees that ABI. */
+#pragma GCC diagnostic ignored "-Wpsabi"
 #endif
 typedef double v4d __attribute__((vector_size(32)));
 typedef float v4f __attribute__((vector_size(16)));
 static inline v4d load_d(const double *p) { v4d v; memcpy(&v, p, sizeof v); return v; }
-static inline v4d load_f(const float *p) { v4f v; memcpy(&v, p, sizeof v); return __builtin_convertvector(v, v4d); }
+static inline v4d load_f(const float *p)
+{
+    v4f v;
+    memcpy(&v, p, sizeof v);
+    return (v4d){v[0], v[1], v[2], v[3]};
+}
 
 /* name(a, b, n) = a . b over n entries with four partial sums, lane j summing the entries
  * i = j mod 4 (independent chains that pipeline; the order is fixed, so the result is

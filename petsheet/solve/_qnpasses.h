@@ -77,7 +77,7 @@ QN_PASS void QN(qn_first)(int64_t n, int64_t m1, const double *g, const QN_T *Y,
         for (int64_t i = i0; i < i1; ++i) d[i] *= hs * h[i];
         /* g . d beside the first row when the rows are odd in number, then the rows by two */
         int64_t k = 0;
-        if (nrows % 2) {
+        if (nrows > 0 && nrows % 2) {
             QN(dot2_dd_rd)(g + i0, d + i0, Y + rows[0] * n + i0, d + i0, nb, out + m1, out + rows[0]);
             k = 1;
         } else {

@@ -96,9 +96,10 @@ _QN = None  # the compiled passes (petsheet/solve/_qnkernel.c), once loaded; Fal
 QN_INTERFACE = 5  # qn_interface() of the source these bindings are written for
 
 
-def load_passes(path: str):
+def load_passes(path: str, stacklevel: int = 2):
     """The passes of the library at ``path`` through ctypes, their arguments declared; None
-    where it was built from another version of _qnkernel.c (then with a warning)."""
+    where it was built from another version of _qnkernel.c (then with a warning, attributed
+    as :func:`warnings.warn`'s ``stacklevel``: 2 is the caller)."""
     lib = ctypes.CDLL(path)
     found = None
     if hasattr(lib, "qn_interface"):
@@ -107,7 +108,7 @@ def load_passes(path: str):
     if found != QN_INTERFACE:
         warnings.warn(f"{path} was built from another version of _qnkernel.c (interface {found}, "
                       f"expected {QN_INTERFACE}): the L-BFGS uses its numpy passes; rebuild with `make setup`",
-                      RuntimeWarning, stacklevel=3)
+                      RuntimeWarning, stacklevel=stacklevel)
         return None
     P, I, D = ctypes.c_void_p, ctypes.c_int64, ctypes.c_double
     for t in ("d", "f"):  # the passes over stored rows of doubles, and of floats
@@ -133,7 +134,7 @@ def compiled():
         _QN = False
         spec = importlib.util.find_spec("petsheet.solve._qnkernel")
         if spec is not None and spec.origin is not None:
-            _QN = load_passes(spec.origin) or False
+            _QN = load_passes(spec.origin, stacklevel=3) or False
     return _QN or None
 
 
