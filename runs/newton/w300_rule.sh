@@ -6,9 +6,10 @@
 #   bash runs/newton/w300_rule.sh OUTDIR                                    # from the flat sheet
 #   bash runs/newton/w300_rule.sh OUTDIR --restart OUTDIR/w300_rule.h5 -o OUTDIR/w300_rule_2.h5 \
 #        --set solver.type=newton                                         # Newton from a stored state
-# Runs from the flat sheet met the rule in 1,593 s and 1,615 s (docs/notes/newton.md, 2026-12-25: 48,269
-# L-BFGS iterations with history 7 + 15 Newton steps, E = 0.05962570902804, the second with the line
-# search fused into the L-BFGS's passes: the same iterates, on a slower hour; 1,852 s with history 10).  The campaign's row (fig2.csv, study paper) is of
+# Runs from the flat sheet met the rule in 1,593 s, 1,615 s and 1,427 s (docs/notes/newton.md, 2026-12-25:
+# 48,269 L-BFGS iterations with history 7 + 15 Newton steps, E = 0.05962570902804, the second with the line
+# search fused into the L-BFGS's passes, the third with those passes in AVX2: the same iterates each time;
+# 1,852 s with history 10).  The campaign's row (fig2.csv, study paper) is of
 # an earlier run in three pieces (docs/notes/newton.md, session 4): the default (BQNLS, SIGTERM'd
 # after 2,510 s at |g| = 2e-5), then `--set solver.type=newton --set solver.refactor_every=1`
 # (37 steps, stopped by a 21-minute cap), then `--set solver.type=newton --set solver.refactor_every=4`
