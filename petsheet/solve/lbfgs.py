@@ -69,6 +69,7 @@ THETA = 0.125  # PETSc's convex ratio between the BFGS and DFP diagonal updates
 LBFGS_CLASS = "petsheet.solve.lbfgs.LBFGS"
 LBFGS_PREFIX = "tao_lbfgs_"
 SCALES = ("diagonal", "scalar", "none")
+KERNELS = ("auto", "c", "numpy")  # the compiled passes where built, always, or the numpy ones
 # How a step length is found: "fused" runs TAO's iteration in this context (_solve) and tries
 # the More-Thuente line search's first trial inside the direction's last pass, handing the
 # line search to TAO only where that trial fails; "tao" leaves the iteration to TAO
@@ -210,8 +211,7 @@ class LBFGS:
 
     def __init__(self, history: int = DEFAULT_HISTORY, scale: str = "diagonal", kernel: str = "auto",
                  line_search: str = "fused", pairs: str = DEFAULT_PAIRS):
-        if kernel not in ("auto", "c", "numpy"):
-            raise ValueError(f"kernel {kernel!r}: must be auto, c or numpy")
+        _one_of("kernel", kernel, KERNELS)
         # The compiled passes where they are built; the numpy ones (the same quantities, in
         # blocks) are the reference and the fall-back.
         self.lib = compiled() if kernel != "numpy" else None
